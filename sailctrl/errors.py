@@ -1,0 +1,79 @@
+"""Error classes of sailctrl.
+
+Every error is a :class:`SailctrlError` and also the builtin exception a
+Python user would expect (``ValueError``, ``FileNotFoundError``, ...), so
+``except ValueError`` keeps working.  Messages name the argument (or the
+model-file key) and the bad value.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "SailctrlError",
+    "ShapeError",
+    "ParameterError",
+    "RotationError",
+    "OrderError",
+    "ModelFileError",
+    "TrajectoryDivergedError",
+    "ConvergenceError",
+    "RomFileError",
+    "NotSymbolicError",
+]
+
+
+class SailctrlError(Exception):
+    """Base class of every error raised by sailctrl."""
+
+
+class ShapeError(SailctrlError, ValueError):
+    """An array argument has the wrong shape."""
+
+
+class ParameterError(SailctrlError, ValueError):
+    """A scalar or option argument has a bad value (negative, unknown, ...)."""
+
+
+class RotationError(ParameterError):
+    """A perturbation rotation is not an orthogonal matrix of the right size."""
+
+
+class OrderError(ParameterError):
+    """A requested reduced order is impossible (too large, < 1, ...)."""
+
+
+class ModelFileError(SailctrlError, ValueError):
+    """A model or controller file is invalid: unknown key, bad value, bad type.
+
+    The message names the file and the dotted key.
+    """
+
+
+class TrajectoryDivergedError(SailctrlError, ArithmeticError):
+    """A trajectory left the region of finite values during a simulation.
+
+    Attributes
+    ----------
+    run : str
+        Description of the run (which gramian, which direction, rotation,
+        magnitude).
+    time : float
+        Time at which divergence was detected.
+    """
+
+    def __init__(self, message, run="", time=float("nan")):
+        super().__init__(message)
+        self.run = run
+        self.time = time
+
+
+class ConvergenceError(SailctrlError, RuntimeError):
+    """An iterative solver (Newton, relaxation) did not converge."""
+
+
+class RomFileError(SailctrlError, ValueError):
+    """A saved reduced model is missing, truncated, altered or unreadable."""
+
+
+class NotSymbolicError(SailctrlError, TypeError):
+    """An operation needs a CasADi-symbolic system but got a numeric one."""

@@ -1,0 +1,1 @@
+"""Built-in plant families, each a builder from a validated model file."""

@@ -1,0 +1,121 @@
+"""A planar chain of uniform rigid rods joined by torsional springs and dampers.
+
+The seed's nonlinear mechanical benchmark (Yamazaki & Miyazaki 2010, Sec.
+4.1.3; Lall, Marsden & Glavaski 2002): ``count`` rods of mass ``m`` and
+length ``l``, the lowest pinned to ground, every joint (the ground pin
+included) a torsional spring ``k`` and damper ``c``; no gravity.  The input
+is a torque at the ground pin, the output the horizontal displacement of
+the free end from the vertical axis.
+
+States are the relative joint angles and their rates,
+``x = [phi_1..phi_N, dphi_1..dphi_N]`` (rad, rad/s); ``phi_1`` is the
+angle of the lowest rod from the vertical, ``phi_i`` that of rod ``i``
+relative to rod ``i-1``.  The upright equilibrium is ``x = 0``.
+
+The equations of motion are derived from the Lagrangian by CasADi
+(mass matrix = Hessian of the kinetic energy in the rates), so the model
+is symbolic: it is evaluated numerically, reduced and exported to C from
+the same expressions.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from ..modelfile import Field
+from ..systems import SymbolicSystem
+
+SCHEMA = {
+    "kind": Field(str, choices=("rods",), doc="model family"),
+    "name": Field(str, default="rods", doc="model name"),
+    "description": Field(str, default="", doc="free text"),
+    "rods": {
+        "count": Field(int, default=5, minimum=1, doc="number of rods"),
+        "mass": Field(float, default=1.0, positive=True, doc="mass of each rod, kg"),
+        "length": Field(float, default=1.0, positive=True, doc="length of each rod, m"),
+        "spring": Field(float, default=3.0, positive=True, doc="joint spring, N m/rad"),
+        "damping": Field(float, default=0.5, nonnegative=True, doc="joint damper, N m s/rad"),
+    },
+    "reduction": {
+        "t_final": Field(float, default=400.0, positive=True, doc="gramian horizon, s"),
+        "dt": Field(float, default=0.05, positive=True, doc="gramian sample step, s"),
+        "magnitudes": Field(list, default=[0.4], positive=True, doc="perturbation magnitudes"),
+        "rotations": Field(str, default="pm", choices=("pm", "p"), doc="rotation set"),
+        "order": Field(int, default=2, minimum=1, doc="default reduced order"),
+    },
+    "impulse": {
+        "time": Field(float, default=200.0, nonnegative=True, doc="impulse time in plots, s"),
+        "magnitude": Field(float, default=0.4, positive=True, doc="impulse, N m s"),
+        "t_start": Field(float, default=100.0, nonnegative=True, doc="plot window start, s"),
+        "t_end": Field(float, default=500.0, positive=True, doc="plot window end, s"),
+    },
+}
+
+
+def rod_chain_expressions(count, mass, length, spring, damping):
+    """Return ``(x, u, xdot, y, energy)`` CasADi SX expressions of the chain."""
+    n = count
+    phi = ca.SX.sym("phi", n)
+    dphi = ca.SX.sym("dphi", n)
+    tau = ca.SX.sym("tau", 1)
+    L = np.tril(np.ones((n, n)))
+    theta = ca.mtimes(ca.DM(L), phi)
+    dtheta = ca.mtimes(ca.DM(L), dphi)
+    # kinetic energy of uniform rods: centre velocity + rotation about the centre
+    T = 0
+    base_vx, base_vy = 0, 0
+    for i in range(n):
+        cx = base_vx + 0.5 * length * ca.cos(theta[i]) * dtheta[i]
+        cy = base_vy - 0.5 * length * ca.sin(theta[i]) * dtheta[i]
+        T += 0.5 * mass * (cx**2 + cy**2) + 0.5 * (mass * length**2 / 12.0) * dtheta[i] ** 2
+        base_vx += length * ca.cos(theta[i]) * dtheta[i]
+        base_vy -= length * ca.sin(theta[i]) * dtheta[i]
+    V = 0.5 * spring * ca.sumsqr(phi)
+    M = ca.hessian(T, dphi)[0]
+    # Lagrange: M ddphi + (d/dphi (dT/ddphi)) dphi - dT/dphi = Q
+    p = ca.gradient(T, dphi)
+    coriolis = ca.mtimes(ca.jacobian(p, phi), dphi) - ca.gradient(T, phi)
+    Q = -ca.gradient(V, phi) - damping * dphi + ca.vertcat(tau, ca.SX.zeros(n - 1))
+    ddphi = ca.solve(M, Q - coriolis)
+    x = ca.vertcat(phi, dphi)
+    xdot = ca.vertcat(dphi, ddphi)
+    y = length * ca.sum1(ca.sin(theta))
+    return x, tau, xdot, y, T + V
+
+
+class RodChain(SymbolicSystem):
+    """The rod chain as a python-control system (see module docstring).
+
+    Extra methods: :meth:`energy` (kinetic + spring energy, J).
+    """
+
+    def __init__(self, count=5, mass=1.0, length=1.0, spring=3.0, damping=0.5,
+                 name="rods5", config=None):
+        x, u, xdot, y, energy = rod_chain_expressions(count, mass, length, spring, damping)
+        states = [f"phi{i + 1}" for i in range(count)] + [f"dphi{i + 1}" for i in range(count)]
+        super().__init__(x, u, xdot, y, states=states, inputs=["tau"], outputs=["tip_x"],
+                         name=name, dt_hint=0.05, meta={"config": config or {}})
+        self._energy = ca.Function("energy", [x], [energy])
+        self.params_rods = dict(count=count, mass=mass, length=length, spring=spring,
+                                damping=damping)
+
+    def energy(self, x):
+        """Kinetic plus spring energy (J) of state ``x`` (or rows of states)."""
+        x = np.asarray(x, dtype=float)
+        if x.ndim == 1:
+            return float(self._energy(x))
+        return np.asarray(self._energy.map(x.shape[0])(x.T)).reshape(-1)
+
+    def __getstate__(self):
+        return {"params": self.params_rods, "name": self.name, "config": self.meta.get("config")}
+
+    def __setstate__(self, state):
+        RodChain.__init__(self, **state["params"], name=state["name"], config=state["config"])
+
+
+def build(config, source=""):
+    """Build a :class:`RodChain` from a validated model-file dictionary."""
+    r = config["rods"]
+    return RodChain(r["count"], r["mass"], r["length"], r["spring"], r["damping"],
+                    name=config["name"], config=config)

@@ -1,0 +1,183 @@
+"""System adapters: CasADi-symbolic systems in python-control's interface.
+
+A :class:`SymbolicSystem` is a ``control.NonlinearIOSystem`` whose
+right-hand side and output are CasADi expressions.  The same expressions
+are evaluated numerically (through compiled CasADi functions), mapped over
+many trajectories at once for empirical gramians, projected for reduced
+models and exported as C code: one definition, every use.
+
+``control.StateSpace`` systems are converted with :func:`as_symbolic`;
+arbitrary ``control.NonlinearIOSystem`` objects are accepted by the
+numerical algorithms through their ``dynamics``/``output`` methods.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import control as ct
+import numpy as np
+
+from .errors import NotSymbolicError, ShapeError
+
+__all__ = ["SymbolicSystem", "as_symbolic", "is_symbolic", "check_vector"]
+
+
+def check_vector(value, n, name):
+    """Return ``value`` as a float vector of length ``n`` or raise ShapeError."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0 and n == 1:
+        arr = arr.reshape(1)
+    arr = arr.reshape(-1) if arr.ndim == 2 and 1 in arr.shape else arr
+    if arr.shape != (n,):
+        raise ShapeError(f"{name} must have shape ({n},), got {np.shape(value)}")
+    if not np.all(np.isfinite(arr)):
+        raise ShapeError(f"{name} must be finite, got {arr}")
+    return arr
+
+
+class SymbolicSystem(ct.NonlinearIOSystem):
+    """A continuous-time nonlinear system defined by CasADi expressions.
+
+    Parameters
+    ----------
+    x, u : casadi.SX
+        Column symbols of the state (n) and input (m).
+    xdot, y : casadi.SX
+        Expressions of the state derivative (n) and output (p) in ``x``, ``u``.
+    states, inputs, outputs : list of str, optional
+        Labels (python-control's keywords).
+    name : str, optional
+    x_eq, u_eq : array_like, optional
+        Equilibrium about which the system is reduced (default zero).
+    dt_hint : float, optional
+        A step size suited to the system's fastest dynamics, used as the
+        default of :func:`sailctrl.simulate`.
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> x = ca.SX.sym("x", 1); u = ca.SX.sym("u", 1)
+    >>> sys = SymbolicSystem(x, u, -x + u, x)
+    >>> float(sys.dynamics(0.0, [1.0], [0.0])[0])
+    -1.0
+    """
+
+    def __init__(self, x, u, xdot, y, *, states=None, inputs=None, outputs=None,
+                 name=None, x_eq=None, u_eq=None, dt_hint=None, meta=None):
+        n, m, p = x.shape[0], u.shape[0], y.shape[0]
+        if xdot.shape[0] != n:
+            raise ShapeError(f"xdot must have {n} rows (the state size), got {xdot.shape[0]}")
+        self._x_sym, self._u_sym = x, u
+        self._xdot_expr, self._y_expr = xdot, y
+        self._f = ca.Function("f", [x, u], [xdot], ["x", "u"], ["xdot"])
+        self._h = ca.Function("h", [x, u], [y], ["x", "u"], ["y"])
+        super().__init__(
+            self._updfcn, self._outfcn,
+            states=states if states is not None else n,
+            inputs=inputs if inputs is not None else m,
+            outputs=outputs if outputs is not None else p,
+            name=name,
+        )
+        self.x_eq = np.zeros(n) if x_eq is None else check_vector(x_eq, n, "x_eq")
+        self.u_eq = np.zeros(m) if u_eq is None else check_vector(u_eq, m, "u_eq")
+        self.dt_hint = dt_hint
+        self.meta = dict(meta or {})
+
+    # -- python-control callbacks -------------------------------------------------
+    def _updfcn(self, t, x, u, params=None):
+        return np.asarray(self._f(x, u)).reshape(-1)
+
+    def _outfcn(self, t, x, u, params=None):
+        return np.asarray(self._h(x, u)).reshape(-1)
+
+    # -- symbolic access ------------------------------------------------------------
+    @property
+    def f(self):
+        """casadi.Function ``(x, u) -> xdot``."""
+        return self._f
+
+    @property
+    def h(self):
+        """casadi.Function ``(x, u) -> y``."""
+        return self._h
+
+    def symbols(self):
+        """Return ``(x, u, xdot, y)``: the SX symbols and expressions."""
+        return self._x_sym, self._u_sym, self._xdot_expr, self._y_expr
+
+    def is_input_affine(self):
+        """True if ``xdot = f0(x) + g(x) u`` (checked symbolically)."""
+        x, u, xdot, _ = self.symbols()
+        g = ca.jacobian(xdot, u)
+        return not ca.depends_on(g, u)
+
+    def input_matrix(self):
+        """casadi.Function ``x -> g(x) = d xdot / d u`` (for input-affine systems)."""
+        x, u, xdot, _ = self.symbols()
+        g = ca.substitute(ca.jacobian(xdot, u), u, ca.DM.zeros(u.shape))
+        return ca.Function("g", [x], [g], ["x"], ["g"])
+
+    def to_casadi(self):
+        """casadi.Function with inputs ``["x", "u"]`` and outputs ``["xdot", "y"]``."""
+        x, u, xdot, y = self.symbols()
+        return ca.Function(self.name or "sys", [x, u], [xdot, y], ["x", "u"], ["xdot", "y"])
+
+    def linearize_matrices(self, x0=None, u0=None):
+        """Return ``(A, B, C, D)`` at ``(x0, u0)`` (default the equilibrium)."""
+        x0 = self.x_eq if x0 is None else check_vector(x0, self.nstates, "x0")
+        u0 = self.u_eq if u0 is None else check_vector(u0, self.ninputs, "u0")
+        x, u, xdot, y = self.symbols()
+        jac = ca.Function("linearization", [x, u], [ca.jacobian(xdot, x), ca.jacobian(xdot, u),
+                                         ca.jacobian(y, x), ca.jacobian(y, u)])
+        return tuple(np.asarray(M, dtype=float) for M in jac(x0, u0))
+
+    # -- pickling (process pools) ---------------------------------------------------
+    def __getstate__(self):
+        return {
+            "fun": self.to_casadi().serialize(),
+            "labels": (list(self.state_labels), list(self.input_labels), list(self.output_labels)),
+            "name": self.name, "x_eq": self.x_eq, "u_eq": self.u_eq,
+            "dt_hint": self.dt_hint, "meta": self.meta,
+        }
+
+    def __setstate__(self, state):
+        fun = ca.Function.deserialize(state["fun"])
+        x = ca.SX.sym("x", fun.size1_in(0))
+        u = ca.SX.sym("u", fun.size1_in(1))
+        xdot, y = fun(x, u)
+        s, i, o = state["labels"]
+        SymbolicSystem.__init__(self, x, u, xdot, y, states=s, inputs=i, outputs=o,
+                                name=state["name"], x_eq=state["x_eq"], u_eq=state["u_eq"],
+                                dt_hint=state["dt_hint"], meta=state["meta"])
+
+
+def is_symbolic(sys):
+    """True if ``sys`` carries CasADi expressions (a :class:`SymbolicSystem`)."""
+    return isinstance(sys, SymbolicSystem)
+
+
+def as_symbolic(sys, *, required=False):
+    """Return a :class:`SymbolicSystem` equivalent of ``sys`` when possible.
+
+    ``SymbolicSystem`` is returned as is; a continuous-time
+    ``control.StateSpace`` becomes ``xdot = A x + B u, y = C x + D u``.
+    Anything else is returned unchanged, or raises
+    :class:`~sailctrl.errors.NotSymbolicError` if ``required``.
+    """
+    if isinstance(sys, SymbolicSystem):
+        return sys
+    if isinstance(sys, ct.StateSpace):
+        if not ct.isctime(sys, strict=False):
+            raise NotSymbolicError(f"sys must be a continuous-time system, got dt={sys.dt}")
+        A, B, C, D = (np.asarray(M, dtype=float) for M in (sys.A, sys.B, sys.C, sys.D))
+        x = ca.SX.sym("x", A.shape[0])
+        u = ca.SX.sym("u", B.shape[1])
+        return SymbolicSystem(x, u, ca.mtimes(ca.DM(A), x) + ca.mtimes(ca.DM(B), u),
+                              ca.mtimes(ca.DM(C), x) + ca.mtimes(ca.DM(D), u),
+                              states=list(sys.state_labels), inputs=list(sys.input_labels),
+                              outputs=list(sys.output_labels), name=sys.name)
+    if required:
+        raise NotSymbolicError(
+            f"sys must be a sailctrl SymbolicSystem or control.StateSpace for this operation, "
+            f"got {type(sys).__name__}")
+    return sys
