@@ -40,9 +40,10 @@ class SymbolicSystem(ct.NonlinearIOSystem):
 
     Parameters
     ----------
-    x, u : casadi.SX
-        Column symbols of the state (n) and input (m).
-    xdot, y : casadi.SX
+    x, u : casadi.SX or casadi.MX
+        Column symbols of the state (n) and input (m) (MX for large
+        finite-element systems built from mapped element kernels).
+    xdot, y : casadi.SX or casadi.MX
         Expressions of the state derivative (n) and output (p) in ``x``, ``u``.
     states, inputs, outputs : list of str, optional
         Labels (python-control's keywords).
@@ -114,8 +115,8 @@ class SymbolicSystem(ct.NonlinearIOSystem):
     def input_matrix(self):
         """casadi.Function ``x -> g(x) = d xdot / d u`` (for input-affine systems)."""
         x, u, xdot, _ = self.symbols()
-        g = ca.substitute(ca.jacobian(xdot, u), u, ca.DM.zeros(u.shape))
-        return ca.Function("g", [x], [g], ["x"], ["g"])
+        g = ca.Function("g_xu", [x, u], [ca.jacobian(xdot, u)])
+        return ca.Function("g", [x], [g(x, ca.DM.zeros(u.shape))], ["x"], ["g"])
 
     def to_casadi(self):
         """casadi.Function with inputs ``["x", "u"]`` and outputs ``["xdot", "y"]``."""
@@ -142,8 +143,9 @@ class SymbolicSystem(ct.NonlinearIOSystem):
 
     def __setstate__(self, state):
         fun = ca.Function.deserialize(state["fun"])
-        x = ca.SX.sym("x", fun.size1_in(0))
-        u = ca.SX.sym("u", fun.size1_in(1))
+        sym = ca.MX.sym if fun.is_a("MXFunction") else ca.SX.sym
+        x = sym("x", fun.size1_in(0))
+        u = sym("u", fun.size1_in(1))
         xdot, y = fun(x, u)
         s, i, o = state["labels"]
         SymbolicSystem.__init__(self, x, u, xdot, y, states=s, inputs=i, outputs=o,
