@@ -1,10 +1,48 @@
-"""Empirical gramians (Lall, Marsden & Glavaski) -- work in progress."""
+"""Empirical gramians of nonlinear systems (Lall, Marsden & Glavaski 2002).
+
+Controllability: for every input rotation ``T_l``, magnitude ``c_m`` and
+input ``e_i``, the response ``x^{ilm}`` to the impulse ``u = u_eq + c_m D_u
+T_l e_i delta(t)`` gives::
+
+    W_c = sum_{l,m,i} 1/(r s c_m^2) int_0^T (x^{ilm} - xbar)(x^{ilm} - xbar)^T dt
+
+Observability: for every state rotation ``T_l``, magnitude ``c_m`` and
+direction ``e_j`` (of the state, or of a ``subspace`` basis ``Phi``), the
+free output ``z^{jlm}`` from ``x0 = x_eq + c_m D_x Phi T_l e_j`` gives::
+
+    Psi_ij = int (z^{ilm} - zbar)^T (z^{jlm} - zbar) dt
+    W_o = D_x^{-1} Phi [sum_{l,m} 1/(r s c_m^2) T_l Psi^{lm} T_l^T] Phi^T D_x^{-1}
+
+For a linear system both equal the Lyapunov solutions whatever the
+magnitudes and state scales (as ``T`` grows and ``dt`` shrinks).  Input
+scales ``D_u`` weight the inputs: the gramian is that of ``B D_u``.
+
+Impulses are exact for input-affine systems, ``xdot = f(x) + g(x) u``:
+the state jumps to the time-one flow of ``g(x) c`` (for mechanical systems
+a velocity jump, computed exactly).  Other systems get a rectangular pulse
+of area ``c`` over the first sample interval ``[0, dt)``.
+
+Runs are independent: they are grouped into batches (fixed by the run
+list only) and sent to an ``executor``; results are summed in run order,
+so the gramians do not depend on the executor.
+"""
 
 from __future__ import annotations
 
+import concurrent.futures as cf
+import math
+import os
+import warnings
 from dataclasses import dataclass, field
 
+import control as ct
 import numpy as np
+
+from .errors import ParameterError, RotationError, ShapeError, TrajectoryDivergedError
+from .integrate_batch import CasadiRK4, NumpyRK4, PlantIntegrator
+from .systems import as_symbolic, check_vector, is_symbolic
+
+__all__ = ["Gramians", "empirical_gramians", "rotation_set", "SerialExecutor"]
 
 
 @dataclass
@@ -14,16 +52,20 @@ class Gramians:
     Attributes
     ----------
     wc, wo : ndarray (n, n)
-        Empirical controllability and observability gramians.
+        Empirical controllability and observability gramians (``None`` for
+        one not computed, see ``which``).
     x_eq, u_eq : ndarray
         The operating point the perturbations were taken about.
     subspace : ndarray (n, k) or None
         Orthonormal basis the observability perturbations were restricted to.
     options : dict
-        The options used (horizon, step, magnitudes, rotations, ...).
+        The options used (horizon, step, magnitudes, rotations, substeps, ...).
     status : int
         0 on success.
     message : str
+    snapshots : ndarray (n, S) or None
+        Centered controllability-run states every ``snapshot_stride`` samples
+        (columns), for POD, when requested.
     """
 
     wc: np.ndarray
@@ -35,3 +77,394 @@ class Gramians:
     status: int = 0
     message: str = "ok"
     snapshots: np.ndarray | None = None
+
+
+class SerialExecutor(cf.Executor):
+    """A ``concurrent.futures.Executor`` that runs every task at once, in process."""
+
+    def submit(self, fn, /, *args, **kwargs):
+        fut = cf.Future()
+        try:
+            fut.set_result(fn(*args, **kwargs))
+        except BaseException as exc:  # noqa: BLE001 - handed to the caller
+            fut.set_exception(exc)
+        return fut
+
+
+def _check_orthogonal(T, size, name):
+    T = np.asarray(T, dtype=float)
+    if T.shape != (size, size):
+        raise RotationError(f"{name} must be a {size}x{size} orthogonal matrix, got shape {T.shape}")
+    dev = float(np.max(np.abs(T.T @ T - np.eye(size)))) if size else 0.0
+    if not np.isfinite(dev) or dev > 1e-8:
+        raise RotationError(f"{name} is not orthogonal: max |T^T T - I| = {dev:.3g}")
+    return T
+
+
+def rotation_set(spec, size, name="rotations"):
+    """Expand ``"pm"`` ({I, -I}), ``"p"`` ({I}) or a list of orthogonal matrices."""
+    if isinstance(spec, str):
+        if spec == "pm":
+            return [np.eye(size), -np.eye(size)]
+        if spec == "p":
+            return [np.eye(size)]
+        raise RotationError(f"{name} must be 'pm', 'p' or a list of orthogonal matrices, got {spec!r}")
+    mats = list(spec) if not (isinstance(spec, np.ndarray) and spec.ndim == 2) else [spec]
+    if not mats:
+        raise RotationError(f"{name} is an empty list")
+    return [_check_orthogonal(T, size, f"{name}[{i}]") for i, T in enumerate(mats)]
+
+
+def _split_rotations(rotations, m, k):
+    if isinstance(rotations, tuple) and len(rotations) == 2:
+        return (rotation_set(rotations[0], m, "rotations[0] (inputs)"),
+                rotation_set(rotations[1], k, "rotations[1] (states)"))
+    if isinstance(rotations, str):
+        return rotation_set(rotations, m), rotation_set(rotations, k)
+    mats = [np.asarray(T, dtype=float) for T in (
+        [rotations] if isinstance(rotations, np.ndarray) and rotations.ndim == 2 else rotations)]
+    size = mats[0].shape[0] if mats and mats[0].ndim == 2 else None
+    if size != m or size != k:
+        raise RotationError(
+            f"rotations: the matrices are {mats[0].shape if mats else ()} but the system has "
+            f"{m} inputs and {k} perturbed state directions; pass a pair "
+            f"(input_rotations, state_rotations)")
+    return rotation_set(mats, m), rotation_set(mats, k)
+
+
+def _positive_list(values, name):
+    arr = np.atleast_1d(np.asarray(values, dtype=float)).reshape(-1)
+    if arr.size == 0:
+        raise ParameterError(f"{name} must not be empty")
+    bad = arr[~(arr > 0) | ~np.isfinite(arr)]
+    if bad.size:
+        raise ParameterError(f"{name} must be positive and finite, got {bad[0]!r}")
+    return arr
+
+
+def _impulse_state(sys, sym, x_eq, du):
+    """State just after the impulse ``du`` at ``x_eq``, or None if not input-affine."""
+    if hasattr(sys, "impulse_state"):
+        return np.asarray(sys.impulse_state(x_eq, du), dtype=float)
+    if sym is None or not sym.is_input_affine():
+        return None
+    g = sym.input_matrix()
+    # time-one flow of xdot = g(x) du (exact for g constant along the flow: RK4 then
+    # integrates a polynomial; refined with 64 steps for the general case)
+    x = np.array(x_eq, dtype=float)
+    nsub = 64
+    h = 1.0 / nsub
+    G = lambda z: np.asarray(g(z)).reshape(len(x_eq), -1) @ du  # noqa: E731
+    for _ in range(nsub):
+        k1 = G(x)
+        k2 = G(x + h / 2 * k1)
+        k3 = G(x + h / 2 * k2)
+        k4 = G(x + h * k3)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
+
+
+def _trapezoid_weights(nt, dt):
+    w = np.full(nt, dt)
+    w[0] = w[-1] = dt / 2
+    return w
+
+
+def _run_batch(runner, X0, U, x_eq, bound, labels, output, center, w, kind):
+    """Integrate one batch; return (gramian part, centered outputs or None, status)."""
+    X = runner(X0, U)
+    dev = X - x_eq
+    norms = np.max(np.abs(dev), axis=2)
+    bad = ~np.isfinite(norms) | (norms > bound)
+    if bad.any():
+        j = int(np.argmax(bad.any(axis=1)))
+        i = int(np.argmax(bad[j]))
+        return None, None, (labels[j], i)
+    if kind == "wc":
+        xbar = X.mean(axis=1, keepdims=True) if center == "mean" else x_eq
+        D = X - xbar
+        return [np.einsum("tj,t,tk->jk", D[j], w, D[j]) for j in range(len(X0))], None, None
+    Y = output(X, U)
+    ybar = Y.mean(axis=1, keepdims=True) if center == "mean" else output.y_eq
+    return None, Y - ybar, None
+
+
+class _Output:
+    """Outputs along trajectories (picklable)."""
+
+    def __init__(self, sys, sym, y_eq, u_eq):
+        self.h = sym.h if sym is not None else None
+        self.sys = None if sym is not None else sys
+        self.y_eq = y_eq
+        self.u_eq = u_eq
+
+    def __getstate__(self):
+        s = dict(self.__dict__)
+        if self.h is not None:
+            s["h"] = self.h.serialize()
+        return s
+
+    def __setstate__(self, s):
+        import casadi as ca
+        self.__dict__.update(s)
+        if isinstance(self.h, str):
+            self.h = ca.Function.deserialize(self.h)
+
+    def __call__(self, X, U):
+        k, nt, n = X.shape
+        if self.h is not None:
+            hm = self.h.map(nt)
+            return np.stack([np.asarray(hm(X[j].T, np.tile(self.u_eq.reshape(-1, 1), (1, nt)))).T
+                             for j in range(k)])
+        return np.stack([np.stack([np.asarray(self.sys.output(0.0, X[j, i], self.u_eq)).reshape(-1)
+                                   for i in range(nt)]) for j in range(k)])
+
+
+def _choose_integrator(sys, sym, integrator):
+    if integrator is not None:
+        return integrator
+    if hasattr(sys, "free_response"):
+        return PlantIntegrator()
+    if sym is not None:
+        return CasadiRK4()
+    return NumpyRK4()
+
+
+def empirical_gramians(sys, t_final=400.0, dt=0.05, magnitudes=(0.4,), rotations="pm",
+                       centering="steady", x_eq=None, u_eq=None, state_scales=None,
+                       input_scales=None, subspace=None, executor=None, *, which="both",
+                       integrator=None, progress=True, snapshot_stride=None,
+                       divergence_bound=None):
+    """Empirical controllability and observability gramians of a nonlinear system.
+
+    Parameters
+    ----------
+    sys : control.NonlinearIOSystem or control.StateSpace
+        Continuous-time system (sailctrl plants, reduced models, or yours).
+    t_final, dt : float
+        Horizon and sample step (s); ``t_final`` must be a multiple of ``dt``.
+        The horizon should cover the slowest decay (the tail is lost).
+    magnitudes : sequence of float
+        Perturbation magnitudes ``c_m`` (> 0).
+    rotations : {"pm", "p"}, list of orthogonal matrices, or pair
+        ``"pm"`` = {I, -I}; ``"p"`` = {I}; a list applies to both inputs and
+        perturbed state directions (same size needed); a pair
+        ``(input_rotations, state_rotations)`` sets each.
+    centering : {"steady", "mean"}
+        Deviations from the operating point or from each run's time mean.
+    x_eq, u_eq : array_like, optional
+        Operating point (default ``sys.x_eq``/``sys.u_eq`` or zero).
+    state_scales : array_like (n,), optional
+        Per-state perturbation scale (e.g. by node type); the result is
+        normalized so that linear systems still give the Lyapunov gramian.
+    input_scales : array_like (m,), optional
+        Per-input weights: the gramian of the system with inputs ``D_u u``.
+    subspace : array_like (n, k), optional
+        Orthonormal basis restricting the observability perturbations
+        (2 k s r runs instead of 2 n s r).
+    executor : concurrent.futures.Executor or "serial", optional
+        Where the runs go; default a local process pool.  Any executor
+        works (e.g. ``dask.distributed.Client(...).get_executor()``).
+    which : {"both", "wc", "wo"}
+        Which gramians to compute.
+    integrator : strategy, optional
+        :class:`~sailctrl.integrate_batch.CasadiRK4` (symbolic systems),
+        :class:`~sailctrl.integrate_batch.NumpyRK4` (others), or
+        :class:`~sailctrl.integrate_batch.PlantIntegrator` (finite-element
+        plants, the energy-momentum integrator).
+    progress : bool
+        Show a progress bar over the runs.
+    snapshot_stride : int, optional
+        Keep the controllability-run states every ``stride`` samples in
+        ``result.snapshots`` (for POD subspaces).
+    divergence_bound : float, optional
+        A run whose state deviates more than this (default
+        ``1e6 * max(1, |x_eq|, max magnitude)``) is reported as diverged.
+
+    Returns
+    -------
+    Gramians
+
+    Raises
+    ------
+    TrajectoryDivergedError
+        Naming the run (gramian, direction, rotation, magnitude) and time.
+    RotationError, ParameterError, ShapeError
+        For bad arguments (messages name them).
+
+    Examples
+    --------
+    >>> import control as ct, numpy as np, sailctrl
+    >>> sys = ct.ss([[-1.0]], [[1.0]], [[1.0]], [[0.0]])
+    >>> g = sailctrl.empirical_gramians(sys, t_final=20.0, dt=0.01, executor="serial",
+    ...                                 progress=False)
+    >>> abs(g.wc[0, 0] - 0.5) < 1e-3
+    True
+    """
+    t_final = float(t_final)
+    dt = float(dt)
+    if not (np.isfinite(t_final) and t_final > 0):
+        raise ParameterError(f"t_final must be positive, got {t_final!r}")
+    if not (np.isfinite(dt) and 0 < dt <= t_final):
+        raise ParameterError(f"dt must be in (0, t_final], got {dt!r}")
+    nsteps = int(round(t_final / dt))
+    if abs(nsteps * dt - t_final) > 1e-9 * t_final:
+        raise ParameterError(f"t_final ({t_final}) must be a multiple of dt ({dt})")
+    if centering not in ("steady", "mean"):
+        raise ParameterError(f"centering must be 'steady' or 'mean', got {centering!r}")
+    if which not in ("both", "wc", "wo"):
+        raise ParameterError(f"which must be 'both', 'wc' or 'wo', got {which!r}")
+    mags = _positive_list(magnitudes, "magnitudes")
+    if isinstance(sys, ct.StateSpace):
+        sys = as_symbolic(sys)
+    if not isinstance(sys, ct.NonlinearIOSystem):
+        raise ParameterError(f"sys must be a python-control system, got {type(sys).__name__}")
+    if not ct.isctime(sys, strict=False):
+        raise ParameterError(f"sys must be continuous-time, got dt={sys.dt}")
+    sym = sys if is_symbolic(sys) else None
+    n, m = sys.nstates, sys.ninputs
+    x_eq = check_vector(getattr(sys, "x_eq", np.zeros(n)) if x_eq is None else x_eq, n, "x_eq")
+    u_eq = check_vector(getattr(sys, "u_eq", np.zeros(m)) if u_eq is None else u_eq, m, "u_eq")
+    Dx = np.ones(n) if state_scales is None else _positive_list(state_scales, "state_scales")
+    Du = np.ones(m) if input_scales is None else _positive_list(input_scales, "input_scales")
+    if Dx.shape != (n,):
+        raise ShapeError(f"state_scales must have shape ({n},), got {Dx.shape}")
+    if Du.shape != (m,):
+        raise ShapeError(f"input_scales must have shape ({m},), got {Du.shape}")
+    if subspace is None:
+        Phi = None
+        k = n
+    else:
+        Phi = np.asarray(subspace, dtype=float)
+        if Phi.ndim != 2 or Phi.shape[0] != n or not 1 <= Phi.shape[1] <= n:
+            raise ShapeError(f"subspace must have shape ({n}, k) with 1 <= k <= {n}, got {Phi.shape}")
+        dev = float(np.max(np.abs(Phi.T @ Phi - np.eye(Phi.shape[1]))))
+        if dev > 1e-8:
+            raise ShapeError(f"subspace columns must be orthonormal (max |Phi^T Phi - I| = {dev:.3g});"
+                             " orthonormalize with numpy.linalg.qr")
+        k = Phi.shape[1]
+    rot_u, rot_x = _split_rotations(rotations, m, k)
+    r_u, r_x, s = len(rot_u), len(rot_x), len(mags)
+    f_eq = np.asarray(sys.dynamics(0.0, x_eq, u_eq), dtype=float)
+    if centering == "steady" and np.max(np.abs(f_eq)) > 1e-6 * (1 + np.max(np.abs(x_eq))):
+        warnings.warn(f"x_eq, u_eq is not an equilibrium (max |f| = {np.max(np.abs(f_eq)):.3g}); "
+                      "'steady' centering measures deviations from a moving point", stacklevel=2)
+    bound = divergence_bound or 1e6 * max(1.0, float(np.max(np.abs(x_eq))), float(mags.max()))
+
+    integ = _choose_integrator(sys, sym, integrator)
+    runner = integ.prepare(sys, dt, nsteps, x_eq, u_eq)
+    w = _trapezoid_weights(nsteps + 1, dt)
+
+    # ---- run lists ---------------------------------------------------------------
+    wc_runs, wo_runs = [], []   # (label, x0, U or None, weight)
+    if which in ("both", "wc"):
+        for li, T in enumerate(rot_u):
+            for mi, c in enumerate(mags):
+                for i in range(m):
+                    du = c * Du * T[:, i]
+                    label = f"controllability run: input {i} ({sys.input_labels[i]}), rotation {li}, magnitude {c:g}"
+                    x0 = _impulse_state(sys, sym, x_eq, du)
+                    U = None
+                    if x0 is None:
+                        if isinstance(integ, PlantIntegrator):
+                            raise ParameterError("sys is not input-affine; its impulse needs a "
+                                                 "pulse input, which PlantIntegrator cannot apply")
+                        x0 = x_eq.copy()
+                        U = np.tile(u_eq, (nsteps, 1))
+                        U[0] += du / dt
+                    wc_runs.append((label, x0, U, 1.0 / (r_u * s * c * c)))
+    if which in ("both", "wo"):
+        basis = np.eye(n) if Phi is None else Phi
+        for li, T in enumerate(rot_x):
+            for mi, c in enumerate(mags):
+                for j in range(k):
+                    x0 = x_eq + c * Dx * (basis @ T[:, j])
+                    label = f"observability run: direction {j}, rotation {li}, magnitude {c:g}"
+                    wo_runs.append((label, x0, None, (li, mi, j)))
+
+    y_eq = np.asarray(sys.output(0.0, x_eq, u_eq), dtype=float).reshape(-1)
+    output = _Output(sys, sym, y_eq, u_eq)
+    batches = []
+    for kind, runs in (("wc", wc_runs), ("wo", wo_runs)):
+        size = max(1, math.ceil(len(runs) / 16))
+        for b in range(0, len(runs), size):
+            chunk = runs[b:b + size]
+            X0 = np.array([r[1] for r in chunk])
+            U = None if all(r[2] is None for r in chunk) else np.array(
+                [r[2] if r[2] is not None else np.tile(u_eq, (nsteps, 1)) for r in chunk])
+            batches.append((kind, b, chunk, X0, U))
+
+    own_pool = executor is None
+    if executor == "serial":
+        executor = SerialExecutor()
+    elif executor is None:
+        executor = cf.ProcessPoolExecutor(max_workers=min(os.cpu_count() or 1, max(1, len(batches))))
+    elif not isinstance(executor, cf.Executor):
+        raise ParameterError(f"executor must be a concurrent.futures.Executor or 'serial', got {executor!r}")
+    try:
+        futures = [executor.submit(_run_batch, runner, X0, U, x_eq, bound,
+                                   [r[0] for r in chunk], output, centering, w, kind)
+                   for kind, b, chunk, X0, U in batches]
+        results = _collect(futures, sum(len(bt[2]) for bt in batches), progress, batches)
+    finally:
+        if own_pool:
+            executor.shutdown(wait=True, cancel_futures=True)
+
+    wc = np.zeros((n, n)) if which in ("both", "wc") else None
+    ys = {}
+    for (kind, b, chunk, X0, U), (parts, Yc, fail) in zip(batches, results):
+        if fail is not None:
+            label, i = fail
+            raise TrajectoryDivergedError(
+                f"trajectory diverged: {label} left |x - x_eq| <= {bound:.3g} at t = {i * dt:g} s "
+                f"(of t_final = {t_final:g} s); shorten the horizon, lower the magnitudes or "
+                f"check the system's stability", run=label, time=i * dt)
+        if kind == "wc":
+            for part, run in zip(parts, chunk):
+                wc += run[3] * part
+        else:
+            for j, run in enumerate(chunk):
+                ys[run[3]] = Yc[j]
+    wo = None
+    if which in ("both", "wo"):
+        wo_k = np.zeros((k, k))
+        for li, T in enumerate(rot_x):
+            for mi, c in enumerate(mags):
+                Z = np.stack([ys[(li, mi, j)] for j in range(k)])      # k x nt x p
+                Psi = np.einsum("itp,t,jtp->ij", Z, w, Z)
+                wo_k += (T @ Psi @ T.T) / (r_x * s * c * c)
+        basis = np.eye(n) if Phi is None else Phi
+        wo = (basis @ wo_k @ basis.T) / np.outer(Dx, Dx)
+        wo = 0.5 * (wo + wo.T)
+    if wc is not None:
+        wc = 0.5 * (wc + wc.T)
+    snapshots = None
+    if snapshot_stride:
+        snapshots = _snapshots(runner, wc_runs, x_eq, int(snapshot_stride))
+    options = dict(t_final=t_final, dt=dt, magnitudes=mags.tolist(), rotations=(
+        rotations if isinstance(rotations, str) else "custom"), centering=centering,
+        subspace_dim=k, runs=len(wc_runs) + len(wo_runs),
+        integrator=type(integ).__name__, substeps=getattr(integ, "used_substeps", None))
+    return Gramians(wc=wc, wo=wo, x_eq=x_eq, u_eq=u_eq, subspace=Phi, options=options,
+                    snapshots=snapshots)
+
+
+def _snapshots(runner, wc_runs, x_eq, stride):
+    cols = []
+    for label, x0, U, _ in wc_runs:
+        X = runner(x0[None, :], None if U is None else U[None])
+        cols.append((X[0, ::stride] - x_eq).T)
+    return np.hstack(cols) if cols else None
+
+
+def _collect(futures, nruns, progress, batches):
+    from tqdm.auto import tqdm
+    results = [None] * len(futures)
+    index = {f: i for i, f in enumerate(futures)}
+    with tqdm(total=nruns, desc="gramian runs", unit="run", disable=not progress,
+              leave=False) as bar:
+        for fut in cf.as_completed(futures):
+            i = index[fut]
+            results[i] = fut.result()
+            bar.update(len(batches[i][2]))
+    return results

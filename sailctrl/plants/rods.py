@@ -7,10 +7,14 @@ included) a torsional spring ``k`` and damper ``c``; no gravity.  The input
 is a torque at the ground pin, the output the horizontal displacement of
 the free end from the vertical axis.
 
-States are the relative joint angles and their rates,
-``x = [phi_1..phi_N, dphi_1..dphi_N]`` (rad, rad/s); ``phi_1`` is the
-angle of the lowest rod from the vertical, ``phi_i`` that of rod ``i``
-relative to rod ``i-1``.  The upright equilibrium is ``x = 0``.
+States are the absolute rod angles from the vertical and their rates,
+``x = [theta_1..theta_N, dtheta_1..dtheta_N]`` (rad, rad/s), with
+``coordinates = "absolute"`` (the default: the coordinates of Lall et al.,
+whose empirical Hankel values match the seed's table), or the relative
+joint angles ``phi_i = theta_i - theta_{i-1}`` with ``coordinates =
+"relative"``.  The springs act on the joint angles either way.  The
+upright equilibrium is ``x = 0``.  Empirical gramians of a nonlinear
+system depend on the coordinates (for a linear system they would not).
 
 The equations of motion are derived from the Lagrangian by CasADi
 (mass matrix = Hessian of the kinetic energy in the rates), so the model
@@ -36,6 +40,8 @@ SCHEMA = {
         "length": Field(float, default=1.0, positive=True, doc="length of each rod, m"),
         "spring": Field(float, default=3.0, positive=True, doc="joint spring, N m/rad"),
         "damping": Field(float, default=0.5, nonnegative=True, doc="joint damper, N m s/rad"),
+        "coordinates": Field(str, default="absolute", choices=("absolute", "relative"),
+                             doc="state angles: from the vertical or joint-relative"),
     },
     "reduction": {
         "t_final": Field(float, default=400.0, positive=True, doc="gramian horizon, s"),
@@ -53,15 +59,23 @@ SCHEMA = {
 }
 
 
-def rod_chain_expressions(count, mass, length, spring, damping):
-    """Return ``(x, u, xdot, y, energy)`` CasADi SX expressions of the chain."""
+def rod_chain_expressions(count, mass, length, spring, damping, coordinates="absolute"):
+    """Return ``(x, u, xdot, y, energy)`` CasADi SX expressions of the chain.
+
+    ``phi``/``dphi`` below are the generalized coordinates: absolute angles
+    (``coordinates="absolute"``) or joint angles (``"relative"``).
+    """
     n = count
-    phi = ca.SX.sym("phi", n)
-    dphi = ca.SX.sym("dphi", n)
+    phi = ca.SX.sym("theta" if coordinates == "absolute" else "phi", n)
+    dphi = ca.SX.sym("dtheta" if coordinates == "absolute" else "dphi", n)
     tau = ca.SX.sym("tau", 1)
-    L = np.tril(np.ones((n, n)))
+    L = np.eye(n) if coordinates == "absolute" else np.tril(np.ones((n, n)))
     theta = ca.mtimes(ca.DM(L), phi)
     dtheta = ca.mtimes(ca.DM(L), dphi)
+    # joint angles and rates (ground pin first)
+    D = np.linalg.inv(np.tril(np.ones((n, n))))
+    joint = ca.mtimes(ca.DM(D), theta)
+    djoint = ca.mtimes(ca.DM(D), dtheta)
     # kinetic energy of uniform rods: centre velocity + rotation about the centre
     T = 0
     base_vx, base_vy = 0, 0
@@ -71,12 +85,15 @@ def rod_chain_expressions(count, mass, length, spring, damping):
         T += 0.5 * mass * (cx**2 + cy**2) + 0.5 * (mass * length**2 / 12.0) * dtheta[i] ** 2
         base_vx += length * ca.cos(theta[i]) * dtheta[i]
         base_vy -= length * ca.sin(theta[i]) * dtheta[i]
-    V = 0.5 * spring * ca.sumsqr(phi)
+    V = 0.5 * spring * ca.sumsqr(joint)
     M = ca.hessian(T, dphi)[0]
     # Lagrange: M ddphi + (d/dphi (dT/ddphi)) dphi - dT/dphi = Q
     p = ca.gradient(T, dphi)
     coriolis = ca.mtimes(ca.jacobian(p, phi), dphi) - ca.gradient(T, phi)
-    Q = -ca.gradient(V, phi) - damping * dphi + ca.vertcat(tau, ca.SX.zeros(n - 1))
+    # Rayleigh dissipation 0.5 c |djoint|^2; the input torque acts at the ground pin,
+    # whose angle is theta_1 = phi_1 in both coordinate sets
+    R = 0.5 * damping * ca.sumsqr(djoint)
+    Q = -ca.gradient(V, phi) - ca.gradient(R, dphi) + ca.vertcat(tau, ca.SX.zeros(n - 1))
     ddphi = ca.solve(M, Q - coriolis)
     x = ca.vertcat(phi, dphi)
     xdot = ca.vertcat(dphi, ddphi)
@@ -91,14 +108,16 @@ class RodChain(SymbolicSystem):
     """
 
     def __init__(self, count=5, mass=1.0, length=1.0, spring=3.0, damping=0.5,
-                 name="rods5", config=None):
-        x, u, xdot, y, energy = rod_chain_expressions(count, mass, length, spring, damping)
-        states = [f"phi{i + 1}" for i in range(count)] + [f"dphi{i + 1}" for i in range(count)]
+                 coordinates="absolute", name="rods5", config=None):
+        x, u, xdot, y, energy = rod_chain_expressions(count, mass, length, spring, damping,
+                                                      coordinates)
+        a = "theta" if coordinates == "absolute" else "phi"
+        states = [f"{a}{i + 1}" for i in range(count)] + [f"d{a}{i + 1}" for i in range(count)]
         super().__init__(x, u, xdot, y, states=states, inputs=["tau"], outputs=["tip_x"],
                          name=name, dt_hint=0.05, meta={"config": config or {}})
         self._energy = ca.Function("energy", [x], [energy])
         self.params_rods = dict(count=count, mass=mass, length=length, spring=spring,
-                                damping=damping)
+                                damping=damping, coordinates=coordinates)
 
     def energy(self, x):
         """Kinetic plus spring energy (J) of state ``x`` (or rows of states)."""
@@ -118,4 +137,4 @@ def build(config, source=""):
     """Build a :class:`RodChain` from a validated model-file dictionary."""
     r = config["rods"]
     return RodChain(r["count"], r["mass"], r["length"], r["spring"], r["damping"],
-                    name=config["name"], config=config)
+                    r["coordinates"], name=config["name"], config=config)

@@ -1,0 +1,225 @@
+"""Batched fixed-step integration of many trajectories (the gramian engine).
+
+Strategies, each an object with ``prepare(sys, dt, nsteps)`` returning a
+picklable *runner* whose ``__call__(X0, U)`` integrates a batch:
+
+* :class:`CasadiRK4` (default for CasADi-symbolic systems): classical RK4
+  with ``substeps`` per sample, the whole horizon one CasADi function
+  (``mapaccum``), generated as C and compiled once with gcc when a
+  compiler is present (workers load the shared library), CasADi's virtual
+  machine otherwise.
+* :class:`NumpyRK4`: the same scheme calling ``sys.dynamics`` (any
+  ``control.NonlinearIOSystem``).
+* :class:`PlantIntegrator`: the plant's own ``free_response`` (the
+  energy-momentum integrator of finite-element plants); free runs only.
+
+``X0`` is ``(k, n)``; ``U`` is ``None`` (hold ``u_eq``) or ``(k, nsteps, m)``
+inputs held over each sample interval.  Runners return states
+``(k, nsteps + 1, n)``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from .errors import ParameterError
+
+__all__ = ["CasadiRK4", "NumpyRK4", "PlantIntegrator", "auto_substeps"]
+
+
+def auto_substeps(sys, x_eq, u_eq, dt, target=0.25):
+    """RK4 substeps so that ``h * rho(A) <= target`` at the operating point."""
+    try:
+        A = sys.linearize_matrices(x_eq, u_eq)[0]
+    except AttributeError:
+        return 1
+    rho = float(np.max(np.abs(np.linalg.eigvals(A)))) if A.size else 0.0
+    return max(1, math.ceil(dt * rho / target))
+
+
+def _rk4_expr(f, x, u, h, substeps):
+    for _ in range(substeps):
+        k1 = f(x, u)
+        k2 = f(x + 0.5 * h * k1, u)
+        k3 = f(x + 0.5 * h * k2, u)
+        k4 = f(x + h * k3, u)
+        x = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
+
+
+def _cache_dir():
+    d = Path(os.environ.get("SAILCTRL_CACHE", Path(tempfile.gettempdir()) / "sailctrl-cache"))
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+class _CasadiRunner:
+    """Picklable: a serialized trajectory function or the path of its compiled library."""
+
+    def __init__(self, fun, so_path, n, m, nsteps, u_eq):
+        self.serialized = None if so_path else fun.serialize()
+        self.so_path = so_path
+        self.n, self.m, self.nsteps = n, m, nsteps
+        self.u_eq = np.asarray(u_eq, dtype=float)
+        self._fun = fun
+
+    def __getstate__(self):
+        s = dict(self.__dict__)
+        s["_fun"] = None
+        return s
+
+    def _function(self):
+        if self._fun is None:
+            if self.so_path:
+                self._fun = ca.external("traj", self.so_path)
+            else:
+                self._fun = ca.Function.deserialize(self.serialized)
+        return self._fun
+
+    def __call__(self, X0, U=None):
+        X0 = np.atleast_2d(np.asarray(X0, dtype=float))
+        k = X0.shape[0]
+        fun = self._function()
+        out = np.empty((k, self.nsteps + 1, self.n))
+        for j in range(k):
+            if U is None:
+                Uj = np.tile(self.u_eq.reshape(-1, 1), (1, self.nsteps))
+            else:
+                Uj = np.asarray(U[j], dtype=float).T
+            traj = np.asarray(fun(X0[j], Uj))
+            out[j, 0] = X0[j]
+            out[j, 1:] = traj.T
+        return out
+
+
+class CasadiRK4:
+    """RK4 on the CasADi expressions of a symbolic system.
+
+    Parameters
+    ----------
+    substeps : int or None
+        RK4 steps per sample interval ``dt``; ``None`` picks the smallest
+        number with ``h * rho(A) <= 0.25`` at the operating point.
+    compile : bool
+        Generate C and compile it with gcc (``cc`` from ``$CC``) once per
+        system; falls back to CasADi's virtual machine without a compiler.
+    """
+
+    def __init__(self, substeps=None, compile=True):
+        if substeps is not None and (int(substeps) != substeps or substeps < 1):
+            raise ParameterError(f"substeps must be a positive integer, got {substeps!r}")
+        self.substeps = substeps
+        self.compile = compile
+
+    def prepare(self, sys, dt, nsteps, x_eq, u_eq):
+        substeps = self.substeps or auto_substeps(sys, x_eq, u_eq, dt)
+        self.used_substeps = substeps
+        n, m = sys.nstates, sys.ninputs
+        x = ca.SX.sym("x", n)
+        u = ca.SX.sym("u", m)
+        step = ca.Function("step", [x, u], [_rk4_expr(sys.f, x, u, dt / substeps, substeps)])
+        traj = step.mapaccum("traj", nsteps)
+        so_path = self._compile(traj) if self.compile else None
+        return _CasadiRunner(traj, so_path, n, m, nsteps, u_eq)
+
+    @staticmethod
+    def _compile(traj):
+        cc = os.environ.get("CC", "gcc")
+        if shutil.which(cc) is None:
+            return None
+        key = hashlib.sha256(traj.serialize().encode()).hexdigest()[:24]
+        so = _cache_dir() / f"traj_{key}.so"
+        if so.exists():
+            return str(so)
+        with tempfile.TemporaryDirectory() as tmp:
+            cg = ca.CodeGenerator("traj.c", {"with_header": False})
+            cg.add(traj)
+            cwd = os.getcwd()
+            try:
+                os.chdir(tmp)
+                cg.generate()
+            finally:
+                os.chdir(cwd)
+            tmp_so = Path(tmp) / "traj.so"
+            res = subprocess.run([cc, "-O2", "-fPIC", "-shared", str(Path(tmp) / "traj.c"),
+                                  "-o", str(tmp_so), "-lm"], capture_output=True, text=True)
+            if res.returncode != 0:
+                return None
+            tmp_final = so.with_suffix(f".{os.getpid()}.tmp")
+            shutil.copy(tmp_so, tmp_final)
+            os.replace(tmp_final, so)
+        return str(so)
+
+
+class _NumpyRunner:
+    def __init__(self, sys, dt, nsteps, substeps, u_eq):
+        self.sys, self.dt, self.nsteps, self.substeps = sys, dt, nsteps, substeps
+        self.u_eq = np.asarray(u_eq, dtype=float)
+
+    def __call__(self, X0, U=None):
+        X0 = np.atleast_2d(np.asarray(X0, dtype=float))
+        k, n = X0.shape
+        h = self.dt / self.substeps
+        f = self.sys.dynamics
+        out = np.empty((k, self.nsteps + 1, n))
+        for j in range(k):
+            x = X0[j].copy()
+            out[j, 0] = x
+            t = 0.0
+            for i in range(self.nsteps):
+                u = self.u_eq if U is None else np.asarray(U[j][i], dtype=float)
+                for _ in range(self.substeps):
+                    k1 = f(t, x, u)
+                    k2 = f(t + h / 2, x + h / 2 * k1, u)
+                    k3 = f(t + h / 2, x + h / 2 * k2, u)
+                    k4 = f(t + h, x + h * k3, u)
+                    x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+                    t += h
+                out[j, i + 1] = x
+                if not np.all(np.isfinite(x)):
+                    out[j, i + 1:] = np.nan
+                    break
+        return out
+
+
+class NumpyRK4:
+    """RK4 calling ``sys.dynamics`` in Python (any python-control system)."""
+
+    def __init__(self, substeps=1):
+        if int(substeps) != substeps or substeps < 1:
+            raise ParameterError(f"substeps must be a positive integer, got {substeps!r}")
+        self.substeps = int(substeps)
+
+    def prepare(self, sys, dt, nsteps, x_eq, u_eq):
+        self.used_substeps = self.substeps
+        return _NumpyRunner(sys, dt, nsteps, self.substeps, u_eq)
+
+
+class _PlantRunner:
+    def __init__(self, sys, dt, nsteps, u_eq):
+        self.sys, self.dt, self.nsteps = sys, dt, nsteps
+        self.u_eq = np.asarray(u_eq, dtype=float)
+
+    def __call__(self, X0, U=None):
+        if U is not None:
+            raise ParameterError("PlantIntegrator integrates free responses only (U must be None)")
+        return np.asarray(self.sys.free_response(np.atleast_2d(X0), self.dt * self.nsteps,
+                                                 self.dt, u=self.u_eq))
+
+
+class PlantIntegrator:
+    """The plant's own ``free_response(X0, t_final, dt, u)`` (finite-element plants)."""
+
+    used_substeps = 1
+
+    def prepare(self, sys, dt, nsteps, x_eq, u_eq):
+        return _PlantRunner(sys, dt, nsteps, u_eq)

@@ -1,0 +1,187 @@
+"""``simulate``: one entry point to integrate any system.
+
+Finite-element plants (objects with a ``_simulate`` hook) use their
+energy-momentum integrator; every other system (reduced models, rods5,
+``control.StateSpace``, any ``control.NonlinearIOSystem``) is integrated
+by classical fixed-step RK4 with inputs held over each sample (zero-order
+hold, as a sampled controller applies them).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import control as ct
+import numpy as np
+
+from .errors import ParameterError, ShapeError
+from .integrate_batch import CasadiRK4, auto_substeps
+from .systems import as_symbolic, check_vector, is_symbolic
+
+__all__ = ["SimulationResult", "simulate"]
+
+
+@dataclass
+class SimulationResult:
+    """Time series of a simulation; rows are time samples.
+
+    Attributes
+    ----------
+    t : ndarray (N,)
+    x : ndarray (N, n)
+    y : ndarray (N, p)
+    u : ndarray (N, m)
+        The input applied from each sample to the next (last row repeated).
+    state_labels, input_labels, output_labels : list of str
+    status : int
+        0 success; -1 the state became non-finite (arrays end there).
+    message : str
+    info : dict
+        Integrator details (method, substeps, Newton counts, ...).
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    u: np.ndarray
+    state_labels: list
+    input_labels: list
+    output_labels: list
+    status: int = 0
+    message: str = "ok"
+    info: dict = field(default_factory=dict)
+
+    @property
+    def success(self):
+        return self.status == 0
+
+    def output(self, label):
+        """The time series of one output by label."""
+        if label not in self.output_labels:
+            raise ParameterError(f"label {label!r} is not an output; outputs: {self.output_labels}")
+        return self.y[:, self.output_labels.index(label)]
+
+
+def _input_fn(u, m, u_eq):
+    if u is None:
+        return None, np.asarray(u_eq, dtype=float)
+    if callable(u):
+        return u, None
+    return None, check_vector(u, m, "u")
+
+
+def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, progress=False):
+    """Integrate a system from ``x0`` over ``[0, t_final]``.
+
+    Parameters
+    ----------
+    sys : control.NonlinearIOSystem or control.StateSpace
+    t_final : float
+        Final time, s (a multiple of ``dt``).
+    dt : float, optional
+        Sample step (default: the system's ``dt_hint`` or 0.01 s).
+    x0 : array_like (n,), optional
+        Initial state (default: the system's ``x_eq``, or ``initial_state()``
+        for plants that have one, else zero).
+    u : None, array_like (m,) or callable ``u(t, y) -> (m,)``
+        ``None`` holds ``u_eq``; an array is a constant input; a callable is
+        evaluated at every sample from the current output (feedback) and
+        held until the next.
+    substeps : int, optional
+        RK4 steps per sample (default from the spectral radius at ``x0``).
+    progress : bool
+        Show a progress bar.
+
+    Returns
+    -------
+    SimulationResult
+
+    Examples
+    --------
+    >>> import sailctrl
+    >>> res = sailctrl.simulate(sailctrl.load_model("rods5"), 1.0, dt=0.1, x0=[0.1] + [0] * 9)
+    >>> res.x.shape, res.status
+    ((11, 10), 0)
+    """
+    t_final = float(t_final)
+    if not (np.isfinite(t_final) and t_final > 0):
+        raise ParameterError(f"t_final must be positive, got {t_final!r}")
+    if isinstance(sys, ct.StateSpace):
+        sys = as_symbolic(sys)
+    if not isinstance(sys, ct.NonlinearIOSystem):
+        raise ParameterError(f"sys must be a python-control system, got {type(sys).__name__}")
+    dt = float(dt if dt is not None else (getattr(sys, "dt_hint", None) or 0.01))
+    if not (np.isfinite(dt) and 0 < dt <= t_final):
+        raise ParameterError(f"dt must be in (0, t_final], got {dt!r}")
+    nsteps = int(round(t_final / dt))
+    if abs(nsteps * dt - t_final) > 1e-9 * t_final:
+        raise ParameterError(f"t_final ({t_final}) must be a multiple of dt ({dt})")
+    n, m = sys.nstates, sys.ninputs
+    u_eq = np.asarray(getattr(sys, "u_eq", np.zeros(m)), dtype=float)
+    if x0 is None:
+        x0 = sys.initial_state() if hasattr(sys, "initial_state") else getattr(sys, "x_eq", np.zeros(n))
+    x0 = check_vector(x0, n, "x0")
+    ufun, uconst = _input_fn(u, m, u_eq)
+    if hasattr(sys, "_simulate"):
+        return sys._simulate(t_final, dt, x0, u, progress=progress)
+    if substeps is None:
+        substeps = auto_substeps(sys, x0, u_eq if uconst is None else uconst, dt) if is_symbolic(sys) else 1
+    t = np.arange(nsteps + 1) * dt
+    if ufun is None and is_symbolic(sys):
+        runner = CasadiRK4(substeps=substeps).prepare(sys, dt, nsteps, x0, uconst)
+        X = runner(x0[None, :], np.tile(uconst, (1, nsteps, 1)))[0]
+        U = np.tile(uconst, (nsteps + 1, 1))
+    else:
+        X, U = _loop(sys, x0, ufun, uconst, dt, nsteps, substeps, progress)
+    status, message = 0, "ok"
+    finite = np.all(np.isfinite(X), axis=1)
+    if not finite.all():
+        last = int(np.argmin(finite))
+        status, message = -1, f"state became non-finite at t = {t[last]:g} s; arrays end there"
+        X, U, t = X[:last], U[:last], t[:last]
+    Y = _outputs(sys, X, U)
+    return SimulationResult(t, X, Y, U, list(sys.state_labels), list(sys.input_labels),
+                            list(sys.output_labels), status, message,
+                            {"method": "RK4", "substeps": substeps, "dt": dt})
+
+
+def _outputs(sys, X, U):
+    if is_symbolic(sys):
+        hm = sys.h.map(X.shape[0])
+        return np.asarray(hm(X.T, U.T)).T.reshape(X.shape[0], -1)
+    return np.array([np.asarray(sys.output(0.0, x, u)).reshape(-1) for x, u in zip(X, U)])
+
+
+def _loop(sys, x0, ufun, uconst, dt, nsteps, substeps, progress):
+    from tqdm.auto import tqdm
+    n, m = sys.nstates, sys.ninputs
+    f = (lambda t, x, u: np.asarray(sys.f(x, u)).reshape(-1)) if is_symbolic(sys) else sys.dynamics
+    X = np.empty((nsteps + 1, n))
+    U = np.empty((nsteps + 1, m))
+    X[0] = x0
+    x = x0.copy()
+    h = dt / substeps
+    for i in tqdm(range(nsteps), disable=not progress, desc="simulate", leave=False):
+        t = i * dt
+        if ufun is not None:
+            y = np.asarray(sys.output(t, x, U[i - 1] if i else np.zeros(m))).reshape(-1)
+            ui = np.asarray(ufun(t, y), dtype=float).reshape(-1)
+            if ui.shape != (m,):
+                raise ShapeError(f"u(t, y) must return shape ({m},), got {ui.shape} at t = {t:g}")
+        else:
+            ui = uconst
+        U[i] = ui
+        for j in range(substeps):
+            s = t + j * h
+            k1 = f(s, x, ui)
+            k2 = f(s + h / 2, x + h / 2 * k1, ui)
+            k3 = f(s + h / 2, x + h / 2 * k2, ui)
+            k4 = f(s + h, x + h * k3, ui)
+            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        X[i + 1] = x
+        if not np.all(np.isfinite(x)):
+            X[i + 2:] = np.nan
+            U[i + 1:] = ui
+            return X, U
+    U[-1] = U[-2] if nsteps else uconst
+    return X, U
