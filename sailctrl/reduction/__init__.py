@@ -1,0 +1,22 @@
+"""Model reduction: balanced truncation, POD, Petrov-Galerkin projection.
+
+Data flow: plant -> gramians (or snapshots) -> bases ``V``, ``W`` ->
+:class:`ReducedModel` (the projected CasADi system) -> save / C export.
+
+>>> import numpy as np, control as ct, sailctrl
+>>> sys = ct.ss(np.diag([-1.0, -3.0]), [[1.0], [1.0]], [[1.0, 1.0]], 0)
+>>> g = (ct.lyap(sys.A, sys.B @ sys.B.T), ct.lyap(sys.A.T, sys.C.T @ sys.C))
+>>> rom = sailctrl.balanced_truncation(sys, order=1, gramians=g)
+>>> rom.nstates, rom.hsv.shape
+(1, (2,))
+"""
+
+from .balanced import (BalancedTruncationReductor, HankelPairWarning, balanced_truncation,
+                       psd_factor)
+from .pod import pod
+from .projection import galerkin_projection, petrov_galerkin_projection
+from .rom import ReducedModel
+
+__all__ = ["balanced_truncation", "BalancedTruncationReductor", "HankelPairWarning",
+           "psd_factor", "pod", "galerkin_projection", "petrov_galerkin_projection",
+           "ReducedModel"]
