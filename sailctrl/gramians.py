@@ -109,7 +109,14 @@ def rotation_set(spec, size, name="rotations"):
         if spec == "p":
             return [np.eye(size)]
         raise RotationError(f"{name} must be 'pm', 'p' or a list of orthogonal matrices, got {spec!r}")
-    mats = list(spec) if not (isinstance(spec, np.ndarray) and spec.ndim == 2) else [spec]
+    try:
+        arr = np.asarray(spec, dtype=float)
+    except (TypeError, ValueError):
+        raise RotationError(f"{name} must be a list of orthogonal matrices, got {spec!r}") from None
+    mats = [arr] if arr.ndim == 2 else list(arr) if arr.ndim == 3 else None
+    if mats is None:
+        raise RotationError(f"{name} must be a matrix or a list of square matrices, "
+                            f"got an array of shape {arr.shape}")
     if not mats:
         raise RotationError(f"{name} is an empty list")
     return [_check_orthogonal(T, size, f"{name}[{i}]") for i, T in enumerate(mats)]
@@ -121,12 +128,12 @@ def _split_rotations(rotations, m, k):
                 rotation_set(rotations[1], k, "rotations[1] (states)"))
     if isinstance(rotations, str):
         return rotation_set(rotations, m), rotation_set(rotations, k)
-    mats = [np.asarray(T, dtype=float) for T in (
-        [rotations] if isinstance(rotations, np.ndarray) and rotations.ndim == 2 else rotations)]
-    size = mats[0].shape[0] if mats and mats[0].ndim == 2 else None
+    mats = rotation_set(rotations, np.asarray(rotations[0] if len(np.shape(rotations)) == 3
+                                              else rotations).shape[0])
+    size = mats[0].shape[0]
     if size != m or size != k:
         raise RotationError(
-            f"rotations: the matrices are {mats[0].shape if mats else ()} but the system has "
+            f"rotations: the matrices are {mats[0].shape} but the system has "
             f"{m} inputs and {k} perturbed state directions; pass a pair "
             f"(input_rotations, state_rotations)")
     return rotation_set(mats, m), rotation_set(mats, k)
