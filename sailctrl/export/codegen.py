@@ -93,8 +93,9 @@ static int run(fun_t f, work_t work, sp_t sp_out, name_t name_out, casadi_int n_
   arg[0] = x;
   arg[1] = u;
   for (i = 0; i < n_out; ++i) {
-    const casadi_int* sp = sp_out(i);      /* nrow, ncol, colind[ncol+1], row[...] */
-    nnz[i] = sp[2 + sp[1]];
+    /* compressed sparsity: {nrow, ncol, 1} if dense, else {nrow, ncol, colind[ncol+1] (colind[0] = 0), row[nnz]} */
+    const casadi_int* sp = sp_out(i);
+    nnz[i] = sp[2] == 1 ? sp[0] * sp[1] : sp[2 + sp[1]];
     out[i] = malloc((nnz[i] + 1) * sizeof(casadi_real));
     res[i] = out[i];
   }

@@ -127,7 +127,7 @@ class BalancedTruncationReductor:
     """
 
     def __init__(self, sys, gramians=None, *, x_eq=None, u_eq=None, clip_rtol=None,
-                 pair_rtol=1e-2, **gramian_options):
+                 pair_rtol=0.05, **gramian_options):
         self.sys = sys
         self.full = as_symbolic(sys, required=True)
         self.n = self.full.nstates

@@ -151,6 +151,21 @@ class ReducedModel(SymbolicSystem):
         """The oblique projector ``P = V W^T`` (n x n) onto ``range(V)`` along ``ker(W^T)``."""
         return self.V @ self.W.T
 
+    def initial_state(self, x=None):
+        """Reduced initial state: ``reduce_state(x)``, or ``z = 0`` (the equilibrium) by default.
+
+        :func:`sailctrl.simulate` starts a reduced model here when no ``x0`` is given.
+
+        Examples
+        --------
+        >>> import numpy as np, control as ct, sailctrl
+        >>> rom = sailctrl.galerkin_projection(ct.ss(-np.eye(2), [[1], [0]], [[1, 0]], 0),
+        ...                                   np.eye(2)[:, :1])
+        >>> rom.initial_state(), rom.initial_state([0.5, 1.0])
+        (array([0.]), array([0.5]))
+        """
+        return self.z_eq.copy() if x is None else self.reduce_state(x)
+
     def reduce_state(self, x):
         """Reduced state ``z = W^T (x - x_eq)``.
 
