@@ -291,6 +291,16 @@ class ReducedModel(SymbolicSystem):
         return (f"<ReducedModel {self.name}: {self.method}, {self.nstates} of "
                 f"{self.full_nstates} states, {self.ninputs} inputs, {self.noutputs} outputs{eb}>")
 
+    def __str__(self):
+        lines = [repr(self),
+                 f"  inputs:  {list(self.input_labels)}",
+                 f"  outputs: {list(self.output_labels)}",
+                 f"  states:  {list(self.state_labels)}  (x = x_eq + V z)"]
+        if self.hsv is not None:
+            lines.append(f"  hsv:     {np.array2string(self.hsv, precision=4)}")
+        lines += [f"  note: {n}" for n in self.notes]
+        return "\n".join(lines)
+
     # -- pickling (process pools): CasADi serialization, never pickled expressions --
     def __getstate__(self):
         return {"fun": self.to_casadi().serialize(), "describe": self.describe(),
