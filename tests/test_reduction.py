@@ -102,7 +102,7 @@ def test_error_bound_hinf_on_frequency_grid(n, m, p, seed):
         w = np.concatenate([[0.0], np.logspace(-3, 3, 400)])
         err = hinf_error(A, B, C, D, Ar, Br, Cr, Dr, w)
         assert err <= rom.error_bound + 1e-9 * rom.hsv[0]  # equality for k = n - 1
-        assert err >= 0.5 * rom.hsv[k]  # sigma_{k+1} <= ||G - Gr||_inf (grid may miss peak)
+        assert err >= 0.9 * rom.hsv[k]  # sigma_{k+1} <= ||G - Gr||_inf (grid may miss peak)
 
 
 @pytest.mark.parametrize("n,m,p,seed", SIZES[:3])
@@ -388,3 +388,26 @@ def test_galerkin_projection_with_pod_basis():
         sailctrl.galerkin_projection(sys, np.zeros((11, 2)))
     with pytest.raises(ParameterError, match="W.T @ V must be the identity"):
         petrov_galerkin_projection(sys, basis, 2 * basis)
+
+
+def test_python_control_tools_accept_rom(rods5_lyap):
+    """A ReducedModel works with python-control's own simulation and linearization."""
+    sys, g = rods5_lyap
+    rom = sailctrl.balanced_truncation(sys, order=4, gramians=g)
+    t = np.linspace(0.0, 5.0, 51)
+    resp = ct.input_output_response(rom, t, 0.1 * np.ones_like(t), X0=np.zeros(4),
+                                    solve_ivp_kwargs={"rtol": 1e-10, "atol": 1e-12})
+    mine = sailctrl.simulate(rom, 5.0, dt=0.1, u=[0.1])
+    np.testing.assert_allclose(mine.y[:, 0], resp.outputs, atol=1e-6)
+    lin = ct.linearize(rom, np.zeros(4), [0.0])
+    np.testing.assert_allclose(lin.A, rom.linearize_matrices()[0], atol=1e-6)
+
+
+def test_numeric_system_rejected():
+    """Projection needs CasADi expressions: a plain NonlinearIOSystem is refused."""
+    plain = ct.nlsys(lambda t, x, u, params: -x + u, lambda t, x, u, params: x,
+                     states=2, inputs=2, outputs=2)
+    with pytest.raises(sailctrl.NotSymbolicError, match="sys must be"):
+        sailctrl.galerkin_projection(plain, np.eye(2)[:, :1])
+    with pytest.raises(sailctrl.NotSymbolicError):
+        sailctrl.balanced_truncation(plain, order=1, gramians=(np.eye(2), np.eye(2)))

@@ -337,7 +337,9 @@ def _jsonable(obj):
     if isinstance(obj, np.ndarray):
         return obj.tolist()
     if isinstance(obj, np.generic):
-        return obj.item()
+        obj = obj.item()
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return str(obj)  # JSON has no nan/inf
     if obj is None or isinstance(obj, (bool, int, float, str)):
         return obj
     return str(obj)
