@@ -411,3 +411,33 @@ def test_numeric_system_rejected():
         sailctrl.galerkin_projection(plain, np.eye(2)[:, :1])
     with pytest.raises(sailctrl.NotSymbolicError):
         sailctrl.balanced_truncation(plain, order=1, gramians=(np.eye(2), np.eye(2)))
+
+
+def test_mechanical_projection_is_lagrangian_reduction():
+    """For M q'' + D q' + K q = B u, the structure-preserving ROM is
+    (Phi^T M Phi) r'' + Phi^T D Phi r' + Phi^T K Phi r = Phi^T B u, and r' is exactly z[k:]."""
+    from sailctrl.reduction import mechanical_projection
+    rng = np.random.default_rng(9)
+    nq, k = 6, 2
+    mass = rng.uniform(0.5, 2.0, nq)
+    M = np.diag(mass)
+    R = rng.standard_normal((nq, nq))
+    K = R @ R.T + nq * np.eye(nq)
+    Dm = 0.1 * K
+    Bq = rng.standard_normal((nq, 1))
+    A = np.block([[np.zeros((nq, nq)), np.eye(nq)],
+                  [-np.linalg.solve(M, K), -np.linalg.solve(M, Dm)]])
+    B = np.vstack([np.zeros((nq, 1)), np.linalg.solve(M, Bq)])
+    sys = ct.ss(A, B, np.hstack([np.eye(nq)[:1], np.zeros((1, nq))]), 0)
+    Phi = rng.standard_normal((nq, k))
+    rom = mechanical_projection(sys, Phi, mass=mass)
+    Ar, Br, _, _ = rom.linearize_matrices()
+    G = Phi.T @ M @ Phi
+    np.testing.assert_allclose(Ar[:k, :k], 0, atol=1e-12)
+    np.testing.assert_allclose(Ar[:k, k:], np.eye(k), atol=1e-12)
+    np.testing.assert_allclose(G @ Ar[k:, :k], -Phi.T @ K @ Phi, atol=1e-10)
+    np.testing.assert_allclose(G @ Ar[k:, k:], -Phi.T @ Dm @ Phi, atol=1e-10)
+    np.testing.assert_allclose(G @ Br[k:], Phi.T @ Bq, atol=1e-10)
+    np.testing.assert_allclose(rom.W.T @ rom.V, np.eye(2 * k), atol=1e-12)
+    with pytest.raises(ShapeError, match="mass must have shape"):
+        mechanical_projection(sys, Phi, mass=np.ones(5))

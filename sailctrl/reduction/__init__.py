@@ -13,10 +13,11 @@ Data flow: plant -> gramians (or snapshots) -> bases ``V``, ``W`` ->
 
 from .balanced import (BalancedTruncationReductor, HankelPairWarning, balanced_truncation,
                        psd_factor)
+from .mechanical import mechanical_projection
 from .pod import pod
 from .projection import galerkin_projection, petrov_galerkin_projection
 from .rom import ReducedModel
 
 __all__ = ["balanced_truncation", "BalancedTruncationReductor", "HankelPairWarning",
-           "psd_factor", "pod", "galerkin_projection", "petrov_galerkin_projection",
+           "psd_factor", "pod", "galerkin_projection", "mechanical_projection", "petrov_galerkin_projection",
            "ReducedModel"]
