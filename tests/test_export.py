@@ -71,6 +71,9 @@ def test_roundtrip_identical(rods5_rom, saved):
     rom3 = sailctrl.load_rom(rom2.save(saved.parent / "again"))
     np.testing.assert_array_equal(rom3.hsv, rods5_rom.hsv)
     assert sailctrl.load_rom(saved / MANIFEST).nstates == 4  # the manifest path works too
+    out = saved.parent / "cli_out"
+    rods5_rom.save(out / "rom")
+    assert sailctrl.load_rom(out).nstates == 4  # --out DIR with the model in DIR/rom
 
 
 def test_file_format_no_pickles(saved):

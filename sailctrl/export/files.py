@@ -184,6 +184,8 @@ def verify_rom_dir(path):
     d = Path(path)
     if d.is_file() and d.name == MANIFEST:
         d = d.parent
+    if d.is_dir() and not (d / MANIFEST).exists() and (d / "rom" / MANIFEST).is_file():
+        d = d / "rom"  # a command's --out directory holding the model in rom/
     if not d.is_dir():
         raise RomFileError(f"path must be a directory holding a saved reduced model, got "
                            f"{str(path)!r} (no such directory)")
@@ -210,7 +212,9 @@ def load_rom(path):
     Parameters
     ----------
     path : str or pathlib.Path
-        The directory (or its ``rom_manifest.json``).
+        The directory (or its ``rom_manifest.json``).  A directory without a
+        manifest but with a ``rom/`` subdirectory holding one (a command's
+        ``--out`` directory) is read from ``rom/``.
 
     Returns
     -------
