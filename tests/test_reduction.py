@@ -281,11 +281,17 @@ def test_rods5_projection_of_nonlinear_dynamics(rods5_lyap):
     np.testing.assert_array_equal(rom2.V, rom.V)
 
 
-def test_rods5_order1_cuts_a_pair(rods5_lyap):
-    """rods5's two leading Hankel values (one lightly damped mode) are within 5 %."""
+def test_rods5_pair_warning_follows_the_gap(rods5_lyap):
+    """rods5's Hankel values come in near-pairs (lightly damped modes); a cut warns exactly
+    when the relative gap at the cut is <= 5 % (at order 1 it is ~3 % for the seed's chain)."""
     sys, g = rods5_lyap
-    with pytest.warns(HankelPairWarning):
-        sailctrl.balanced_truncation(sys, order=1, gramians=g)
+    for order in (1, 2, 3):
+        with warnings.catch_warnings(record=True) as rec:
+            warnings.simplefilter("always")
+            rom = sailctrl.balanced_truncation(sys, order=order, gramians=g)
+        gap = (rom.hsv[order - 1] - rom.hsv[order]) / rom.hsv[order - 1]
+        warned = any(issubclass(w.category, HankelPairWarning) for w in rec)
+        assert warned == (gap <= 0.05), (order, gap)
 
 
 def test_rods5_empirical_gramians_end_to_end():
