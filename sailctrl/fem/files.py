@@ -1,0 +1,408 @@
+"""Structure files (``kind = "structure"``): schema, validation, building.
+
+The format is api.md's "Structure files" plus rigid bodies and a few
+options; every key is listed in :data:`SCHEMA` with its unit.  Besides the
+schema's per-key checks, :func:`check_spec` verifies the cross-references
+(node indices in range, position rows of length ``dim``, keys that belong to
+the element type, directions of length ``dim``) and reports the dotted key,
+e.g. ``element[1].thickness: must be > 0, got -5e-06``.
+
+Rigid bodies (``[[rigid]]``) become rigid clusters (:mod:`sailctrl.fem.rigid`)
+whose generated nodes are appended after the file's nodes, in the order of
+the tables, labelled ``<name>_c`` (centre) and ``<name>_r0``...
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import ModelFileError, ParameterError
+from ..modelfile import Field, TableList, validate
+from .membrane import MembraneGroup
+from .rigid import RigidBody, rigid_cluster
+from .springs import PenaltySprings
+from .structure import InputSpec, OutputSpec, Structure
+from .truss import TrussGroup
+
+__all__ = ["SCHEMA", "check_spec", "structure_from_spec", "build", "REDUCTION", "IMPULSE"]
+
+
+def _nu(v):
+    return None if -1.0 < v < 0.5 else f"must be in (-1, 0.5), got {v!r}"
+
+
+REDUCTION = {
+    "t_final": Field(float, default=0.5, positive=True, doc="gramian horizon, s"),
+    "dt": Field(float, default=1e-3, positive=True, doc="gramian sample step, s"),
+    "magnitudes": Field(list, default=[1e-3], positive=True, doc="perturbation magnitudes"),
+    "rotations": Field(str, default="pm", choices=("pm", "p"), doc="rotation set"),
+    "order": Field(int, default=4, minimum=1, doc="default reduced order"),
+}
+IMPULSE = {
+    "time": Field(float, default=0.0, nonnegative=True, doc="impulse time, s"),
+    "magnitude": Field(float, default=1e-3, positive=True, doc="impulse (N s or N m s)"),
+    "t_start": Field(float, default=0.0, nonnegative=True, doc="plot window start, s"),
+    "t_end": Field(float, default=0.5, positive=True, doc="plot window end, s"),
+}
+SIMULATION = {
+    "dt": Field(float, default=1e-3, positive=True, doc="default energy-momentum step, s"),
+    "t_final": Field(float, default=0.5, positive=True, doc="default horizon, s"),
+    "tol": Field(float, default=1e-11, positive=True, doc="Newton tolerance (relative displacement)"),
+}
+
+ELEMENT = {
+    "type": Field(str, choices=("truss", "cable", "membrane"), doc="element family"),
+    "name": Field(str, default=None, doc="label used in messages"),
+    "nodes": Field(list, doc="list of node-index pairs (truss, cable) or triples (membrane)"),
+    "EA": Field(float, default=None, positive=True, doc="axial stiffness, N (truss, cable)"),
+    "damping": Field(float, default=None, nonnegative=True, doc="axial damping, N s/m"),
+    "rest_length": Field((float, list), default=None, positive=True,
+                         doc="rest length(s), m; default the initial distance"),
+    "mass_per_length": Field(float, default=None, nonnegative=True, doc="kg/m (truss, cable)"),
+    "E": Field(float, default=None, positive=True, doc="Young's modulus, Pa (membrane)"),
+    "nu": Field(float, default=None, check=_nu, doc="Poisson's ratio (membrane)"),
+    "thickness": Field(float, default=None, positive=True, doc="m (membrane)"),
+    "density": Field(float, default=None, nonnegative=True, doc="kg/m3 (membrane)"),
+    "wrinkling": Field(bool, default=None, doc="tension-field model (membrane), default true"),
+}
+_TYPE_KEYS = {
+    "truss": ({"EA"}, {"damping", "rest_length", "mass_per_length"}),
+    "cable": ({"EA"}, {"damping", "rest_length", "mass_per_length"}),
+    "membrane": ({"E", "nu", "thickness"}, {"density", "wrinkling"}),
+}
+CONSTRAINT = {
+    "type": Field(str, choices=("fixed", "pin", "rigid_link"), doc="penalty constraint"),
+    "nodes": Field(list, doc="fixed: node indices; pin, rigid_link: node-index pairs"),
+    "stiffness": Field(float, default=None, positive=True, doc="penalty stiffness, N/m"),
+}
+RIGID = {
+    "name": Field(str, doc="body name (inputs refer to it)"),
+    "centre": Field(list, doc="centre of mass, m (dim-vector)"),
+    "mass": Field(float, positive=True, doc="kg"),
+    "inertia": Field((float, list),
+                     doc="kg m2: 2-D polar moment; 3-D principal moments or 3 x 3 tensor"),
+    "radius": Field(float, default=None, positive=True, doc="cluster radius, m (default auto)"),
+    "nodes": Field(list, default=[], doc="structure nodes bound rigidly to the body"),
+    "fixed": Field(bool, default=False, doc="hold the body's centre in place (a pin in 2-D)"),
+    "stiffness": Field(float, default=None, positive=True, doc="penalty stiffness, N/m"),
+}
+INPUT = {
+    "name": Field(str, doc="input label"),
+    "node": Field(int, default=None, minimum=0, doc="node of a force input"),
+    "direction": Field(list, default=None, doc="force direction (dim-vector); force = u * direction"),
+    "rigid": Field(str, default=None, doc="rigid body of a torque input"),
+    "axis": Field(list, default=None, doc="torque axis, body frame (3-D; 2-D: about z)"),
+}
+OUTPUT = {
+    "name": Field(str, doc="output label"),
+    "node": Field(int, minimum=0, doc="node index"),
+    "quantity": Field(str, default="position", choices=("position", "displacement", "velocity"),
+                      doc="y = direction . (x | x - X | v) of the node"),
+    "direction": Field(list, doc="dim-vector"),
+}
+
+SCHEMA = {
+    "kind": Field(str, choices=("structure",), doc="model family"),
+    "name": Field(str, default="structure", doc="model name"),
+    "description": Field(str, default="", doc="free text"),
+    "dim": Field(int, choices=(2, 3), doc="spatial dimension"),
+    "nodes": {
+        "position": Field(list, doc="reference (stress-free) positions, m, one dim-vector per node"),
+        "mass": Field((float, list), nonnegative=True, doc="lumped nodal masses, kg"),
+        "labels": Field(list, default=None, doc="node labels (default n0, n1, ...)"),
+    },
+    "penalty": {
+        "stiffness": Field(float, default=None, positive=True,
+                           doc="default penalty stiffness, N/m (default 1e3 x the stiffest element)"),
+    },
+    "element": TableList(ELEMENT),
+    "constraint": TableList(CONSTRAINT),
+    "rigid": TableList(RIGID),
+    "input": TableList(INPUT),
+    "output": TableList(OUTPUT),
+    "simulation": SIMULATION,
+    "reduction": REDUCTION,
+    "impulse": IMPULSE,
+}
+
+
+def _err(source, key, msg):
+    return ModelFileError(f"{source}: {key}: {msg}")
+
+
+def _vector(value, dim, key, source):
+    if not isinstance(value, list) or len(value) != dim or not all(
+            isinstance(c, (int, float)) and not isinstance(c, bool) for c in value):
+        raise _err(source, key, f"must be a list of {dim} numbers (dim = {dim}), got {value!r}")
+    v = np.asarray(value, dtype=float)
+    if not np.all(np.isfinite(v)):
+        raise _err(source, key, f"must be finite, got {value!r}")
+    return v
+
+
+def _index_list(value, width, nnodes, key, source):
+    """Validate a list of node indices (width None) or of index tuples of ``width``."""
+    if not isinstance(value, list) or not value:
+        raise _err(source, key, f"must be a non-empty list, got {value!r}")
+    rows = value if width else [[v] for v in value]
+    if width and isinstance(value[0], int) and not isinstance(value[0], bool) and len(value) == width:
+        rows = [value]                       # a single element given flat: [0, 1]
+    out = []
+    for j, row in enumerate(rows):
+        if not isinstance(row, list) or (width and len(row) != width):
+            raise _err(source, key, f"entry {j} must be a list of {width} node indices, got {row!r}")
+        for i in row:
+            if not isinstance(i, int) or isinstance(i, bool):
+                raise _err(source, key, f"node index must be an integer, got {i!r}")
+            if not 0 <= i < nnodes:
+                raise _err(source, key, f"node index {i} out of range 0..{nnodes - 1}")
+        if width and len(set(row)) != len(row):
+            raise _err(source, key, f"entry {j} repeats a node: {row!r}")
+        out.append(row)
+    return np.asarray(out, dtype=int) if width else np.asarray([r[0] for r in out], dtype=int)
+
+
+def check_spec(cfg, source="<structure>"):
+    """Cross-check a schema-validated structure description; return normalized arrays.
+
+    Raises ModelFileError naming the dotted key of the first problem.
+    """
+    dim = cfg["dim"]
+    pos = cfg["nodes"]["position"]
+    if not pos:
+        raise _err(source, "nodes.position", "must list at least one node")
+    X = np.array([_vector(p, dim, f"nodes.position[{i}]", source) for i, p in enumerate(pos)])
+    N = X.shape[0]
+    mass = cfg["nodes"]["mass"]
+    if isinstance(mass, list):
+        if len(mass) != N:
+            raise _err(source, "nodes.mass", f"must have one entry per node ({N}), got {len(mass)}")
+        for i, m in enumerate(mass):
+            if not isinstance(m, (int, float)) or isinstance(m, bool) or not m >= 0:
+                raise _err(source, f"nodes.mass[{i}]", f"must be a number >= 0, got {m!r}")
+    labels = cfg["nodes"]["labels"]
+    if labels is not None and (len(labels) != N or not all(isinstance(s, str) for s in labels)):
+        raise _err(source, "nodes.labels", f"must be {N} strings, got {labels!r}")
+    out = {"X": X, "N": N, "elements": [], "constraints": [], "rigid": []}
+    for k, el in enumerate(cfg["element"]):
+        key = f"element[{k}]"
+        req, opt = _TYPE_KEYS[el["type"]]
+        for name in ELEMENT:
+            if name in ("type", "name", "nodes"):
+                continue
+            if el[name] is not None and name not in req | opt:
+                raise _err(source, f"{key}.{name}", f"is not a key of a {el['type']!r} element "
+                           f"(its keys: {sorted(req | opt)})")
+        for name in sorted(req):
+            if el[name] is None:
+                raise _err(source, f"{key}.{name}", f"missing required key for a {el['type']!r} "
+                           f"element")
+        width = 3 if el["type"] == "membrane" else 2
+        conn = _index_list(el["nodes"], width, N, f"{key}.nodes", source)
+        rl = el["rest_length"]
+        if isinstance(rl, list) and len(rl) != len(conn):
+            raise _err(source, f"{key}.rest_length",
+                       f"must have one entry per element ({len(conn)}), got {len(rl)}")
+        if width == 3:
+            d1 = X[conn[:, 1]] - X[conn[:, 0]]
+            d2 = X[conn[:, 2]] - X[conn[:, 0]]
+            ar = np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]) if dim == 2 else \
+                np.linalg.norm(np.cross(d1, d2), axis=1)
+            if np.any(ar <= 1e-14 * (np.max(np.ptp(X, axis=0)) ** 2 + 1e-300)):
+                j = int(np.argmin(ar))
+                raise _err(source, f"{key}.nodes", f"triangle {conn[j].tolist()} has zero area")
+        else:
+            lens = np.linalg.norm(X[conn[:, 1]] - X[conn[:, 0]], axis=1)
+            if rl is None and np.any(lens == 0):
+                j = int(np.argmin(lens))
+                raise _err(source, f"{key}.nodes", f"element {conn[j].tolist()} has zero length; "
+                           f"give a rest_length")
+        out["elements"].append((el, conn))
+    for k, c in enumerate(cfg["constraint"]):
+        width = None if c["type"] == "fixed" else 2
+        out["constraints"].append((c, _index_list(c["nodes"], width, N, f"constraint[{k}].nodes",
+                                                  source)))
+    names = []
+    for k, r in enumerate(cfg["rigid"]):
+        key = f"rigid[{k}]"
+        c = _vector(r["centre"], dim, f"{key}.centre", source)
+        inertia = r["inertia"]
+        if dim == 2 and (isinstance(inertia, list) or not inertia > 0):
+            raise _err(source, f"{key}.inertia", f"must be a number > 0 in 2-D (polar moment), "
+                       f"got {inertia!r}")
+        if dim == 3 and not (isinstance(inertia, list) and (len(inertia) == 3 or (
+                len(inertia) == 3 and all(isinstance(row, list) for row in inertia)))):
+            raise _err(source, f"{key}.inertia", f"must be 3 principal moments or a 3 x 3 tensor in "
+                       f"3-D, got {inertia!r}")
+        att = _index_list(r["nodes"], None, N, f"{key}.nodes", source) if r["nodes"] else \
+            np.zeros(0, dtype=int)
+        try:
+            cluster = rigid_cluster(c, r["mass"], inertia, dim, r["radius"], r["name"])
+        except ParameterError as exc:
+            raise _err(source, f"{key}", str(exc)) from None
+        if r["name"] in names:
+            raise _err(source, f"{key}.name", f"duplicate rigid body name {r['name']!r}")
+        names.append(r["name"])
+        out["rigid"].append((r, att, cluster))
+    ntotal = N + sum(len(cl[0]) for _, _, cl in out["rigid"])
+    for k, inp in enumerate(cfg["input"]):
+        key = f"input[{k}]"
+        if inp["rigid"] is not None:
+            if inp["node"] is not None or inp["direction"] is not None:
+                raise _err(source, key, "a torque input (rigid = ...) takes axis, not node/direction")
+            if inp["rigid"] not in names:
+                raise _err(source, f"{key}.rigid", f"unknown rigid body {inp['rigid']!r}; "
+                           f"defined: {names}")
+            if inp["axis"] is not None:
+                if dim == 2:
+                    raise _err(source, f"{key}.axis", "2-D torques act about z; omit axis")
+                a = _vector(inp["axis"], 3, f"{key}.axis", source)
+                if not np.linalg.norm(a) > 0:
+                    raise _err(source, f"{key}.axis", f"must be nonzero, got {inp['axis']!r}")
+        else:
+            if inp["node"] is None or inp["direction"] is None:
+                raise _err(source, key, "a force input needs node and direction "
+                           "(or rigid = \"<body>\" for a torque)")
+            if inp["axis"] is not None:
+                raise _err(source, f"{key}.axis", "a force input takes direction, not axis")
+            if not inp["node"] < ntotal:
+                raise _err(source, f"{key}.node", f"node index {inp['node']} out of range "
+                           f"0..{ntotal - 1}")
+            _vector(inp["direction"], dim, f"{key}.direction", source)
+    for k, o in enumerate(cfg["output"]):
+        if not o["node"] < ntotal:
+            raise _err(source, f"output[{k}].node", f"node index {o['node']} out of range "
+                       f"0..{ntotal - 1}")
+        _vector(o["direction"], dim, f"output[{k}].direction", source)
+    allnames = [i["name"] for i in cfg["input"]]
+    if len(set(allnames)) != len(allnames):
+        raise _err(source, "input", f"duplicate input names {allnames}")
+    onames = [o["name"] for o in cfg["output"]]
+    if len(set(onames)) != len(onames):
+        raise _err(source, "output", f"duplicate output names {onames}")
+    return out
+
+
+def structure_from_spec(cfg, source="<structure>"):
+    """Build a :class:`Structure` from a validated structure description."""
+    chk = check_spec(cfg, source)
+    dim, X, N = cfg["dim"], chk["X"], chk["N"]
+    mass = cfg["nodes"]["mass"]
+    m = np.full(N, float(mass)) if not isinstance(mass, list) else np.asarray(mass, dtype=float)
+    labels = list(cfg["nodes"]["labels"] or [f"n{i}" for i in range(N)])
+    # default penalty: 1e3 x the stiffest element (N/m)
+    stiff = [1.0]
+    for el, conn in chk["elements"]:
+        if el["type"] == "membrane":
+            stiff.append(el["E"] * el["thickness"])
+        else:
+            L = np.linalg.norm(X[conn[:, 1]] - X[conn[:, 0]], axis=1)
+            rl = el["rest_length"]
+            if rl is not None:
+                L = np.broadcast_to(np.asarray(rl, dtype=float), L.shape)
+            stiff.append(float(np.max(el["EA"] / L)))
+    kpen = cfg["penalty"]["stiffness"] or 1e3 * max(stiff)
+    # rigid clusters: appended nodes
+    Xall, mall = [X], [m]
+    bodies, links = [], []
+    fixed, pins = [], []
+    nxt = N
+    for r, att, (Xc, mc, axes, rad) in chk["rigid"]:
+        idx = list(range(nxt, nxt + len(Xc)))
+        nxt += len(Xc)
+        Xall.append(Xc)
+        mall.append(mc)
+        labels += [f"{r['name']}_c"] + [f"{r['name']}_r{i}" for i in range(len(Xc) - 1)]
+        k = r["stiffness"] or kpen
+        for i in range(len(idx)):
+            for j in range(i + 1, len(idx)):
+                links.append((idx[i], idx[j], k))
+        for a in att:
+            for j in idx:
+                links.append((int(a), j, k))
+        bodies.append(RigidBody(r["name"], idx[0], idx[1:], [int(a) for a in att], r["mass"],
+                                np.asarray(r["inertia"], dtype=float), axes, rad))
+        if r["fixed"]:
+            fixed.append((idx[0], k, Xc[0]))
+    Xall = np.vstack(Xall)
+    mall = np.concatenate(mall)
+    groups = []
+    tr = {"truss": [], "cable": []}
+    mem = []
+    for k, (el, conn) in enumerate(chk["elements"]):
+        lab = el["name"] or f"element[{k}]"
+        labs = [f"{lab}.{j} {conn[j].tolist()}" for j in range(len(conn))]
+        if el["type"] == "membrane":
+            mem.append((conn, el, labs))
+        else:
+            rl = el["rest_length"]
+            rl = np.full(len(conn), np.nan) if rl is None else np.broadcast_to(
+                np.asarray(rl, dtype=float), (len(conn),))
+            tr[el["type"]].append((conn, el["EA"], rl, el["damping"] or 0.0,
+                                   el["mass_per_length"] or 0.0, labs))
+    for name, items in tr.items():
+        if items:
+            groups.append(TrussGroup(np.vstack([i[0] for i in items]), dim, Xall,
+                                     np.concatenate([[i[1]] * len(i[0]) for i in items]),
+                                     rest_length=np.concatenate([i[2] for i in items]),
+                                     cable=(name == "cable"),
+                                     damping=np.concatenate([[i[3]] * len(i[0]) for i in items]),
+                                     mass_per_length=np.concatenate([[i[4]] * len(i[0])
+                                                                     for i in items]),
+                                     labels=sum((i[5] for i in items), []), name=name))
+    if mem:
+        cat = lambda key, dflt: np.concatenate(  # noqa: E731
+            [[dflt if el[key] is None else el[key]] * len(c) for c, el, _ in mem])
+        groups.append(MembraneGroup(np.vstack([c for c, _, _ in mem]), dim, Xall,
+                                    cat("E", 0.0), cat("nu", 0.0), cat("thickness", 0.0),
+                                    density=cat("density", 0.0),
+                                    wrinkling=cat("wrinkling", True).astype(float),
+                                    labels=sum((labs for _, _, labs in mem), []), name="membrane"))
+    for k, (c, nodes) in enumerate(chk["constraints"]):
+        kc = c["stiffness"] or kpen
+        if c["type"] == "fixed":
+            fixed += [(int(i), kc, Xall[i]) for i in nodes]
+        elif c["type"] == "pin":
+            pins += [(int(a), int(b), kc) for a, b in nodes]
+        else:
+            links += [(int(a), int(b), kc) for a, b in nodes]
+    if links:
+        conn = np.array([(a, b) for a, b, _ in links], dtype=int)
+        L = np.linalg.norm(Xall[conn[:, 1]] - Xall[conn[:, 0]], axis=1)
+        if np.any(L == 0):
+            j = int(np.argmin(L))
+            raise ModelFileError(f"{source}: rigid link between coincident nodes "
+                                 f"{conn[j].tolist()}; use a pin")
+        groups.append(TrussGroup(conn, dim, Xall, np.array([k for _, _, k in links]) * L,
+                                 labels=[f"link {a}-{b}" for a, b, _ in links], name="link"))
+    springs = PenaltySprings(dim, len(Xall), fixed, pins)
+    inputs = []
+    for inp in cfg["input"]:
+        if inp["rigid"] is not None:
+            b = [bd.name for bd in bodies].index(inp["rigid"])
+            ax = (0.0, 0.0, 1.0) if inp["axis"] is None else tuple(
+                np.asarray(inp["axis"], float) / np.linalg.norm(inp["axis"]))
+            inputs.append(InputSpec(inp["name"], "torque", body=b, axis=ax))
+        else:
+            inputs.append(InputSpec(inp["name"], "force", node=inp["node"],
+                                    direction=tuple(float(c) for c in inp["direction"])))
+    outputs = [OutputSpec(o["name"], o["node"], o["quantity"], tuple(float(c) for c in o["direction"]))
+               for o in cfg["output"]]
+    try:
+        return Structure(Xall, mall, groups, springs, bodies, inputs, outputs, labels)
+    except ValueError as exc:
+        raise ModelFileError(f"{source}: {exc}") from None
+
+
+def build(config, source=""):
+    """Build an :class:`~sailctrl.fem.plant.FEPlant` from a validated structure file."""
+    from .plant import FEPlant
+    s = structure_from_spec(config, source or "<structure>")
+    sim = config["simulation"]
+    return FEPlant(s, name=config["name"], dt_hint=sim["dt"], meta={"config": config},
+                   spec=config, integrator_options={"tol": sim["tol"]})
+
+
+def validate_structure(data, source="<structure>"):
+    """Schema-validate a raw structure dictionary (as read from TOML)."""
+    return validate(data, SCHEMA, source=source)

@@ -1,0 +1,279 @@
+"""Constant-strain membrane triangles: plane-stress St Venant-Kirchhoff + tension field.
+
+The Green-Lagrange strain of a (2-D or 3-D) triangle is computed from its
+deformation gradient ``F = sum_a x_a (grad N_a)^T`` (dim x 2) with the
+shape-function gradients ``G`` taken in an orthonormal frame of the
+reference triangle's plane: ``E = (F^T F - I)/2``, in Voigt form
+``[E11, E22, 2 E12]``.  The taut energy is ``V/2 E.C.E`` with the
+plane-stress matrix ``C = E/(1-nu^2) [[1, nu, 0], [nu, 1, 0], [0, 0, (1-nu)/2]]``
+and ``V = A0 t``.
+
+Tension field (``wrinkling = true``, physics.md section 4, mixed criterion):
+
+* taut if ``sigma2 > 0`` (for isotropic SVK: ``eps2 + nu eps1 > 0``);
+* wrinkled if ``sigma2 <= 0`` and ``eps1 > 0``: uniaxial tension along the
+  major principal direction, ``W = V E eps1^2 / 2``;
+* slack if ``eps1 <= 0``: no stress.
+
+``eps1 >= eps2`` are the principal Green strains.  The energy is C1 across
+the taut/wrinkled boundary (there ``eps2 = -nu eps1`` and both give
+``E eps1^2 / 2``) and never carries compression.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from .backend import CASADI, NUMPY
+from .base import ElementGroup
+
+__all__ = ["MembraneCST", "MembraneGroup", "membrane_strain", "membrane_energy",
+           "membrane_stress", "membrane_tangent", "membrane_regime", "membrane_force",
+           "TAUT", "WRINKLED", "SLACK"]
+
+TAUT, WRINKLED, SLACK = 0, 1, 2
+
+
+# -- the kernel, written once (B = NUMPY or CASADI) -------------------------------------
+def membrane_strain(x, G):
+    """Voigt Green strain ``(E11, E22, 2E12)`` and the columns ``f1, f2`` of ``F``.
+
+    ``x[a][d]``: coordinate ``d`` of node ``a``; ``G[a][i]``: reference
+    gradient of shape function ``a`` along in-plane axis ``i``.
+    """
+    dim = len(x[0])
+    f1 = [x[0][d] * G[0][0] + x[1][d] * G[1][0] + x[2][d] * G[2][0] for d in range(dim)]
+    f2 = [x[0][d] * G[0][1] + x[1][d] * G[1][1] + x[2][d] * G[2][1] for d in range(dim)]
+    c11 = c22 = c12 = 0
+    for d in range(dim):
+        c11 = c11 + f1[d] * f1[d]
+        c22 = c22 + f2[d] * f2[d]
+        c12 = c12 + f1[d] * f2[d]
+    return (0.5 * (c11 - 1.0), 0.5 * (c22 - 1.0), c12), (f1, f2)
+
+
+def _principal(B, a, b, g):
+    m = 0.5 * (a + b)
+    u = 0.5 * (a - b)
+    w = 0.5 * g
+    r = B.sqrt(u * u + w * w)
+    return m + r, m - r, u, w, r
+
+
+def membrane_regime(B, a, b, g, nu, wrinkling):
+    """Conditions ``(taut, slack)`` (wrinkled is neither); always taut without wrinkling."""
+    e1, e2, _, _, _ = _principal(B, a, b, g)
+    on = wrinkling > 0.5
+    taut = B.logical_or(B.logical_and(on, e2 + nu * e1 > 0), wrinkling <= 0.5)
+    slack = B.logical_and(on, e1 <= 0)
+    return taut, slack
+
+
+def membrane_energy(B, a, b, g, V, Em, nu, wrinkling):
+    """Element strain energy (J)."""
+    c = V * Em / (1.0 - nu * nu)
+    w_taut = 0.5 * c * (a * a + b * b + 2.0 * nu * a * b + 0.5 * (1.0 - nu) * g * g)
+    e1, _, _, _, _ = _principal(B, a, b, g)
+    w_wr = 0.5 * V * Em * e1 * e1
+    taut, slack = membrane_regime(B, a, b, g, nu, wrinkling)
+    return B.where(taut, w_taut, B.where(slack, 0.0, w_wr))
+
+
+def membrane_stress(B, a, b, g, V, Em, nu, wrinkling):
+    """``S = dW/dE`` (Voigt, work-conjugate to ``(E11, E22, 2E12)``), times ``V``."""
+    c = V * Em / (1.0 - nu * nu)
+    st = (c * (a + nu * b), c * (nu * a + b), c * 0.5 * (1.0 - nu) * g)
+    e1, _, u, w, r = _principal(B, a, b, g)
+    s1 = V * Em * e1
+    pw = (0.5 + 0.5 * u / r, 0.5 - 0.5 * u / r, 0.5 * w / r)  # d eps1 / dE
+    taut, slack = membrane_regime(B, a, b, g, nu, wrinkling)
+    return tuple(B.where(taut, st[k], B.where(slack, 0.0, s1 * pw[k])) for k in range(3))
+
+
+def membrane_tangent(B, a, b, g, V, Em, nu, wrinkling):
+    """``D = d2W/dE2`` as a nested 3 x 3 tuple."""
+    c = V * Em / (1.0 - nu * nu)
+    zero = 0.0 * a
+    Dt = ((c + zero, c * nu + zero, zero), (c * nu + zero, c + zero, zero),
+          (zero, zero, c * 0.5 * (1.0 - nu) + zero))
+    e1, _, u, w, r = _principal(B, a, b, g)
+    p = (0.5 + 0.5 * u / r, 0.5 - 0.5 * u / r, 0.5 * w / r)
+    r3 = r * r * r
+    huu, huw, hww = w * w / r3, -u * w / r3, u * u / r3
+    # d2 r / dE2 with u = (a - b)/2, w = g/2
+    H = ((0.25 * huu, -0.25 * huu, 0.25 * huw),
+         (-0.25 * huu, 0.25 * huu, -0.25 * huw),
+         (0.25 * huw, -0.25 * huw, 0.25 * hww))
+    VE = V * Em
+    Dw = tuple(tuple(VE * (p[i] * p[j] + e1 * H[i][j]) for j in range(3)) for i in range(3))
+    taut, slack = membrane_regime(B, a, b, g, nu, wrinkling)
+    return tuple(tuple(B.where(taut, Dt[i][j], B.where(slack, 0.0, Dw[i][j])) for j in range(3))
+                 for i in range(3))
+
+
+def membrane_force(B, x, G, V, Em, nu, wrinkling):
+    """Nodal forces ``f[a][d]`` of the triangle(s) at positions ``x[a][d]``."""
+    (a, b, g), (f1, f2) = membrane_strain(x, G)
+    S = membrane_stress(B, a, b, g, V, Em, nu, wrinkling)
+    dim = len(x[0])
+    return [[S[0] * G[n][0] * f1[d] + S[1] * G[n][1] * f2[d]
+             + S[2] * (G[n][0] * f2[d] + G[n][1] * f1[d]) for d in range(dim)] for n in range(3)]
+
+
+def reference_gradients(X):
+    """Shape-function gradients ``G`` (nel x 3 x 2) and areas of reference triangles.
+
+    ``X`` is (nel, 3, dim); the in-plane frame is ``e1`` along edge 0-1 and
+    ``e2`` perpendicular to it in the triangle's plane.
+    """
+    X = np.asarray(X, dtype=float)
+    d1 = X[:, 1] - X[:, 0]
+    d2 = X[:, 2] - X[:, 0]
+    if X.shape[2] == 2:
+        x1, y1, x2, y2 = d1[:, 0], d1[:, 1], d2[:, 0], d2[:, 1]
+    else:
+        e1 = d1 / np.linalg.norm(d1, axis=1)[:, None]
+        n = np.cross(d1, d2)
+        n = n / np.linalg.norm(n, axis=1)[:, None]
+        e2 = np.cross(n, e1)
+        x1, y1 = np.einsum("ei,ei->e", d1, e1), np.einsum("ei,ei->e", d1, e2)
+        x2, y2 = np.einsum("ei,ei->e", d2, e1), np.einsum("ei,ei->e", d2, e2)
+    det = x1 * y2 - x2 * y1
+    area = 0.5 * np.abs(det)
+    # [G1; G2] = inv([[x1, y1], [x2, y2]]); G0 = -G1 - G2
+    G1 = np.stack([y2, -x2], axis=1) / det[:, None]
+    G2 = np.stack([-y1, x1], axis=1) / det[:, None]
+    G = np.stack([-G1 - G2, G1, G2], axis=1)
+    return G, area
+
+
+class MembraneGroup(ElementGroup):
+    """All membrane triangles of a structure (vectorized).
+
+    Parameters
+    ----------
+    conn : (nel, 3) int array
+    dim : int
+    X : (nnodes, dim) array
+        Reference nodal positions (stress-free).
+    E, nu, thickness : array_like
+        Young's modulus (Pa), Poisson's ratio, thickness (m).
+    density : array_like
+        kg/m3; the element mass ``rho t A`` is lumped a third to each node.
+    wrinkling : array_like of bool
+        Tension-field model on (default) or plain SVK.
+    """
+
+    name = "membrane"
+    nnode = 3
+    nstrain = 3
+    quadratic_regimes = (TAUT, SLACK)
+    regime_names = {TAUT: "taut", WRINKLED: "wrinkled", SLACK: "slack"}
+
+    def __init__(self, conn, dim, X, E, nu, thickness, density=0.0, wrinkling=True,
+                 labels=None, name="membrane"):
+        self.name = name
+        super().__init__(conn, dim, labels)
+        n = self.nel
+        X = np.asarray(X, dtype=float)
+        self.G, self.area = reference_gradients(X[self.conn])
+        if np.any(~np.isfinite(self.G)) or np.any(self.area <= 0):
+            bad = int(np.nonzero(~np.isfinite(self.G).all(axis=(1, 2)) | (self.area <= 0))[0][0])
+            raise ValueError(f"{self.labels[bad]}: degenerate triangle (zero area), "
+                             f"nodes {self.conn[bad].tolist()}")
+        bc = lambda v: np.broadcast_to(np.asarray(v, dtype=float), (n,)).copy()  # noqa: E731
+        self.Em, self.nu, self.t, self.rho = bc(E), bc(nu), bc(thickness), bc(density)
+        self.wrinkling = bc(wrinkling)
+        self.V = self.area * self.t
+        self._hess = None
+
+    def _x(self, Xe):
+        return [[Xe[:, a, d] for d in range(self.dim)] for a in range(3)]
+
+    def _g(self):
+        return [[self.G[:, a, i] for i in range(2)] for a in range(3)]
+
+    def _args(self, E, idx=None):
+        p = (self.V, self.Em, self.nu, self.wrinkling)
+        if idx is not None:
+            p = tuple(a[idx] for a in p)
+        return (E[:, 0], E[:, 1], E[:, 2]) + p
+
+    def strain(self, Xe):
+        (a, b, g), _ = membrane_strain(self._x(Xe), self._g())
+        return np.stack([a, b, g], axis=1)
+
+    def strain_grad(self, Xe):
+        F = np.einsum("ead,eai->edi", Xe, self.G)  # (nel, dim, 2)
+        f1, f2 = F[:, :, 0], F[:, :, 1]
+        G = self.G
+        B = np.empty((self.nel, 3, 3, self.dim))
+        B[:, 0] = G[:, :, 0, None] * f1[:, None, :]
+        B[:, 1] = G[:, :, 1, None] * f2[:, None, :]
+        B[:, 2] = G[:, :, 0, None] * f2[:, None, :] + G[:, :, 1, None] * f1[:, None, :]
+        return B.reshape(self.nel, 3, 3 * self.dim)
+
+    def strain_hess(self):
+        if self._hess is None:
+            G = self.G
+            I = np.eye(self.dim)
+            h = np.empty((self.nel, 3, 3, 3))
+            h[:, 0] = G[:, :, None, 0] * G[:, None, :, 0]
+            h[:, 1] = G[:, :, None, 1] * G[:, None, :, 1]
+            h[:, 2] = G[:, :, None, 0] * G[:, None, :, 1] + G[:, :, None, 1] * G[:, None, :, 0]
+            self._hess = np.einsum("ekab,ij->ekaibj", h, I).reshape(
+                self.nel, 3, 3 * self.dim, 3 * self.dim)
+        return self._hess
+
+    def energy(self, E, idx=None):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return membrane_energy(NUMPY, *self._args(E, idx))
+
+    def stress(self, E, idx=None):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.stack(membrane_stress(NUMPY, *self._args(E, idx)), axis=1)
+
+    def tangent(self, E, idx=None):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            D = membrane_tangent(NUMPY, *self._args(E, idx))
+        return np.stack([np.stack(row, axis=1) for row in D], axis=1)
+
+    def regime(self, E, idx=None):
+        a = self._args(E, idx)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            taut, slack = membrane_regime(NUMPY, a[0], a[1], a[2], a[5], a[6])
+        return np.where(taut, TAUT, np.where(slack, SLACK, WRINKLED))
+
+    def principal_stresses(self, q):
+        """Principal second Piola-Kirchhoff stresses (Pa) ``(nel, 2)``, major first."""
+        E = self.strain(self.gather(q))
+        S = self.stress(E) / self.V[:, None]
+        m = 0.5 * (S[:, 0] + S[:, 1])
+        r = np.sqrt((0.5 * (S[:, 0] - S[:, 1])) ** 2 + S[:, 2] ** 2)
+        return np.stack([m + r, m - r], axis=1)
+
+    def extra_mass(self, nnodes):
+        m = self.rho * self.V / 3.0
+        return np.bincount(self.conn.ravel(), np.repeat(m, 3), minlength=nnodes)
+
+    # -- symbolic --------------------------------------------------------------------
+    def parameters(self):
+        return np.vstack([self.G.reshape(self.nel, 6).T, self.V, self.Em, self.nu,
+                          self.wrinkling])
+
+    def casadi_function(self):
+        dim = self.dim
+        xe = ca.SX.sym("xe", 3 * dim)
+        ve = ca.SX.sym("ve", 3 * dim)
+        p = ca.SX.sym("p", 10)
+        x = [[xe[a * dim + d] for d in range(dim)] for a in range(3)]
+        G = [[p[2 * a + i] for i in range(2)] for a in range(3)]
+        f = membrane_force(CASADI, x, G, p[6], p[7], p[8], p[9])
+        fe = ca.vertcat(*[f[a][d] for a in range(3) for d in range(dim)])
+        return ca.Function(f"{self.name}_force", [xe, ve, p], [fe], ["xe", "ve", "p"], ["fe"])
+
+
+def MembraneCST(conn, dim, X, E, nu, thickness, **kw):
+    """A :class:`MembraneGroup` (constant-strain triangles)."""
+    return MembraneGroup(conn, dim, X, E, nu, thickness, **kw)

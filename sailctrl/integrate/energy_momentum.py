@@ -1,0 +1,283 @@
+"""Energy-momentum time integration of finite-element structures (physics.md section 5).
+
+Implicit midpoint on positions and velocities,
+
+    q1 - q0 = h (v0 + v1) / 2,     M (v1 - v0) = h (F_ext(q_mid, u) - F_alg),
+
+with the algorithmic internal force formed element by element in strain
+space, ``F_alg = sum_e B_e(q_mid)^T S_alg,e``: the mean-strain stress
+(Simo-Tarnow) on quadratic pieces of the energy, the Gonzalez discrete
+gradient elsewhere (slack/taut cables, wrinkling membranes), plus
+strain-rate damping ``c (E1 - E0)/h`` and the midpoint force of the linear
+penalty springs.  Undamped and unforced, the step conserves the total
+energy up to the Newton tolerance and the linear and angular momentum to
+round-off (the strains are frame invariant).
+
+The nonlinear equations are solved by Newton's method in ``q1`` with the
+exact sparse Jacobian factorized by SuperLU; a step whose Newton iteration
+fails is cut in halves (recursively, up to ``max_cuts`` times) and a
+:class:`~sailctrl.errors.ConvergenceError` names the time, the residual
+and the elements that switched state when even that fails.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse.linalg as spla
+
+from ..errors import ConvergenceError, ParameterError, ShapeError, TrajectoryDivergedError
+from ..fem.structure import Assembler
+
+__all__ = ["EnergyMomentumIntegrator", "EMMResult"]
+
+
+@dataclass
+class EMMResult:
+    """Result of :meth:`EnergyMomentumIntegrator.integrate`.
+
+    Attributes
+    ----------
+    t : (nsteps+1,) array
+    x : (nsteps+1, n) array
+        States ``[q; v]`` at the sample times (rows); rows after a failure are NaN.
+    status : str
+        ``"success"`` or ``"failed"``.
+    message : str
+    newton_iterations : (nsteps,) int array
+        Newton iterations spent on each sample interval (all sub-steps).
+    step_cuts : int
+        Number of step halvings after a Newton failure.
+    gonzalez : int
+        Element-steps that needed the Gonzalez correction (non-smooth energy).
+    regime_switches : int
+        Element-steps whose state changed (cable taut/slack, membrane taut/wrinkled/slack).
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    status: str = "success"
+    message: str = ""
+    newton_iterations: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    step_cuts: int = 0
+    gonzalez: int = 0
+    regime_switches: int = 0
+
+    @property
+    def success(self):
+        return self.status == "success"
+
+
+class _NewtonFailure(Exception):
+    def __init__(self, reason, residual, q1, info):
+        super().__init__(reason)
+        self.reason, self.residual, self.q1, self.info = reason, residual, q1, info
+
+
+class EnergyMomentumIntegrator:
+    """Energy-momentum integrator of a :class:`~sailctrl.fem.structure.Structure`.
+
+    Parameters
+    ----------
+    structure : Structure
+    tol : float
+        Newton tolerance on the residual expressed as a displacement,
+        ``max |R_i| h^2 / (2 m_i)``, relative to the structure's size (m/m).
+    max_iter : int
+        Newton iterations per attempt.
+    max_cuts : int
+        Maximum number of successive step halvings on a Newton failure.
+    divergence : float
+        A trajectory whose positions leave ``divergence`` times the
+        structure's size from the reference raises TrajectoryDivergedError.
+
+    Examples
+    --------
+    >>> integ = EnergyMomentumIntegrator(plant.structure)        # doctest: +SKIP
+    >>> res = integ.integrate(plant.x_eq, t_final=1.0, dt=1e-3)  # doctest: +SKIP
+    """
+
+    def __init__(self, structure, *, tol=1e-11, max_iter=25, max_cuts=8, divergence=1e3):
+        if not tol > 0:
+            raise ParameterError(f"tol must be > 0, got {tol!r}")
+        if int(max_iter) < 1:
+            raise ParameterError(f"max_iter must be >= 1, got {max_iter!r}")
+        self.s = structure
+        self.tol = float(tol)
+        self.max_iter = int(max_iter)
+        self.max_cuts = int(max_cuts)
+        self.divergence = float(divergence)
+        X = structure.X
+        self.L = max(float(np.max(np.ptp(X, axis=0))), 1e-6)
+        extra = [structure.springs.K.tocoo()]
+        if structure.fext_q_pattern is not None:
+            extra.append(structure.fext_q_pattern)
+        self.asm = Assembler(structure, extra)
+        self._Kpen_half = 0.5 * extra[0].data
+        self.stats = {"newton": 0, "cuts": 0, "gonzalez": 0, "switches": 0}
+
+    # -- one step ---------------------------------------------------------------------------
+    def _residual(self, q0, v0, q1, h, u, caches):
+        s = self.s
+        qm = 0.5 * (q0 + q1)
+        c = 2.0 / (h * h)
+        R = c * s.mass * (q1 - q0 - h * v0) + s.springs.force(qm)
+        parts = [c * s.mass]
+        info = []
+        for g, cache in zip(s.groups, caches):
+            fe, Ke, gi = g.emm_terms(q0, q1, h, cache=cache)
+            R += np.bincount(g.dofs.ravel(), fe.ravel(), minlength=s.ndof)
+            parts.append(Ke)
+            info.append(gi)
+        parts.append(self._Kpen_half)
+        if s.ninputs:
+            R -= s.external_force(qm, u)
+            jv = s.external_jacobian_values(qm, u)
+            if jv is not None:
+                parts.append(-0.5 * jv)
+        return R, parts, info
+
+    def step(self, q0, v0, h, u, q_guess=None):
+        """One energy-momentum step; returns ``(q1, v1, iterations, info)``.
+
+        Raises ``_NewtonFailure`` (internal) when Newton does not converge.
+        """
+        s = self.s
+        q1 = q0 + h * v0 if q_guess is None else q_guess.copy()
+        scale = h * h / (2.0 * s.mass)
+        atol = self.tol * self.L
+        res = np.inf
+        info = None
+        caches = [{} for _ in s.groups]
+        for it in range(self.max_iter + 1):
+            R, parts, info = self._residual(q0, v0, q1, h, u, caches)
+            res = float(np.max(np.abs(R * scale))) if R.size else 0.0
+            if not np.isfinite(res):
+                raise _NewtonFailure("non-finite residual", res, q1, info)
+            if res <= atol:
+                break
+            if it == self.max_iter:
+                raise _NewtonFailure(f"no convergence in {self.max_iter} Newton iterations",
+                                     res, q1, info)
+            J = self.asm.assemble(parts)
+            try:
+                dq = spla.splu(J).solve(-R)
+            except RuntimeError as exc:  # singular factor
+                raise _NewtonFailure(f"singular Newton matrix ({exc})", res, q1, info) from None
+            q1 = q1 + dq
+            if float(np.max(np.abs(dq))) <= 1e-3 * atol:   # stagnation at round-off
+                R, parts, info = self._residual(q0, v0, q1, h, u, caches)
+                res = float(np.max(np.abs(R * scale)))
+                if res <= 1e3 * atol:
+                    it += 1
+                    break
+        v1 = 2.0 * (q1 - q0) / h - v0
+        for g, gi in zip(s.groups, info):
+            self.stats["gonzalez"] += int(np.count_nonzero(gi["gonzalez"]))
+            self.stats["switches"] += int(np.count_nonzero(gi["regime0"] != gi["regime1"]))
+        return q1, v1, it, info
+
+    def _switched(self, info):
+        out = []
+        for g, gi in zip(self.s.groups, info or []):
+            for e in np.nonzero(gi["regime0"] != gi["regime1"])[0][:8]:
+                out.append(f"{g.labels[e]} ({g.regime_names[int(gi['regime0'][e])]} -> "
+                           f"{g.regime_names[int(gi['regime1'][e])]})")
+        return out
+
+    def _advance(self, q, v, t, h, u, depth, acc):
+        guess = q + h * v + (0.5 * h * h) * acc if acc is not None else None
+        try:
+            q1, v1, it, _ = self.step(q, v, h, u, guess)
+            self.stats["newton"] += it
+            return q1, v1, (v1 - v) / h
+        except _NewtonFailure as fail:
+            if depth >= self.max_cuts:
+                switched = self._switched(fail.info)
+                R = fail.residual
+                worst = ""
+                raise ConvergenceError(
+                    f"energy-momentum step failed at t = {t:.9g} s (step {h:.3g} s after "
+                    f"{depth} cuts): {fail.reason}; residual {R:.3g} m (tolerance "
+                    f"{self.tol * self.L:.3g} m); elements switching state: "
+                    f"{', '.join(switched) if switched else 'none'}{worst}") from None
+            self.stats["cuts"] += 1
+            q, v, acc = self._advance(q, v, t, 0.5 * h, u, depth + 1, None)
+            return self._advance(q, v, t + 0.5 * h, 0.5 * h, u, depth + 1, acc)
+
+    # -- trajectories -----------------------------------------------------------------------
+    def integrate(self, x0, t_final, dt, u=None, t0=0.0, raise_errors=True, run=""):
+        """Integrate from ``x0`` over ``[t0, t0 + t_final]`` with samples every ``dt``.
+
+        Parameters
+        ----------
+        x0 : (2 ndof,) array
+        t_final, dt : float
+            Horizon and step (s); ``round(t_final/dt)`` steps are taken.
+        u : array_like or callable, optional
+            Constant input (default zeros) or ``u(t)``, held over each step
+            (its value at the step's midpoint).
+        raise_errors : bool
+            Raise ConvergenceError / TrajectoryDivergedError (default), or
+            return a result with ``status = "failed"`` and NaN rows.
+        run : str
+            Label of the run for error messages.
+
+        Returns
+        -------
+        EMMResult
+        """
+        s = self.s
+        n = 2 * s.ndof
+        x0 = np.asarray(x0, dtype=float).reshape(-1)
+        if x0.shape != (n,):
+            raise ShapeError(f"x0 must have shape ({n},), got {x0.shape}")
+        if not np.all(np.isfinite(x0)):
+            raise ShapeError("x0 must be finite")
+        if not (t_final > 0 and dt > 0):
+            raise ParameterError(f"t_final and dt must be > 0, got t_final={t_final!r}, dt={dt!r}")
+        nsteps = int(round(t_final / dt))
+        if nsteps < 1:
+            raise ParameterError(f"t_final={t_final!r} is shorter than one step dt={dt!r}")
+        ufun = u if callable(u) else None
+        uc = np.zeros(s.ninputs) if u is None or callable(u) else np.asarray(u, float).reshape(-1)
+        if ufun is None and uc.shape != (s.ninputs,):
+            raise ShapeError(f"u must have shape ({s.ninputs},), got {uc.shape}")
+        t = t0 + dt * np.arange(nsteps + 1)
+        X = np.full((nsteps + 1, n), np.nan)
+        X[0] = x0
+        iters = np.zeros(nsteps, dtype=int)
+        q, v = x0[:s.ndof].copy(), x0[s.ndof:].copy()
+        acc = None
+        stats0 = dict(self.stats)
+        status, message = "success", f"{nsteps} steps of {dt:g} s"
+        bound = self.divergence * self.L
+        for k in range(nsteps):
+            uk = np.asarray(ufun(t[k] + 0.5 * dt), float).reshape(-1) if ufun else uc
+            n0 = self.stats["newton"]
+            try:
+                q, v, acc = self._advance(q, v, t[k], dt, uk, 0, acc)
+                if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
+                    raise TrajectoryDivergedError(
+                        f"{run + ': ' if run else ''}state became non-finite at t = {t[k + 1]:.6g} s",
+                        run=run, time=float(t[k + 1]))
+                dev = float(np.max(np.abs(q - s.q_ref)))
+                if dev > bound:
+                    raise TrajectoryDivergedError(
+                        f"{run + ': ' if run else ''}trajectory diverged at t = {t[k + 1]:.6g} s: "
+                        f"a node moved {dev:.3g} m from its reference, more than {bound:.3g} m "
+                        f"({self.divergence:g} x the structure size)", run=run, time=float(t[k + 1]))
+            except (ConvergenceError, TrajectoryDivergedError) as exc:
+                if raise_errors:
+                    if isinstance(exc, ConvergenceError) and run:
+                        raise ConvergenceError(f"{run}: {exc}") from None
+                    raise
+                status, message = "failed", str(exc)
+                break
+            iters[k] = self.stats["newton"] - n0
+            X[k + 1, :s.ndof], X[k + 1, s.ndof:] = q, v
+        return EMMResult(t=t, x=X, status=status, message=message, newton_iterations=iters,
+                         step_cuts=self.stats["cuts"] - stats0["cuts"],
+                         gonzalez=self.stats["gonzalez"] - stats0["gonzalez"],
+                         regime_switches=self.stats["switches"] - stats0["switches"])
