@@ -45,7 +45,8 @@ IMPULSE = {
     "t_end": Field(float, default=0.5, positive=True, doc="plot window end, s"),
 }
 SIMULATION = {
-    "dt": Field(float, default=1e-3, positive=True, doc="default energy-momentum step, s"),
+    "dt": Field(float, default=1e-3, positive=True, doc="default (and largest) energy-momentum "
+                "step, s; longer sample intervals are sub-stepped"),
     "t_final": Field(float, default=0.5, positive=True, doc="default horizon, s"),
     "tol": Field(float, default=1e-11, positive=True, doc="Newton tolerance (relative displacement)"),
 }
@@ -400,7 +401,7 @@ def build(config, source=""):
     s = structure_from_spec(config, source or "<structure>")
     sim = config["simulation"]
     return FEPlant(s, name=config["name"], dt_hint=sim["dt"], meta={"config": config},
-                   spec=config, integrator_options={"tol": sim["tol"]})
+                   spec=config, integrator_options={"tol": sim["tol"], "max_step": sim["dt"]})
 
 
 def validate_structure(data, source="<structure>"):

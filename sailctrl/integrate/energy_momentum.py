@@ -91,6 +91,9 @@ class EnergyMomentumIntegrator:
     divergence : float
         A trajectory whose positions leave ``divergence`` times the
         structure's size from the reference raises TrajectoryDivergedError.
+    max_step : float, optional
+        Largest integration step (s); a sample interval ``dt`` longer than
+        this is covered by ``ceil(dt / max_step)`` equal sub-steps.
 
     Examples
     --------
@@ -98,7 +101,8 @@ class EnergyMomentumIntegrator:
     >>> res = integ.integrate(plant.x_eq, t_final=1.0, dt=1e-3)  # doctest: +SKIP
     """
 
-    def __init__(self, structure, *, tol=1e-11, max_iter=25, max_cuts=8, divergence=1e3):
+    def __init__(self, structure, *, tol=1e-11, max_iter=25, max_cuts=8, divergence=1e3,
+                 max_step=None):
         if not tol > 0:
             raise ParameterError(f"tol must be > 0, got {tol!r}")
         if int(max_iter) < 1:
@@ -108,6 +112,7 @@ class EnergyMomentumIntegrator:
         self.max_iter = int(max_iter)
         self.max_cuts = int(max_cuts)
         self.divergence = float(divergence)
+        self.max_step = None if max_step is None else float(max_step)
         X = structure.X
         self.L = max(float(np.max(np.ptp(X, axis=0))), 1e-6)
         extra = [structure.springs.K.tocoo()]
@@ -251,13 +256,16 @@ class EnergyMomentumIntegrator:
         q, v = x0[:s.ndof].copy(), x0[s.ndof:].copy()
         acc = None
         stats0 = dict(self.stats)
-        status, message = "success", f"{nsteps} steps of {dt:g} s"
+        status, message = "success", f"{nsteps} samples of {dt:g} s"
         bound = self.divergence * self.L
+        nsub = 1 if self.max_step is None else max(1, int(np.ceil(dt / self.max_step - 1e-9)))
+        hs = dt / nsub
         for k in range(nsteps):
-            uk = np.asarray(ufun(t[k] + 0.5 * dt), float).reshape(-1) if ufun else uc
+            uk = np.asarray(ufun(t[k] + 0.5 * dt), float).reshape(-1) if ufun else uc  # held
             n0 = self.stats["newton"]
             try:
-                q, v, acc = self._advance(q, v, t[k], dt, uk, 0, acc)
+                for j in range(nsub):
+                    q, v, acc = self._advance(q, v, t[k] + j * hs, hs, uk, 0, acc)
                 if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
                     raise TrajectoryDivergedError(
                         f"{run + ': ' if run else ''}state became non-finite at t = {t[k + 1]:.6g} s",
