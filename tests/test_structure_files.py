@@ -1,0 +1,204 @@
+"""Structure files: the api.md format, every bad value named, built-in FE models."""
+
+import pickle
+import textwrap
+
+import numpy as np
+import pytest
+
+import sailctrl
+from sailctrl.errors import ModelFileError
+from sailctrl.fem import FEPlant
+
+API_EXAMPLE = """
+kind = "structure"
+dim = 3
+[nodes]
+position = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]
+mass = [0.1, 0.1, 0.1]
+[[element]]
+type = "truss"
+nodes = [[0, 1]]
+EA = 1.0e3
+damping = 0.0
+[[element]]
+type = "membrane"
+nodes = [[0, 1, 2]]
+E = 3.5e9
+nu = 0.3
+thickness = 5.0e-6
+wrinkling = true
+[[constraint]]
+type = "fixed"
+nodes = [0]
+[[input]]
+name = "fx2"
+node = 2
+direction = [1.0, 0.0, 0.0]
+[[output]]
+name = "x1"
+node = 1
+quantity = "position"
+direction = [1.0, 0.0, 0.0]
+"""
+
+
+def write(tmp_path, text, name="s.toml"):
+    p = tmp_path / name
+    p.write_text(textwrap.dedent(text))
+    return p
+
+
+def test_api_example_loads(tmp_path):
+    plant = sailctrl.load_model(write(tmp_path, API_EXAMPLE))
+    assert isinstance(plant, FEPlant)
+    assert (plant.nstates, plant.ninputs, plant.noutputs) == (18, 1, 1)
+    assert plant.input_labels == ["fx2"] and plant.output_labels == ["x1"]
+    assert plant.output(0, plant.x_eq, [0.0])[0] == pytest.approx(1.0)
+    # a unit force on node 2 for 1 ms: velocity impulse 1e-3 / 0.1 along x
+    x1 = plant.impulse_state(plant.x_eq, [1e-3])
+    assert plant.velocities(x1)[2] == pytest.approx([1e-2, 0.0, 0.0])
+    assert plant.model_file.endswith("s.toml")
+
+
+@pytest.mark.parametrize("old,new,message", [
+    ("thickness = 5.0e-6", "thickness = -5e-06", "element[1].thickness: must be > 0, got -5e-06"),
+    ("nodes = [[0, 1]]", "nodes = [[0, 7]]", "element[0].nodes: node index 7 out of range 0..2"),
+    ("[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]", "[1.0, 0.0], [0.0, 1.0, 0.0]]",
+     "nodes.position[1]: must be a list of 3 numbers"),
+    ("EA = 1.0e3", "EA = 1.0e3\nthickness = 1e-3", "element[0].thickness: is not a key of a 'truss'"),
+    ("EA = 1.0e3", "EAA = 1.0e3", "unknown key 'element[0].EAA' (did you mean 'EA'?)"),
+    ("EA = 1.0e3", "", "element[0].EA: missing required key for a 'truss' element"),
+    ("nu = 0.3", "nu = 0.7", "element[1].nu: must be in (-1, 0.5), got 0.7"),
+    ('type = "fixed"', 'type = "glued"', "constraint[0].type: must be one of"),
+    ('direction = [1.0, 0.0, 0.0]               # a force, N', 'direction = [1.0, 0.0]',
+     "input[0].direction: must be a list of 3 numbers"),
+    ('quantity = "position"', 'quantity = "acceleration"', "output[0].quantity: must be one of"),
+    ("mass = [0.1, 0.1, 0.1]", "mass = [0.1, 0.1]", "nodes.mass: must have one entry per node (3)"),
+    ("nodes = [0]", "nodes = [3]", "constraint[0].nodes: node index 3 out of range 0..2"),
+    ("dim = 3", "dim = 4", "dim: must be one of [2, 3], got 4"),
+])
+def test_bad_values_name_the_key(tmp_path, old, new, message):
+    text = API_EXAMPLE.replace("direction = [1.0, 0.0, 0.0]\n[[output]]",
+                               "direction = [1.0, 0.0, 0.0]               # a force, N\n[[output]]")
+    assert old in text
+    p = write(tmp_path, text.replace(old, new, 1))
+    with pytest.raises(ModelFileError) as info:
+        sailctrl.load_model(p)
+    assert message in str(info.value)
+    assert str(p) in str(info.value)
+
+
+def test_rigid_body_and_torque_input_2d(tmp_path):
+    text = """
+    kind = "structure"
+    dim = 2
+    [nodes]
+    position = [[0.5, 0.0], [1.5, 0.0]]
+    mass = [0.05, 0.05]
+    [[element]]
+    type = "cable"
+    nodes = [[0, 1]]
+    EA = 100.0
+    [[rigid]]
+    name = "hub"
+    centre = [0.0, 0.0]
+    mass = 2.0
+    inertia = 0.1
+    radius = 0.3
+    nodes = [0]
+    [[input]]
+    name = "tau"
+    rigid = "hub"
+    [[output]]
+    name = "tip_vy"
+    node = 1
+    quantity = "velocity"
+    direction = [0.0, 1.0]
+    """
+    plant = sailctrl.load_model(write(tmp_path, text))
+    s = plant.structure
+    assert s.nnodes == 2 + 4 and s.node_labels[2:] == ["hub_c", "hub_r0", "hub_r1", "hub_r2"]
+    m = s.node_mass[2:]
+    X = s.X[2:]
+    assert np.sum(m) == pytest.approx(2.0, rel=1e-14)
+    assert np.allclose(m @ X, 0.0, atol=1e-15)                       # mass centre kept
+    assert np.sum(m * np.sum(X ** 2, axis=1)) == pytest.approx(0.1, rel=1e-14)   # inertia kept
+    x1 = plant.impulse_state(plant.x_eq, [0.01])
+    assert plant.angular_momentum(x1) == pytest.approx(0.01, rel=1e-12)
+    bad = text.replace('rigid = "hub"', 'rigid = "hbu"')
+    with pytest.raises(ModelFileError, match=r"input\[0\]\.rigid: unknown rigid body 'hbu'"):
+        sailctrl.load_model(write(tmp_path, bad, "b.toml"))
+    bad = text.replace("radius = 0.3", "radius = 0.1")
+    with pytest.raises(ModelFileError, match=r"rigid\[0\].*radius must be >"):
+        sailctrl.load_model(write(tmp_path, bad, "c.toml"))
+
+
+def test_rigid_body_3d_reproduces_inertia_tensor(tmp_path):
+    text = """
+    kind = "structure"
+    dim = 3
+    [nodes]
+    position = [[2.0, 0.0, 0.0]]
+    mass = [0.1]
+    [[rigid]]
+    name = "bus"
+    centre = [0.0, 0.0, 0.0]
+    mass = 300.0
+    inertia = [[400.0, 0.0, 5.0], [0.0, 420.0, 0.0], [5.0, 0.0, 750.0]]
+    nodes = [0]
+    [[input]]
+    name = "tz"
+    rigid = "bus"
+    axis = [0.0, 0.0, 1.0]
+    """
+    plant = sailctrl.load_model(write(tmp_path, text))
+    s = plant.structure
+    m, X = s.node_mass[1:], s.X[1:]
+    J = sum(mi * (xi @ xi * np.eye(3) - np.outer(xi, xi)) for mi, xi in zip(m, X))
+    assert np.allclose(J, [[400, 0, 5], [0, 420, 0], [5, 0, 750]], rtol=0, atol=1e-10)
+    x1 = plant.impulse_state(plant.x_eq, [2.0])
+    assert np.allclose(plant.angular_momentum(x1), [0.0, 0.0, 2.0], atol=1e-12)
+
+
+def test_builtin_fe_models():
+    names = sailctrl.models.builtin_models()
+    assert {"gossamer_case1", "gossamer_case2", "membrane10"} <= set(names)
+    g1 = sailctrl.load_model("gossamer_case1")
+    g2 = sailctrl.load_model("gossamer_case2")
+    for g in (g1, g2):
+        s = g.structure
+        assert s.nnodes == 14 and g.nstates == 56
+        assert g.input_labels == ["tau_z"]
+        assert g.output_labels == ["node8_dx", "node8_dy", "node8_vx", "node8_vy"]
+        assert s.X[8] == pytest.approx([np.sqrt(0.2 ** 2 - 0.05 ** 2) + 4.0, 0.05])
+        hub = s.rigid_bodies[0]
+        idx = [hub.centre_node] + hub.rim_nodes
+        r = s.X[idx] - s.X[hub.centre_node]
+        assert np.sum(s.node_mass[idx]) == pytest.approx(1.0)
+        assert np.sum(s.node_mass[idx] * np.sum(r ** 2, 1)) == pytest.approx(0.5 * 1.0 * 0.2 ** 2)
+    assert [gr.name for gr in g1.structure.groups] == ["truss", "cable", "link"]
+    assert [gr.name for gr in g2.structure.groups] == ["truss", "link"]
+    assert g1.structure.group("cable").nel == 8 and g2.structure.group("truss").nel == 20
+    m = sailctrl.load_model("membrane10")
+    s = m.structure
+    assert (s.nnodes, s.dim, s.group("membrane").nel, m.nstates) == (121, 2, 200, 484)
+    assert s.total_mass == pytest.approx(1.4e3 * 5e-6 * 1.0, rel=1e-12)
+    assert s.springs.count == 11 and np.all(s.springs.fixed_nodes == np.arange(0, 121, 11))
+    assert m.meta["node_A"] == 120 and m.meta["node_B"] == 10
+    assert m.output_labels == ["xB", "yB"] and m.input_labels == ["fxA", "fyA"]
+    x0 = m.meta["x0_excited"]
+    assert m.positions(x0)[120] == pytest.approx([1.0005, 1.0005])
+    with pytest.raises(ModelFileError, match=r"membrane\.thickness: must be > 0"):
+        sailctrl.load_model("membrane10", **{"membrane.thickness": -5e-6})
+    thin = sailctrl.load_model("membrane10", **{"membrane.nx": 2, "membrane.ny": 2})
+    assert thin.structure.nnodes == 9
+
+
+def test_feplant_pickles():
+    plant = sailctrl.load_model("gossamer_case1")
+    clone = pickle.loads(pickle.dumps(plant))
+    x = plant.impulse_state(plant.x_eq, [0.02])
+    assert np.array_equal(plant.dynamics(0, x, [0.1]), clone.dynamics(0, x, [0.1]))
+    assert clone.model_file == plant.model_file
+    assert np.allclose(clone.free_response(x, 0.01, 1e-3), plant.free_response(x, 0.01, 1e-3))
