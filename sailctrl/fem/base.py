@@ -135,7 +135,7 @@ class ElementGroup:
         Bm = self.strain_grad(Xe)
         S = self.stress(E)
         D = self.tangent(E)
-        K = np.einsum("eki,ekl,elj->eij", Bm, D, Bm)
+        K = np.matmul(np.matmul(np.swapaxes(Bm, 1, 2), D), Bm)
         K += np.einsum("ek,ekij->eij", S, self.strain_hess())
         return K
 
@@ -218,6 +218,8 @@ class ElementGroup:
                 S = S + c * (E1 - E0) / h
                 dS = dS + np.einsum("ek,kl->ekl", c / h, np.eye(self.nstrain))
         fe = np.einsum("eki,ek->ei", Bm, S)
-        Ke = 0.5 * np.einsum("ek,ekij->eij", S, self.strain_hess())
-        Ke += np.einsum("eki,ekl,elj->eij", Bm, dS, B1)
+        H = self.strain_hess()
+        Ke = 0.5 * np.matmul(S[:, None, :], H.reshape(self.nel, self.nstrain, -1)).reshape(
+            H.shape[0], H.shape[2], H.shape[3])
+        Ke += np.matmul(np.matmul(np.swapaxes(Bm, 1, 2), dS), B1)
         return fe, Ke, {"regime0": cache["r0"], "regime1": r1, "gonzalez": gon}

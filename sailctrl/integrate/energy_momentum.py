@@ -136,7 +136,7 @@ class EnergyMomentumIntegrator:
             parts.append(Ke)
             info.append(gi)
         parts.append(self._Kpen_half)
-        if s.ninputs:
+        if s.ninputs and (s.has_follower_loads or np.any(u)):
             R -= s.external_force(qm, u)
             jv = s.external_jacobian_values(qm, u)
             if jv is not None:
@@ -167,7 +167,12 @@ class EnergyMomentumIntegrator:
                                      res, q1, info)
             J = self.asm.assemble(parts)
             try:
-                dq = spla.splu(J).solve(-R)
+                try:   # the Newton matrix is structurally symmetric, mass-dominated
+                    lu = spla.splu(J, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.1,
+                                   options={"SymmetricMode": True})
+                except RuntimeError:
+                    lu = spla.splu(J)
+                dq = lu.solve(-R)
             except RuntimeError as exc:  # singular factor
                 raise _NewtonFailure(f"singular Newton matrix ({exc})", res, q1, info) from None
             q1 = q1 + dq
