@@ -143,3 +143,19 @@ def test_feplant_dynamics_impulse_and_free_response():
     P = plant.positions(X[0, -1])
     assert P.shape == (s.nnodes, 2)
     assert np.allclose(plant.state_from(P, plant.velocities(X[0, -1])), X[0, -1])
+
+
+def test_undamped_gossamer_conserves_energy_with_pin_cluster_and_cables():
+    plant = sailctrl.load_model("gossamer_case1", **{"lattice.rod_damping": 0.0,
+                                                     "lattice.cable_damping": 0.0})
+    x1 = plant.impulse_state(plant.x_eq, [0.05])
+    res = plant.simulate_emm(x1, 0.5, 1e-3)
+    E = plant.energy(res.x)
+    assert res.success and res.regime_switches > 0          # cables go slack and taut
+    assert np.max(np.abs(E - E[0])) <= 1e-9 * E[0]
+    # the hub's rigid cluster stays rigid to the penalty's accuracy
+    s = plant.structure
+    link = s.group("link")
+    P = plant.positions(res.x[-1]).reshape(-1)
+    strain = link.strain(link.gather(P))
+    assert np.max(np.abs(strain)) < 1e-3

@@ -48,7 +48,7 @@ SIMULATION = {
     "dt": Field(float, default=1e-3, positive=True, doc="default (and largest) energy-momentum "
                 "step, s; longer sample intervals are sub-stepped"),
     "t_final": Field(float, default=0.5, positive=True, doc="default horizon, s"),
-    "tol": Field(float, default=1e-11, positive=True, doc="Newton tolerance (relative displacement)"),
+    "tol": Field(float, default=1e-13, positive=True, doc="Newton tolerance (relative displacement)"),
 }
 
 ELEMENT = {

@@ -14,7 +14,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ..errors import ConvergenceError, ShapeError, TrajectoryDivergedError
+from ..errors import ConvergenceError, ParameterError, ShapeError, TrajectoryDivergedError
 from ..systems import SymbolicSystem, check_vector
 
 __all__ = ["FEPlant"]
@@ -137,7 +137,8 @@ class FEPlant(SymbolicSystem):
     def initial_state(self, nutation_deg=0.0):
         """The equilibrium state ``x_eq`` (no spin here: nutation must be 0)."""
         if nutation_deg:
-            raise ShapeError("this plant has no spinning equilibrium; nutation_deg must be 0")
+            raise ParameterError(f"nutation_deg: this plant has no spinning equilibrium, so it must "
+                                 f"be 0, got {nutation_deg!r}")
         return self.x_eq.copy()
 
     # -- impulses and trajectories --------------------------------------------------------------

@@ -111,6 +111,10 @@ class Structure:
         raise KeyError(name)
 
     # -- numeric mechanics ---------------------------------------------------------------------
+    def mass_matrix(self):
+        """The constant lumped mass matrix (scipy sparse diagonal, ndof x ndof)."""
+        return sp.diags(self.mass, format="csc")
+
     def split(self, x):
         x = np.asarray(x, dtype=float)
         return x[..., :self.ndof], x[..., self.ndof:]

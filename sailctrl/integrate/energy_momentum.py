@@ -101,7 +101,7 @@ class EnergyMomentumIntegrator:
     >>> res = integ.integrate(plant.x_eq, t_final=1.0, dt=1e-3)  # doctest: +SKIP
     """
 
-    def __init__(self, structure, *, tol=1e-11, max_iter=25, max_cuts=8, divergence=1e3,
+    def __init__(self, structure, *, tol=1e-13, max_iter=25, max_cuts=8, divergence=1e3,
                  max_step=None):
         if not tol > 0:
             raise ParameterError(f"tol must be > 0, got {tol!r}")
