@@ -159,6 +159,12 @@ def test_rigid_body_3d_reproduces_inertia_tensor(tmp_path):
     assert np.allclose(J, [[400, 0, 5], [0, 420, 0], [5, 0, 750]], rtol=0, atol=1e-10)
     x1 = plant.impulse_state(plant.x_eq, [2.0])
     assert np.allclose(plant.angular_momentum(x1), [0.0, 0.0, 2.0], atol=1e-12)
+    # the torque axis is fixed in the body: turn the body about y, the torque turns with it
+    P = plant.positions(plant.x_eq)
+    R = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
+    x = plant.state_from(P @ R.T + [1.0, 2.0, 3.0])
+    assert np.allclose(plant.angular_momentum(plant.impulse_state(x, [2.0])), [2.0, 0.0, 0.0],
+                       atol=1e-12)
 
 
 def test_builtin_fe_models():
