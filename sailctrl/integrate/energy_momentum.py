@@ -136,11 +136,12 @@ class EnergyMomentumIntegrator:
             parts.append(Ke)
             info.append(gi)
         parts.append(self._Kpen_half)
-        if s.ninputs and (s.has_follower_loads or np.any(u)):
+        active = s.ninputs and np.any(u)     # f_ext is linear in u: nothing when u = 0
+        if active:
             R -= s.external_force(qm, u)
-            jv = s.external_jacobian_values(qm, u)
-            if jv is not None:
-                parts.append(-0.5 * jv)
+        if s.fext_q_pattern is not None:
+            jv = s.external_jacobian_values(qm, u) if active else None
+            parts.append(np.zeros(s.fext_q_pattern.nnz) if jv is None else -0.5 * jv)
         return R, parts, info
 
     def step(self, q0, v0, h, u, q_guess=None):
