@@ -39,10 +39,10 @@ import control as ct
 import numpy as np
 
 from .errors import ParameterError, RotationError, ShapeError, TrajectoryDivergedError
-from .integrate_batch import CasadiRK4, NumpyRK4, PlantIntegrator
-from .systems import as_symbolic, check_vector, is_symbolic
+from .integrate_batch import CasadiRK, CasadiRK4, NumpyRK4, PlantIntegrator, _CasadiRunner
+from .systems import as_symbolic, check_vector, is_symbolic, operating_point
 
-__all__ = ["Gramians", "empirical_gramians", "rotation_set", "SerialExecutor"]
+__all__ = ["Gramians", "empirical_gramians", "rotation_set", "SerialExecutor", "impulse_state"]
 
 
 @dataclass
@@ -171,6 +171,25 @@ def _impulse_state(sys, sym, x_eq, du):
     return x
 
 
+def impulse_state(sys, du, x=None):
+    """State just after an impulsive input ``du`` (N m s, ...) applied at ``x``.
+
+    Exact for input-affine systems (the time-one flow of ``g(x) du``; a
+    velocity jump for mechanical systems).  Raises ``ParameterError`` for
+    systems that are not input-affine (simulate a short pulse instead).
+    """
+    sym = as_symbolic(sys)
+    sym = sym if is_symbolic(sym) else None
+    n = sys.nstates
+    x = check_vector(operating_point(sys)[0] if x is None else x, n, "x")
+    du = check_vector(du, sys.ninputs, "du")
+    out = _impulse_state(sys, sym, x, du)
+    if out is None:
+        raise ParameterError("sys is not input-affine (or not symbolic): an impulse has no exact "
+                             "state jump; simulate a short pulse instead")
+    return out
+
+
 def _trapezoid_weights(nt, dt):
     w = np.full(nt, dt)
     w[0] = w[-1] = dt / 2
@@ -179,7 +198,8 @@ def _trapezoid_weights(nt, dt):
 
 def _run_batch(runner, X0, U, x_eq, bound, labels, output, center, w, kind):
     """Integrate one batch; return (gramian part, centered outputs or None, status)."""
-    X = runner(X0, U)
+    fused = kind == "wo" and isinstance(runner, _CasadiRunner)
+    X, Y = runner(X0, U, outputs=True) if fused else (runner(X0, U), None)
     dev = X - x_eq
     norms = np.max(np.abs(dev), axis=2)
     bad = ~np.isfinite(norms) | (norms > bound)
@@ -191,7 +211,8 @@ def _run_batch(runner, X0, U, x_eq, bound, labels, output, center, w, kind):
         xbar = X.mean(axis=1, keepdims=True) if center == "mean" else x_eq
         D = X - xbar
         return [np.einsum("tj,t,tk->jk", D[j], w, D[j]) for j in range(len(X0))], None, None
-    Y = output(X, U)
+    if Y is None:
+        Y = output(X, U)
     ybar = Y.mean(axis=1, keepdims=True) if center == "mean" else output.y_eq
     return None, Y - ybar, None
 
@@ -233,7 +254,7 @@ def _choose_integrator(sys, sym, integrator):
     if hasattr(sys, "free_response"):
         return PlantIntegrator()
     if sym is not None:
-        return CasadiRK4()
+        return CasadiRK()
     return NumpyRK4()
 
 
@@ -275,7 +296,7 @@ def empirical_gramians(sys, t_final=400.0, dt=0.05, magnitudes=(0.4,), rotations
     which : {"both", "wc", "wo"}
         Which gramians to compute.
     integrator : strategy, optional
-        :class:`~sailctrl.integrate_batch.CasadiRK4` (symbolic systems),
+        :class:`~sailctrl.integrate_batch.CasadiRK` (symbolic systems, default 8th order),
         :class:`~sailctrl.integrate_batch.NumpyRK4` (others), or
         :class:`~sailctrl.integrate_batch.PlantIntegrator` (finite-element
         plants, the energy-momentum integrator).
@@ -330,8 +351,9 @@ def empirical_gramians(sys, t_final=400.0, dt=0.05, magnitudes=(0.4,), rotations
         raise ParameterError(f"sys must be continuous-time, got dt={sys.dt}")
     sym = sys if is_symbolic(sys) else None
     n, m = sys.nstates, sys.ninputs
-    x_eq = check_vector(getattr(sys, "x_eq", np.zeros(n)) if x_eq is None else x_eq, n, "x_eq")
-    u_eq = check_vector(getattr(sys, "u_eq", np.zeros(m)) if u_eq is None else u_eq, m, "u_eq")
+    x_op, u_op = operating_point(sys)
+    x_eq = check_vector(x_op if x_eq is None else x_eq, n, "x_eq")
+    u_eq = check_vector(u_op if u_eq is None else u_eq, m, "u_eq")
     Dx = np.ones(n) if state_scales is None else _positive_list(state_scales, "state_scales")
     Du = np.ones(m) if input_scales is None else _positive_list(input_scales, "input_scales")
     if Dx.shape != (n,):

@@ -3,8 +3,10 @@
 Strategies, each an object with ``prepare(sys, dt, nsteps)`` returning a
 picklable *runner* whose ``__call__(X0, U)`` integrates a batch:
 
-* :class:`CasadiRK4` (default for CasADi-symbolic systems): classical RK4
-  with ``substeps`` per sample, the whole horizon one CasADi function
+* :class:`CasadiRK` (default for CasADi-symbolic systems): a fixed-step
+  explicit Runge-Kutta scheme (the 8th-order Dormand-Prince tableau of
+  DOP853 by default, classical RK4 on request) with ``substeps`` per
+  sample, the whole horizon one CasADi function
   (``mapaccum``), generated as C and compiled once with gcc when a
   compiler is present (workers load the shared library), CasADi's virtual
   machine otherwise.
@@ -33,7 +35,7 @@ import numpy as np
 
 from .errors import ParameterError
 
-__all__ = ["CasadiRK4", "NumpyRK4", "PlantIntegrator", "auto_substeps"]
+__all__ = ["CasadiRK", "CasadiRK4", "NumpyRK4", "PlantIntegrator", "auto_substeps"]
 
 
 def auto_substeps(sys, x_eq, u_eq, dt, target=0.25):
@@ -46,13 +48,37 @@ def auto_substeps(sys, x_eq, u_eq, dt, target=0.25):
     return max(1, math.ceil(dt * rho / target))
 
 
-def _rk4_expr(f, x, u, h, substeps):
+def _tableau(method):
+    if method == "rk4":
+        A = np.array([[0, 0, 0, 0], [0.5, 0, 0, 0], [0, 0.5, 0, 0], [0, 0, 1, 0]], dtype=float)
+        return A, np.array([1, 2, 2, 1], dtype=float) / 6.0
+    if method == "dop853":
+        from scipy.integrate._ivp import dop853_coefficients as d
+        s = d.N_STAGES
+        return np.asarray(d.A[:s, :s], dtype=float), np.asarray(d.B, dtype=float)
+    raise ParameterError(f"method must be 'dop853' or 'rk4', got {method!r}")
+
+
+_ORDER = {"rk4": 4, "dop853": 8}
+# |h rho(A)| per substep chosen automatically: accuracy targets, well inside stability
+_TARGET = {"rk4": 0.25, "dop853": 0.3}
+
+
+def _rk_expr(f, x, u, h, substeps, method="rk4"):
+    A, b = _tableau(method)
     for _ in range(substeps):
-        k1 = f(x, u)
-        k2 = f(x + 0.5 * h * k1, u)
-        k3 = f(x + 0.5 * h * k2, u)
-        k4 = f(x + h * k3, u)
-        x = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+        ks = []
+        for i in range(len(b)):
+            xi = x
+            for j in range(i):
+                if A[i, j] != 0.0:
+                    xi = xi + (h * A[i, j]) * ks[j]
+            ks.append(f(xi, u))
+        incr = 0
+        for i in range(len(b)):
+            if b[i] != 0.0:
+                incr = incr + b[i] * ks[i]
+        x = x + h * incr
     return x
 
 
@@ -65,71 +91,102 @@ def _cache_dir():
 class _CasadiRunner:
     """Picklable: a serialized trajectory function or the path of its compiled library."""
 
-    def __init__(self, fun, so_path, n, m, nsteps, u_eq):
+    def __init__(self, fun, so_path, n, m, nsteps, u_eq, h):
         self.serialized = None if so_path else fun.serialize()
+        self.fname = fun.name()
+        self.h_serialized = h.serialize()
+        self._h = h
         self.so_path = so_path
         self.n, self.m, self.nsteps = n, m, nsteps
         self.u_eq = np.asarray(u_eq, dtype=float)
-        self._fun = fun
+        self._fun = None if so_path else fun
 
     def __getstate__(self):
         s = dict(self.__dict__)
         s["_fun"] = None
+        s["_h"] = None
         return s
 
     def _function(self):
         if self._fun is None:
             if self.so_path:
-                self._fun = ca.external("traj", self.so_path)
+                self._fun = ca.external(self.fname, self.so_path)
             else:
                 self._fun = ca.Function.deserialize(self.serialized)
         return self._fun
 
-    def __call__(self, X0, U=None):
+    def __call__(self, X0, U=None, outputs=False):
+        """States ``(k, N+1, n)``, and outputs ``(k, N+1, p)`` if ``outputs``."""
         X0 = np.atleast_2d(np.asarray(X0, dtype=float))
         k = X0.shape[0]
         fun = self._function()
         out = np.empty((k, self.nsteps + 1, self.n))
+        ys = []
         for j in range(k):
             if U is None:
                 Uj = np.tile(self.u_eq.reshape(-1, 1), (1, self.nsteps))
             else:
                 Uj = np.asarray(U[j], dtype=float).T
-            traj = np.asarray(fun(X0[j], Uj))
+            X, Y = fun(X0[j], Uj)
             out[j, 0] = X0[j]
-            out[j, 1:] = traj.T
-        return out
+            out[j, 1:] = np.asarray(X).T
+            if outputs:
+                if self._h is None:
+                    self._h = ca.Function.deserialize(self.h_serialized)
+                y0 = np.asarray(self._h(X0[j], Uj[:, 0])).T
+                ys.append(np.vstack([y0, np.asarray(Y).T]))
+        return (out, np.stack(ys)) if outputs else out
 
 
-class CasadiRK4:
-    """RK4 on the CasADi expressions of a symbolic system.
+class CasadiRK:
+    """Fixed-step explicit Runge-Kutta on the CasADi expressions of a symbolic system.
 
     Parameters
     ----------
+    method : {"dop853", "rk4"}
+        ``"dop853"``: the 12-stage, 8th-order Dormand-Prince weights (the
+        tableau of scipy's DOP853, used here at a fixed step); ``"rk4"``:
+        classical 4th order.
     substeps : int or None
-        RK4 steps per sample interval ``dt``; ``None`` picks the smallest
-        number with ``h * rho(A) <= 0.25`` at the operating point.
+        Steps per sample interval ``dt``; ``None`` picks the smallest number
+        with ``h * rho(A) <= 0.3`` (dop853) or ``0.25`` (rk4) at the
+        operating point.
     compile : bool
-        Generate C and compile it with gcc (``cc`` from ``$CC``) once per
-        system; falls back to CasADi's virtual machine without a compiler.
+        Generate C and compile it with gcc (``$CC``) once per system (cached
+        on disk in ``$SAILCTRL_CACHE``); CasADi's virtual machine without a
+        compiler.
     """
 
-    def __init__(self, substeps=None, compile=True):
+    def __init__(self, method="dop853", substeps=None, compile=True):
         if substeps is not None and (int(substeps) != substeps or substeps < 1):
             raise ParameterError(f"substeps must be a positive integer, got {substeps!r}")
+        _tableau(method)
+        self.method = method
         self.substeps = substeps
         self.compile = compile
 
-    def prepare(self, sys, dt, nsteps, x_eq, u_eq):
-        substeps = self.substeps or auto_substeps(sys, x_eq, u_eq, dt)
+    def step_function(self, sys, dt, x_eq, u_eq):
+        """casadi.Function ``(x, u) -> x(t + dt)``: one sample of the scheme."""
+        substeps = self.substeps or auto_substeps(sys, x_eq, u_eq, dt, _TARGET[self.method])
         self.used_substeps = substeps
         n, m = sys.nstates, sys.ninputs
-        x = ca.SX.sym("x", n)
-        u = ca.SX.sym("u", m)
-        step = ca.Function("step", [x, u], [_rk4_expr(sys.f, x, u, dt / substeps, substeps)])
-        traj = step.mapaccum("traj", nsteps)
+        sym = ca.MX.sym if sys.f.is_a("MXFunction") else ca.SX.sym
+        x = sym("x", n)
+        u = sym("u", m)
+        return ca.Function("step", [x, u], [_rk_expr(sys.f, x, u, dt / substeps, substeps,
+                                                     self.method)])
+
+    def prepare(self, sys, dt, nsteps, x_eq, u_eq):
+        n, m = sys.nstates, sys.ninputs
+        step = self.step_function(sys, dt, x_eq, u_eq)
+        x = ca.SX.sym("x", n) if step.is_a("SXFunction") else ca.MX.sym("x", n)
+        u = ca.SX.sym("u", m) if step.is_a("SXFunction") else ca.MX.sym("u", m)
+        xn = step(x, u)
+        # one sample: the next state and its output (output at the held input)
+        step_y = ca.Function("step_y", [x, u], [xn, sys.h(xn, u)])
+        traj = step_y.mapaccum("traj", nsteps)
         so_path = self._compile(traj) if self.compile else None
-        return _CasadiRunner(traj, so_path, n, m, nsteps, u_eq)
+        return _CasadiRunner(traj, so_path, n, m, nsteps, u_eq, sys.h)
 
     @staticmethod
     def _compile(traj):
@@ -158,6 +215,13 @@ class CasadiRK4:
             shutil.copy(tmp_so, tmp_final)
             os.replace(tmp_final, so)
         return str(so)
+
+
+class CasadiRK4(CasadiRK):
+    """:class:`CasadiRK` with the classical RK4 tableau."""
+
+    def __init__(self, substeps=None, compile=True):
+        super().__init__("rk4", substeps, compile)
 
 
 class _NumpyRunner:

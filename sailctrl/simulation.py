@@ -1,10 +1,11 @@
 """``simulate``: one entry point to integrate any system.
 
 Finite-element plants (objects with a ``_simulate`` hook) use their
-energy-momentum integrator; every other system (reduced models, rods5,
-``control.StateSpace``, any ``control.NonlinearIOSystem``) is integrated
-by classical fixed-step RK4 with inputs held over each sample (zero-order
-hold, as a sampled controller applies them).
+energy-momentum integrator.  CasADi-symbolic systems (reduced models,
+rods5, ``control.StateSpace``) are integrated by a fixed-step 8th-order
+Runge-Kutta scheme (the DOP853 tableau) compiled with CasADi; any other
+``control.NonlinearIOSystem`` by classical RK4 in Python.  Inputs are held
+over each sample (zero-order hold, as a sampled controller applies them).
 """
 
 from __future__ import annotations
@@ -15,8 +16,8 @@ import control as ct
 import numpy as np
 
 from .errors import ParameterError, ShapeError
-from .integrate_batch import CasadiRK4, auto_substeps
-from .systems import as_symbolic, check_vector, is_symbolic
+from .integrate_batch import CasadiRK
+from .systems import as_symbolic, check_vector, is_symbolic, operating_point
 
 __all__ = ["SimulationResult", "simulate"]
 
@@ -88,7 +89,7 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, progress=
         evaluated at every sample from the current output (feedback) and
         held until the next.
     substeps : int, optional
-        RK4 steps per sample (default from the spectral radius at ``x0``).
+        Runge-Kutta steps per sample (default from the spectral radius at ``x0``).
     progress : bool
         Show a progress bar.
 
@@ -117,21 +118,29 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, progress=
     if abs(nsteps * dt - t_final) > 1e-9 * t_final:
         raise ParameterError(f"t_final ({t_final}) must be a multiple of dt ({dt})")
     n, m = sys.nstates, sys.ninputs
-    u_eq = np.asarray(getattr(sys, "u_eq", np.zeros(m)), dtype=float)
+    x_op, u_eq = operating_point(sys)
     if x0 is None:
-        x0 = sys.initial_state() if hasattr(sys, "initial_state") else getattr(sys, "x_eq", np.zeros(n))
+        x0 = sys.initial_state() if hasattr(sys, "initial_state") else x_op
     x0 = check_vector(x0, n, "x0")
     ufun, uconst = _input_fn(u, m, u_eq)
     if hasattr(sys, "_simulate"):
         return sys._simulate(t_final, dt, x0, u, progress=progress)
-    if substeps is None:
-        substeps = auto_substeps(sys, x0, u_eq if uconst is None else uconst, dt) if is_symbolic(sys) else 1
     t = np.arange(nsteps + 1) * dt
-    if ufun is None and is_symbolic(sys):
-        runner = CasadiRK4(substeps=substeps).prepare(sys, dt, nsteps, x0, uconst)
-        X = runner(x0[None, :], np.tile(uconst, (1, nsteps, 1)))[0]
-        U = np.tile(uconst, (nsteps + 1, 1))
+    Y = None
+    method = "dop853 (fixed step)" if is_symbolic(sys) else "rk4"
+    if is_symbolic(sys):
+        integ = CasadiRK(substeps=substeps)
+        if ufun is None:
+            runner = integ.prepare(sys, dt, nsteps, x0, uconst)
+            X, Y = runner(x0[None, :], np.tile(uconst, (1, nsteps, 1)), outputs=True)
+            X, Y = X[0], Y[0]
+            U = np.tile(uconst, (nsteps + 1, 1))
+        else:
+            step = integ.step_function(sys, dt, x0, u_eq)
+            X, U = _loop(sys, x0, ufun, uconst, dt, nsteps, 1, progress, step)
+        substeps = integ.used_substeps
     else:
+        substeps = substeps or 1
         X, U = _loop(sys, x0, ufun, uconst, dt, nsteps, substeps, progress)
     status, message = 0, "ok"
     finite = np.all(np.isfinite(X), axis=1)
@@ -139,10 +148,11 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, progress=
         last = int(np.argmin(finite))
         status, message = -1, f"state became non-finite at t = {t[last]:g} s; arrays end there"
         X, U, t = X[:last], U[:last], t[:last]
-    Y = _outputs(sys, X, U)
+    if Y is None or Y.shape[0] != X.shape[0]:
+        Y = _outputs(sys, X, U)
     return SimulationResult(t, X, Y, U, list(sys.state_labels), list(sys.input_labels),
                             list(sys.output_labels), status, message,
-                            {"method": "RK4", "substeps": substeps, "dt": dt})
+                            {"method": method, "substeps": substeps, "dt": dt})
 
 
 def _outputs(sys, X, U):
@@ -152,7 +162,7 @@ def _outputs(sys, X, U):
     return np.array([np.asarray(sys.output(0.0, x, u)).reshape(-1) for x, u in zip(X, U)])
 
 
-def _loop(sys, x0, ufun, uconst, dt, nsteps, substeps, progress):
+def _loop(sys, x0, ufun, uconst, dt, nsteps, substeps, progress, step=None):
     from tqdm.auto import tqdm
     n, m = sys.nstates, sys.ninputs
     f = (lambda t, x, u: np.asarray(sys.f(x, u)).reshape(-1)) if is_symbolic(sys) else sys.dynamics
@@ -171,6 +181,14 @@ def _loop(sys, x0, ufun, uconst, dt, nsteps, substeps, progress):
         else:
             ui = uconst
         U[i] = ui
+        if step is not None:
+            x = np.asarray(step(x, ui)).reshape(-1)
+            X[i + 1] = x
+            if not np.all(np.isfinite(x)):
+                X[i + 2:] = np.nan
+                U[i + 1:] = ui
+                return X, U
+            continue
         for j in range(substeps):
             s = t + j * h
             k1 = f(s, x, ui)

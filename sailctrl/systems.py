@@ -19,7 +19,23 @@ import numpy as np
 
 from .errors import NotSymbolicError, ShapeError
 
-__all__ = ["SymbolicSystem", "as_symbolic", "is_symbolic", "check_vector"]
+__all__ = ["SymbolicSystem", "as_symbolic", "is_symbolic", "check_vector", "operating_point"]
+
+
+def operating_point(sys):
+    """``(x, u)``: the operating point of ``sys`` in its own state coordinates.
+
+    Reduced models carry the *full* offset as ``x_eq`` (api.md) and their own
+    equilibrium as ``z_eq``; plants carry ``x_eq``; anything else is at zero.
+    """
+    n, m = sys.nstates, sys.ninputs
+    x = getattr(sys, "z_eq", None)
+    if x is None:
+        x = getattr(sys, "x_eq", None)
+    x = np.zeros(n) if x is None else np.asarray(x, dtype=float)
+    u = getattr(sys, "u_eq", None)
+    u = np.zeros(m) if u is None else np.asarray(u, dtype=float)
+    return x, u
 
 
 def check_vector(value, n, name):

@@ -49,6 +49,13 @@ SCHEMA = {
         "magnitudes": Field(list, default=[0.4], positive=True, doc="perturbation magnitudes"),
         "rotations": Field(str, default="pm", choices=("pm", "p"), doc="rotation set"),
         "order": Field(int, default=2, minimum=1, doc="default reduced order"),
+        "compare_orders": Field(list, default=[2, 4, 6], minimum=1,
+                                doc="orders compared in the impulse-response plot"),
+    },
+    "reference": {
+        "hankel": Field(list, default=[], positive=True,
+                        doc="published normalized Hankel values, for comparison plots"),
+        "source": Field(str, default="", doc="where the reference values come from"),
     },
     "impulse": {
         "time": Field(float, default=200.0, nonnegative=True, doc="impulse time in plots, s"),

@@ -1,0 +1,138 @@
+"""The ``sailctrl`` command line (also ``python -m sailctrl``).
+
+Every command writes its products under ``--out DIR`` and prints where
+they are.  Errors of the user's making (a bad model file, a bad option)
+print one line naming the problem and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from .errors import SailctrlError
+
+__all__ = ["main"]
+
+
+def _overrides(items):
+    out = {}
+    for item in items or []:
+        if "=" not in item:
+            raise SystemExit(f"sailctrl: --set expects KEY=VALUE, got {item!r}")
+        key, value = item.split("=", 1)
+        try:
+            import tomllib
+            out[key] = tomllib.loads(f"v = {value}")["v"]
+        except Exception:  # noqa: BLE001 - plain strings are fine
+            out[key] = value
+    return out
+
+
+def _cmd_reduce(args):
+    from .pipeline import reduce_job
+    if args.order is not None and args.tol is not None:
+        raise SystemExit("sailctrl reduce: give --order or --tol, not both")
+    summary = reduce_job(args.model, args.out, order=args.order, tol=args.tol,
+                         overrides=_overrides(args.set), progress=not args.quiet,
+                         magnitudes=args.magnitudes, t_final=args.t_final, dt=args.dt)
+    out = Path(args.out)
+    print(f"reduced {summary['model']}: {summary['full_states']} -> {summary['order']} states")
+    norm = summary["hsv_normalized"]
+    print("normalized Hankel values: " + ", ".join(f"{v:.4f}" for v in norm[:6])
+          + (" ..." if len(norm) > 6 else ""))
+    for label, e in summary["impulse_nrmse"].items():
+        print(f"  impulse-response NRMSE, {label}: {100 * e[0]:.2f} %")
+    print(f"wrote the reduced model in {out} (sailctrl.load_rom('{out}')), {out / 'hankel_values.png'}, "
+          f"{out / 'impulse_response.png'}, {out / 'summary.json'}")
+
+
+def _cmd_simulate(args):
+    import numpy as np
+
+    from . import plots
+    from .models import load_model
+    from .simulation import simulate
+    plant = load_model(args.model, **_overrides(args.set))
+    res = simulate(plant, args.t_final, dt=args.dt, progress=not args.quiet)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    np.savez(out / "simulation.npz", t=res.t, x=res.x, y=res.y, u=res.u,
+             state_labels=res.state_labels, output_labels=res.output_labels,
+             input_labels=res.input_labels)
+    plots.time_series(res.t, {lab: res.y[:, i] for i, lab in enumerate(res.output_labels)},
+                      out / "outputs.png", ylabels=res.output_labels,
+                      title=f"{Path(str(getattr(plant, 'model_file', args.model))).stem}: outputs")
+    (out / "summary.json").write_text(json.dumps(
+        {"model": str(getattr(plant, "model_file", args.model)), "t_final": args.t_final,
+         "status": res.status, "message": res.message, "info": res.info}, indent=2))
+    print(f"simulated {args.t_final:g} s: status {res.status} ({res.message})")
+    print(f"wrote {out / 'simulation.npz'}, {out / 'outputs.png'}, {out / 'summary.json'}")
+
+
+def _cmd_export(args):
+    from .export.codegen import check_c, export_c
+    from .export.files import load_rom
+    rom = load_rom(args.rom)
+    out = Path(args.out)
+    export_c(rom, out)
+    msg = ""
+    if not args.no_check:
+        err = check_c(out, rom)
+        msg = f"; compiled with gcc, max |C - Python| = {err:.3g}"
+    print(f"exported {rom.nstates}-state model to {out}{msg}")
+
+
+def build_parser():
+    p = argparse.ArgumentParser(
+        prog="sailctrl",
+        description="Control design for spinning solar sails: finite-element plants, "
+                    "empirical-gramian model reduction, CasADi export.")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    r = sub.add_parser("reduce", help="empirical-gramian balanced truncation of a model file")
+    r.add_argument("model", help="model name (e.g. rods5) or path to a model .toml")
+    g = r.add_mutually_exclusive_group()
+    g.add_argument("--order", type=int, help="reduced order (default: the model file's)")
+    g.add_argument("--tol", type=float, help="Hankel-tail tolerance instead of an order")
+    r.add_argument("--magnitudes", type=float, nargs="+", help="perturbation magnitudes")
+    r.add_argument("--t-final", type=float, help="gramian horizon, s")
+    r.add_argument("--dt", type=float, help="gramian step, s")
+    r.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a model-file key (dotted), e.g. rods.mass=2.0")
+    r.add_argument("--out", required=True, help="output directory")
+    r.add_argument("--quiet", action="store_true", help="no progress bars")
+    r.set_defaults(func=_cmd_reduce)
+
+    s = sub.add_parser("simulate", help="simulate a model from its initial state")
+    s.add_argument("model")
+    s.add_argument("--t-final", type=float, required=True, help="final time, s")
+    s.add_argument("--dt", type=float, help="output step, s")
+    s.add_argument("--set", action="append", metavar="KEY=VALUE")
+    s.add_argument("--out", required=True)
+    s.add_argument("--quiet", action="store_true")
+    s.set_defaults(func=_cmd_simulate)
+
+    e = sub.add_parser("export", help="generate C code (CasADi) of a saved reduced model")
+    e.add_argument("rom", help="directory written by `sailctrl reduce`")
+    e.add_argument("--out", required=True)
+    e.add_argument("--no-check", action="store_true", help="skip compiling and comparing")
+    e.set_defaults(func=_cmd_export)
+    return p
+
+
+def main(argv=None):
+    """Entry point of the ``sailctrl`` script."""
+    args = build_parser().parse_args(argv)
+    try:
+        args.func(args)
+    except SailctrlError as exc:
+        print(f"sailctrl {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

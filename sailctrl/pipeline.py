@@ -1,0 +1,124 @@
+"""The jobs behind the command line, as functions returning report dictionaries.
+
+``reduce_job``: model file -> empirical gramians -> balanced truncation ->
+saved reduced model, Hankel-value plot, full-vs-reduced impulse-response
+plot and a JSON summary.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .errors import OrderError, ParameterError
+from .gramians import empirical_gramians, impulse_state
+from .simulation import simulate
+from .systems import operating_point
+
+__all__ = ["nrmse", "impulse_comparison", "reduce_job"]
+
+
+def nrmse(y, y_ref):
+    """Normalized RMS error: ``rms(y - y_ref) / (max(y_ref) - min(y_ref))`` per column."""
+    y, y_ref = np.atleast_1d(np.asarray(y, float)), np.atleast_1d(np.asarray(y_ref, float))
+    if y.shape != y_ref.shape:
+        raise ParameterError(f"y and y_ref must have the same shape, got {y.shape} and {y_ref.shape}")
+    span = np.ptp(y_ref, axis=0)
+    rms = np.sqrt(np.mean((y - y_ref) ** 2, axis=0))
+    return rms / np.where(span > 0, span, 1.0)
+
+
+def impulse_comparison(full, roms, *, magnitude, t_impulse, t_start, t_end, dt, input_index=0):
+    """Impulse at ``t_impulse`` on one input; outputs of ``full`` and each ROM on [t_start, t_end].
+
+    Returns ``(t, y_full, {label: y_rom})``; outputs are zero before the impulse
+    (every system starts at rest at its equilibrium).
+    """
+    du = np.zeros(full.ninputs)
+    du[input_index] = magnitude
+    horizon = t_end - t_impulse
+    nb = int(round((t_impulse - t_start) / dt))
+    t = t_start + dt * np.arange(nb + int(round(horizon / dt)) + 1)
+
+    def run(sys):
+        x0 = impulse_state(sys, du)
+        res = simulate(sys, horizon, dt=dt, x0=x0)
+        y_eq = np.asarray(sys.output(0.0, *operating_point(sys))).reshape(1, -1)
+        y = np.vstack([np.repeat(y_eq, nb, axis=0), res.y])
+        return y[: len(t)]
+
+    y_full = run(full)
+    return t, y_full, {label: run(rom) for label, rom in roms.items()}
+
+
+def reduce_job(model, out, *, order=None, tol=None, overrides=None, progress=True,
+               executor=None, magnitudes=None, t_final=None, dt=None):
+    """Reduce a model file and write the products under ``out``.
+
+    Returns the summary dictionary (also written as ``out/summary.json``).
+    """
+    from . import plots
+    from .models import load_config, load_model
+    from .reduction import balanced_truncation
+
+    config, path = load_config(model, **(overrides or {}))
+    plant = load_model(model, **(overrides or {}))
+    red = config.get("reduction", {})
+    opts = dict(t_final=t_final or red.get("t_final", 400.0), dt=dt or red.get("dt", 0.05),
+                magnitudes=magnitudes or red.get("magnitudes", [0.4]),
+                rotations=red.get("rotations", "pm"))
+    if order is None and tol is None:
+        order = red.get("order", 2)
+    if order is not None and not 1 <= order <= plant.nstates:
+        raise OrderError(f"order must be between 1 and {plant.nstates} (the state count), got {order}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    g = empirical_gramians(plant, **opts, executor=executor, progress=progress)
+    t_gram = time.perf_counter() - t0
+    rom = balanced_truncation(plant, order=order, tol=tol, gramians=g)
+    rom.save(out)
+    hsv = np.asarray(rom.hsv)
+    ref = config.get("reference", {})
+    plots.hankel_values(hsv, out / "hankel_values.png", order=rom.nstates,
+                        reference=ref.get("hankel") or None,
+                        reference_label=f"published: {ref.get('source', '')}"[:60],
+                        title=f"{config.get('name', Path(path).stem)}: empirical Hankel values "
+                              f"(magnitudes {opts['magnitudes']})")
+    compare = sorted(set([rom.nstates] + [k for k in red.get("compare_orders", []) if k <= plant.nstates]))
+    roms = {f"{k} states": (rom if k == rom.nstates else balanced_truncation(plant, order=k, gramians=g))
+            for k in compare}
+    imp = config.get("impulse", {})
+    t_imp = imp.get("time", 0.0)
+    t, y_full, y_roms = impulse_comparison(
+        plant, roms, magnitude=imp.get("magnitude", 1.0), t_impulse=t_imp,
+        t_start=imp.get("t_start", 0.0), t_end=imp.get("t_end", t_imp + opts["t_final"]),
+        dt=opts["dt"])
+    errors = {label: nrmse(y, y_full).tolist() for label, y in y_roms.items()}
+    ylabel = f"{plant.output_labels[0]}"
+    if config.get("kind") == "rods":
+        ylabel = "horizontal tip displacement [m]"
+    plots.response_comparison(
+        t, y_full[:, 0], {f"{label} (NRMSE {100 * errors[label][0]:.2f} %)": y[:, 0]
+                          for label, y in y_roms.items()},
+        out / "impulse_response.png", ylabel=ylabel,
+        title=f"Impulse {imp.get('magnitude', 1.0):g} on {plant.input_labels[0]} at t = {t_imp:g} s: "
+              f"full ({plant.nstates} states) vs reduced")
+    np.savez(out / "impulse_response.npz", t=t, y_full=y_full,
+             **{f"y_{label.split()[0]}": y for label, y in y_roms.items()})
+    norm = hsv / hsv.sum()
+    summary = {
+        "model": str(path), "full_states": plant.nstates, "order": rom.nstates,
+        "gramian_options": {**g.options}, "gramian_seconds": t_gram,
+        "hsv": hsv.tolist(), "hsv_normalized": norm.tolist(),
+        "reference_hankel": ref.get("hankel") or None,
+        "error_bound_linear": float(2 * hsv[rom.nstates:].sum()),
+        "impulse_nrmse": errors,
+        "files": {"rom": ".", "hankel_plot": "hankel_values.png",
+                  "impulse_plot": "impulse_response.png", "impulse_data": "impulse_response.npz"},
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
