@@ -73,8 +73,28 @@ class PenaltySprings:
         return W
 
     def force(self, q):
-        """Internal force ``K q - b`` (the gradient of :meth:`energy`)."""
-        return self.K @ np.asarray(q) - self.b
+        """Internal force ``K q - b`` (the gradient of :meth:`energy`).
+
+        Computed from the spring elongations, not as ``K q - b``: with stiff
+        penalties and absolute coordinates the latter loses digits to
+        cancellation, which would bound the energy conservation of the
+        integrator.
+        """
+        q = np.asarray(q, dtype=float)
+        f = np.zeros(q.size)
+        X = q.reshape(-1, self.dim)
+        d = np.arange(self.dim)
+        if len(self.fixed_nodes):
+            F = self.fixed_k[:, None] * (X[self.fixed_nodes] - self.fixed_target)
+            f += np.bincount((self.fixed_nodes[:, None] * self.dim + d).ravel(), F.ravel(),
+                             minlength=q.size)
+        if len(self.pin_a):
+            F = self.pin_k[:, None] * (X[self.pin_a] - X[self.pin_b])
+            f += np.bincount((self.pin_a[:, None] * self.dim + d).ravel(), F.ravel(),
+                             minlength=q.size)
+            f -= np.bincount((self.pin_b[:, None] * self.dim + d).ravel(), F.ravel(),
+                             minlength=q.size)
+        return f
 
     def casadi_force(self, q):
         """The same force as a CasADi expression of the column ``q``."""

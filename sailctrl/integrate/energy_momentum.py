@@ -84,6 +84,11 @@ class EnergyMomentumIntegrator:
     tol : float
         Newton tolerance on the residual expressed as a displacement,
         ``max |R_i| h^2 / (2 m_i)``, relative to the structure's size (m/m).
+    energy_tol : float
+        Newton also iterates until the work of the residual over the step,
+        ``|R . (q1 - q0)|`` (the step's energy error), is below
+        ``energy_tol`` times the energy at the start of the step, or until
+        the updates reach the round-off of the coordinates.
     max_iter : int
         Newton iterations per attempt.
     max_cuts : int
@@ -102,13 +107,14 @@ class EnergyMomentumIntegrator:
     """
 
     def __init__(self, structure, *, tol=1e-13, max_iter=25, max_cuts=8, divergence=1e3,
-                 max_step=None):
+                 max_step=None, energy_tol=1e-14):
         if not tol > 0:
             raise ParameterError(f"tol must be > 0, got {tol!r}")
         if int(max_iter) < 1:
             raise ParameterError(f"max_iter must be >= 1, got {max_iter!r}")
         self.s = structure
         self.tol = float(tol)
+        self.energy_tol = float(energy_tol)
         self.max_iter = int(max_iter)
         self.max_cuts = int(max_cuts)
         self.divergence = float(divergence)
@@ -156,14 +162,25 @@ class EnergyMomentumIntegrator:
         res = np.inf
         info = None
         caches = [{} for _ in s.groups]
+        escale = None
+        stagnated = False
         for it in range(self.max_iter + 1):
             R, parts, info = self._residual(q0, v0, q1, h, u, caches)
             res = float(np.max(np.abs(R * scale))) if R.size else 0.0
             if not np.isfinite(res):
                 raise _NewtonFailure("non-finite residual", res, q1, info)
-            if res <= atol:
-                break
+            if res <= atol or (stagnated and res <= 1e3 * atol):
+                if stagnated:
+                    break
+                # the energy error of the step is the residual's work: bound it too
+                if escale is None:
+                    escale = (s.kinetic_energy(v0) + s.springs.energy(q0)
+                              + sum(float(np.sum(c["W0"])) for c in caches)) or 1e-300
+                if abs(float(R @ (q1 - q0))) <= self.energy_tol * escale:
+                    break
             if it == self.max_iter:
+                if res <= atol:
+                    break
                 raise _NewtonFailure(f"no convergence in {self.max_iter} Newton iterations",
                                      res, q1, info)
             J = self.asm.assemble(parts)
@@ -177,12 +194,9 @@ class EnergyMomentumIntegrator:
             except RuntimeError as exc:  # singular factor
                 raise _NewtonFailure(f"singular Newton matrix ({exc})", res, q1, info) from None
             q1 = q1 + dq
-            if float(np.max(np.abs(dq))) <= 1e-3 * atol:   # stagnation at round-off
-                R, parts, info = self._residual(q0, v0, q1, h, u, caches)
-                res = float(np.max(np.abs(R * scale)))
-                if res <= 1e3 * atol:
-                    it += 1
-                    break
+            # an update at the round-off of the coordinates: nothing more to gain
+            stagnated = float(np.max(np.abs(dq))) <= 8 * np.finfo(float).eps * (
+                float(np.max(np.abs(q1))) + self.L)
         v1 = 2.0 * (q1 - q0) / h - v0
         for g, gi in zip(s.groups, info):
             self.stats["gonzalez"] += int(np.count_nonzero(gi["gonzalez"]))
