@@ -159,3 +159,17 @@ def test_undamped_gossamer_conserves_energy_with_pin_cluster_and_cables():
     P = plant.positions(res.x[-1]).reshape(-1)
     strain = link.strain(link.gather(P))
     assert np.max(np.abs(strain)) < 1e-3
+
+
+def test_simulate_hook_with_feedback_input():
+    plant = sailctrl.load_model("gossamer_case2")
+    x0 = plant.impulse_state(plant.x_eq, [0.05])
+    free = sailctrl.simulate(plant, 0.1, dt=1e-3, x0=x0)
+    assert free.success and free.x.shape == (101, 56) and free.y.shape == (101, 4)
+    assert free.info["method"] == "energy-momentum"
+    assert np.allclose(free.x, plant.free_response(x0, 0.1, 1e-3)[0])
+    gain = -0.2
+    fb = sailctrl.simulate(plant, 0.1, dt=1e-3, x0=x0, u=lambda t, y: [gain * y[3]])
+    assert fb.success
+    assert np.allclose(fb.u[:, 0], gain * fb.y[:, 3])          # zero-order hold of u(t, y)
+    assert not np.allclose(fb.y[-1], free.y[-1])

@@ -171,6 +171,46 @@ class FEPlant(SymbolicSystem):
             u = self.u_eq
         return self.integrator.integrate(x0, t_final, dt, u=u, raise_errors=raise_errors, run=run)
 
+    def _simulate(self, t_final, dt, x0, u=None, progress=False):
+        """Hook of :func:`sailctrl.simulate`: an energy-momentum run as a SimulationResult.
+
+        ``u`` is None (hold ``u_eq``), a constant input, or ``u(t, y)``
+        evaluated at every sample from the current output and held (feedback).
+        A Newton failure or divergence ends the arrays there (status -1,
+        the message says why).
+        """
+        from ..simulation import SimulationResult
+        x0 = check_vector(x0, self.nstates, "x0")
+        s = self.structure
+        C, y0 = self._C, self._y0
+        if s.ninputs == 0:
+            uarg = None
+        elif callable(u):
+            uarg = lambda t, x: u(t, C @ x + y0)  # noqa: E731
+        else:
+            uarg = self.u_eq if u is None else check_vector(u, self.ninputs, "u")
+        res = self.integrator.integrate(x0, t_final, dt, u=uarg, raise_errors=False,
+                                        run=self.name or "")
+        good = np.all(np.isfinite(res.x), axis=1)
+        last = res.x.shape[0] if good.all() else int(np.argmin(good))
+        X, t = res.x[:last], res.t[:last]
+        if s.ninputs == 0:
+            U = np.zeros((last, self.ninputs))
+        elif callable(u):
+            U = np.array([np.asarray(u(tk, C @ xk + y0), dtype=float).reshape(-1)
+                          for tk, xk in zip(t, X)]).reshape(last, -1)
+        else:
+            U = np.tile(uarg, (last, 1))
+        Y = X @ C.T + y0 if len(s.outputs) else np.zeros((last, 0))
+        status = 0 if res.success else -1
+        return SimulationResult(
+            t, X, Y, U, list(self.state_labels), list(self.input_labels),
+            list(self.output_labels), status, "ok" if res.success else res.message,
+            {"method": "energy-momentum", "dt": dt, "newton_iterations": res.newton_iterations,
+             "step_cuts": res.step_cuts, "gonzalez": res.gonzalez,
+             "regime_switches": res.regime_switches,
+             "max_step": self.integrator.max_step})
+
     def free_response(self, X0, t_final, dt, u=None):
         """States of trajectories from initial states ``X0`` (rows) under constant input.
 

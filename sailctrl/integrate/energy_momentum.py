@@ -241,8 +241,9 @@ class EnergyMomentumIntegrator:
         t_final, dt : float
             Horizon and step (s); ``round(t_final/dt)`` steps are taken.
         u : array_like or callable, optional
-            Constant input (default zeros) or ``u(t)``, held over each step
-            (its value at the step's midpoint).
+            Constant input (default zeros) or ``u(t, x)``, evaluated at every
+            sample time from the current state and held until the next
+            sample (zero-order hold, the feedback form).
         raise_errors : bool
             Raise ConvergenceError / TrajectoryDivergedError (default), or
             return a result with ``status = "failed"`` and NaN rows.
@@ -281,7 +282,13 @@ class EnergyMomentumIntegrator:
         nsub = 1 if self.max_step is None else max(1, int(np.ceil(dt / self.max_step - 1e-9)))
         hs = dt / nsub
         for k in range(nsteps):
-            uk = np.asarray(ufun(t[k] + 0.5 * dt), float).reshape(-1) if ufun else uc  # held
+            if ufun is not None:
+                uk = np.asarray(ufun(t[k], X[k]), dtype=float).reshape(-1)
+                if uk.shape != (s.ninputs,) or not np.all(np.isfinite(uk)):
+                    raise ShapeError(f"u(t, x) must return {s.ninputs} finite values, got "
+                                     f"{uk!r} at t = {t[k]:g} s")
+            else:
+                uk = uc
             n0 = self.stats["newton"]
             try:
                 for j in range(nsub):
