@@ -85,7 +85,7 @@ def reduce_job(model, out, *, order=None, tol=None, overrides=None, progress=Tru
     ref = config.get("reference", {})
     plots.hankel_values(hsv, out / "hankel_values.png", order=rom.nstates,
                         reference=ref.get("hankel") or None,
-                        reference_label=f"published: {ref.get('source', '')}"[:60],
+                        reference_label="published: " + (ref.get("source") or "reference").split(",")[0],
                         title=f"{config.get('name', Path(path).stem)}: empirical Hankel values "
                               f"(magnitudes {opts['magnitudes']})")
     compare = sorted(set([rom.nstates] + [k for k in red.get("compare_orders", []) if k <= plant.nstates]))

@@ -57,7 +57,8 @@ def hankel_values(hsv, path, *, order=None, reference=None, reference_label="pub
         ax.axvline(order + 0.5, color="k", ls="--", lw=1, label=f"truncation (order {order})")
     ax.set_title(title)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
+    ax.set_ylim(top=3.0)
+    ax.legend(loc="upper right", fontsize=8, framealpha=0.9)
     return _save(fig, path)
 
 

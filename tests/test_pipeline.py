@@ -1,0 +1,78 @@
+"""The reduce job and the command line.  Truths: the linear error bound, the seed's two-mode
+claim for rods5, saved files that reload to the same model."""
+
+import json
+import subprocess
+import sys
+
+import control as ct
+import numpy as np
+import pytest
+
+import sailctrl
+from sailctrl.cli import main
+from sailctrl.pipeline import nrmse
+from conftest import random_stable
+
+
+def test_empirical_reduction_respects_the_linear_error_bound():
+    """||y - y_r||_2 <= 2 sum(discarded hsv) ||u||_2 with empirical gramians of a linear system."""
+    sys_ = random_stable(8, 1, 1, 11)
+    g = sailctrl.empirical_gramians(sys_, t_final=60.0, dt=0.005, executor="serial",
+                                    progress=False)
+    rng = np.random.default_rng(3)
+    dt, T = 0.005, 40.0
+    t = np.arange(int(T / dt) + 1) * dt
+    u = np.interp(t, np.linspace(0, T, 41), rng.standard_normal(41)) * (t < 30.0)
+    y = ct.forced_response(sys_, t, u).outputs
+    unorm = np.sqrt(np.sum(u**2) * dt)
+    for order in (2, 4, 6):
+        rom = sailctrl.balanced_truncation(sys_, order=order, gramians=g)
+        A, B, C, D = rom.linearize_matrices()
+        yr = ct.forced_response(ct.ss(A, B, C, D), t, u).outputs
+        err = np.sqrt(np.sum((y - yr) ** 2) * dt)
+        assert err <= 2 * rom.hsv[order:].sum() * unorm
+
+
+def test_reduce_job_rods5(tmp_path):
+    """The main job: files, reloadable model, and the seed's claim that 2 modes do (NRMSE < 5%)."""
+    code = main(["reduce", "rods5", "--order", "2", "--out", str(tmp_path), "--quiet"])
+    assert code == 0
+    for name in ("hankel_values.png", "impulse_response.png", "summary.json",
+                 "impulse_response.npz"):
+        assert (tmp_path / name).is_file()
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["order"] == 2 and s["full_states"] == 10
+    assert s["impulse_nrmse"]["2 states"][0] < 0.05
+    assert s["impulse_nrmse"]["4 states"][0] < s["impulse_nrmse"]["2 states"][0]
+    rom = sailctrl.load_rom(tmp_path)
+    assert rom.nstates == 2
+    np.testing.assert_allclose(rom.hsv, s["hsv"], rtol=1e-12)
+    data = np.load(tmp_path / "impulse_response.npz")
+    assert np.allclose(nrmse(data["y_2"], data["y_full"])[0], s["impulse_nrmse"]["2 states"][0])
+
+
+def test_cli_reports_bad_input(tmp_path, capsys):
+    assert main(["reduce", "rods5", "--order", "11", "--out", str(tmp_path), "--quiet"]) == 2
+    assert "order" in capsys.readouterr().err
+    assert main(["reduce", "rods5", "--set", "rods.mas=2", "--out", str(tmp_path), "--quiet"]) == 2
+    assert "rods.mas" in capsys.readouterr().err
+
+
+def test_python_m_sailctrl_help():
+    out = subprocess.run([sys.executable, "-m", "sailctrl", "--help"], capture_output=True,
+                         text=True, check=True).stdout
+    for cmd in ("reduce", "simulate", "export"):
+        assert cmd in out
+
+
+def test_export_command_compiles(tmp_path, capsys):
+    """`sailctrl export` writes C that gcc compiles and that reproduces the Python model."""
+    rom_dir = tmp_path / "rom"
+    assert main(["reduce", "rods5", "--order", "2", "--out", str(rom_dir), "--quiet"]) == 0
+    assert main(["export", str(rom_dir), "--out", str(tmp_path / "c")]) == 0
+    out = capsys.readouterr().out
+    assert "max |C - Python|" in out
+    err = float(out.rsplit("=", 1)[1])
+    assert err <= 1e-12
+    assert (tmp_path / "c" / "manifest.json").is_file()
