@@ -221,12 +221,11 @@ class EnergyMomentumIntegrator:
             if depth >= self.max_cuts:
                 switched = self._switched(fail.info)
                 R = fail.residual
-                worst = ""
                 raise ConvergenceError(
                     f"energy-momentum step failed at t = {t:.9g} s (step {h:.3g} s after "
                     f"{depth} cuts): {fail.reason}; residual {R:.3g} m (tolerance "
                     f"{self.tol * self.L:.3g} m); elements switching state: "
-                    f"{', '.join(switched) if switched else 'none'}{worst}") from None
+                    f"{', '.join(switched) if switched else 'none'}") from None
             self.stats["cuts"] += 1
             q, v, acc = self._advance(q, v, t, 0.5 * h, u, depth + 1, None)
             return self._advance(q, v, t + 0.5 * h, 0.5 * h, u, depth + 1, acc)
