@@ -10,6 +10,45 @@ e.g. ``element[1].thickness: must be > 0, got -5e-06``.
 Rigid bodies (``[[rigid]]``) become rigid clusters (:mod:`sailctrl.fem.rigid`)
 whose generated nodes are appended after the file's nodes, in the order of
 the tables, labelled ``<name>_c`` (centre) and ``<name>_r0``...
+
+Keys beyond api.md's minimum (all optional)::
+
+    name = "my_structure"                 # plant name
+    [nodes]
+    labels = ["hub", "tip", ...]          # node labels (state labels use them)
+    mass = 0.1                            # a number: the same mass on every node
+    [penalty]
+    stiffness = 1.0e6                     # N/m, default of every penalty (1e3 x stiffest element)
+    [[element]]                           # truss / cable
+    name = "tethers"                      # label used in messages
+    rest_length = [1.0, 0.98]             # m, one per element or one for all
+    mass_per_length = 0.01                # kg/m, lumped half to each node
+    [[constraint]]
+    type = "pin"                          # nodes = [[a, b], ...]: a, b held together
+    type = "rigid_link"                   # nodes = [[a, b], ...]: distance a-b held
+    stiffness = 1.0e7                     # N/m (default [penalty] stiffness)
+    [[rigid]]
+    name = "hub"
+    centre = [0.0, 0.0, 0.0]              # m, centre of mass
+    mass = 290.0                          # kg
+    inertia = [[750, 0, 2], [0, 400, 0], [2, 0, 410]]   # kg m2 (2-D: one number, polar)
+    radius = 1.0                          # m, cluster size (default automatic)
+    nodes = [0, 1]                        # structure nodes bound rigidly to the body
+    fixed = false                         # hold the centre in place (a pin in 2-D)
+    [[input]]
+    name = "tz"
+    rigid = "hub"                         # a torque on the body, N m ...
+    axis = [0.0, 0.0, 1.0]                # ... about this body axis (3-D; 2-D: about z)
+    [[output]]
+    quantity = "displacement"             # direction . (x - X) (also "position", "velocity")
+    [simulation]
+    dt = 1.0e-3                           # s, default and largest energy-momentum step
+    t_final = 0.5                         # s
+    tol = 1.0e-13                         # Newton tolerance (displacement / structure size)
+    [reduction]                           # defaults of `sailctrl reduce`, as for rods5
+    [impulse]                             # impulse plot settings, as for rods5
+
+Point masses are nodes with a mass (``nodes.mass``).
 """
 
 from __future__ import annotations
