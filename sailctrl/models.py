@@ -9,7 +9,22 @@ from .modelfile import apply_overrides, read_toml, validate
 
 __all__ = ["load_model", "model_path", "builtin_models", "register_kind"]
 
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+def _data_dir(name):
+    """``models/`` of a source checkout, else the copy an installed package carries."""
+    import os
+    import sys
+    env = os.environ.get(f"SAILCTRL_{name.upper()}")
+    candidates = ([Path(env)] if env else []) + [
+        Path(__file__).resolve().parent.parent / name,
+        Path(sys.prefix) / "share" / "sailctrl" / name,
+    ]
+    for c in candidates:
+        if c.is_dir() and any(c.glob("*.toml")):
+            return c
+    return candidates[-1]
+
+
+MODELS_DIR = _data_dir("models")
 
 _KINDS = {}
 
