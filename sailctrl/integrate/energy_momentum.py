@@ -107,7 +107,7 @@ class EnergyMomentumIntegrator:
     """
 
     def __init__(self, structure, *, tol=1e-13, max_iter=25, max_cuts=8, divergence=1e3,
-                 max_step=None, energy_tol=1e-14):
+                 max_step=None, energy_tol=1e-13):
         if not tol > 0:
             raise ParameterError(f"tol must be > 0, got {tol!r}")
         if int(max_iter) < 1:
