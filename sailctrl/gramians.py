@@ -39,7 +39,7 @@ import control as ct
 import numpy as np
 
 from .errors import ParameterError, RotationError, ShapeError, TrajectoryDivergedError
-from .integrate_batch import CasadiRK, CasadiRK4, NumpyRK4, PlantIntegrator, _CasadiRunner
+from .integrate_batch import CasadiRK, CasadiRK4, NumpyRK4, PlantIntegrator, _CasadiRunner, rk4_step
 from .systems import as_symbolic, check_vector, is_symbolic, operating_point
 
 __all__ = ["Gramians", "empirical_gramians", "rotation_set", "SerialExecutor", "impulse_state"]
@@ -159,15 +159,9 @@ def _impulse_state(sys, sym, x_eq, du):
     # time-one flow of xdot = g(x) du (exact for g constant along the flow: RK4 then
     # integrates a polynomial; refined with 64 steps for the general case)
     x = np.array(x_eq, dtype=float)
-    nsub = 64
-    h = 1.0 / nsub
-    G = lambda z: np.asarray(g(z)).reshape(len(x_eq), -1) @ du  # noqa: E731
-    for _ in range(nsub):
-        k1 = G(x)
-        k2 = G(x + h / 2 * k1)
-        k3 = G(x + h / 2 * k2)
-        k4 = G(x + h * k3)
-        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    du_col = np.asarray(du, dtype=float)
+    G = lambda t, z, _: np.asarray(g(z)).reshape(len(x_eq), -1) @ du_col  # noqa: E731
+    x = rk4_step(G, 0.0, x, None, 1.0 / 64, 64)
     return x
 
 

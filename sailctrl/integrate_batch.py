@@ -35,7 +35,19 @@ import numpy as np
 
 from .errors import ParameterError
 
-__all__ = ["CasadiRK", "CasadiRK4", "NumpyRK4", "PlantIntegrator", "auto_substeps"]
+__all__ = ["CasadiRK", "CasadiRK4", "NumpyRK4", "PlantIntegrator", "auto_substeps", "rk4_step"]
+
+
+def rk4_step(f, t, x, u, h, substeps=1):
+    """``substeps`` classical RK4 steps of ``xdot = f(t, x, u)`` over ``h * substeps`` (numpy)."""
+    for _ in range(substeps):
+        k1 = f(t, x, u)
+        k2 = f(t + h / 2, x + h / 2 * k1, u)
+        k3 = f(t + h / 2, x + h / 2 * k2, u)
+        k4 = f(t + h, x + h * k3, u)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        t = t + h
+    return x
 
 
 def auto_substeps(sys, x_eq, u_eq, dt, target=0.25):
@@ -238,16 +250,9 @@ class _NumpyRunner:
         for j in range(k):
             x = X0[j].copy()
             out[j, 0] = x
-            t = 0.0
             for i in range(self.nsteps):
                 u = self.u_eq if U is None else np.asarray(U[j][i], dtype=float)
-                for _ in range(self.substeps):
-                    k1 = f(t, x, u)
-                    k2 = f(t + h / 2, x + h / 2 * k1, u)
-                    k3 = f(t + h / 2, x + h / 2 * k2, u)
-                    k4 = f(t + h, x + h * k3, u)
-                    x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-                    t += h
+                x = rk4_step(f, i * self.dt, x, u, h, self.substeps)
                 out[j, i + 1] = x
                 if not np.all(np.isfinite(x)):
                     out[j, i + 1:] = np.nan

@@ -16,7 +16,7 @@ import control as ct
 import numpy as np
 
 from .errors import ParameterError, ShapeError
-from .integrate_batch import CasadiRK
+from .integrate_batch import CasadiRK, rk4_step
 from .systems import as_symbolic, check_vector, is_symbolic, operating_point
 
 __all__ = ["SimulationResult", "simulate"]
@@ -171,10 +171,11 @@ def _loop(sys, x0, ufun, uconst, dt, nsteps, substeps, progress, step=None):
     X[0] = x0
     x = x0.copy()
     h = dt / substeps
+    u_hold0 = operating_point(sys)[1]
     for i in tqdm(range(nsteps), disable=not progress, desc="simulate", leave=False):
         t = i * dt
         if ufun is not None:
-            y = np.asarray(sys.output(t, x, U[i - 1] if i else np.zeros(m))).reshape(-1)
+            y = np.asarray(sys.output(t, x, U[i - 1] if i else u_hold0)).reshape(-1)
             ui = np.asarray(ufun(t, y), dtype=float).reshape(-1)
             if ui.shape != (m,):
                 raise ShapeError(f"u(t, y) must return shape ({m},), got {ui.shape} at t = {t:g}")
@@ -183,19 +184,8 @@ def _loop(sys, x0, ufun, uconst, dt, nsteps, substeps, progress, step=None):
         U[i] = ui
         if step is not None:
             x = np.asarray(step(x, ui)).reshape(-1)
-            X[i + 1] = x
-            if not np.all(np.isfinite(x)):
-                X[i + 2:] = np.nan
-                U[i + 1:] = ui
-                return X, U
-            continue
-        for j in range(substeps):
-            s = t + j * h
-            k1 = f(s, x, ui)
-            k2 = f(s + h / 2, x + h / 2 * k1, ui)
-            k3 = f(s + h / 2, x + h / 2 * k2, ui)
-            k4 = f(s + h, x + h * k3, ui)
-            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        else:
+            x = rk4_step(f, t, x, ui, h, substeps)
         X[i + 1] = x
         if not np.all(np.isfinite(x)):
             X[i + 2:] = np.nan
