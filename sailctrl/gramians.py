@@ -29,20 +29,20 @@ so the gramians do not depend on the executor.
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import math
-import os
 import warnings
 from dataclasses import dataclass, field
 
 import control as ct
 import numpy as np
 
-from .errors import ParameterError, RotationError, ShapeError, TrajectoryDivergedError
-from .integrate_batch import CasadiRK, CasadiRK4, NumpyRK4, PlantIntegrator, _CasadiRunner, rk4_step
+from .errors import ParameterError, ShapeError, TrajectoryDivergedError
+from .executors import SerialExecutor, collect, resolve_executor
+from .integrate_batch import CasadiRK, NumpyRK4, PlantIntegrator, _CasadiRunner
+from .perturbations import _impulse_state, impulse_state, rotation_set, split_rotations
 from .systems import as_symbolic, check_vector, is_symbolic, operating_point
 
-__all__ = ["Gramians", "empirical_gramians", "rotation_set", "SerialExecutor", "impulse_state"]
+__all__ = ["Gramians", "empirical_gramians", "rotation_set", "SerialExecutor", "impulse_state"]  # re-exported
 
 
 @dataclass
@@ -79,66 +79,6 @@ class Gramians:
     snapshots: np.ndarray | None = None
 
 
-class SerialExecutor(cf.Executor):
-    """A ``concurrent.futures.Executor`` that runs every task at once, in process."""
-
-    def submit(self, fn, /, *args, **kwargs):
-        fut = cf.Future()
-        try:
-            fut.set_result(fn(*args, **kwargs))
-        except BaseException as exc:  # noqa: BLE001 - handed to the caller
-            fut.set_exception(exc)
-        return fut
-
-
-def _check_orthogonal(T, size, name):
-    T = np.asarray(T, dtype=float)
-    if T.shape != (size, size):
-        raise RotationError(f"{name} must be a {size}x{size} orthogonal matrix, got shape {T.shape}")
-    dev = float(np.max(np.abs(T.T @ T - np.eye(size)))) if size else 0.0
-    if not np.isfinite(dev) or dev > 1e-8:
-        raise RotationError(f"{name} is not orthogonal: max |T^T T - I| = {dev:.3g}")
-    return T
-
-
-def rotation_set(spec, size, name="rotations"):
-    """Expand ``"pm"`` ({I, -I}), ``"p"`` ({I}) or a list of orthogonal matrices."""
-    if isinstance(spec, str):
-        if spec == "pm":
-            return [np.eye(size), -np.eye(size)]
-        if spec == "p":
-            return [np.eye(size)]
-        raise RotationError(f"{name} must be 'pm', 'p' or a list of orthogonal matrices, got {spec!r}")
-    try:
-        arr = np.asarray(spec, dtype=float)
-    except (TypeError, ValueError):
-        raise RotationError(f"{name} must be a list of orthogonal matrices, got {spec!r}") from None
-    mats = [arr] if arr.ndim == 2 else list(arr) if arr.ndim == 3 else None
-    if mats is None:
-        raise RotationError(f"{name} must be a matrix or a list of square matrices, "
-                            f"got an array of shape {arr.shape}")
-    if not mats:
-        raise RotationError(f"{name} is an empty list")
-    return [_check_orthogonal(T, size, f"{name}[{i}]") for i, T in enumerate(mats)]
-
-
-def _split_rotations(rotations, m, k):
-    if isinstance(rotations, tuple) and len(rotations) == 2:
-        return (rotation_set(rotations[0], m, "rotations[0] (inputs)"),
-                rotation_set(rotations[1], k, "rotations[1] (states)"))
-    if isinstance(rotations, str):
-        return rotation_set(rotations, m), rotation_set(rotations, k)
-    mats = rotation_set(rotations, np.asarray(rotations[0] if len(np.shape(rotations)) == 3
-                                              else rotations).shape[0])
-    size = mats[0].shape[0]
-    if size != m or size != k:
-        raise RotationError(
-            f"rotations: the matrices are {mats[0].shape} but the system has "
-            f"{m} inputs and {k} perturbed state directions; pass a pair "
-            f"(input_rotations, state_rotations)")
-    return rotation_set(mats, m), rotation_set(mats, k)
-
-
 def _positive_list(values, name):
     arr = np.atleast_1d(np.asarray(values, dtype=float)).reshape(-1)
     if arr.size == 0:
@@ -147,41 +87,6 @@ def _positive_list(values, name):
     if bad.size:
         raise ParameterError(f"{name} must be positive and finite, got {bad[0]!r}")
     return arr
-
-
-def _impulse_state(sys, sym, x_eq, du):
-    """State just after the impulse ``du`` at ``x_eq``, or None if not input-affine."""
-    if hasattr(sys, "impulse_state"):
-        return np.asarray(sys.impulse_state(x_eq, du), dtype=float)
-    if sym is None or not sym.is_input_affine():
-        return None
-    g = sym.input_matrix()
-    # time-one flow of xdot = g(x) du (exact for g constant along the flow: RK4 then
-    # integrates a polynomial; refined with 64 steps for the general case)
-    x = np.array(x_eq, dtype=float)
-    du_col = np.asarray(du, dtype=float)
-    G = lambda t, z, _: np.asarray(g(z)).reshape(len(x_eq), -1) @ du_col  # noqa: E731
-    x = rk4_step(G, 0.0, x, None, 1.0 / 64, 64)
-    return x
-
-
-def impulse_state(sys, du, x=None):
-    """State just after an impulsive input ``du`` (N m s, ...) applied at ``x``.
-
-    Exact for input-affine systems (the time-one flow of ``g(x) du``; a
-    velocity jump for mechanical systems).  Raises ``ParameterError`` for
-    systems that are not input-affine (simulate a short pulse instead).
-    """
-    sym = as_symbolic(sys)
-    sym = sym if is_symbolic(sym) else None
-    n = sys.nstates
-    x = check_vector(operating_point(sys)[0] if x is None else x, n, "x")
-    du = check_vector(du, sys.ninputs, "du")
-    out = _impulse_state(sys, sym, x, du)
-    if out is None:
-        raise ParameterError("sys is not input-affine (or not symbolic): an impulse has no exact "
-                             "state jump; simulate a short pulse instead")
-    return out
 
 
 def _trapezoid_weights(nt, dt):
@@ -366,7 +271,7 @@ def empirical_gramians(sys, t_final=400.0, dt=0.05, magnitudes=(0.4,), rotations
             raise ShapeError(f"subspace columns must be orthonormal (max |Phi^T Phi - I| = {dev:.3g});"
                              " orthonormalize with numpy.linalg.qr")
         k = Phi.shape[1]
-    rot_u, rot_x = _split_rotations(rotations, m, k)
+    rot_u, rot_x = split_rotations(rotations, m, k)
     r_u, r_x, s = len(rot_u), len(rot_x), len(mags)
     f_eq = np.asarray(sys.dynamics(0.0, x_eq, u_eq), dtype=float)
     if centering == "steady" and np.max(np.abs(f_eq)) > 1e-6 * (1 + np.max(np.abs(x_eq))):
@@ -417,18 +322,12 @@ def empirical_gramians(sys, t_final=400.0, dt=0.05, magnitudes=(0.4,), rotations
                 [r[2] if r[2] is not None else np.tile(u_eq, (nsteps, 1)) for r in chunk])
             batches.append((kind, b, chunk, X0, U))
 
-    own_pool = executor is None
-    if executor == "serial":
-        executor = SerialExecutor()
-    elif executor is None:
-        executor = cf.ProcessPoolExecutor(max_workers=min(os.cpu_count() or 1, max(1, len(batches))))
-    elif not isinstance(executor, cf.Executor):
-        raise ParameterError(f"executor must be a concurrent.futures.Executor or 'serial', got {executor!r}")
+    executor, own_pool = resolve_executor(executor, len(batches))
     try:
         futures = [executor.submit(_run_batch, runner, X0, U, x_eq, bound,
                                    [r[0] for r in chunk], output, centering, w, kind)
                    for kind, b, chunk, X0, U in batches]
-        results = _collect(futures, sum(len(bt[2]) for bt in batches), progress, batches)
+        results = collect(futures, [len(bt[2]) for bt in batches], progress, "gramian runs")
     finally:
         if own_pool:
             executor.shutdown(wait=True, cancel_futures=True)
@@ -480,14 +379,3 @@ def _snapshots(runner, wc_runs, x_eq, stride):
     return np.hstack(cols) if cols else None
 
 
-def _collect(futures, nruns, progress, batches):
-    from tqdm.auto import tqdm
-    results = [None] * len(futures)
-    index = {f: i for i, f in enumerate(futures)}
-    with tqdm(total=nruns, desc="gramian runs", unit="run", disable=not progress,
-              leave=False) as bar:
-        for fut in cf.as_completed(futures):
-            i = index[fut]
-            results[i] = fut.result()
-            bar.update(len(batches[i][2]))
-    return results
