@@ -37,6 +37,7 @@ def register_kind(kind, schema, build):
 def _register_builtin():
     from .plants import rods
     register_kind("rods", rods.SCHEMA, rods.build)
+    from .plants import rigid; register_kind("rigid_spacecraft", rigid.SCHEMA, rigid.build)  # noqa: E702
     try:  # finite-element families register themselves when present
         from . import fem  # noqa: F401
     except ImportError:  # pragma: no cover - during development
