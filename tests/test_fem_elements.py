@@ -213,3 +213,21 @@ def test_structure_tangent_and_force_assembly_match_finite_differences():
     assert np.max(np.abs(K - Kfd)) <= 1e-6 * np.abs(K).max()
     fd = -fd_jacobian(lambda z: np.array([s.strain_energy(z)]), q)[0]
     assert np.allclose(-s.internal_force(q), fd, atol=1e-6 * np.abs(fd).max())
+
+
+def test_truss_fast_emm_terms_equal_generic_strain_space_path():
+    from sailctrl.fem.base import ElementGroup
+    n, dim = 10, 3
+    X = RNG.normal(size=(n, dim))
+    conn = np.array([RNG.choice(n, 2, replace=False) for _ in range(25)])
+    g = TrussGroup(conn, dim, X, EA=RNG.uniform(1, 10, 25), cable=RNG.uniform(size=25) > 0.4,
+                   damping=RNG.uniform(0, 2, 25))
+    q0 = X.reshape(-1) + 0.1 * RNG.normal(size=n * dim)
+    q1 = q0 + 0.1 * RNG.normal(size=n * dim)
+    fast = g.emm_terms(q0, q1, 0.01)
+    slow = ElementGroup.emm_terms(g, q0, q1, 0.01)
+    assert np.any(fast[2]["gonzalez"])                       # some cables cross the slack limit
+    assert np.allclose(fast[0], slow[0], rtol=1e-12, atol=1e-12 * np.abs(slow[0]).max())
+    assert np.allclose(fast[1], slow[1], rtol=1e-12, atol=1e-12 * np.abs(slow[1]).max())
+    for key in ("regime0", "regime1", "gonzalez"):
+        assert np.array_equal(fast[2][key], slow[2][key])

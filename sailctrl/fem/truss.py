@@ -165,6 +165,59 @@ class TrussGroup(ElementGroup):
         m = 0.5 * self.mpl * self.L0
         return np.bincount(self.conn.ravel(), np.repeat(m, 2), minlength=nnodes)
 
+    def emm_terms(self, q0, q1, h, with_damping=True, cache=None):
+        """Fast two-node specialisation of :meth:`ElementGroup.emm_terms` (same results).
+
+        One strain per element: the algorithmic stress is ``S(em)`` on a
+        smooth piece and ``(W1 - W0)/(e1 - e0)`` for a cable crossing the
+        slack limit; ``dS/de1`` is ``D/2`` or ``(S1 - S_alg)/(e1 - e0)``.
+        """
+        if cache is None:
+            cache = {}
+        L0sq, k, cab = self.L0sq, self.k, self.cable > 0.5
+        X1 = np.asarray(q1).reshape(-1, self.dim)
+        if "d0" not in cache:
+            X0 = np.asarray(q0).reshape(-1, self.dim)
+            d0 = X0[self.conn[:, 1]] - X0[self.conn[:, 0]]
+            e0 = (np.einsum("ei,ei->e", d0, d0) - L0sq) / (2.0 * L0sq)
+            r0 = np.where(cab & (e0 <= 0), SLACK, TAUT)
+            cache.update(d0=d0, e0=e0, r0=r0, W0=np.where(r0 == SLACK, 0.0, 0.5 * k * e0 * e0))
+        d0, e0, r0, W0 = cache["d0"], cache["e0"], cache["r0"], cache["W0"]
+        d1 = X1[self.conn[:, 1]] - X1[self.conn[:, 0]]
+        e1 = (np.einsum("ei,ei->e", d1, d1) - L0sq) / (2.0 * L0sq)
+        r1 = np.where(cab & (e1 <= 0), SLACK, TAUT)
+        em = 0.5 * (e0 + e1)
+        slack_m = cab & (em <= 0)
+        S = np.where(slack_m, 0.0, k * em)
+        dS = np.where(slack_m, 0.0, 0.5 * k)
+        de = e1 - e0
+        cross = (r0 != r1) & (de * de > 1e-16 * (e0 * e0 + e1 * e1) + 1e-300)
+        if np.any(cross):
+            W1 = np.where(r1 == SLACK, 0.0, 0.5 * k * e1 * e1)
+            S1 = np.where(r1 == SLACK, 0.0, k * e1)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                Sg = (W1 - W0) / de
+                dSg = (S1 - Sg) / de
+            S = np.where(cross, Sg, S)
+            dS = np.where(cross, dSg, dS)
+        if with_damping and np.any(self.c):
+            c = np.where(slack_m, 0.0, self.c)
+            S = S + c * de / h
+            dS = dS + c / h
+        dm = 0.5 * (d0 + d1)
+        fj = (S / L0sq)[:, None] * dm
+        fe = np.concatenate([-fj, fj], axis=1)
+        I = np.eye(self.dim)
+        blk = (0.5 * S / L0sq)[:, None, None] * I + (dS / (L0sq * L0sq))[:, None, None] * (
+            dm[:, :, None] * d1[:, None, :])
+        Ke = np.empty((self.nel, 2 * self.dim, 2 * self.dim))
+        n = self.dim
+        Ke[:, :n, :n] = blk
+        Ke[:, n:, n:] = blk
+        Ke[:, :n, n:] = -blk
+        Ke[:, n:, :n] = -blk
+        return fe, Ke, {"regime0": r0, "regime1": r1, "gonzalez": cross}
+
     def axial_force(self, q):
         """True axial force (N, tension positive) of every element at ``q``."""
         Xe = self.gather(q)
