@@ -56,114 +56,17 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import ModelFileError, ParameterError
-from ..modelfile import Field, TableList, validate
+from ..modelfile import validate
 from .membrane import MembraneGroup
 from .rigid import RigidBody, rigid_cluster
+from .schema import (CONSTRAINT, ELEMENT, IMPULSE, INPUT, OUTPUT, REDUCTION, RIGID, SCHEMA,
+                     SIMULATION, TYPE_KEYS)
 from .springs import PenaltySprings
 from .structure import InputSpec, OutputSpec, Structure
 from .truss import TrussGroup
 
-__all__ = ["SCHEMA", "check_spec", "structure_from_spec", "build", "REDUCTION", "IMPULSE"]
-
-
-def _nu(v):
-    return None if -1.0 < v < 0.5 else f"must be in (-1, 0.5), got {v!r}"
-
-
-REDUCTION = {
-    "t_final": Field(float, default=0.5, positive=True, doc="gramian horizon, s"),
-    "dt": Field(float, default=1e-3, positive=True, doc="gramian sample step, s"),
-    "magnitudes": Field(list, default=[1e-3], positive=True, doc="perturbation magnitudes"),
-    "rotations": Field(str, default="pm", choices=("pm", "p"), doc="rotation set"),
-    "order": Field(int, default=4, minimum=1, doc="default reduced order"),
-}
-IMPULSE = {
-    "time": Field(float, default=0.0, nonnegative=True, doc="impulse time, s"),
-    "magnitude": Field(float, default=1e-3, positive=True, doc="impulse (N s or N m s)"),
-    "t_start": Field(float, default=0.0, nonnegative=True, doc="plot window start, s"),
-    "t_end": Field(float, default=0.5, positive=True, doc="plot window end, s"),
-}
-SIMULATION = {
-    "dt": Field(float, default=1e-3, positive=True, doc="default (and largest) energy-momentum "
-                "step, s; longer sample intervals are sub-stepped"),
-    "t_final": Field(float, default=0.5, positive=True, doc="default horizon, s"),
-    "tol": Field(float, default=1e-13, positive=True, doc="Newton tolerance (relative displacement)"),
-}
-
-ELEMENT = {
-    "type": Field(str, choices=("truss", "cable", "membrane"), doc="element family"),
-    "name": Field(str, default=None, doc="label used in messages"),
-    "nodes": Field(list, doc="list of node-index pairs (truss, cable) or triples (membrane)"),
-    "EA": Field(float, default=None, positive=True, doc="axial stiffness, N (truss, cable)"),
-    "damping": Field(float, default=None, nonnegative=True, doc="axial damping, N s/m"),
-    "rest_length": Field((float, list), default=None, positive=True,
-                         doc="rest length(s), m; default the initial distance"),
-    "mass_per_length": Field(float, default=None, nonnegative=True, doc="kg/m (truss, cable)"),
-    "E": Field(float, default=None, positive=True, doc="Young's modulus, Pa (membrane)"),
-    "nu": Field(float, default=None, check=_nu, doc="Poisson's ratio (membrane)"),
-    "thickness": Field(float, default=None, positive=True, doc="m (membrane)"),
-    "density": Field(float, default=None, nonnegative=True, doc="kg/m3 (membrane)"),
-    "wrinkling": Field(bool, default=None, doc="tension-field model (membrane), default true"),
-}
-_TYPE_KEYS = {
-    "truss": ({"EA"}, {"damping", "rest_length", "mass_per_length"}),
-    "cable": ({"EA"}, {"damping", "rest_length", "mass_per_length"}),
-    "membrane": ({"E", "nu", "thickness"}, {"density", "wrinkling"}),
-}
-CONSTRAINT = {
-    "type": Field(str, choices=("fixed", "pin", "rigid_link"), doc="penalty constraint"),
-    "nodes": Field(list, doc="fixed: node indices; pin, rigid_link: node-index pairs"),
-    "stiffness": Field(float, default=None, positive=True, doc="penalty stiffness, N/m"),
-}
-RIGID = {
-    "name": Field(str, doc="body name (inputs refer to it)"),
-    "centre": Field(list, doc="centre of mass, m (dim-vector)"),
-    "mass": Field(float, positive=True, doc="kg"),
-    "inertia": Field((float, list),
-                     doc="kg m2: 2-D polar moment; 3-D principal moments or 3 x 3 tensor"),
-    "radius": Field(float, default=None, positive=True, doc="cluster radius, m (default auto)"),
-    "nodes": Field(list, default=[], doc="structure nodes bound rigidly to the body"),
-    "fixed": Field(bool, default=False, doc="hold the body's centre in place (a pin in 2-D)"),
-    "stiffness": Field(float, default=None, positive=True, doc="penalty stiffness, N/m"),
-}
-INPUT = {
-    "name": Field(str, doc="input label"),
-    "node": Field(int, default=None, minimum=0, doc="node of a force input"),
-    "direction": Field(list, default=None, doc="force direction (dim-vector); force = u * direction"),
-    "rigid": Field(str, default=None, doc="rigid body of a torque input"),
-    "axis": Field(list, default=None, doc="torque axis, body frame (3-D; 2-D: about z)"),
-}
-OUTPUT = {
-    "name": Field(str, doc="output label"),
-    "node": Field(int, minimum=0, doc="node index"),
-    "quantity": Field(str, default="position", choices=("position", "displacement", "velocity"),
-                      doc="y = direction . (x | x - X | v) of the node"),
-    "direction": Field(list, doc="dim-vector"),
-}
-
-SCHEMA = {
-    "kind": Field(str, choices=("structure",), doc="model family"),
-    "name": Field(str, default="structure", doc="model name"),
-    "description": Field(str, default="", doc="free text"),
-    "dim": Field(int, choices=(2, 3), doc="spatial dimension"),
-    "nodes": {
-        "position": Field(list, doc="reference (stress-free) positions, m, one dim-vector per node"),
-        "mass": Field((float, list), nonnegative=True, doc="lumped nodal masses, kg"),
-        "labels": Field(list, default=None, doc="node labels (default n0, n1, ...)"),
-    },
-    "penalty": {
-        "stiffness": Field(float, default=None, positive=True,
-                           doc="default penalty stiffness, N/m (default 1e3 x the stiffest element)"),
-    },
-    "element": TableList(ELEMENT),
-    "constraint": TableList(CONSTRAINT),
-    "rigid": TableList(RIGID),
-    "input": TableList(INPUT),
-    "output": TableList(OUTPUT),
-    "simulation": SIMULATION,
-    "reduction": REDUCTION,
-    "impulse": IMPULSE,
-}
+__all__ = ["SCHEMA", "check_spec", "structure_from_spec", "build", "REDUCTION", "IMPULSE",
+           "SIMULATION", "ELEMENT", "CONSTRAINT", "RIGID", "INPUT", "OUTPUT"]
 
 
 def _err(source, key, msg):
@@ -226,7 +129,7 @@ def check_spec(cfg, source="<structure>"):
     out = {"X": X, "N": N, "elements": [], "constraints": [], "rigid": []}
     for k, el in enumerate(cfg["element"]):
         key = f"element[{k}]"
-        req, opt = _TYPE_KEYS[el["type"]]
+        req, opt = TYPE_KEYS[el["type"]]
         for name in ELEMENT:
             if name in ("type", "name", "nodes"):
                 continue
