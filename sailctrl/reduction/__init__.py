@@ -17,7 +17,10 @@ from .mechanical import mechanical_projection
 from .pod import pod
 from .projection import galerkin_projection, petrov_galerkin_projection
 from .rom import ReducedModel
+from .structural import (ReducedEMM, balanced_configuration_basis, configuration_pod,
+                         reduced_energy_momentum)
 
 __all__ = ["balanced_truncation", "BalancedTruncationReductor", "HankelPairWarning",
            "psd_factor", "pod", "galerkin_projection", "mechanical_projection", "petrov_galerkin_projection",
-           "ReducedModel"]
+           "ReducedModel", "ReducedEMM", "reduced_energy_momentum", "configuration_pod",
+           "balanced_configuration_basis"]
