@@ -173,3 +173,15 @@ def test_simulate_hook_with_feedback_input():
     assert fb.success
     assert np.allclose(fb.u[:, 0], gain * fb.y[:, 3])          # zero-order hold of u(t, y)
     assert not np.allclose(fb.y[-1], free.y[-1])
+
+
+@pytest.mark.slow
+def test_membrane10_seed_release_run():
+    """The seed's Fig. 13 run: node A displaced 0.5 mm in x and y and released, 0.1 s."""
+    plant = sailctrl.load_model("membrane10")
+    res = plant.simulate_emm(plant.meta["x0_excited"], 0.1, 1e-4)
+    assert res.success
+    E = plant.energy(res.x)
+    assert np.max(np.abs(E - E[0])) <= 1e-8 * E[0]          # undamped: conserved
+    xB = res.x[:, :plant.ndof].reshape(len(res.t), -1, 2)[:, plant.meta["node_B"], 0] - 1.0
+    assert np.all(np.isfinite(xB)) and np.max(np.abs(xB)) > 0
