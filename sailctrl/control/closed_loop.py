@@ -1,0 +1,290 @@
+"""The closed loop: any controller against any plant, through sensors and actuators.
+
+``run_closed_loop`` calls :func:`sailctrl.simulate` with the feedback form
+``u(t, y)``: at every controller sample the plant's outputs pass through the
+sensors (hub gyro rates and attitude, optional noise with a seed, a delay in
+samples), the controller computes its command, and the actuators saturate it
+(hub torque per axis; reflectivity inputs to [0, 1]) before it is held on
+the plant until the next sample.  Metrics (nutation decay, pointing error,
+torque used) are computed from the plant's true outputs.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import ParameterError
+from ..simulation import simulate
+from ..systems import operating_point
+
+__all__ = ["Sensors", "Actuators", "ClosedLoopResult", "run_closed_loop", "spin_axis_of",
+           "settling_time", "quat_rotate"]
+
+_Q = ("q0", "q1", "q2", "q3")
+_W = ("wx", "wy", "wz")
+_T = ("tx", "ty", "tz")
+
+
+def quat_rotate(q, v):
+    """``R(q) v`` for rows of quaternions ``q`` (scalar first, body -> inertial)."""
+    q = np.atleast_2d(q)
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    q0, qv = q[:, :1], q[:, 1:]
+    t = 2.0 * np.cross(qv, v)
+    return v + q0 * t + np.cross(qv, t)
+
+
+def spin_axis_of(plant):
+    """Body-frame spin axis of a plant: its ``spin_axis`` attribute, else body z."""
+    s = getattr(plant, "spin_axis", None)
+    return np.array([0.0, 0.0, 1.0]) if s is None else np.asarray(s, float) / np.linalg.norm(s)
+
+
+def settling_time(t, err, tol):
+    """First time after which ``err`` stays within ``tol`` (None if it ends outside)."""
+    err = np.asarray(err)
+    outside = np.nonzero(err > tol)[0]
+    if len(outside) == 0:
+        return float(t[0])
+    if outside[-1] == len(err) - 1:
+        return None
+    return float(t[outside[-1] + 1])
+
+
+@dataclass
+class Sensors:
+    """Hub sensors: the plant outputs a controller reads, with noise and delay.
+
+    Parameters
+    ----------
+    rate_noise : float
+        Gyro white-noise standard deviation per axis, rad/s.
+    attitude_noise : float
+        Star-tracker noise, rad per axis (a small random rotation of the true attitude).
+    other_noise : dict
+        ``label -> standard deviation`` for any other output a controller reads.
+    delay : int
+        Measurement delay in controller samples.
+    seed : int or None
+        Seed of the noise generator (reproducible runs).
+    """
+
+    rate_noise: float = 0.0
+    attitude_noise: float = 0.0
+    other_noise: dict = field(default_factory=dict)
+    delay: int = 0
+    seed: int | None = 0
+
+    def __post_init__(self):
+        if self.rate_noise < 0 or self.attitude_noise < 0:
+            raise ParameterError("sensor noise levels must be >= 0")
+        if int(self.delay) != self.delay or self.delay < 0:
+            raise ParameterError(f"delay must be a whole number of samples >= 0, got {self.delay!r}")
+        self.delay = int(self.delay)
+
+    def reader(self, plant_labels, labels):
+        """A function ``y_plant -> reading`` (in ``labels`` order), with its own noise and delay."""
+        missing = [lab for lab in labels if lab not in plant_labels]
+        if missing:
+            raise ParameterError(f"the controller reads {missing}, which the plant does not output "
+                                 f"(outputs: {list(plant_labels)})")
+        idx = [list(plant_labels).index(lab) for lab in labels]
+        labels = list(labels)
+        qi = [labels.index(q) for q in _Q] if all(q in labels for q in _Q) else None
+        std = np.array([self.rate_noise if lab in _W else float(self.other_noise.get(lab, 0.0))
+                        for lab in labels])
+        rng = np.random.default_rng(self.seed)
+        buf = deque(maxlen=self.delay + 1)
+
+        def read(y):
+            r = np.asarray(y, float)[idx].copy()
+            r += std * rng.standard_normal(len(r))
+            if qi is not None:
+                q = r[qi]
+                if self.attitude_noise > 0:
+                    dth = self.attitude_noise * rng.standard_normal(3)
+                    ang = np.linalg.norm(dth)
+                    dq = np.concatenate([[np.cos(ang / 2)], np.sinc(ang / (2 * np.pi)) * dth / 2])
+                    q = np.concatenate([[q[0] * dq[0] - q[1:] @ dq[1:]],
+                                        q[0] * dq[1:] + dq[0] * q[1:] + np.cross(q[1:], dq[1:])])
+                r[qi] = q / np.linalg.norm(q)
+            buf.append(r)
+            return buf[0].copy()
+        return read
+
+
+@dataclass
+class Actuators:
+    """Actuator limits applied to every command before it reaches the plant.
+
+    Parameters
+    ----------
+    torque_max : float or sequence of 3, optional
+        Hub torque saturation per body axis, N m (``None``: unbounded).
+    bounds : dict
+        ``input label -> (low, high)`` for any other input.  Inputs whose label
+        contains ``"refl"`` (reflectivity control devices) default to ``(0, 1)``.
+    """
+
+    torque_max: float | list | None = None
+    bounds: dict = field(default_factory=dict)
+
+    def limits(self, labels):
+        """``(low, high)`` arrays for the inputs ``labels``."""
+        lo = np.full(len(labels), -np.inf)
+        hi = np.full(len(labels), np.inf)
+        tm = None if self.torque_max is None else np.broadcast_to(
+            np.asarray(self.torque_max, float), (3,))
+        for i, lab in enumerate(labels):
+            if lab in _T and tm is not None:
+                lo[i], hi[i] = -tm[_T.index(lab)], tm[_T.index(lab)]
+            elif "refl" in lab:
+                lo[i], hi[i] = 0.0, 1.0
+            if lab in self.bounds:
+                lo[i], hi[i] = self.bounds[lab]
+        return lo, hi
+
+
+@dataclass
+class ClosedLoopResult:
+    """Time series and metrics of a closed-loop run (rows are samples).
+
+    Attributes
+    ----------
+    t, y, u : ndarray
+        Time, plant outputs and plant inputs as applied (after saturation).
+    output_labels, input_labels : list of str
+    metrics : dict
+        JSON-compatible: nutation (initial/final deg, decay time to the tolerance),
+        pointing (final error, settling time) when a target axis is given, torque
+        (max per axis, impulse), sample counts.
+    controller_info : dict
+        The controller's own report (solve times, solver statuses...).
+    status : int
+        The simulation's status (0 success).
+    message : str
+    """
+
+    t: np.ndarray
+    y: np.ndarray
+    u: np.ndarray
+    output_labels: list
+    input_labels: list
+    metrics: dict
+    controller_info: dict
+    status: int = 0
+    message: str = "ok"
+
+    def output(self, label):
+        return self.y[:, self.output_labels.index(label)]
+
+
+def run_closed_loop(plant, controller, t_final, *, x0=None, sensors=None, actuators=None,
+                    target_axis=None, spin_axis=None, nutation_tol_deg=0.1,
+                    pointing_tol_deg=0.5, progress=False):
+    """Run ``controller`` against ``plant`` for ``t_final`` seconds.
+
+    Parameters
+    ----------
+    plant : control.NonlinearIOSystem
+        Any plant whose outputs include the controller's ``output_labels`` and
+        whose inputs include its ``input_labels`` (other inputs stay at ``u_eq``).
+    controller : Controller
+    t_final : float
+        Duration, s (a multiple of ``controller.dt``).
+    x0 : array_like, optional
+        Initial plant state (default: ``plant.initial_state()`` if present).
+    sensors : Sensors, optional
+        Default: noise-free, no delay.
+    actuators : Actuators, optional
+        Default: no saturation (reflectivity inputs still in [0, 1]).
+    target_axis : array_like (3,), optional
+        Desired inertial spin-axis direction, for the pointing metrics.
+    spin_axis : array_like (3,), optional
+        Body-frame spin axis for the pointing metrics (default :func:`spin_axis_of`).
+    nutation_tol_deg, pointing_tol_deg : float
+        Tolerances of the decay and settling times.
+
+    Returns
+    -------
+    ClosedLoopResult
+
+    Examples
+    --------
+    >>> import sailctrl
+    >>> from sailctrl.control import RateFeedback, run_closed_loop, Actuators
+    >>> plant = sailctrl.load_model("rigid_sail")
+    >>> res = run_closed_loop(plant, RateFeedback(dt=1.0, gain=20.0), 200.0,
+    ...                       x0=plant.initial_state(nutation_deg=5.0),
+    ...                       actuators=Actuators(torque_max=0.5))
+    >>> res.metrics["nutation_final_deg"] < 0.1
+    True
+    """
+    sensors = sensors or Sensors()
+    actuators = actuators or Actuators()
+    out_labels = list(plant.output_labels)
+    in_labels = list(plant.input_labels)
+    missing = [lab for lab in controller.input_labels if lab not in in_labels]
+    if missing:
+        raise ParameterError(f"the controller drives {missing}, which are not plant inputs "
+                             f"(inputs: {in_labels})")
+    read = sensors.reader(out_labels, controller.output_labels)
+    cidx = [in_labels.index(lab) for lab in controller.input_labels]
+    _, u_eq = operating_point(plant)
+    lo, hi = actuators.limits(in_labels)
+    state = {"started": False}
+
+    def feedback(t, y):
+        r = read(y)
+        if not state["started"]:
+            controller.reset(t, r)
+            state["started"] = True
+        c = np.asarray(controller.step(t, r), float).reshape(-1)
+        if c.shape != (len(cidx),):
+            raise ParameterError(f"{type(controller).__name__}.step returned shape {c.shape}, "
+                                 f"expected ({len(cidx)},)")
+        u = u_eq.copy()
+        u[cidx] = np.where(np.isfinite(c), c, 0.0)
+        return np.clip(u, lo, hi)
+
+    res = simulate(plant, t_final, dt=controller.dt, x0=x0, u=feedback, progress=progress)
+    metrics = closed_loop_metrics(res.t, res.y, res.u, out_labels, in_labels,
+                                  target_axis=target_axis,
+                                  spin_axis=spin_axis_of(plant) if spin_axis is None else spin_axis,
+                                  nutation_tol_deg=nutation_tol_deg,
+                                  pointing_tol_deg=pointing_tol_deg)
+    metrics["status"] = int(res.status)
+    return ClosedLoopResult(res.t, res.y, res.u, out_labels, in_labels, metrics,
+                            controller.info(), res.status, res.message)
+
+
+def closed_loop_metrics(t, y, u, output_labels, input_labels, *, target_axis=None,
+                        spin_axis=(0.0, 0.0, 1.0), nutation_tol_deg=0.1, pointing_tol_deg=0.5):
+    """The metrics of :class:`ClosedLoopResult` from time series (JSON-compatible)."""
+    m = {"t_final": float(t[-1]), "samples": int(len(t))}
+    dt = float(t[1] - t[0]) if len(t) > 1 else 0.0
+    ti = [input_labels.index(lab) for lab in _T if lab in input_labels]
+    if ti:
+        U = u[:-1, ti] if len(u) > 1 else u[:, ti]
+        m["torque_max_used"] = [float(v) for v in np.abs(U).max(axis=0)]
+        m["torque_impulse_Nms"] = float(np.abs(U).sum() * dt)
+        m["torque_rms"] = float(np.sqrt(np.mean(np.sum(U**2, axis=1))))
+    if "nutation" in output_labels:
+        nut = np.degrees(y[:, output_labels.index("nutation")])
+        m["nutation_initial_deg"] = float(nut[0])
+        m["nutation_final_deg"] = float(nut[-1])
+        m["nutation_decay_time_s"] = settling_time(t, nut, nutation_tol_deg)
+        m["nutation_tol_deg"] = float(nutation_tol_deg)
+    if target_axis is not None and all(q in output_labels for q in _Q):
+        a_star = np.asarray(target_axis, float) / np.linalg.norm(target_axis)
+        Q = y[:, [output_labels.index(q) for q in _Q]]
+        a = quat_rotate(Q, np.asarray(spin_axis, float))
+        err = np.degrees(np.arccos(np.clip(a @ a_star, -1.0, 1.0)))
+        m["pointing_initial_deg"] = float(err[0])
+        m["pointing_final_error_deg"] = float(err[-1])
+        m["pointing_settling_time_s"] = settling_time(t, err, pointing_tol_deg)
+        m["pointing_tol_deg"] = float(pointing_tol_deg)
+    return m

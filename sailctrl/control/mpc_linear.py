@@ -1,0 +1,315 @@
+"""Linear MPC for spin-axis re-pointing: a sparse QP solved by OSQP every sample.
+
+Prediction model: the LTI model ``[phi, dx_r]`` of
+:func:`~sailctrl.control.linear.spin_linearization` discretized with a
+zero-order hold.  At every sample the spinning reference frame is anchored at
+the *measured* attitude (``phi_0 = 0``), so the linearization error is that of
+the manoeuvre still to go, not of the whole trajectory.  In that frame the
+inertial target axis ``a*`` appears as ``d_j = exp(-[w_eq x] j dt) R_k^T a*``
+and the spin axis as ``s + phi x s``; the cost weighs the transverse pointing
+error ``P_t (phi_j x s - d_j)``, the hub-rate deviation and the torque.
+
+Sparse formulation (states and inputs are both decision variables)::
+
+    z = [xi_1 .. xi_N, u_0 .. u_{N-1}, sigma_1 .. sigma_N]
+    xi_{k+1} = Ad xi_k + Bd u_k                 (equalities; xi_0 in the bounds)
+    -torque_max <= u_k <= torque_max            (hard)
+    |y_eq + C_y xi_j| <= y_max + sigma_j        (output bounds, e.g. tip deflection)
+    0 <= sigma_j <= sigma_max                   (sigma_max = inf: soft; 0: hard)
+
+Only the bounds and the linear cost change from sample to sample, so the OSQP
+workspace is set up once and warm-started with the shifted previous solution.
+A hard output bound that cannot be met (OSQP: primal infeasible) is relaxed
+for that sample (``sigma_max = inf``), reported in :meth:`LinearMPC.info`, and
+never stops the loop; a failed solve falls back on the previous plan, shifted.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import osqp
+import scipy.linalg as sla
+import scipy.sparse as sp
+
+from ..errors import ParameterError
+from .base import HUB_SENSORS, HUB_TORQUES, Controller
+from .estimation import design_kalman
+from .linear import skew, spin_linearization
+
+__all__ = ["LinearMPC", "quat_to_matrix_np", "tip_labels"]
+
+
+def quat_to_matrix_np(q):
+    q = np.asarray(q, float) / np.linalg.norm(q)
+    q0, q1, q2, q3 = q
+    return np.array([[1 - 2 * (q2 * q2 + q3 * q3), 2 * (q1 * q2 - q0 * q3), 2 * (q1 * q3 + q0 * q2)],
+                     [2 * (q1 * q2 + q0 * q3), 1 - 2 * (q1 * q1 + q3 * q3), 2 * (q2 * q3 - q0 * q1)],
+                     [2 * (q1 * q3 - q0 * q2), 2 * (q2 * q3 + q0 * q1), 1 - 2 * (q1 * q1 + q2 * q2)]])
+
+
+def tip_labels(labels):
+    """Tip out-of-plane deflection outputs (``tip1_w`` ...) among ``labels``."""
+    return [lab for lab in labels if lab.startswith("tip") and lab.endswith("_w")]
+
+
+class LinearMPC(Controller):
+    """Spin-axis re-pointing by linear MPC (OSQP).  Build one with :meth:`design`.
+
+    Attributes
+    ----------
+    lin : SpinLinearization
+    horizon : int
+    bounded_outputs : list of str
+        Outputs with a (soft or hard) bound.
+    notes : list of str
+        Design remarks (bounds not applicable to this model, ...).
+    """
+
+    output_labels = HUB_SENSORS
+    input_labels = HUB_TORQUES
+
+    @classmethod
+    def design(cls, model, dt, *, horizon, target_axis, torque_max, q_pointing=1e3,
+               q_rate=1e3, q_states=1e-6, r=1.0, terminal_weight=10.0,
+               output_max=None, tip_deflection_max=None, soft=True, slack_weight=1e4,
+               estimator="auto", rate_noise=1e-4, process_noise=1e-6, osqp_settings=None):
+        """Design on ``model`` (any plant with hub attitude/rate outputs and torque inputs).
+
+        Parameters
+        ----------
+        model : control.NonlinearIOSystem
+            Design model (rigid, reduced or full) at its spinning relative equilibrium.
+        dt : float
+            Sample time, s.
+        horizon : int
+            Prediction steps ``N``.
+        target_axis : array_like (3,)
+            Desired spin-axis direction, inertial.
+        torque_max : float or sequence of 3
+            Hub torque bound per axis, N m (hard).
+        q_pointing : float
+            Weight on the transverse pointing error, 1/rad^2.
+        q_rate : float
+            Weight on the hub-rate deviation from the spin, 1/(rad/s)^2.
+        q_states : float
+            Small weight on every rate/flexible state.
+        r : float
+            Torque weight, 1/(N m)^2.
+        terminal_weight : float
+            Multiplier of the state weights at the last stage.
+        output_max : dict, optional
+            ``label -> bound`` on any linear output of the design model.
+        tip_deflection_max : float, optional
+            Bound on every ``tip*_w`` output, m (noted and ignored when there are none).
+        soft : bool
+            Output bounds as soft constraints (slack, the default) or hard ones.
+        slack_weight : float
+            Linear and quadratic weight of the slack (per unit of the output).
+        estimator : {"auto", "kalman", "none"}
+            Kalman filter of the rate/flexible states from the gyro; ``"auto"``
+            uses one only when the gyro does not determine them.
+        """
+        lin = spin_linearization(model)
+        return cls(lin, dt, horizon=horizon, target_axis=target_axis, torque_max=torque_max,
+                   q_pointing=q_pointing, q_rate=q_rate, q_states=q_states, r=r,
+                   terminal_weight=terminal_weight, output_max=output_max,
+                   tip_deflection_max=tip_deflection_max, soft=soft, slack_weight=slack_weight,
+                   estimator=estimator, rate_noise=rate_noise, process_noise=process_noise,
+                   osqp_settings=osqp_settings)
+
+    def __init__(self, lin, dt, *, horizon, target_axis, torque_max, q_pointing=1e3,
+                 q_rate=1e3, q_states=1e-6, r=1.0, terminal_weight=10.0, output_max=None,
+                 tip_deflection_max=None, soft=True, slack_weight=1e4, estimator="auto",
+                 rate_noise=1e-4, process_noise=1e-6, osqp_settings=None):
+        super().__init__(dt)
+        N = int(horizon)
+        if N < 1:
+            raise ParameterError(f"horizon must be >= 1, got {horizon!r}")
+        a = np.asarray(target_axis, float).reshape(-1)
+        if a.shape != (3,) or not np.linalg.norm(a) > 0:
+            raise ParameterError(f"target_axis must be a non-zero 3-vector, got {target_axis!r}")
+        self.target_axis = a / np.linalg.norm(a)
+        tm = np.broadcast_to(np.asarray(torque_max, float), (3,)).copy()
+        if not np.all(tm > 0):
+            raise ParameterError(f"torque_max must be > 0, got {torque_max!r}")
+        self.torque_max = tm
+        self.lin, self.horizon, self.soft = lin, N, bool(soft)
+        self.notes = list(lin.notes)
+        tcols = [lin.input_labels.index(lab) for lab in HUB_TORQUES]
+        Ad, Bd = lin.discretize(dt)
+        Bd = Bd[:, tcols]
+        self.Ad, self.Bd = Ad, Bd
+        nx, m = Ad.shape[0], 3
+        s = lin.spin_axis
+        Pt = np.eye(3) - np.outer(s, s)
+        self._Pt = Pt
+        G = np.hstack([Pt @ -skew(s), np.zeros((3, nx - 3))])  # phi x s = -[s x] phi
+        Cw = np.hstack([np.zeros((3, 3)), lin.C_w])
+        Qst = (q_pointing * G.T @ G + q_rate * Cw.T @ Cw
+               + q_states * np.diag([0.0] * 3 + [1.0] * (nx - 3)))
+        self._G, self._qp = G, float(q_pointing)
+        # bounded outputs
+        bounds = dict(output_max or {})
+        if tip_deflection_max is not None:
+            tips = tip_labels(lin.output_labels)
+            if not tips:
+                self.notes.append("tip_deflection_max: the design model has no tip outputs "
+                                  "(tip*_w); the bound is not applied")
+            for lab in tips:
+                bounds[lab] = float(tip_deflection_max)
+        self.bounded_outputs = list(bounds)
+        rows = lin.output_rows(self.bounded_outputs)
+        Cy = lin.C[rows] if rows else np.zeros((0, nx))
+        for lab, row in zip(self.bounded_outputs, Cy):
+            if not np.any(row):
+                raise ParameterError(f"output_max.{lab}: the output does not depend linearly on "
+                                     f"the state at the equilibrium; it cannot be bounded here")
+        ymax = np.array([bounds[lab] for lab in self.bounded_outputs], float)
+        if np.any(ymax <= 0):
+            raise ParameterError(f"output bounds must be > 0, got {bounds}")
+        ns = len(rows)
+        yeq = lin.y_eq[rows] if rows else np.zeros(0)
+        self._ns = ns
+        # -- QP matrices ------------------------------------------------------------
+        wts = np.ones(N)
+        wts[-1] = terminal_weight
+        self._wts = wts
+        Px = sp.block_diag([w * Qst for w in wts])
+        Pu = sp.kron(sp.eye(N), r * np.eye(m))
+        Ps = sp.kron(sp.eye(N), slack_weight * np.eye(ns)) if ns else sp.csc_matrix((0, 0))
+        P = 2.0 * sp.block_diag([Px, Pu, Ps]).tocsc()
+        nxv, nuv, nsv = N * nx, N * m, N * ns
+        self._nxv, self._nuv, self._nsv = nxv, nuv, nsv
+        nz = nxv + nuv + nsv
+        # dynamics: xi_{k+1} - Ad xi_k - Bd u_k = 0 (k = 0: = Ad xi_0)
+        Ax = sp.eye(nxv) - sp.kron(sp.eye(N, k=-1), Ad)
+        Au = -sp.kron(sp.eye(N), Bd)
+        Aeq = sp.hstack([Ax, Au, sp.csc_matrix((nxv, nsv))])
+        Ain_u = sp.hstack([sp.csc_matrix((nuv, nxv)), sp.eye(nuv), sp.csc_matrix((nuv, nsv))])
+        blocks = [Aeq, Ain_u]
+        lo = [np.zeros(nxv), -np.tile(tm, N)]
+        hi = [np.zeros(nxv), np.tile(tm, N)]
+        if ns:
+            Cyk = sp.kron(sp.eye(N), Cy)
+            S = sp.eye(nsv)
+            blocks += [sp.hstack([Cyk, sp.csc_matrix((nsv, nuv)), -S]),
+                       sp.hstack([Cyk, sp.csc_matrix((nsv, nuv)), S]),
+                       sp.hstack([sp.csc_matrix((nsv, nxv + nuv)), S])]
+            lo += [np.full(nsv, -np.inf), np.tile(-ymax - yeq, N), np.zeros(nsv)]
+            hi += [np.tile(ymax - yeq, N), np.full(nsv, np.inf),
+                   np.full(nsv, np.inf if self.soft else 0.0)]
+        self._A = sp.vstack(blocks).tocsc()
+        self._l, self._u = np.concatenate(lo), np.concatenate(hi)
+        self._q = np.zeros(nz)
+        if ns:
+            self._q[nxv + nuv:] = slack_weight
+        self._slack_rows = slice(len(self._l) - nsv, len(self._l)) if ns else None
+        settings = dict(verbose=False, eps_abs=1e-6, eps_rel=1e-6, max_iter=10000, polish=True,
+                        warm_starting=True)
+        settings.update(osqp_settings or {})
+        self._solver = osqp.OSQP()
+        self._solver.setup(P=sp.triu(P).tocsc(), q=self._q, A=self._A, l=self._l, u=self._u,
+                           **settings)
+        self._nx, self._m, self._N = nx, m, N
+        # rotation of the target into the spinning reference frame, one per stage
+        self._E = [sla.expm(-skew(lin.w_eq) * dt * (j + 1)) for j in range(N)]
+        determined = lin.C_w.shape == (3, 3) and np.linalg.cond(lin.C_w) < 1e8
+        self.kalman = None
+        if estimator == "kalman" or (estimator == "auto" and not determined):
+            self.kalman = design_kalman(lin, dt, rate_noise=rate_noise,
+                                        process_noise=process_noise)
+            self.kalman.B, self.kalman.D = self.kalman.B[:, tcols], self.kalman.D[:, tcols]
+        elif estimator not in ("auto", "none"):
+            raise ParameterError(f"estimator must be 'auto', 'kalman' or 'none', got {estimator!r}")
+        self._Cw_inv = None if self.kalman is not None else np.linalg.inv(lin.C_w)
+        self.reset(0.0, None)
+
+    # -- the loop -------------------------------------------------------------------------
+    def reset(self, t0, y0):
+        self._z = None
+        self._u_prev = np.zeros(3)
+        self.solve_times_ms = []
+        self.statuses = {}
+        self.relaxed = 0
+        self.fallbacks = 0
+        self.max_slack = 0.0
+        if self.kalman is not None:
+            self.kalman.reset()
+
+    def _stage_targets(self, q):
+        Rk = quat_to_matrix_np(q)
+        d0 = Rk.T @ self.target_axis
+        return [self._Pt @ (E @ d0) for E in self._E]
+
+    def step(self, t, y):
+        y = self._vec(y)
+        q, w = y[:4], y[4:7]
+        dw = w - self.lin.w_eq
+        if self.kalman is not None:
+            dxr = self.kalman.update(dw, self._u_prev)
+        else:
+            dxr = self._Cw_inv @ dw
+        xi0 = np.concatenate([np.zeros(3), dxr])
+        nx, m, N = self._nx, self._m, self._N
+        # linear cost of the pointing error: -2 w_j qp G^T d_j
+        qv = self._q.copy()
+        for j, d in enumerate(self._stage_targets(q)):
+            qv[j * nx:(j + 1) * nx] = -2.0 * self._wts[j] * self._qp * (self._G.T @ d)
+        lo, hi = self._l.copy(), self._u.copy()
+        lo[:nx] = hi[:nx] = self.Ad @ xi0
+        t_start = time.perf_counter()
+        self._solver.update(q=qv, l=lo, u=hi)
+        if self._z is not None:
+            self._solver.warm_start(x=self._shifted(self._z))
+        res = self._solver.solve()
+        status = res.info.status
+        if status not in ("solved", "solved inaccurate") and self._ns and not self.soft:
+            # hard output bound infeasible: relax it for this sample
+            self.relaxed += 1
+            hi2 = hi.copy()
+            hi2[self._slack_rows] = np.inf
+            self._solver.update(u=hi2)
+            res = self._solver.solve()
+            self._solver.update(u=hi)
+            status = "relaxed: " + res.info.status
+        self.solve_times_ms.append(1e3 * (time.perf_counter() - t_start))
+        self.statuses[status] = self.statuses.get(status, 0) + 1
+        if res.info.status in ("solved", "solved inaccurate") and np.all(np.isfinite(res.x)):
+            self._z = res.x.copy()
+            if self._ns:
+                self.max_slack = max(self.max_slack, float(np.max(res.x[-self._nsv:])))
+        else:
+            self.fallbacks += 1
+            self._z = None if self._z is None else self._shifted(self._z)
+        u = (np.zeros(m) if self._z is None
+             else self._z[self._nxv:self._nxv + m].copy())
+        u = np.clip(u, -self.torque_max, self.torque_max)
+        if self.kalman is not None:
+            self.kalman.predict(u)
+        self._u_prev = u
+        return u
+
+    def _shifted(self, z):
+        nx, m, N, ns = self._nx, self._m, self._N, self._ns
+        X = z[:self._nxv].reshape(N, nx)
+        U = z[self._nxv:self._nxv + self._nuv].reshape(N, m)
+        X = np.vstack([X[1:], X[-1:]])
+        U = np.vstack([U[1:], U[-1:]])
+        parts = [X.ravel(), U.ravel()]
+        if ns:
+            S = z[self._nxv + self._nuv:].reshape(N, ns)
+            parts.append(np.vstack([S[1:], S[-1:]]).ravel())
+        return np.concatenate(parts)
+
+    def info(self):
+        st = np.asarray(self.solve_times_ms or [np.nan])
+        return {"controller": "linear_mpc", "solver": "osqp", "horizon": self.horizon,
+                "solve_time_ms_median": float(np.median(st)),
+                "solve_time_ms_max": float(np.max(st)),
+                "solves": len(self.solve_times_ms), "statuses": dict(self.statuses),
+                "relaxed_hard_bounds": self.relaxed, "fallbacks": self.fallbacks,
+                "bounded_outputs": self.bounded_outputs, "max_slack": self.max_slack,
+                "estimator": "kalman" if self.kalman is not None else "none",
+                "notes": self.notes}

@@ -1,0 +1,165 @@
+"""Nutation dampers: transverse-rate feedback (the baseline) and LQR/LQG.
+
+Both read the hub gyro (``wx, wy, wz``) and command hub torque.  The LQR is
+designed with python-control's ``dlqr`` on the rate/flexible subsystem of
+the design model linearized about its spinning relative equilibrium
+(:func:`~sailctrl.control.linear.spin_linearization`): the attitude states
+are marginally stable (the spin angle grows without bound) and nutation
+damping does not need them, so they are left out of the design.  When the
+gyro does not determine that subsystem's state (flexible states of a
+reduced sail model) a Kalman filter (:mod:`.estimation`) estimates it: LQG.
+"""
+
+from __future__ import annotations
+
+import control as ct
+import numpy as np
+
+from ..errors import ParameterError
+from .base import HUB_TORQUES, Controller
+from .estimation import design_kalman
+from .linear import spin_linearization
+
+__all__ = ["RateFeedback", "LQRNutation"]
+
+
+class RateFeedback(Controller):
+    """Transverse-rate feedback ``u = -k (w - (w . s) s)``.
+
+    Parameters
+    ----------
+    dt : float
+        Sample time, s.
+    gain : float
+        ``k``, N m s/rad.
+    spin_axis : array_like (3,), optional
+        Body-frame spin axis ``s`` (default body z).
+
+    Examples
+    --------
+    >>> c = RateFeedback(dt=1.0, gain=10.0)
+    >>> c.step(0.0, [0.01, 0.0, 0.1])
+    array([-0.1, -0. , -0. ])
+    """
+
+    output_labels = ("wx", "wy", "wz")
+    input_labels = HUB_TORQUES
+
+    def __init__(self, dt, gain, spin_axis=None):
+        super().__init__(dt)
+        if not gain > 0:
+            raise ParameterError(f"gain must be > 0, got {gain!r}")
+        self.gain = float(gain)
+        s = np.array([0.0, 0.0, 1.0]) if spin_axis is None else np.asarray(spin_axis, float)
+        self.spin_axis = s / np.linalg.norm(s)
+
+    def step(self, t, y):
+        w = self._vec(y)
+        s = self.spin_axis
+        return -self.gain * (w - (w @ s) * s)
+
+    def info(self):
+        return {"controller": "rate_feedback", "gain": self.gain}
+
+
+class LQRNutation(Controller):
+    """Discrete LQR (LQG with a Kalman filter) on the rate/flexible subsystem.
+
+    Build one with :meth:`design`.
+
+    Attributes
+    ----------
+    K : ndarray
+        State-feedback gain on ``dx_r`` (torque inputs only).
+    lin : SpinLinearization
+    kalman : KalmanFilter or None
+    poles : ndarray
+        Closed-loop discrete poles of the design model.
+    """
+
+    output_labels = ("wx", "wy", "wz")
+    input_labels = HUB_TORQUES
+
+    def __init__(self, dt, lin, K, kalman=None, u_eq=None, torque_max=None):
+        super().__init__(dt)
+        self.torque_max = None if torque_max is None else float(torque_max)
+        self.lin, self.K, self.kalman = lin, np.asarray(K, float), kalman
+        self.u_eq = np.zeros(3) if u_eq is None else np.asarray(u_eq, float)
+        self._Cw_inv = None
+        if kalman is None:
+            if lin.C_w.shape != (3, 3) or np.linalg.cond(lin.C_w) > 1e8:
+                raise ParameterError("the gyro does not determine the rate subsystem's state: "
+                                     "use estimator = 'kalman'")
+            self._Cw_inv = np.linalg.inv(lin.C_w)
+        self._u_prev = np.zeros(3)
+        self.poles = None
+
+    @classmethod
+    def design(cls, model, dt, *, q_transverse=1.0, q_spin=1.0, q_states=1e-6, r=1.0,
+               estimator="auto", rate_noise=1e-4, process_noise=1e-6, torque_max=None):
+        """Design on ``model`` (any plant with hub-rate outputs and torque inputs).
+
+        Parameters
+        ----------
+        model : control.NonlinearIOSystem
+            The design model (rigid, reduced or full sail) at its spinning equilibrium.
+        dt : float
+            Sample time, s.
+        q_transverse, q_spin : float
+            Weights on the transverse and spin-axis hub-rate deviations, 1/(rad/s)^2.
+        q_states : float
+            A small weight on every state of the subsystem (keeps Q positive definite).
+        r : float
+            Weight on each torque, 1/(N m)^2.
+        estimator : {"auto", "kalman", "none"}
+            ``"auto"``: a Kalman filter only when the gyro does not determine the state.
+        rate_noise, process_noise : float
+            Kalman-filter noise levels (see :func:`~sailctrl.control.estimation.design_kalman`).
+        torque_max : float, optional
+            The actuators' saturation, N m: commands are clipped to it here, so
+            the Kalman filter predicts with the torque actually applied.
+        """
+        if estimator not in ("auto", "kalman", "none"):
+            raise ParameterError(f"estimator must be 'auto', 'kalman' or 'none', got {estimator!r}")
+        lin = spin_linearization(model)
+        tcols = [lin.input_labels.index(lab) for lab in HUB_TORQUES]
+        Ad, Bd = lin.discretize(dt, part="rates")
+        Bd = Bd[:, tcols]
+        s = lin.spin_axis
+        Qw = q_transverse * (np.eye(3) - np.outer(s, s)) + q_spin * np.outer(s, s)
+        Q = lin.C_w.T @ Qw @ lin.C_w + q_states * np.eye(lin.nrest)
+        K, _, E = ct.dlqr(Ad, Bd, Q, r * np.eye(3))
+        determined = lin.C_w.shape == (3, 3) and np.linalg.cond(lin.C_w) < 1e8
+        kf = None
+        if estimator == "kalman" or (estimator == "auto" and not determined):
+            kf = design_kalman(lin, dt, rate_noise=rate_noise, process_noise=process_noise)
+            kf.B = kf.B[:, tcols]
+            kf.D = kf.D[:, tcols]
+        c = cls(dt, lin, K, kf, u_eq=lin.u_eq[tcols], torque_max=torque_max)
+        c.poles = np.asarray(E)
+        return c
+
+    def reset(self, t0, y0):
+        self._u_prev = self.u_eq.copy()
+        if self.kalman is not None:
+            self.kalman.reset()
+
+    def step(self, t, y):
+        dw = self._vec(y) - self.lin.w_eq
+        if self.kalman is not None:
+            dx = self.kalman.update(dw, self._u_prev - self.u_eq)
+        else:
+            dx = self._Cw_inv @ dw
+        u = self.u_eq - self.K @ dx
+        if self.torque_max is not None:
+            u = np.clip(u, -self.torque_max, self.torque_max)
+        if self.kalman is not None:
+            self.kalman.predict(u - self.u_eq)
+        self._u_prev = u
+        return u
+
+    def info(self):
+        return {"controller": "lqr" if self.kalman is None else "lqg",
+                "gain_norm": float(np.linalg.norm(self.K, 2)),
+                "closed_loop_poles_abs_max": float(np.abs(self.poles).max())
+                if self.poles is not None else None}
