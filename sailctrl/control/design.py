@@ -1,0 +1,333 @@
+"""Controller files and the design job behind ``sailctrl design CONTROLLER_FILE --out DIR``.
+
+A controller file (TOML, validated on load; errors name the dotted key)::
+
+    kind = "nutation_lqr"          # nutation_rate | nutation_lqr | attitude_mpc | attitude_nmpc
+    name = "nutation_lqr"
+    [plant]                        # the plant the closed loop runs against
+    model = "rigid_sail"           # a model name or file (ikaros once it exists)
+    overrides = {}                 # dotted model-file overrides
+    nutation_deg = 5.0             # initial nutation of the run (plant.initial_state)
+    [design]
+    model = "plant"                # "plant" (the plant itself), a model name or file,
+                                   # "reduced:<order>" (balanced truncation of the plant)
+                                   # or "rom:<dir>" (a saved reduced model)
+    [run]
+    t_final = 400.0                # s
+    dt = 1.0                       # controller sample time, s
+    [bounds]
+    torque_max = 0.2               # N m per axis
+    target_axis = [0.17, 0.0, 0.98]   # desired spin axis, inertial (pointing manoeuvres)
+    tip_deflection_max = 0.5       # m (MPC; ignored with a note when the model has no tips)
+    [sensors]  rate_noise, attitude_noise, delay, seed
+    [rate]     gain
+    [lqr]      q_transverse, q_spin, q_states, r, estimator, rate_noise, process_noise
+    [mpc]      horizon, q_pointing, q_rate, r, terminal_weight, soft, slack_weight,
+               output_max, estimator, solver, qpsol, compiled, substeps, max_iter
+    [metrics]  nutation_tol_deg, pointing_tol_deg
+
+``design_job`` builds the controller on the design model, runs it against
+the plant (:func:`~sailctrl.control.closed_loop.run_closed_loop`) and writes
+``closed_loop.npz`` (``t, y, u, output_labels, input_labels``),
+``summary.json`` (settling time, final error, torque used; MPC: solve times)
+and ``closed_loop.png``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ModelFileError, ParameterError
+from ..modelfile import Field, apply_overrides, read_toml, validate
+from .closed_loop import Actuators, Sensors, quat_rotate, run_closed_loop, spin_axis_of
+
+__all__ = ["CONTROLLER_SCHEMA", "load_controller", "build_controller", "design_job"]
+
+KINDS = ("nutation_rate", "nutation_lqr", "attitude_mpc", "attitude_nmpc")
+
+
+def _axis(v):
+    if not (isinstance(v, list) and len(v) == 3 and all(isinstance(c, (int, float)) for c in v)):
+        return f"must be a list of 3 numbers, got {v!r}"
+    if not np.linalg.norm(np.asarray(v, float)) > 0:
+        return "must be a non-zero vector"
+    return None
+
+
+def _design_model(v):
+    if v == "plant" or not v.startswith(("reduced:", "rom:")):
+        return None
+    if v.startswith("reduced:"):
+        try:
+            return None if int(v.split(":", 1)[1]) >= 1 else "the order must be >= 1"
+        except ValueError:
+            return f"'reduced:<order>' needs an integer order, got {v!r}"
+    return None if v.split(":", 1)[1] else "'rom:<dir>' needs a directory"
+
+
+def _estimator(v):
+    return None if v in ("auto", "kalman", "none") else "must be 'auto', 'kalman' or 'none'"
+
+
+CONTROLLER_SCHEMA = {
+    "kind": Field(str, choices=KINDS, doc="controller family"),
+    "name": Field(str, default="controller", doc="name"),
+    "description": Field(str, default="", doc="free text"),
+    "plant": {
+        "model": Field(str, default="rigid_sail", doc="plant model name or file"),
+        "overrides": Field(dict, default={}, doc="dotted model-file overrides of the plant"),
+        "nutation_deg": Field(float, default=0.0, nonnegative=True,
+                              doc="initial nutation of the run, deg"),
+    },
+    "design": {
+        "model": Field(str, default="plant", check=_design_model,
+                       doc="'plant', a model name/file, 'reduced:<order>' or 'rom:<dir>'"),
+        "overrides": Field(dict, default={}, doc="dotted overrides of a named design model"),
+    },
+    "run": {
+        "t_final": Field(float, positive=True, default=400.0, doc="closed-loop duration, s"),
+        "dt": Field(float, positive=True, default=1.0, doc="controller sample time, s"),
+    },
+    "bounds": {
+        "torque_max": Field(float, positive=True, doc="hub torque bound per axis, N m"),
+        "target_axis": Field(list, default=None, check=_axis,
+                             doc="desired spin-axis direction, inertial"),
+        "tip_deflection_max": Field(float, default=None, positive=True,
+                                    doc="tip out-of-plane deflection bound, m"),
+    },
+    "sensors": {
+        "rate_noise": Field(float, default=0.0, nonnegative=True, doc="gyro noise, rad/s"),
+        "attitude_noise": Field(float, default=0.0, nonnegative=True,
+                                doc="star-tracker noise, rad"),
+        "delay": Field(int, default=0, minimum=0, doc="measurement delay, samples"),
+        "seed": Field(int, default=0, doc="noise seed"),
+    },
+    "rate": {
+        "gain": Field(float, default=20.0, positive=True, doc="transverse-rate gain, N m s/rad"),
+    },
+    "lqr": {
+        "q_transverse": Field(float, default=1e4, positive=True,
+                              doc="weight on transverse rates, 1/(rad/s)^2"),
+        "q_spin": Field(float, default=1e4, positive=True, doc="weight on the spin rate"),
+        "q_states": Field(float, default=1e-6, positive=True, doc="weight on every state"),
+        "r": Field(float, default=1.0, positive=True, doc="torque weight, 1/(N m)^2"),
+        "estimator": Field(str, default="auto", check=_estimator, doc="Kalman filter use"),
+        "rate_noise": Field(float, default=1e-4, positive=True, doc="KF gyro noise, rad/s"),
+        "process_noise": Field(float, default=1e-6, positive=True, doc="KF process noise"),
+    },
+    "mpc": {
+        "horizon": Field(int, default=30, minimum=1, doc="prediction steps"),
+        "q_pointing": Field(float, default=1e3, positive=True, doc="pointing weight, 1/rad^2"),
+        "q_rate": Field(float, default=1e3, nonnegative=True, doc="rate weight, 1/(rad/s)^2"),
+        "q_states": Field(float, default=1e-6, nonnegative=True, doc="weight on every state"),
+        "r": Field(float, default=1.0, positive=True, doc="torque weight, 1/(N m)^2"),
+        "terminal_weight": Field(float, default=10.0, positive=True, doc="last-stage multiplier"),
+        "soft": Field(bool, default=True, doc="output bounds soft (slack) or hard"),
+        "slack_weight": Field(float, default=1e4, positive=True, doc="slack weight"),
+        "output_max": Field(dict, default={}, doc="output label -> bound (linear outputs)"),
+        "estimator": Field(str, default="auto", check=_estimator, doc="Kalman filter use"),
+        "rate_noise": Field(float, default=1e-4, positive=True, doc="KF gyro noise, rad/s"),
+        "process_noise": Field(float, default=1e-6, positive=True, doc="KF process noise"),
+        "solver": Field(str, default="ipopt", choices=("ipopt", "sqpmethod"), doc="NMPC solver"),
+        "qpsol": Field(str, default="qrqp", choices=("qrqp", "osqp"), doc="QP solver of sqpmethod"),
+        "compiled": Field(bool, default=False, doc="NMPC: compile the stage map to C"),
+        "substeps": Field(int, default=1, minimum=1, doc="NMPC: RK4 steps per sample"),
+        "max_iter": Field(int, default=100, minimum=1, doc="NMPC: iteration limit per solve"),
+    },
+    "metrics": {
+        "nutation_tol_deg": Field(float, default=0.1, positive=True, doc="nutation tolerance"),
+        "pointing_tol_deg": Field(float, default=0.5, positive=True, doc="pointing tolerance"),
+    },
+}
+
+
+def load_controller(path, **overrides):
+    """Read, override (dotted keys) and validate a controller file; return the config dict."""
+    path = Path(path)
+    if not path.exists() and not path.suffix:
+        from ..models import _data_dir
+        cand = _data_dir("controllers") / f"{path}.toml"
+        path = cand if cand.is_file() else path
+    data = apply_overrides(read_toml(path), overrides, source=str(path))
+    cfg = validate(data, CONTROLLER_SCHEMA, source=str(path))
+    if cfg["kind"] in ("attitude_mpc", "attitude_nmpc") and cfg["bounds"]["target_axis"] is None:
+        raise ModelFileError(f"{path}: bounds.target_axis: missing required key for kind "
+                             f"{cfg['kind']!r}")
+    for lab, v in cfg["mpc"]["output_max"].items():
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not v > 0:
+            raise ModelFileError(f"{path}: mpc.output_max.{lab}: must be a number > 0, got {v!r}")
+    cfg["_source"] = str(path)
+    return cfg
+
+
+def resolve_design_model(cfg, plant):
+    """The design model named by ``design.model`` (``plant`` reuses the plant object)."""
+    from ..models import load_model
+    spec = cfg["design"]["model"]
+    if spec == "plant":
+        return plant
+    if spec.startswith("reduced:"):
+        from ..reduction import balanced_truncation
+        return balanced_truncation(plant, order=int(spec.split(":", 1)[1]))
+    if spec.startswith("rom:"):
+        from ..export.files import load_rom
+        d = Path(spec.split(":", 1)[1])
+        if not d.is_absolute() and not d.exists():
+            d = Path(cfg["_source"]).parent / d
+        return load_rom(d)
+    return load_model(spec, **cfg["design"]["overrides"])
+
+
+def build_controller(cfg, design_model):
+    """The controller a validated controller file describes, designed on ``design_model``."""
+    from .mpc_linear import LinearMPC
+    from .nmpc import NonlinearMPC
+    from .nutation import LQRNutation, RateFeedback
+    kind, dt, b = cfg["kind"], cfg["run"]["dt"], cfg["bounds"]
+    if kind == "nutation_rate":
+        return RateFeedback(dt, cfg["rate"]["gain"], spin_axis=spin_axis_of(design_model))
+    if kind == "nutation_lqr":
+        q = cfg["lqr"]
+        return LQRNutation.design(design_model, dt, q_transverse=q["q_transverse"],
+                                  q_spin=q["q_spin"], q_states=q["q_states"], r=q["r"],
+                                  estimator=q["estimator"], rate_noise=q["rate_noise"],
+                                  process_noise=q["process_noise"], torque_max=b["torque_max"])
+    m = cfg["mpc"]
+    common = dict(horizon=m["horizon"], target_axis=b["target_axis"], torque_max=b["torque_max"],
+                  q_pointing=m["q_pointing"], q_rate=m["q_rate"], r=m["r"],
+                  terminal_weight=m["terminal_weight"], output_max=m["output_max"] or None,
+                  tip_deflection_max=b["tip_deflection_max"], slack_weight=m["slack_weight"])
+    if kind == "attitude_mpc":
+        return LinearMPC.design(design_model, dt, q_states=m["q_states"], soft=m["soft"],
+                                estimator=m["estimator"], rate_noise=m["rate_noise"],
+                                process_noise=m["process_noise"], **common)
+    return NonlinearMPC.design(design_model, dt, solver=m["solver"], qpsol=m["qpsol"],
+                               compiled=m["compiled"], substeps=m["substeps"],
+                               max_iter=m["max_iter"], **common)
+
+
+def _initial_state(plant, nutation_deg):
+    if not hasattr(plant, "initial_state"):
+        if nutation_deg:
+            raise ParameterError("plant.nutation_deg: the plant has no initial_state(nutation_deg)")
+        return None
+    try:
+        return plant.initial_state(nutation_deg=nutation_deg)
+    except TypeError:
+        if nutation_deg:
+            raise
+        return plant.initial_state()
+
+
+def _json(v):
+    if isinstance(v, dict):
+        return {str(k): _json(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_json(x) for x in v]
+    if isinstance(v, (np.floating, np.integer)):
+        return v.item()
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, float) and not np.isfinite(v):
+        return None
+    return v
+
+
+def design_job(controller_file, out, *, overrides=None, progress=False):
+    """Design the controller of ``controller_file``, run it against its plant, write the products.
+
+    Parameters
+    ----------
+    controller_file : str or path
+        A controller file (or a name in ``controllers/``).
+    out : str or path
+        Output directory: ``closed_loop.npz``, ``summary.json``, ``closed_loop.png``.
+    overrides : dict, optional
+        Dotted overrides of the controller file's keys.
+    progress : bool
+
+    Returns
+    -------
+    dict
+        The summary written to ``summary.json``.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> s = design_job("controllers/nutation_rate.toml", tempfile.mkdtemp())  # doctest: +SKIP
+    >>> s["nutation_final_deg"] < 0.1  # doctest: +SKIP
+    True
+    """
+    from .. import plots
+    from ..models import load_model
+    cfg = load_controller(controller_file, **(overrides or {}))
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    plant = load_model(cfg["plant"]["model"], **cfg["plant"]["overrides"])
+    t0 = time.perf_counter()
+    design_model = resolve_design_model(cfg, plant)
+    controller = build_controller(cfg, design_model)
+    t_design = time.perf_counter() - t0
+    b, s = cfg["bounds"], cfg["sensors"]
+    pointing = cfg["kind"] in ("attitude_mpc", "attitude_nmpc")
+    t1 = time.perf_counter()
+    res = run_closed_loop(
+        plant, controller, cfg["run"]["t_final"],
+        x0=_initial_state(plant, cfg["plant"]["nutation_deg"]),
+        sensors=Sensors(rate_noise=s["rate_noise"], attitude_noise=s["attitude_noise"],
+                        delay=s["delay"], seed=s["seed"]),
+        actuators=Actuators(torque_max=b["torque_max"]),
+        target_axis=b["target_axis"] if pointing else None,
+        nutation_tol_deg=cfg["metrics"]["nutation_tol_deg"],
+        pointing_tol_deg=cfg["metrics"]["pointing_tol_deg"], progress=progress)
+    t_run = time.perf_counter() - t1
+    np.savez(out / "closed_loop.npz", t=res.t, y=res.y, u=res.u,
+             output_labels=np.array(res.output_labels), input_labels=np.array(res.input_labels))
+    met = res.metrics
+    if pointing:
+        settling, final = met.get("pointing_settling_time_s"), met.get("pointing_final_error_deg")
+    else:
+        settling, final = met.get("nutation_decay_time_s"), met.get("nutation_final_deg")
+    summary = {
+        "controller_file": cfg["_source"], "kind": cfg["kind"], "name": cfg["name"],
+        "plant": str(getattr(plant, "model_file", cfg["plant"]["model"])),
+        "design_model": cfg["design"]["model"],
+        "settling_time_s": settling, "final_error_deg": final,
+        "torque_max": b["torque_max"], "torque_max_used": met.get("torque_max_used"),
+        "torque_impulse_Nms": met.get("torque_impulse_Nms"),
+        "design_time_s": t_design, "run_time_s": t_run,
+        "status": res.status, "message": res.message,
+    }
+    info = res.controller_info
+    for k in ("solve_time_ms_median", "solve_time_ms_max"):
+        if k in info:
+            summary[k] = info[k]
+    summary["metrics"] = met
+    summary["controller"] = info
+    summary = _json(summary)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    # plot: nutation / pointing error, rates, torques
+    series, ylabels = {}, []
+    if "nutation" in res.output_labels:
+        series["nutation"] = np.degrees(res.output("nutation"))
+        ylabels.append("nutation [deg]")
+    if pointing and all(q in res.output_labels for q in ("q0", "q1", "q2", "q3")):
+        a = np.asarray(b["target_axis"], float)
+        a /= np.linalg.norm(a)
+        Q = res.y[:, [res.output_labels.index(q) for q in ("q0", "q1", "q2", "q3")]]
+        ax = quat_rotate(Q, spin_axis_of(plant))
+        series["pointing"] = np.degrees(np.arccos(np.clip(ax @ a, -1, 1)))
+        ylabels.append("spin-axis error [deg]")
+    series["rates"] = {lab: res.output(lab) for lab in ("wx", "wy", "wz")
+                       if lab in res.output_labels}
+    ylabels.append("hub rates [rad/s]")
+    series["torque"] = {lab: res.u[:, res.input_labels.index(lab)] for lab in ("tx", "ty", "tz")
+                        if lab in res.input_labels}
+    ylabels.append("hub torque [N m]")
+    plots.time_series(res.t, series, out / "closed_loop.png", ylabels=ylabels,
+                      title=f"{cfg['name']}: closed loop on {Path(summary['plant']).stem}")
+    return summary
