@@ -85,6 +85,24 @@ def _cmd_export(args):
     print(f"exported {rom.nstates}-state model to {out}{msg}")
 
 
+def _cmd_design(args):
+    from .control.design import design_job
+    s = design_job(args.controller_file, args.out, overrides=_overrides(args.set),
+                   progress=not args.quiet)
+    out = Path(args.out)
+    settle = s.get("settling_time_s")
+    print(f"designed {s['kind']} ({s['name']}) on {s['design_model']}, ran it against "
+          f"{Path(s['plant']).stem}: settling time "
+          f"{'not reached' if settle is None else f'{settle:g} s'}, final error "
+          f"{s['final_error_deg']:.3g} deg, torque impulse {s['torque_impulse_Nms']:.3g} N m s")
+    if "solve_time_ms_median" in s:
+        print(f"  solve time median {s['solve_time_ms_median']:.3g} ms, "
+              f"max {s['solve_time_ms_max']:.3g} ms")
+    for note in s.get("controller", {}).get("notes", []) or []:
+        print(f"  note: {note}")
+    print(f"wrote {out / 'closed_loop.npz'}, {out / 'summary.json'}, {out / 'closed_loop.png'}")
+
+
 def build_parser():
     p = argparse.ArgumentParser(
         prog="sailctrl",
@@ -120,6 +138,14 @@ def build_parser():
     e.add_argument("--out", required=True)
     e.add_argument("--no-check", action="store_true", help="skip compiling and comparing")
     e.set_defaults(func=_cmd_export)
+
+    d = sub.add_parser("design", help="design a controller file's controller and run the closed loop")
+    d.add_argument("controller_file", help="controller .toml (e.g. controllers/nutation_lqr.toml)")
+    d.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a controller-file key (dotted), e.g. bounds.torque_max=0.5")
+    d.add_argument("--out", required=True, help="output directory")
+    d.add_argument("--quiet", action="store_true", help="no progress bars")
+    d.set_defaults(func=_cmd_design)
     return p
 
 
