@@ -74,6 +74,8 @@ def _tableau(method):
 _ORDER = {"rk4": 4, "dop853": 8}
 # |h rho(A)| per substep chosen automatically: accuracy targets, well inside stability
 _TARGET = {"rk4": 0.25, "dop853": 0.3}
+# instructions of an inlined step above which the right-hand side is called, not inlined
+_INLINE_LIMIT = 60000
 
 
 def _rk_expr(f, x, u, h, substeps, method="rk4"):
@@ -182,7 +184,11 @@ class CasadiRK:
         substeps = self.substeps or auto_substeps(sys, x_eq, u_eq, dt, _TARGET[self.method])
         self.used_substeps = substeps
         n, m = sys.nstates, sys.ninputs
-        sym = ca.MX.sym if sys.f.is_a("MXFunction") else ca.SX.sym
+        # small right-hand sides are inlined (SX: fastest code); large ones stay one
+        # function called by every stage (MX), so the generated C stays small to compile
+        stages = len(_tableau(self.method)[1]) * substeps
+        inline = sys.f.is_a("SXFunction") and sys.f.n_instructions() * stages <= _INLINE_LIMIT
+        sym = ca.SX.sym if inline else ca.MX.sym
         x = sym("x", n)
         u = sym("u", m)
         return ca.Function("step", [x, u], [_rk_expr(sys.f, x, u, dt / substeps, substeps,

@@ -13,6 +13,7 @@ Data flow: plant -> gramians (or snapshots) -> bases ``V``, ``W`` ->
 
 from .balanced import (BalancedTruncationReductor, HankelPairWarning, balanced_truncation,
                        psd_factor)
+from .floating import FloatingFrameModel, relative_equilibrium
 from .hyper import ECSW, ecsw, hyper_reduced_mechanical_model
 from .mechanical import mechanical_projection
 from .pod import pod

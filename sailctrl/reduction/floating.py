@@ -1,0 +1,353 @@
+"""Hub-frame (floating-frame) reduced models of spinning finite-element structures.
+
+A spinning sail's inertial nodal coordinates are not low-dimensional for
+large attitude changes (physics.md section 3).  Here the hub -- a rigid
+cluster of the finite-element structure -- carries a body frame; every node
+is written ``x_i = x_o + R rho_i`` with ``rho_i = rho_eq,i + Phi_i eta``
+(hub nodes fixed in the frame, ``Phi_i = 0``), and the state is::
+
+    z = [quaternion (4, scalar first, body -> inertial), omega (3, body rates),
+         eta (k), eta_dot (k)]
+
+The hub attitude and rates stay exact; only the flexible coordinates are
+reduced.  The equations are Lagrange's (Euler-Poincare for the rotation),
+derived symbolically by CasADi from the kinetic energy::
+
+    T = 1/2 sum_i m_i |omega x rho_i + rho_dot_i|^2 - |omega x S + S_dot|^2 / (2 M),
+    S = sum_i m_i rho_i,
+
+(the second term eliminates the frame origin's motion at zero total linear
+momentum: Routh reduction of the cyclic translation), and the generalized
+elastic and damping forces ``Q = -Phi^T f_int(rho, rho_dot)`` of the same
+element kernels as the full plant, over all elements or over an ECSW
+selection (:mod:`sailctrl.reduction.hyper`).  The mass moments of ``T`` are
+precomputed, so the model's cost grows with ``k`` and the number of sampled
+elements only.  The rotating-frame (centrifugal, Coriolis, Euler) terms are
+all in ``T``.  Angular momentum about the mass centre, ``R dT/domega``, is
+conserved without input; energy ``T + V`` without damping.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import ConvergenceError, ParameterError, ShapeError
+from ..systems import SymbolicSystem
+
+__all__ = ["FloatingFrameModel", "hub_nodes", "hub_frame", "quat_to_matrix",
+           "matrix_to_quat", "relative_equilibrium"]
+
+
+def hub_nodes(structure, body=0):
+    """Node indices rigidly bound to rigid body ``body`` (centre, cluster, attached)."""
+    b = structure.rigid_bodies[body]
+    return sorted(set([b.centre_node] + list(b.rim_nodes) + list(b.attached)))
+
+
+def quat_to_matrix(q):
+    """Rotation matrix of a scalar-first unit quaternion (numpy or CasADi)."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    rows = [[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]]
+    if isinstance(q, (ca.SX, ca.MX)):
+        return ca.vertcat(*[ca.horzcat(*r) for r in rows])
+    return np.array(rows, dtype=float)
+
+
+def matrix_to_quat(R):
+    """Scalar-first unit quaternion (w >= 0) of a rotation matrix."""
+    R = np.asarray(R, dtype=float)
+    K = np.array([[R[0, 0] - R[1, 1] - R[2, 2], R[1, 0] + R[0, 1], R[2, 0] + R[0, 2], R[2, 1] - R[1, 2]],
+                  [R[1, 0] + R[0, 1], R[1, 1] - R[0, 0] - R[2, 2], R[2, 1] + R[1, 2], R[0, 2] - R[2, 0]],
+                  [R[2, 0] + R[0, 2], R[2, 1] + R[1, 2], R[2, 2] - R[0, 0] - R[1, 1], R[1, 0] - R[0, 1]],
+                  [R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1], R[0, 0] + R[1, 1] + R[2, 2]]]) / 3
+    vals, vecs = np.linalg.eigh(K)
+    x, y, z, w = vecs[:, np.argmax(vals)]
+    q = np.array([w, x, y, z])
+    return q if w >= 0 else -q
+
+
+def hub_frame(P, V, rho_hub, m_hub):
+    """Frame of a rigid node cluster: ``(R, x_o, v_o, omega)`` from positions/velocities.
+
+    Weighted Kabsch fit of ``x_i = x_o + R rho_i`` over the cluster, then a
+    least-squares fit of ``v_i = v_o + R (omega x rho_i)``.
+    """
+    w = m_hub / m_hub.sum()
+    cb = w @ P
+    rb = w @ rho_hub
+    H = ((P - cb) * w[:, None]).T @ (rho_hub - rb)
+    U, _, Vt = np.linalg.svd(H)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+    R = U @ D @ Vt
+    x_o = cb - R @ rb
+    # v_i = v_o + R (omega x rho_i):  R^T v_i = V_o - [rho_i]x omega
+    A = np.zeros((3 * len(P), 6))
+    b = (V @ R).reshape(-1)
+    for i, r in enumerate(rho_hub):
+        A[3 * i:3 * i + 3, :3] = np.eye(3)
+        A[3 * i:3 * i + 3, 3:] = -_skew(r)
+    sol = np.linalg.lstsq(A * np.repeat(np.sqrt(w), 3)[:, None], b * np.repeat(np.sqrt(w), 3),
+                          rcond=None)[0]
+    return R, x_o, R @ sol[:3], sol[3:]
+
+
+def _skew(r):
+    return np.array([[0, -r[2], r[1]], [r[2], 0, -r[0]], [-r[1], r[0], 0]], dtype=float)
+
+
+def _selection(structure, hyper):
+    """``[(group, element indices, weights)]``: every element at weight 1, or an ECSW."""
+    if hyper is None:
+        return [(g, np.arange(g.nel), np.ones(g.nel)) for g in structure.groups]
+    return [(structure.groups[gi], idx, w) for gi, (idx, w) in hyper.selection.items()
+            if len(idx)]
+
+
+def _generalized_force(structure, Phi, rho_eq_flat, eta, etad, selection):
+    """``-Phi^T f_int(rho, rho_dot)`` over the selected elements (SX)."""
+    Q = 0
+    for g, idx, w in selection:
+        dofs = g.dofs[idx]                                     # nsel x ndofe
+        Phi_e = Phi[dofs]                                      # nsel x ndofe x k
+        if not np.any(Phi_e):
+            continue                                           # elements inside the hub
+        nsel, nde = dofs.shape
+        Xe = _rows(rho_eq_flat, Phi, dofs, eta)
+        Ve = _rows(np.zeros_like(rho_eq_flat), Phi, dofs, etad)
+        fe = g.casadi_function().map(nsel)(Xe, Ve, ca.DM(g.parameters()[:, idx]))  # nde x nsel
+        B = np.einsum("e,eik->kei", w, Phi_e).reshape(Phi.shape[1], -1)    # k x (nsel nde)
+        Q = Q - ca.mtimes(ca.DM(sp.csc_matrix(B)), ca.vec(fe))
+    return Q
+
+
+def _rows(base, Phi, dofs, coeff):
+    """``base[dofs] + Phi[dofs] coeff`` as an (ndofe x nsel) column-major SX block."""
+    flat = dofs.reshape(-1)                                    # element-major
+    M = sp.csc_matrix(Phi[flat])
+    col = ca.DM(base[flat]) + ca.mtimes(ca.DM(M), coeff)
+    return ca.reshape(col, dofs.shape[1], dofs.shape[0])
+
+
+class FloatingFrameModel(SymbolicSystem):
+    """Hub-frame reduced model (see module docstring).
+
+    Parameters
+    ----------
+    plant : sailctrl.fem.FEPlant
+        A 3-D finite-element plant with a rigid hub; its inputs must be hub
+        torques (body axes).
+    basis : array_like (ndof, k)
+        Flexible basis ``Phi`` of body-frame displacements (rows of hub
+        nodes must be zero).
+    rho_eq : array_like (nnodes, 3)
+        Body-frame nodal positions of the spinning relative equilibrium.
+    omega_eq : array_like (3,)
+        Body rates at that equilibrium.
+    hyper : ECSW, optional
+        Element selection and weights (default every element).
+    node_outputs : list of (label, node, axis, offset)
+        Extra outputs ``axis . rho_node - offset`` (e.g. tip out-of-plane
+        deflection in the hub frame).
+    body : int
+        Which rigid body is the hub.
+    equilibrium_correction : bool
+        Subtract the reduced residual at ``(eta, omega) = (0, omega_eq)`` so the
+        equilibrium is exact (its size is ``self.residual_eq``).
+
+    Attributes
+    ----------
+    V, W : ndarray (ndof, k)
+        Flexible basis and its mass-weighted left inverse (``W^T V = I``):
+        ``eta = W^T (rho - rho_eq)``.
+    """
+
+    def __init__(self, plant, basis, rho_eq, omega_eq, *, hyper=None, node_outputs=(),
+                 body=0, equilibrium_correction=True, name=None):
+        s = plant.structure
+        if s.dim != 3:
+            raise ShapeError(f"FloatingFrameModel needs a 3-D structure, got dim = {s.dim}")
+        nd, nn = s.ndof, s.nnodes
+        Phi = np.asarray(basis, dtype=float)
+        if Phi.ndim != 2 or Phi.shape[0] != nd:
+            raise ShapeError(f"basis must have shape ({nd}, k), got {Phi.shape}")
+        k = Phi.shape[1]
+        hub = hub_nodes(s, body)
+        hub_dofs = (np.array(hub)[:, None] * 3 + np.arange(3)).ravel()
+        if np.any(Phi[hub_dofs]):
+            raise ShapeError("basis rows of hub nodes must be zero (the hub is the frame)")
+        rho_eq = np.asarray(rho_eq, dtype=float)
+        if rho_eq.shape != (nn, 3):
+            raise ShapeError(f"rho_eq must have shape ({nn}, 3), got {rho_eq.shape}")
+        torques = []
+        for inp in s.inputs:
+            if inp.kind != "torque" or inp.body != body:
+                raise ParameterError(f"input {inp.name!r}: only torques on the hub are supported "
+                                     "by the hub-frame model")
+            torques.append(np.asarray(inp.axis, dtype=float))
+        m_node = np.asarray(s.mass, dtype=float).reshape(nn, 3)[:, 0]
+        Phin = Phi.reshape(nn, 3, k)
+        Mt = m_node.sum()
+        # mass moments
+        S0 = m_node @ rho_eq
+        S1 = np.einsum("i,idk->dk", m_node, Phin)
+        I0 = np.einsum("i,id,ie->de", m_node, rho_eq, rho_eq)
+        I1 = np.einsum("i,id,iek->kde", m_node, rho_eq, Phin)
+        I2 = np.einsum("i,idk,iel->klde", m_node, Phin, Phin)
+        skew_rho = np.stack([_skew(r) for r in rho_eq])
+        A0 = np.einsum("i,ide,iek->dk", m_node, skew_rho, Phin)
+        eps = np.zeros((3, 3, 3))
+        eps[0, 1, 2] = eps[1, 2, 0] = eps[2, 0, 1] = 1
+        eps[0, 2, 1] = eps[2, 1, 0] = eps[1, 0, 2] = -1
+        A1 = np.einsum("i,dfe,ifj,iek->jdk", m_node, eps, Phin, Phin)   # (a x b)_d = eps_dfe a_f b_e
+        Mee = Phi.T @ (np.asarray(s.mass)[:, None] * Phi)
+
+        qa = ca.SX.sym("quat", 4)
+        om = ca.SX.sym("omega", 3)
+        eta = ca.SX.sym("eta", k)
+        etad = ca.SX.sym("eta_dot", k)
+        u = ca.SX.sym("u", len(torques))
+        Srr = ca.DM(I0)
+        for j in range(k):
+            Srr = Srr + eta[j] * ca.DM(I1[j] + I1[j].T)
+            for l in range(k):
+                if np.any(I2[j, l]):
+                    Srr = Srr + eta[j] * eta[l] * ca.DM(I2[j, l])
+        J = ca.trace(Srr) * ca.DM.eye(3) - Srr
+        A = ca.DM(A0)
+        for j in range(k):
+            A = A + eta[j] * ca.DM(A1[j])
+        hrel = ca.mtimes(A, etad)
+        S = ca.DM(S0) + ca.mtimes(ca.DM(S1), eta)
+        Sd = ca.mtimes(ca.DM(S1), etad)
+        corr = ca.cross(om, S) + Sd
+        T = 0.5 * ca.dot(om, ca.mtimes(J, om)) + ca.dot(om, hrel) \
+            + 0.5 * ca.dot(etad, ca.mtimes(ca.DM(Mee), etad)) - ca.dot(corr, corr) / (2 * Mt)
+        p_om = ca.gradient(T, om)
+        p_eta = ca.gradient(T, etad)
+        selection = _selection(s, hyper)
+        Qg = _generalized_force(s, Phi, rho_eq.reshape(-1), eta, etad, selection)
+        tau = 0
+        for a, uj in zip(torques, ca.vertsplit(u)):
+            tau = tau + ca.DM(a) * uj
+        rhs_om = tau - ca.cross(om, p_om) - ca.mtimes(ca.jacobian(p_om, eta), etad)
+        rhs_eta = Qg + ca.gradient(T, eta) - ca.mtimes(ca.jacobian(p_eta, eta), etad)
+        self.residual_eq = 0.0
+        if equilibrium_correction:
+            res = ca.Function("res", [om, eta, etad], [rhs_eta])
+            r0 = np.asarray(res(np.asarray(omega_eq, float), np.zeros(k), np.zeros(k))).ravel()
+            self.residual_eq = float(np.linalg.norm(r0))
+            rhs_eta = rhs_eta - ca.DM(r0)
+        Amat = ca.jacobian(ca.vertcat(p_om, p_eta), ca.vertcat(om, etad))
+        acc = ca.solve(Amat, ca.vertcat(rhs_om, rhs_eta))
+        w0, v = qa[0], qa[1:]
+        qdot = 0.5 * ca.vertcat(-ca.dot(v, om), w0 * om + ca.cross(v, om))
+        z = ca.vertcat(qa, om, eta, etad)
+        zdot = ca.vertcat(qdot, acc[:3], etad, acc[3:])
+        # outputs
+        qn = qa / ca.norm_2(qa)
+        e_s = ca.DM([0.0, 0.0, 1.0])
+        nut = ca.atan2(ca.norm_2(ca.cross(e_s, p_om)), ca.dot(e_s, p_om))
+        ys = [qn, om, nut]
+        labels = ["q0", "q1", "q2", "q3", "wx", "wy", "wz", "nutation"]
+        for label, node, axis, offset in node_outputs:
+            a = np.asarray(axis, dtype=float)
+            row = a @ Phin[node]
+            ys.append(float(a @ rho_eq[node] - offset) + ca.dot(ca.DM(row), eta))
+            labels.append(label)
+        y = ca.vertcat(*ys)
+        states = ["q0", "q1", "q2", "q3", "wx", "wy", "wz"] + [f"eta{i + 1}" for i in range(k)] + \
+                 [f"eta{i + 1}_dot" for i in range(k)]
+        inputs = [i.name for i in s.inputs]
+        z_eq = np.concatenate([[1.0, 0, 0, 0], np.asarray(omega_eq, float), np.zeros(2 * k)])
+        super().__init__(z, u, zdot, y, states=states, inputs=inputs, outputs=labels,
+                         name=name or f"{plant.name}_hubframe", x_eq=z_eq,
+                         u_eq=np.zeros(len(torques)), dt_hint=plant.dt_hint)
+        self.z_eq = z_eq
+        self._p_om = ca.Function("h_body", [z], [p_om])
+        self._T = ca.Function("kinetic", [z], [T])
+        self.plant = plant
+        self.V = Phi
+        self.W = (np.asarray(s.mass)[:, None] * Phi) @ np.linalg.inv(Mee)
+        self.rho_eq = rho_eq
+        self.omega_eq = np.asarray(omega_eq, dtype=float)
+        self.hub = hub
+        self.m_node = m_node
+        self.hyper = hyper
+        self.k = k
+
+    # -- state maps -----------------------------------------------------------------------------
+    def reduce_state(self, x):
+        """Hub-frame reduced state of a full plant state (zero total linear momentum assumed)."""
+        x = np.asarray(x, dtype=float)
+        nd = self.plant.ndof
+        P = x[:nd].reshape(-1, 3)
+        Vn = x[nd:].reshape(-1, 3)
+        R, x_o, v_o, om = hub_frame(P[self.hub], Vn[self.hub], self.rho_eq[self.hub],
+                                    self.m_node[self.hub])
+        rho = (P - x_o) @ R
+        rhod = (Vn - v_o) @ R - np.cross(om, rho)
+        eta = self.W.T @ (rho - self.rho_eq).reshape(-1)
+        etad = self.W.T @ rhod.reshape(-1)
+        return np.concatenate([matrix_to_quat(R), om, eta, etad])
+
+    def reconstruct(self, z):
+        """Full plant state (mass centre at the origin, at rest) of a reduced state."""
+        z = np.asarray(z, dtype=float)
+        k = self.k
+        q = z[:4] / np.linalg.norm(z[:4])
+        om, eta, etad = z[4:7], z[7:7 + k], z[7 + k:]
+        R = quat_to_matrix(q)
+        rho = self.rho_eq + (self.V @ eta).reshape(-1, 3)
+        rhod = (self.V @ etad).reshape(-1, 3)
+        Mt = self.m_node.sum()
+        S = self.m_node @ rho
+        Sd = self.m_node @ rhod
+        x_o = -R @ S / Mt
+        v_o = -R @ (np.cross(om, S) + Sd) / Mt
+        P = x_o + rho @ R.T
+        V = v_o + (np.cross(om, rho) + rhod) @ R.T
+        return np.concatenate([P.reshape(-1), V.reshape(-1)])
+
+    def angular_momentum(self, z):
+        """Inertial angular momentum about the mass centre, ``R(q) dT/domega``."""
+        z = np.asarray(z, dtype=float)
+        R = quat_to_matrix(z[:4] / np.linalg.norm(z[:4]))
+        return R @ np.asarray(self._p_om(z)).ravel()
+
+    def kinetic_energy(self, z):
+        return float(self._T(np.asarray(z, dtype=float)))
+
+
+def relative_equilibrium(plant, omega, *, body=0, tol=1e-10, max_iter=50):
+    """Body-frame shape of a free structure spinning steadily at body rates ``omega``.
+
+    Newton on the hub-frame equations with every flexible DOF as a
+    coordinate (``Phi`` = identity on non-hub DOFs), starting from the
+    reference shape.  Returns ``rho_eq (nnodes, 3)``.
+    """
+    s = plant.structure
+    nd = s.ndof
+    hub = hub_nodes(s, body)
+    free = np.setdiff1d(np.arange(nd), (np.array(hub)[:, None] * 3 + np.arange(3)).ravel())
+    Phi = np.zeros((nd, free.size))
+    Phi[free, np.arange(free.size)] = 1.0
+    rho = s.X.astype(float).copy()             # the body frame is the reference frame
+    omega = np.asarray(omega, dtype=float)
+    for it in range(max_iter):
+        model = FloatingFrameModel(plant, Phi, rho, omega, equilibrium_correction=False)
+        k = model.k
+        z, u, zdot, _ = model.symbols()
+        eta = z[7:7 + k]
+        f = ca.Function("eq", [z, u], [zdot[7 + k:], ca.jacobian(zdot[7 + k:], eta)])
+        r, Jm = f(model.z_eq, np.zeros(model.ninputs))
+        r = np.asarray(r).ravel()
+        if np.linalg.norm(r) <= tol * max(1.0, np.linalg.norm(omega) ** 2):
+            return rho
+        d = np.linalg.solve(np.asarray(Jm), -r)
+        rho = rho + (Phi @ d).reshape(-1, 3)
+    raise ConvergenceError(f"relative_equilibrium: Newton did not converge in {max_iter} "
+                           f"iterations (residual {np.linalg.norm(r):.3g})")

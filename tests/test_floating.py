@@ -1,0 +1,81 @@
+"""Hub-frame reduced models.  Truths: the full finite-element plant (energy-momentum
+integrator), conservation of angular momentum, exact state maps."""
+
+import numpy as np
+import pytest
+
+import sailctrl
+from sailctrl.pipeline import nrmse
+from sailctrl.reduction.floating import FloatingFrameModel, hub_nodes, relative_equilibrium
+
+SPINNER = __import__("pathlib").Path(__file__).parent / "data" / "spinner.toml"
+
+
+@pytest.fixture(scope="module")
+def setup():
+    plant = sailctrl.load_model(SPINNER)
+    s = plant.structure
+    omega = np.array([0.0, 0.0, 1.0])
+    rho = relative_equilibrium(plant, omega)
+    hub = hub_nodes(s)
+    free = np.setdiff1d(np.arange(s.ndof), (np.array(hub)[:, None] * 3 + np.arange(3)).ravel())
+    Phi = np.zeros((s.ndof, free.size))
+    Phi[free, np.arange(free.size)] = 1.0
+    rom = FloatingFrameModel(plant, Phi, rho, omega,
+                             node_outputs=[("tip1_w", 4, [0.0, 0.0, 1.0], 0.0)])
+    z0 = rom.z_eq.copy()
+    z0[4] += 0.05                                   # transverse rate: nutation
+    z0[7 + rom.k + list(free).index(4 * 3 + 2)] = 0.05   # out-of-plane tip velocity
+    x0 = rom.reconstruct(z0)
+    full = sailctrl.simulate(plant, 5.0, dt=1e-2, x0=x0)
+    return plant, rom, z0, x0, full, Phi
+
+
+def test_state_maps_and_invariants_agree_with_the_plant(setup):
+    plant, rom, z0, x0, _, _ = setup
+    np.testing.assert_allclose(rom.reduce_state(x0), z0, atol=1e-12)
+    np.testing.assert_allclose(rom.angular_momentum(z0), plant.angular_momentum(x0), rtol=1e-12)
+    kinetic_full = plant.energy(x0) - plant.structure.strain_energy(x0[:plant.ndof])
+    assert abs(rom.kinetic_energy(z0) - kinetic_full) <= 1e-12 * kinetic_full
+    assert np.linalg.norm(plant.linear_momentum(x0)) <= 1e-12
+
+
+def test_equilibrium_is_a_relative_equilibrium(setup):
+    """At z_eq the model is stationary (residual ~ round-off) and spins at omega_eq."""
+    plant, rom, *_ = setup
+    assert rom.residual_eq <= 1e-9
+    zdot = rom.dynamics(0.0, rom.z_eq, np.zeros(3))
+    assert np.max(np.abs(zdot[4:])) <= 1e-9
+    # centrifugal stretch of the cables: the tips moved outwards
+    assert np.all(np.linalg.norm(rom.rho_eq[4:8, :2], axis=1) > 2.0)
+
+
+def test_full_basis_model_reproduces_the_finite_element_plant(setup):
+    """With every flexible DOF kept, the hub-frame ODE (RK) and the inertial FE plant (EMM)
+    are the same mechanics: hub rates agree to 1e-5 rad/s over 5 s (measured 5e-7)."""
+    plant, rom, z0, x0, full, _ = setup
+    red = sailctrl.simulate(rom, 5.0, dt=1e-2, x0=z0)
+    Zf = np.array([rom.reduce_state(x) for x in full.x])
+    assert np.max(np.abs(Zf[:, 4:7] - red.x[:, 4:7])) <= 1e-5
+    assert np.max(np.abs(Zf[:, 7:] - red.x[:, 7:])) <= 1e-4
+    H = np.array([rom.angular_momentum(z) for z in red.x])
+    assert np.max(np.abs(H - H[0])) <= 1e-10 * np.linalg.norm(H[0])
+    # the nutation output is the angle between the body z axis and H
+    y = red.y[0]
+    h_body = np.asarray(rom._p_om(z0)).ravel()
+    assert abs(y[rom.output_labels.index("nutation")]
+               - np.arccos(h_body[2] / np.linalg.norm(h_body))) <= 1e-12
+
+
+def test_pod_truncated_hub_frame_model_tracks_hub_rates(setup):
+    """POD of the full run's body-frame displacements, 4 of 12 modes: hub-rate NRMSE <= 1 %."""
+    plant, rom, z0, x0, full, Phi = setup
+    Zf = np.array([rom.reduce_state(x) for x in full.x])
+    U, _ = sailctrl.pod(Zf[:, 7:7 + rom.k].T, order=4, center=False)
+    rom4 = FloatingFrameModel(plant, Phi @ U, rom.rho_eq, rom.omega_eq)
+    z4 = rom4.reduce_state(x0)
+    red = sailctrl.simulate(rom4, 5.0, dt=1e-2, x0=z4)
+    err = nrmse(red.x[:, 4:6], Zf[:, 4:6])
+    assert np.all(err <= 0.01)
+    H = np.array([rom4.angular_momentum(z) for z in red.x])
+    assert np.max(np.abs(H - H[0])) <= 1e-10 * np.linalg.norm(H[0])
