@@ -34,6 +34,9 @@ from ..systems import is_symbolic, operating_point
 __all__ = ["SpinLinearization", "spin_linearization", "skew", "rotvec_from_quat"]
 
 RATES = ("wx", "wy", "wz")
+NONSMOOTH = ("nutation",)
+"""Outputs not differentiable at the spinning equilibrium (the nutation angle is the opening of
+a cone, a norm of the transverse angular momentum): their rows of ``C`` are zero."""
 
 
 def skew(v):
@@ -215,6 +218,9 @@ def spin_linearization(sys, x_eq=None, u_eq=None, *, tol=1e-6):
     keep = [i for i, lab in enumerate(labels_out) if lab not in ("q0", "q1", "q2", "q3")]
     Ca = np.hstack([np.zeros((len(keep), 3)), C[np.ix_(keep, rest)]])
     Ca[~np.isfinite(Ca)] = 0.0
+    for i, lab in enumerate(keep):
+        if labels_out[lab] in NONSMOOTH:
+            Ca[i] = 0.0
     return SpinLinearization(Aa, Ba, Ca, D[keep], [labels_out[i] for i in keep],
                              list(sys.input_labels), y_eq[keep], u_eq, w_eq, omega,
                              w_eq / omega, rest, x_eq, C_w, notes)

@@ -206,7 +206,7 @@ class LinearMPC(Controller):
         if ns:
             self._q[nxv + nuv:] = slack_weight
         self._slack_rows = slice(len(self._l) - nsv, len(self._l)) if ns else None
-        settings = dict(verbose=False, eps_abs=1e-6, eps_rel=1e-6, max_iter=10000, polish=True,
+        settings = dict(verbose=False, eps_abs=1e-6, eps_rel=1e-6, max_iter=10000, polishing=True,
                         warm_starting=True)
         settings.update(osqp_settings or {})
         self._solver = osqp.OSQP()
@@ -263,7 +263,7 @@ class LinearMPC(Controller):
         self._solver.update(q=qv, l=lo, u=hi)
         if self._z is not None:
             self._solver.warm_start(x=self._shifted(self._z))
-        res = self._solver.solve()
+        res = self._solver.solve(raise_error=False)
         status = res.info.status
         if status not in ("solved", "solved inaccurate") and self._ns and not self.soft:
             # hard output bound infeasible: relax it for this sample
@@ -271,7 +271,7 @@ class LinearMPC(Controller):
             hi2 = hi.copy()
             hi2[self._slack_rows] = np.inf
             self._solver.update(u=hi2)
-            res = self._solver.solve()
+            res = self._solver.solve(raise_error=False)
             self._solver.update(u=hi)
             status = "relaxed: " + res.info.status
         self.solve_times_ms.append(1e3 * (time.perf_counter() - t_start))

@@ -1,0 +1,210 @@
+"""Controllers and the closed loop (sailctrl/control) on the rigid model rigid_sail.
+
+Truths: a 5 deg nutation is damped below 0.1 deg; the MPC's torques never exceed
+their bound; a 10 deg re-pointing ends within tolerance; an infeasible hard bound
+is relaxed, not fatal; a Kalman filter's error falls below the measurement noise.
+"""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import sailctrl
+from sailctrl.control import (Actuators, Controller, LinearMPC, LQRNutation, NonlinearMPC,
+                              RateFeedback, Sensors, design_kalman, run_closed_loop,
+                              spin_linearization)
+from sailctrl.control.design import build_controller, design_job, load_controller
+from sailctrl.errors import ModelFileError, ParameterError
+
+CONTROLLERS = Path(__file__).resolve().parent.parent / "controllers"
+TH = np.radians(10.0)
+TARGET = np.array([np.sin(TH), 0.0, np.cos(TH)])
+
+
+@pytest.fixture(scope="module")
+def plant():
+    return sailctrl.load_model("rigid_sail")
+
+
+def _shipped(name, plant, **over):
+    cfg = load_controller(CONTROLLERS / f"{name}.toml", **over)
+    return cfg, build_controller(cfg, plant)
+
+
+def test_spin_linearization(plant):
+    """The LTI model [phi, dw]: eigenvalues +-i Omega (attitude) and +-i lambda (nutation)."""
+    lin = spin_linearization(plant)
+    ev = np.sort(np.abs(np.linalg.eigvals(lin.A).imag))
+    assert ev[-1] == pytest.approx(plant.spin_rate, rel=1e-9)
+    lam = np.linalg.eigvals(lin.rate_part()[0])
+    assert np.sort(np.abs(lam.imag))[-1] == pytest.approx(plant.nutation_frequency(), rel=2e-3)
+    assert np.allclose(lin.spin_axis, plant.spin_axis)
+    assert lin.notes == []
+
+
+def test_nutation_damped_rate_and_lqr(plant):
+    """Rate feedback and LQR (shipped files, 0.2 N m) damp 5 deg below 0.1 deg; LQR is faster.
+
+    Measured: rate feedback (k = 20 N m s/rad) 86 s, LQR (q = 1e4, r = 1) 45 s. The LQR's
+    gain is about 88 N m s/rad on the transverse rates; rate feedback with k = 80 takes 46 s,
+    so at a matched gain the two are equally fast (both saturate: near bang-bang).
+    """
+    x0 = plant.initial_state(nutation_deg=5.0)
+    times = {}
+    for name in ("nutation_rate", "nutation_lqr"):
+        cfg, ctrl = _shipped(name, plant)
+        tm = cfg["bounds"]["torque_max"]
+        res = run_closed_loop(plant, ctrl, cfg["run"]["t_final"], x0=x0,
+                              actuators=Actuators(torque_max=tm))
+        m = res.metrics
+        assert m["nutation_initial_deg"] == pytest.approx(5.0, abs=1e-6)
+        assert m["nutation_final_deg"] < 0.1
+        assert max(m["torque_max_used"]) <= tm + 1e-12
+        times[name] = m["nutation_decay_time_s"]
+    assert times["nutation_lqr"] < times["nutation_rate"]
+
+
+def test_lqg_with_noise_and_delay(plant):
+    """LQG (Kalman filter forced) with gyro noise and a one-sample delay still damps the nutation."""
+    ctrl = LQRNutation.design(plant, 1.0, q_transverse=1e4, q_spin=1e4, r=1.0,
+                              estimator="kalman", rate_noise=2e-4, process_noise=1e-5,
+                              torque_max=0.2)
+    res = run_closed_loop(plant, ctrl, 400.0, x0=plant.initial_state(nutation_deg=5.0),
+                          sensors=Sensors(rate_noise=2e-4, attitude_noise=1e-4, delay=1, seed=3),
+                          actuators=Actuators(torque_max=0.2))
+    assert res.controller_info["controller"] == "lqg"
+    nut = np.degrees(res.output("nutation"))
+    assert nut[res.t > 300].max() < 0.1
+
+
+def test_kalman_filter_converges(plant):
+    """Kalman filter on the rate subsystem: from a wrong start, its error falls below the noise."""
+    lin = spin_linearization(plant)
+    dt, sigma = 1.0, 1e-3
+    kf = design_kalman(lin, dt, rate_noise=sigma, process_noise=1e-4)
+    assert np.all(np.abs(np.linalg.eigvals(kf.A - kf.A @ kf.M @ kf.C)) < 1)
+    res = sailctrl.simulate(plant, 300.0, dt=dt, x0=plant.initial_state(nutation_deg=5.0))
+    rng = np.random.default_rng(0)
+    W = res.y[:, 4:7] - lin.w_eq
+    meas = W + sigma * rng.standard_normal(W.shape)
+    kf.reset()
+    est = np.array([(kf.update(z, np.zeros(3)), kf.predict(np.zeros(3)))[0] for z in meas])
+    err = np.linalg.norm(est - W, axis=1)
+    assert err[0] > 0.01                                   # starts 0.026 rad/s off
+    raw = np.sqrt(np.mean(np.sum((meas - W)[50:] ** 2, axis=1)))
+    assert np.sqrt(np.mean(err[50:] ** 2)) < 0.6 * raw
+
+
+def test_linear_mpc_repoints_within_bounds(plant):
+    """Linear MPC (shipped attitude_mpc.toml): |u| <= torque_max exactly, re-points 10 deg."""
+    cfg, ctrl = _shipped("attitude_mpc", plant)
+    tm = cfg["bounds"]["torque_max"]
+    res = run_closed_loop(plant, ctrl, cfg["run"]["t_final"], x0=plant.initial_state(),
+                          actuators=Actuators(torque_max=None), target_axis=TARGET)
+    # no actuator saturation in this run: the bound comes from the MPC alone
+    assert np.abs(res.u).max() <= tm
+    assert np.abs(res.u).max() > 0.9 * tm                 # the bound is active
+    m, info = res.metrics, res.controller_info
+    assert m["pointing_initial_deg"] > 9.5
+    assert m["pointing_final_error_deg"] < 0.1
+    assert m["pointing_settling_time_s"] is not None and m["pointing_settling_time_s"] < 120
+    assert info["statuses"].get("solved", 0) == info["solves"]
+    assert info["solve_time_ms_median"] > 0 and info["solve_time_ms_max"] >= info["solve_time_ms_median"]
+    assert any("tip_deflection_max" in n for n in info["notes"])   # no tips on the rigid model
+
+
+def test_infeasible_hard_bound_is_relaxed(plant):
+    """A hard output bound that cannot hold (|wx| <= 1e-5 rad/s with a 5 deg nutation) is
+    reported infeasible and relaxed for that sample; the loop goes on and bounds stay exact."""
+    ctrl = LinearMPC.design(plant, 2.0, horizon=20, target_axis=TARGET, torque_max=0.5,
+                            output_max={"wx": 1e-5}, soft=False)
+    res = run_closed_loop(plant, ctrl, 100.0, x0=plant.initial_state(nutation_deg=5.0),
+                          target_axis=TARGET)
+    info = res.controller_info
+    assert res.status == 0 and len(res.t) == 51
+    assert info["relaxed_hard_bounds"] > 0
+    assert any(k.startswith("relaxed") for k in info["statuses"])
+    assert info["fallbacks"] == 0
+    assert np.abs(res.u).max() <= 0.5
+    # the soft version reports its slack and needs no relaxation
+    soft = LinearMPC.design(plant, 2.0, horizon=20, target_axis=TARGET, torque_max=0.5,
+                            output_max={"wx": 1e-5}, soft=True)
+    r2 = run_closed_loop(plant, soft, 40.0, x0=plant.initial_state(nutation_deg=5.0))
+    assert r2.controller_info["relaxed_hard_bounds"] == 0 and r2.controller_info["max_slack"] > 0
+    with pytest.raises(ParameterError, match="nutation"):   # not linear at the equilibrium
+        LinearMPC.design(plant, 2.0, horizon=5, target_axis=TARGET, torque_max=0.5,
+                         output_max={"nutation": 0.01})
+
+
+@pytest.mark.parametrize("opts", [dict(solver="ipopt"), dict(solver="ipopt", compiled=True),
+                                  dict(solver="sqpmethod", qpsol="qrqp")],
+                         ids=["ipopt", "ipopt-compiled", "sqp-qrqp"])
+def test_nmpc_solves_and_reports_times(plant, opts):
+    """Nonlinear MPC solves every sample, respects the torque bound, reports solve times."""
+    ctrl = NonlinearMPC.design(plant, 2.0, horizon=15, target_axis=TARGET, torque_max=0.5, **opts)
+    res = run_closed_loop(plant, ctrl, 80.0, x0=plant.initial_state(), target_axis=TARGET)
+    info = res.controller_info
+    assert info["statuses"] == {"Solve_Succeeded": info["solves"]} and info["fallbacks"] == 0
+    assert np.abs(res.u).max() <= 0.5
+    assert 0 < info["solve_time_ms_median"] <= info["solve_time_ms_max"]
+    assert res.metrics["pointing_final_error_deg"] < 0.5
+    if opts.get("compiled"):
+        assert info["compiled"] and Path(ctrl.stage_library).is_file()
+
+
+def test_controller_runs_on_any_plant_with_the_labels(plant):
+    """The harness maps labels: a controller needing outputs the plant lacks is refused."""
+    class NeedsTips(Controller):
+        output_labels = ("tip1_w",)
+
+        def step(self, t, y):
+            return np.zeros(3)
+    with pytest.raises(ParameterError, match="tip1_w"):
+        run_closed_loop(plant, NeedsTips(1.0), 10.0)
+    rods = sailctrl.load_model("rods5")
+    with pytest.raises(ParameterError, match="tx"):
+        run_closed_loop(rods, RateFeedback(1.0, 1.0), 10.0)
+
+
+def test_sensor_noise_is_seeded(plant):
+    x0 = plant.initial_state(nutation_deg=2.0)
+    runs = [run_closed_loop(plant, RateFeedback(1.0, 20.0), 20.0, x0=x0,
+                            sensors=Sensors(rate_noise=1e-3, seed=s)).u for s in (1, 1, 2)]
+    assert np.array_equal(runs[0], runs[1]) and not np.array_equal(runs[0], runs[2])
+
+
+def test_controller_file_errors_name_the_key(tmp_path):
+    with pytest.raises(ModelFileError, match="bounds.torque_max"):
+        load_controller(CONTROLLERS / "nutation_rate.toml", **{"bounds.torque_max": -1.0})
+    with pytest.raises(ModelFileError, match="mpc.horizn"):
+        load_controller(CONTROLLERS / "attitude_mpc.toml", **{"mpc.horizn": 3})
+    with pytest.raises(ModelFileError, match="bounds.target_axis"):
+        load_controller(CONTROLLERS / "attitude_mpc.toml", **{"bounds.target_axis": [0, 0]})
+    with pytest.raises(ModelFileError, match="design.model"):
+        load_controller(CONTROLLERS / "attitude_mpc.toml", **{"design.model": "reduced:x"})
+    for f in CONTROLLERS.glob("*.toml"):
+        load_controller(f)
+
+
+def test_cli_design_writes_the_files(tmp_path, capsys):
+    """`sailctrl design controllers/nutation_rate.toml --out DIR` writes npz, summary, plot."""
+    from sailctrl.cli import main
+    out = tmp_path / "rate"
+    assert main(["design", str(CONTROLLERS / "nutation_rate.toml"), "--out", str(out),
+                 "--quiet"]) == 0
+    assert "wrote" in capsys.readouterr().out
+    with np.load(out / "closed_loop.npz") as z:
+        assert {"t", "y", "u", "output_labels", "input_labels"} <= set(z.files)
+        assert list(z["input_labels"]) == ["tx", "ty", "tz"]
+        assert z["y"].shape == (len(z["t"]), len(z["output_labels"]))
+    s = json.loads((out / "summary.json").read_text())
+    assert s["final_error_deg"] < 0.1 and s["settling_time_s"] is not None
+    assert (out / "closed_loop.png").is_file()
+    # an MPC design reports its solve times
+    s2 = design_job(CONTROLLERS / "attitude_mpc.toml", tmp_path / "mpc",
+                    overrides={"run.t_final": 60.0})
+    assert s2["solve_time_ms_median"] > 0 and s2["solve_time_ms_max"] >= s2["solve_time_ms_median"]
+    assert main(["design", str(CONTROLLERS / "nutation_rate.toml"), "--out", str(out),
+                 "--set", "bounds.torque_max=-1"]) == 2
