@@ -8,6 +8,7 @@ is relaxed, not fatal; a Kalman filter's error falls below the measurement noise
 import json
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -18,6 +19,8 @@ from sailctrl.control import (Actuators, Controller, LinearMPC, LQRNutation, Non
 from sailctrl.control.design import build_controller, design_job, load_controller
 from sailctrl.errors import ModelFileError, ParameterError
 
+from sailctrl.systems import SymbolicSystem
+
 CONTROLLERS = Path(__file__).resolve().parent.parent / "controllers"
 TH = np.radians(10.0)
 TARGET = np.array([np.sin(TH), 0.0, np.cos(TH)])
@@ -26,6 +29,66 @@ TARGET = np.array([np.sin(TH), 0.0, np.cos(TH)])
 @pytest.fixture(scope="module")
 def plant():
     return sailctrl.load_model("rigid_sail")
+
+
+
+def flexible_spinner(spin_rpm=1.5, m=2.0, R=7.0, f_ratio=3.0, zeta=0.02,
+                     J_hub=(200.0, 200.0, 360.0)):
+    """A stand-in with the ikaros labels: a hub pinned at its centre and four 2 kg tip masses at
+    7 m on out-of-plane springs (mode at 3 Omega, 2 % damping), Euler-Poincare/Lagrange
+    equations by CasADi.  States q0..q3, wx, wy, wz, eta1..4, eta1..4_dot (the hub-frame
+    reduced model's layout); outputs q0..q3, wx, wy, wz, nutation, tip1_w..tip4_w,
+    strain_energy.  The flexible states are not measured: controllers need a Kalman filter."""
+    Om = spin_rpm * 2 * np.pi / 60
+    wf = f_ratio * Om
+    k, c = m * wf**2, 2 * zeta * m * wf
+    q = ca.SX.sym("q", 4); w = ca.SX.sym("w", 3); z = ca.SX.sym("z", 4); zd = ca.SX.sym("zd", 4)
+    tau = ca.SX.sym("tau", 3)
+    Jh = ca.DM(np.diag(J_hub))
+    T = 0.5 * ca.dot(w, ca.mtimes(Jh, w))
+    for i in range(4):
+        th = i * np.pi / 2
+        p = ca.vertcat(R * np.cos(th), R * np.sin(th), z[i])
+        v = ca.cross(w, p) + ca.vertcat(0, 0, zd[i])
+        T += 0.5 * m * ca.sumsqr(v)
+    V = 0.5 * k * ca.sumsqr(z)
+    vel = ca.vertcat(w, zd)
+    pm = ca.gradient(T, vel)
+    M = ca.jacobian(pm, vel)
+    pw = pm[:3]
+    rhs = ca.vertcat(tau - ca.cross(w, pw), ca.gradient(T, z) - k * z - c * zd) \
+        - ca.mtimes(ca.jacobian(pm, z), zd)
+    acc = ca.solve(M, rhs)
+    qdot = 0.5 * ca.vertcat(-ca.dot(q[1:], w), q[0] * w + ca.cross(q[1:], w)) \
+        + 0.1 * (1 - ca.sumsqr(q)) * q
+    x = ca.vertcat(q, w, z, zd)
+    xdot = ca.vertcat(qdot, acc[:3], zd, acc[3:])
+    ez = ca.DM([0, 0, 1.0])
+    nut = ca.atan2(ca.norm_2(ca.cross(ez, pw)), ca.dot(ez, pw))
+    y = ca.vertcat(q, w, nut, z, V)
+    x_eq = np.r_[1.0, 0, 0, 0, 0, 0, Om, np.zeros(8)]
+    sys = SymbolicSystem(
+        x, tau, xdot, y,
+        states=["q0", "q1", "q2", "q3", "wx", "wy", "wz"] + [f"eta{i}" for i in range(1, 5)]
+        + [f"eta{i}_dot" for i in range(1, 5)],
+        inputs=["tx", "ty", "tz"],
+        outputs=["q0", "q1", "q2", "q3", "wx", "wy", "wz", "nutation", "tip1_w", "tip2_w",
+                 "tip3_w", "tip4_w", "strain_energy"],
+        name="flexible_spinner", x_eq=x_eq, dt_hint=0.5)
+    Jtot = np.diag(J_hub) + m * R**2 * np.diag([2.0, 2.0, 4.0])
+
+    def initial_state(nutation_deg=0.0):
+        th = np.radians(nutation_deg)
+        h = np.linalg.solve(Jtot, np.array([np.sin(th), 0, np.cos(th)]))
+        return np.r_[1.0, 0, 0, 0, Om * h / h[2], np.zeros(8)]
+    sys.initial_state = initial_state
+    sys.J_total = Jtot
+    return sys
+
+
+@pytest.fixture(scope="module")
+def flex():
+    return flexible_spinner()
 
 
 def _shipped(name, plant, **over):
@@ -208,3 +271,36 @@ def test_cli_design_writes_the_files(tmp_path, capsys):
     assert s2["solve_time_ms_median"] > 0 and s2["solve_time_ms_max"] >= s2["solve_time_ms_median"]
     assert main(["design", str(CONTROLLERS / "nutation_rate.toml"), "--out", str(out),
                  "--set", "bounds.torque_max=-1"]) == 2
+
+
+def test_flexible_plant_lqg_and_mpc_tip_bound(flex):
+    """On a plant with the sail's labels and unmeasured flexible states: the LQR becomes LQG
+    (Kalman filter chosen automatically) and damps 5 deg; the linear MPC's soft tip bound
+    (0.05 m) holds during a 10 deg re-pointing that deflects the tips 0.12 m without it."""
+    ctrl = LQRNutation.design(flex, 1.0, q_transverse=1e4, q_spin=1e4, r=1.0, torque_max=0.2)
+    assert ctrl.kalman is not None
+    res = run_closed_loop(flex, ctrl, 300.0, x0=flex.initial_state(5.0),
+                          actuators=Actuators(torque_max=0.2))
+    assert res.metrics["nutation_final_deg"] < 0.1
+    tips = {}
+    for tip in (None, 0.05):
+        mpc = LinearMPC.design(flex, 2.0, horizon=30, target_axis=TARGET, torque_max=0.5,
+                               tip_deflection_max=tip)
+        assert mpc.kalman is not None
+        r = run_closed_loop(flex, mpc, 150.0, x0=flex.initial_state(0.0),
+                            actuators=Actuators(torque_max=0.5), target_axis=TARGET)
+        assert r.metrics["pointing_final_error_deg"] < 0.1
+        assert np.abs(r.u).max() <= 0.5
+        tips[tip] = np.abs(r.y[:, 8:12]).max()
+    assert mpc.bounded_outputs == ["tip1_w", "tip2_w", "tip3_w", "tip4_w"]
+    assert tips[None] > 0.1 and tips[0.05] < 0.05 * 1.05
+
+
+def test_flexible_plant_nmpc_with_estimator(flex):
+    """NMPC on a design model with unmeasured states: quaternion measured, the rest estimated."""
+    ctrl = NonlinearMPC.design(flex, 2.0, horizon=8, target_axis=TARGET, torque_max=0.5,
+                               tip_deflection_max=0.05)
+    r = run_closed_loop(flex, ctrl, 30.0, x0=flex.initial_state(0.0), target_axis=TARGET)
+    info = r.controller_info
+    assert info["estimator"] == "kalman" and info["fallbacks"] == 0
+    assert r.metrics["pointing_final_error_deg"] < r.metrics["pointing_initial_deg"] - 3.0

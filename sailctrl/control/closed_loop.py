@@ -38,8 +38,21 @@ def quat_rotate(q, v):
 
 
 def spin_axis_of(plant):
-    """Body-frame spin axis of a plant: its ``spin_axis`` attribute, else body z."""
+    """Body-frame spin axis of a plant.
+
+    Its ``spin_axis`` attribute if it has one; else the direction of the hub
+    rates ``wx, wy, wz`` at its operating point (the spinning relative
+    equilibrium: with products of inertia slightly tilted from body z); else body z.
+    """
     s = getattr(plant, "spin_axis", None)
+    if s is None and all(w in plant.output_labels for w in _W):
+        try:
+            x, u = operating_point(plant)
+            y = np.asarray(plant.output(0.0, x, u), float).reshape(-1)
+            w = y[[list(plant.output_labels).index(lab) for lab in _W]]
+            s = w if np.all(np.isfinite(w)) and np.linalg.norm(w) > 0 else None
+        except Exception:  # noqa: BLE001 - a plant that cannot evaluate its output here
+            s = None
     return np.array([0.0, 0.0, 1.0]) if s is None else np.asarray(s, float) / np.linalg.norm(s)
 
 

@@ -117,7 +117,8 @@ CONTROLLER_SCHEMA = {
         "r": Field(float, default=1.0, positive=True, doc="torque weight, 1/(N m)^2"),
         "estimator": Field(str, default="auto", check=_estimator, doc="Kalman filter use"),
         "rate_noise": Field(float, default=1e-4, positive=True, doc="KF gyro noise, rad/s"),
-        "process_noise": Field(float, default=1e-6, positive=True, doc="KF process noise"),
+        "process_noise": Field(float, default=1e-5, positive=True,
+                                doc="KF process noise per state per sample"),
     },
     "mpc": {
         "horizon": Field(int, default=30, minimum=1, doc="prediction steps"),
@@ -131,7 +132,8 @@ CONTROLLER_SCHEMA = {
         "output_max": Field(dict, default={}, doc="output label -> bound (linear outputs)"),
         "estimator": Field(str, default="auto", check=_estimator, doc="Kalman filter use"),
         "rate_noise": Field(float, default=1e-4, positive=True, doc="KF gyro noise, rad/s"),
-        "process_noise": Field(float, default=1e-6, positive=True, doc="KF process noise"),
+        "process_noise": Field(float, default=1e-5, positive=True,
+                                doc="KF process noise per state per sample"),
         "solver": Field(str, default="ipopt", choices=("ipopt", "sqpmethod"), doc="NMPC solver"),
         "qpsol": Field(str, default="qrqp", choices=("qrqp", "osqp"), doc="QP solver of sqpmethod"),
         "compiled": Field(bool, default=False, doc="NMPC: compile the stage map to C"),
@@ -207,7 +209,8 @@ def build_controller(cfg, design_model):
                                 process_noise=m["process_noise"], **common)
     return NonlinearMPC.design(design_model, dt, solver=m["solver"], qpsol=m["qpsol"],
                                compiled=m["compiled"], substeps=m["substeps"],
-                               max_iter=m["max_iter"], **common)
+                               max_iter=m["max_iter"], rate_noise=m["rate_noise"],
+                               process_noise=m["process_noise"], **common)
 
 
 def _initial_state(plant, nutation_deg):

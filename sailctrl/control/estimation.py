@@ -93,7 +93,7 @@ class KalmanFilter:
 
 
 def design_kalman(lin, dt, *, measured=("wx", "wy", "wz"), rate_noise=1e-4,
-                  process_noise=1e-6, part="rates"):
+                  process_noise=1e-5, part="rates"):
     """A :class:`KalmanFilter` on a :class:`~sailctrl.control.linear.SpinLinearization`.
 
     Parameters

@@ -74,7 +74,7 @@ class LinearMPC(Controller):
     def design(cls, model, dt, *, horizon, target_axis, torque_max, q_pointing=1e3,
                q_rate=1e3, q_states=1e-6, r=1.0, terminal_weight=10.0,
                output_max=None, tip_deflection_max=None, soft=True, slack_weight=1e4,
-               estimator="auto", rate_noise=1e-4, process_noise=1e-6, osqp_settings=None):
+               estimator="auto", rate_noise=1e-4, process_noise=1e-5, osqp_settings=None):
         """Design on ``model`` (any plant with hub attitude/rate outputs and torque inputs).
 
         Parameters
@@ -122,7 +122,7 @@ class LinearMPC(Controller):
     def __init__(self, lin, dt, *, horizon, target_axis, torque_max, q_pointing=1e3,
                  q_rate=1e3, q_states=1e-6, r=1.0, terminal_weight=10.0, output_max=None,
                  tip_deflection_max=None, soft=True, slack_weight=1e4, estimator="auto",
-                 rate_noise=1e-4, process_noise=1e-6, osqp_settings=None):
+                 rate_noise=1e-4, process_noise=1e-5, osqp_settings=None):
         super().__init__(dt)
         N = int(horizon)
         if N < 1:

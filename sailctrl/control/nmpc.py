@@ -17,9 +17,11 @@ which is slow to compile for large models), compiles it with gcc (cached by
 content hash) and loads it as a CasADi external function.  Every solve is
 timed; failures are counted and fall back on the previous plan, shifted.
 
-The design model's states must be measured (its state labels among the hub
-sensors, as for the rigid model); a reduced sail model additionally needs a
-state estimator, which this controller does not provide yet.
+When the design model's states are all measured (the rigid model) they are
+read from the sensors; otherwise (a hub-frame reduced sail model: quaternion,
+rates, flexible coordinates) the quaternion comes from the star tracker and
+the rest from the linear Kalman filter of the rate subsystem
+(:func:`~sailctrl.control.estimation.design_kalman`).
 """
 
 from __future__ import annotations
@@ -110,17 +112,32 @@ class NonlinearMPC(Controller):
     def __init__(self, model, dt, *, horizon, target_axis, torque_max, q_pointing=1e3,
                  q_rate=1e3, r=1.0, terminal_weight=10.0, output_max=None,
                  tip_deflection_max=None, slack_weight=1e4, solver="ipopt", qpsol="qrqp",
-                 compiled=False, substeps=1, max_iter=100, tol=1e-6):
+                 compiled=False, substeps=1, max_iter=100, tol=1e-6, rate_noise=1e-4,
+                 process_noise=1e-5):
         super().__init__(dt)
         if not is_symbolic(model):
             raise NotSymbolicError("NonlinearMPC needs a CasADi-symbolic design model "
                                    "(a SymbolicSystem or reduced model)")
         states = list(model.state_labels)
-        if not set(states) <= set(HUB_SENSORS):
-            raise ParameterError(
-                f"NonlinearMPC needs a design model whose states are measured by the hub "
-                f"sensors {list(HUB_SENSORS)}; {type(model).__name__} has states "
-                f"{states[:8]}{'...' if len(states) > 8 else ''} (a state estimator is missing)")
+        self.kalman = None
+        if set(states) <= set(HUB_SENSORS):
+            self._sensor_idx = [HUB_SENSORS.index(s) for s in states]
+        else:
+            # quaternion from the star tracker, the rest (rates, flexible states) from a
+            # Kalman filter on the gyro (the linear filter of the rate subsystem)
+            if not all(q in states for q in ("q0", "q1", "q2", "q3")):
+                raise ParameterError(
+                    f"NonlinearMPC needs the design model's attitude states labelled q0..q3 "
+                    f"(states: {states[:8]}{'...' if len(states) > 8 else ''})")
+            from .estimation import design_kalman
+            from .linear import spin_linearization
+            lin = spin_linearization(model)
+            kf = design_kalman(lin, dt, rate_noise=rate_noise, process_noise=process_noise)
+            tc = [lin.input_labels.index(lab) for lab in HUB_TORQUES]
+            kf.B, kf.D = kf.B[:, tc], kf.D[:, tc]
+            self.kalman, self._lin = kf, lin
+            self._att_idx = [states.index(q) for q in ("q0", "q1", "q2", "q3")]
+            self._sensor_idx = None
         if solver not in ("ipopt", "sqpmethod"):
             raise ParameterError(f"solver must be 'ipopt' or 'sqpmethod', got {solver!r}")
         N = int(horizon)
@@ -131,7 +148,6 @@ class NonlinearMPC(Controller):
         tm = np.broadcast_to(np.asarray(torque_max, float), (3,)).copy()
         self.torque_max = tm
         self.horizon, self.solver_name, self.compiled = N, solver, bool(compiled)
-        self._sensor_idx = [HUB_SENSORS.index(s) for s in states]
         self.notes = []
         nx = model.nstates
         x_eq, u_eq = operating_point(model)
@@ -231,6 +247,9 @@ class NonlinearMPC(Controller):
         self.iterations = []
         self.statuses = {}
         self.fallbacks = 0
+        self._u_prev = np.zeros(3)
+        if self.kalman is not None:
+            self.kalman.reset()
 
     def _initial_guess(self, x):
         N, nx = self._N, self._nx
@@ -253,7 +272,13 @@ class NonlinearMPC(Controller):
 
     def step(self, t, y):
         y = self._vec(y)
-        x = y[self._sensor_idx]
+        if self.kalman is None:
+            x = y[self._sensor_idx]
+        else:
+            dxr = self.kalman.update(y[4:7] - self._lin.w_eq, self._u_prev)
+            x = self._x_eq.copy()
+            x[self._lin.rest_states] += dxr
+            x[self._att_idx] = y[:4]
         w0 = self._initial_guess(x) if self._w0 is None else self._shift(self._w0)
         w0[:self._nx] = x
         args = dict(x0=w0, p=np.concatenate([x, self.target_axis]), lbx=self._lbw,
@@ -280,10 +305,12 @@ class NonlinearMPC(Controller):
         else:
             self.fallbacks += 1
             self._w0 = None if self._w0 is None else self._shift(self._w0)
-        if self._w0 is None:
-            return np.zeros(3)
-        u = self._w0[self._nX:self._nX + 3]
-        return np.clip(u, -self.torque_max, self.torque_max)
+        u = np.zeros(3) if self._w0 is None else self._w0[self._nX:self._nX + 3]
+        u = np.clip(u, -self.torque_max, self.torque_max)
+        if self.kalman is not None:
+            self.kalman.predict(u)
+        self._u_prev = u
+        return u
 
     def info(self):
         st = np.asarray(self.solve_times_ms or [np.nan])
@@ -293,4 +320,5 @@ class NonlinearMPC(Controller):
                 "solve_time_ms_max": float(np.max(st)), "solves": len(self.solve_times_ms),
                 "iterations_median": float(np.median(self.iterations)) if self.iterations else None,
                 "statuses": dict(self.statuses), "fallbacks": self.fallbacks,
+                "estimator": "kalman" if self.kalman is not None else "none",
                 "bounded_outputs": self.bounded_outputs, "notes": self.notes}

@@ -96,7 +96,7 @@ class LQRNutation(Controller):
 
     @classmethod
     def design(cls, model, dt, *, q_transverse=1.0, q_spin=1.0, q_states=1e-6, r=1.0,
-               estimator="auto", rate_noise=1e-4, process_noise=1e-6, torque_max=None):
+               estimator="auto", rate_noise=1e-4, process_noise=1e-5, torque_max=None):
         """Design on ``model`` (any plant with hub-rate outputs and torque inputs).
 
         Parameters
