@@ -49,7 +49,7 @@ class KalmanFilter:
     --------
     >>> import numpy as np
     >>> kf = KalmanFilter([[1.0]], [[1.0]], [[1.0]], [[0.0]], [[1e-4]], [[1e-2]])
-    >>> kf.reset([0.0]); x = kf.update([1.0], [0.0]); 0 < x[0] < 1
+    >>> kf.reset([0.0]); x = kf.update([1.0], [0.0]); bool(0 < x[0] < 1)
     True
     """
 

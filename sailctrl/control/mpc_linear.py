@@ -34,6 +34,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 
 from ..errors import ParameterError
+from ..plants.rigid import quat_to_matrix
 from .base import HUB_SENSORS, HUB_TORQUES, Controller
 from .estimation import design_kalman
 from .linear import skew, spin_linearization
@@ -42,11 +43,9 @@ __all__ = ["LinearMPC", "quat_to_matrix_np", "tip_labels"]
 
 
 def quat_to_matrix_np(q):
-    q = np.asarray(q, float) / np.linalg.norm(q)
-    q0, q1, q2, q3 = q
-    return np.array([[1 - 2 * (q2 * q2 + q3 * q3), 2 * (q1 * q2 - q0 * q3), 2 * (q1 * q3 + q0 * q2)],
-                     [2 * (q1 * q2 + q0 * q3), 1 - 2 * (q1 * q1 + q3 * q3), 2 * (q2 * q3 - q0 * q1)],
-                     [2 * (q1 * q3 - q0 * q2), 2 * (q2 * q3 + q0 * q1), 1 - 2 * (q1 * q1 + q2 * q2)]])
+    """``R(q)`` (body -> inertial) of a quaternion, normalized first."""
+    q = np.asarray(q, float)
+    return quat_to_matrix(q / np.linalg.norm(q))
 
 
 def tip_labels(labels):
@@ -252,7 +251,7 @@ class LinearMPC(Controller):
         else:
             dxr = self._Cw_inv @ dw
         xi0 = np.concatenate([np.zeros(3), dxr])
-        nx, m, N = self._nx, self._m, self._N
+        nx, m = self._nx, self._m
         # linear cost of the pointing error: -2 w_j qp G^T d_j
         qv = self._q.copy()
         for j, d in enumerate(self._stage_targets(q)):
@@ -292,7 +291,8 @@ class LinearMPC(Controller):
         return u
 
     def _shifted(self, z):
-        nx, m, N, ns = self._nx, self._m, self._N, self._ns
+        nx, m, ns = self._nx, self._m, self._ns
+        N = self._N
         X = z[:self._nxv].reshape(N, nx)
         U = z[self._nxv:self._nxv + self._nuv].reshape(N, m)
         X = np.vstack([X[1:], X[-1:]])

@@ -252,7 +252,7 @@ class NonlinearMPC(Controller):
             self.kalman.reset()
 
     def _initial_guess(self, x):
-        N, nx = self._N, self._nx
+        N = self._N
         Xg = np.tile(x, (N + 1, 1))
         xk = x.copy()
         for k in range(1, N + 1):  # roll out the torque-free motion
