@@ -304,3 +304,12 @@ def test_flexible_plant_nmpc_with_estimator(flex):
     info = r.controller_info
     assert info["estimator"] == "kalman" and info["fallbacks"] == 0
     assert r.metrics["pointing_final_error_deg"] < r.metrics["pointing_initial_deg"] - 3.0
+
+
+def test_design_refuses_a_point_that_is_not_a_relative_equilibrium(plant):
+    """Linearizing where the rates are not at rest would be meaningless: refused, named."""
+    moved = sailctrl.load_model("rigid_sail")
+    moved.x_eq = moved.initial_state(nutation_deg=5.0)   # nutating: the rates move
+    with pytest.raises(ParameterError, match="relative equilibrium"):
+        LQRNutation.design(moved, 1.0)
+    assert spin_linearization(moved, strict=False).notes

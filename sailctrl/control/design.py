@@ -10,7 +10,8 @@ A controller file (TOML, validated on load; errors name the dotted key)::
     nutation_deg = 5.0             # initial nutation of the run (plant.initial_state)
     [design]
     model = "plant"                # "plant" (the plant itself), a model name or file,
-                                   # "reduced:<order>" (balanced truncation of the plant)
+                                   # "reduced:<order>" (plant.reduced_model(order=...) if the
+                                   # plant has one, else balanced truncation of the plant)
                                    # or "rom:<dir>" (a saved reduced model)
     [run]
     t_final = 400.0                # s
@@ -173,8 +174,11 @@ def resolve_design_model(cfg, plant):
     if spec == "plant":
         return plant
     if spec.startswith("reduced:"):
+        order = int(spec.split(":", 1)[1])
+        if hasattr(plant, "reduced_model"):   # a plant that knows its own (hub-frame) reduction
+            return plant.reduced_model(order=order)
         from ..reduction import balanced_truncation
-        return balanced_truncation(plant, order=int(spec.split(":", 1)[1]))
+        return balanced_truncation(plant, order=order)
     if spec.startswith("rom:"):
         from ..export.files import load_rom
         d = Path(spec.split(":", 1)[1])

@@ -150,7 +150,7 @@ class SpinLinearization:
         return x[self.rest_states] - self.x_eq[self.rest_states]
 
 
-def spin_linearization(sys, x_eq=None, u_eq=None, *, tol=1e-6):
+def spin_linearization(sys, x_eq=None, u_eq=None, *, tol=1e-6, strict=True):
     """Linearize ``sys`` about its spinning relative equilibrium.
 
     Parameters
@@ -164,6 +164,10 @@ def spin_linearization(sys, x_eq=None, u_eq=None, *, tol=1e-6):
     tol : float
         Relative size above which a dependence of the rest states on the
         attitude (or a non-zero rest-state derivative at ``x_eq``) is noted.
+    strict : bool
+        Raise :class:`~sailctrl.errors.ParameterError` when the rest states are
+        not at rest at ``x_eq`` (``|f_rest(x_eq)|`` above 1e-6 of the state scale):
+        the linearization would be about a point the plant leaves at once.
 
     Returns
     -------
@@ -191,9 +195,18 @@ def spin_linearization(sys, x_eq=None, u_eq=None, *, tol=1e-6):
             if all(q in states for q in ("q0", "q1", "q2", "q3")) else []
     att = list(att)
     rest = np.array([i for i in range(sys.nstates) if i not in att], dtype=int)
-    A, B, C, D = _jacobians(sys, x_eq, u_eq)
     notes = []
     fx = np.asarray(sys.dynamics(0.0, x_eq, u_eq), float).reshape(-1)
+    if len(rest) and strict:
+        w_scale = np.abs(fx[att]).max() if att else 1.0
+        bad = np.abs(fx[rest]).max()
+        if bad > 1e-6 * max(1.0, w_scale, np.abs(x_eq[rest]).max()):
+            raise ParameterError(
+                f"the design model is not at a relative equilibrium in its own coordinates "
+                f"(|f(x_eq)| = {bad:.3g} outside the attitude states): an inertial-coordinate "
+                f"finite-element plant? Design on a hub-frame model (design.model = "
+                f"'reduced:<order>', 'rom:<dir>' or a rigid model)")
+    A, B, C, D = _jacobians(sys, x_eq, u_eq)
     scale = max(1.0, np.abs(A).max())
     if att and np.abs(A[np.ix_(rest, att)]).max() > tol * scale:
         notes.append("the rate/flexible states depend on the attitude (external torques?): "
