@@ -68,6 +68,8 @@ def _cmd_simulate(args):
     (out / "summary.json").write_text(json.dumps(
         {"model": str(getattr(plant, "model_file", args.model)), "t_final": args.t_final,
          "status": res.status, "message": res.message, "info": res.info}, indent=2))
+    if hasattr(plant, "write_report"):
+        plant.write_report(res, out)
     print(f"simulated {args.t_final:g} s: status {res.status} ({res.message})")
     print(f"wrote {out / 'simulation.npz'}, {out / 'outputs.png'}, {out / 'summary.json'}")
 

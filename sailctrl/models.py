@@ -40,6 +40,7 @@ def _register_builtin():
     from .plants import rigid; register_kind("rigid_spacecraft", rigid.SCHEMA, rigid.build)  # noqa: E702
     try:  # finite-element families register themselves when present
         from . import fem  # noqa: F401
+        from . import sail  # noqa: F401
     except ImportError:  # pragma: no cover - during development
         pass
 

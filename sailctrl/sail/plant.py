@@ -1,0 +1,486 @@
+"""The sail plant: an :class:`~sailctrl.fem.FEPlant` with hub-frame outputs.
+
+State ``x = [q; v]``: inertial absolute nodal positions and velocities of all
+nodes (membrane, corners, tips, tether anchors, hub cluster), as for every
+finite-element plant.  Inputs ``tx, ty, tz``: hub torque about the hub's body
+axes (N m), applied as pure couples on the hub cluster (:mod:`sailctrl.fem.rigid`).
+
+Outputs (all CasADi expressions of ``x``, so ``plant.output`` and the
+symbolic plant agree; :meth:`SailPlant.outputs` evaluates them on rows):
+
+* ``q0..q3``: hub attitude, unit Hamilton quaternion (scalar first, ``q0 >= 0``)
+  of the rotation ``R`` taking body to inertial coordinates.  ``R`` is read
+  from the hub cluster's three axis-node pairs (``R = P(t) P_ref^T`` with the
+  pair directions as columns of ``P``), the same construction the torque
+  inputs use; the body axes are the reference x, y, z axes;
+* ``wx, wy, wz``: hub body rates (rad/s), ``w = R^T 1/2 sum_i a_i x da_i/dt``
+  over the unit pair directions ``a_i`` (exact for a rigid cluster);
+* ``nutation``: angle (rad) between the hub's body z axis and the total
+  angular momentum about the mass centre;
+* ``tip1_w..tip4_w``: z coordinate (m) of each tip mass relative to the hub
+  centre, in the hub body frame (out-of-plane deflection, positive along the
+  spin axis);
+* ``strain_energy``: elastic energy of membranes and tethers (J), without
+  the hub's penalty links.
+
+``x_eq`` is the spinning relative equilibrium at ``spin.rate_rpm`` at
+``t = 0`` (positions of the rotating-frame equilibrium, velocities
+``Omega e_z x r``); ``u_eq = 0``.  With a product of inertia the hub spins
+slightly tilted at equilibrium, so the ``nutation`` output is not exactly
+zero there (``plant.meta["equilibrium"]["hub_tilt_rad"]``).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from ..errors import ParameterError, ShapeError
+from ..fem.backend import CASADI
+from ..fem.membrane import membrane_energy, membrane_strain
+from ..fem.plant import FEPlant
+from ..fem.truss import truss_energy, truss_strain
+from ..integrate.energy_momentum import EnergyMomentumIntegrator
+from ..systems import SymbolicSystem, check_vector
+
+__all__ = ["SailPlant", "OUTPUTS"]
+
+OUTPUTS = ["q0", "q1", "q2", "q3", "wx", "wy", "wz", "nutation",
+           "tip1_w", "tip2_w", "tip3_w", "tip4_w", "strain_energy"]
+
+_EQ_CACHE = {}
+
+
+class SailIntegrator(EnergyMomentumIntegrator):
+    """The engine's energy-momentum step with a rigid-rotation predictor (and solar pressure).
+
+    The engine's Newton iteration starts from ``q0 + h v0`` (plus half the last
+    acceleration): for a sail turning 6 deg per step that straight-line guess
+    stretches the hub's penalty links by ~1e-3, and Newton spends five or six
+    iterations turning the craft back.  Here the guess is the rigid motion of
+    the whole craft (angular velocity ``I^-1 H`` about the mass centre, applied
+    exactly) plus the deformation velocity: the same equations and fixed point,
+    about half the iterations.
+
+    Solar pressure (when on) is added at the midpoint; its dependence on the
+    configuration is left out of the Newton matrix (forces ~1e-4 N against
+    element stiffnesses of 1e4 N/m).
+    """
+
+    def __init__(self, structure, srp=None, **kw):
+        super().__init__(structure, **kw)
+        self.srp = srp
+        self._m = structure.node_mass
+        self._M = float(np.sum(self._m))
+
+    def _predict(self, q0, v0, h):
+        X = q0.reshape(-1, 3)
+        V = v0.reshape(-1, 3)
+        m = self._m
+        c = m @ X / self._M
+        vc = m @ V / self._M
+        r = X - c
+        H = np.sum(np.cross(r, m[:, None] * (V - vc)), axis=0)
+        I = np.eye(3) * np.sum(m * np.sum(r * r, 1)) - np.einsum("i,ij,ik->jk", m, r, r)
+        w = np.linalg.solve(I, H)
+        vdef = V - vc - np.cross(w, r)
+        th = float(np.linalg.norm(w)) * h
+        if th > 0:
+            k = w / np.linalg.norm(w)
+            rr = (r * np.cos(th) + np.cross(k, r) * np.sin(th)
+                  + np.outer(r @ k, k) * (1 - np.cos(th)))
+        else:
+            rr = r
+        return (c + vc * h + rr + h * vdef).reshape(-1)
+
+    def step(self, q0, v0, h, u, q_guess=None):
+        return super().step(q0, v0, h, u, self._predict(q0, v0, h))
+
+    def _residual(self, q0, v0, q1, h, u, caches):
+        R, parts, info = super()._residual(q0, v0, q1, h, u, caches)
+        if self.srp is not None:
+            R = R - self.srp.force(0.5 * (q0 + q1))
+        return R, parts, info
+
+
+def _rotation_expr(Q, body):
+    rim = body.rim_nodes
+    cols = []
+    for i in range(3):
+        d = Q[:, rim[2 * i]] - Q[:, rim[2 * i + 1]]
+        cols.append(d)
+    return cols
+
+
+def _quat_from_R(R):
+    """Hamilton quaternion (scalar first, q0 >= 0) of a rotation matrix (CasADi, Shepperd)."""
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    eps = 1e-300
+    # four candidates, pick the best conditioned
+    s0 = ca.sqrt(ca.fmax(1 + tr, eps)) * 2
+    qa = ca.vertcat(0.25 * s0, (R[2, 1] - R[1, 2]) / s0, (R[0, 2] - R[2, 0]) / s0,
+                    (R[1, 0] - R[0, 1]) / s0)
+    s1 = ca.sqrt(ca.fmax(1 + R[0, 0] - R[1, 1] - R[2, 2], eps)) * 2
+    qb = ca.vertcat((R[2, 1] - R[1, 2]) / s1, 0.25 * s1, (R[0, 1] + R[1, 0]) / s1,
+                    (R[0, 2] + R[2, 0]) / s1)
+    s2 = ca.sqrt(ca.fmax(1 - R[0, 0] + R[1, 1] - R[2, 2], eps)) * 2
+    qc = ca.vertcat((R[0, 2] - R[2, 0]) / s2, (R[0, 1] + R[1, 0]) / s2, 0.25 * s2,
+                    (R[1, 2] + R[2, 1]) / s2)
+    s3 = ca.sqrt(ca.fmax(1 - R[0, 0] - R[1, 1] + R[2, 2], eps)) * 2
+    qd = ca.vertcat((R[1, 0] - R[0, 1]) / s3, (R[0, 2] + R[2, 0]) / s3,
+                    (R[1, 2] + R[2, 1]) / s3, 0.25 * s3)
+    m = ca.fmax(ca.fmax(tr, R[0, 0]), ca.fmax(R[1, 1], R[2, 2]))
+    q = ca.if_else(tr >= m, qa, ca.if_else(R[0, 0] >= m, qb, ca.if_else(R[1, 1] >= m, qc, qd)))
+    q = q / ca.norm_2(q)
+    return ca.if_else(q[0] < 0, -q, q)
+
+
+class SailPlant(FEPlant):
+    """The spinning square sail as a finite-element plant (see the module docstring).
+
+    Build it with ``sailctrl.load_model("ikaros")``.
+
+    Attributes
+    ----------
+    geometry : :class:`~sailctrl.sail.builder.SailGeometry`
+    omega : float
+        Spin rate of the relative equilibrium, rad/s.
+    meta["equilibrium"] : dict
+        How ``x_eq`` was found (method, iterations, residual, hub tilt).
+    """
+
+    def __init__(self, structure, geometry, config, *, x_eq, name=None, source="",
+                 eq_info=None):
+        s = structure
+        self.structure = s
+        self.geometry = geometry
+        self.config = config
+        self.source = source
+        self._spec = None
+        sim = config["simulation"]
+        self.integrator_options = {"tol": sim["tol"], "max_step": sim["dt"]}
+        self.omega = config["spin"]["rate_rpm"] * 2 * np.pi / 60.0
+        self.hub = s.rigid_bodies[0]
+        self.srp = None
+        if config["srp"]["enabled"]:
+            from .srp import SRPLoad
+            mem = s.group("membrane")
+            self.srp = SRPLoad(mem.conn, s.nnodes, config["srp"])
+        n, m = 2 * s.ndof, s.ninputs
+        x = ca.MX.sym("x", n)
+        u = ca.MX.sym("u", m)
+        q, v = x[:s.ndof], x[s.ndof:]
+        f = s.casadi_internal_force(q, v)
+        fext = s.casadi_external_force(q, u)
+        if self.srp is not None:
+            fext = fext + self.srp.casadi_force(q)
+        xdot = ca.vertcat(v, ca.DM(1.0 / s.mass) * (fext - f))
+        y = self._output_expr(x)
+        lab = s.node_labels
+        states = [f"{lab[i]}_{a}" for i in range(s.nnodes) for a in "xyz"] + \
+                 [f"{lab[i]}_v{a}" for i in range(s.nnodes) for a in "xyz"]
+        SymbolicSystem.__init__(self, x, u, xdot, y, states=states,
+                                inputs=[i.name for i in s.inputs], outputs=list(OUTPUTS),
+                                name=name, x_eq=x_eq, u_eq=np.zeros(m), dt_hint=sim["dt"],
+                                meta={"config": config, "equilibrium": dict(eq_info or {})})
+        self._integrator = None
+        self._hmap = {}
+        self.meta["dof"] = s.ndof
+        self.meta["nodes"] = s.nnodes
+        self.meta["elements"] = {g.name: g.nel for g in s.groups}
+        yeq = self.outputs(self.x_eq)
+        self.meta["equilibrium"]["hub_tilt_rad"] = float(yeq[OUTPUTS.index("nutation")])
+        self.meta["equilibrium"]["tip_w_m"] = yeq[8:12].tolist()
+        self.meta["equilibrium"]["strain_energy_J"] = float(yeq[12])
+
+    # -- construction -------------------------------------------------------------------------
+    @classmethod
+    def from_config(cls, cfg, source="<solar_sail>"):
+        """Build the structure, find the spinning equilibrium, return the plant."""
+        import json
+
+        from .builder import build_structure
+        from .equilibrium import spinning_equilibrium
+        s, geo, _ = build_structure(cfg, source)
+        omega = cfg["spin"]["rate_rpm"] * 2 * np.pi / 60.0
+        hub = s.rigid_bodies[0]
+        rigid = np.array([hub.centre_node] + list(hub.rim_nodes) + list(geo.anchor))
+        key = json.dumps({k: v for k, v in cfg.items() if k not in ("name", "description",
+                                                                     "simulation", "reduction",
+                                                                     "impulse")},
+                         sort_keys=True, default=str)
+        if key in _EQ_CACHE:
+            q, info = _EQ_CACHE[key]
+        else:
+            eq = cfg["equilibrium"]
+            t0 = time.perf_counter()
+            q, info = spinning_equilibrium(s, omega, fixed_radial=rigid, rigid=rigid,
+                                           tol=eq["tol"], max_iter=eq["max_iter"],
+                                           prestretch=eq["prestretch"])
+            info = dict(info.__dict__, wall_s=time.perf_counter() - t0)
+            q = cls._align_spin_angle(s, hub, q)
+            _EQ_CACHE[key] = (q, info)
+        X = q.reshape(-1, 3)
+        V = np.cross(np.array([0.0, 0.0, omega]), X)
+        x_eq = np.concatenate([q, V.reshape(-1)])
+        return cls(s, geo, cfg, x_eq=x_eq, name=cfg["name"], source=source, eq_info=info)
+
+    @staticmethod
+    def _align_spin_angle(s, hub, q):
+        """Turn the equilibrium about z so the hub's x axis lies in the x-z plane (t = 0)."""
+        X = q.reshape(-1, 3)
+        P = np.stack([X[hub.rim_nodes[2 * i]] - X[hub.rim_nodes[2 * i + 1]] for i in range(3)],
+                     axis=1)
+        P /= np.linalg.norm(P, axis=0)
+        R = P @ hub.axes_ref.T
+        ex = R[:, 0]
+        phi = np.arctan2(ex[1], ex[0])
+        c, sn = np.cos(-phi), np.sin(-phi)
+        Rz = np.array([[c, -sn, 0], [sn, c, 0], [0, 0, 1.0]])
+        return (X @ Rz.T).reshape(-1)
+
+    # -- outputs --------------------------------------------------------------------------------
+    def _output_expr(self, x):
+        s = self.structure
+        N = s.nnodes
+        q, v = x[:s.ndof], x[s.ndof:]
+        Q = ca.reshape(q, 3, N)
+        V = ca.reshape(v, 3, N)
+        hub = self.hub
+        d = _rotation_expr(Q, hub)
+        dv = _rotation_expr(V, hub)
+        a = [di / ca.norm_2(di) for di in d]
+        adot = [(dvi - ai * ca.dot(ai, dvi)) / ca.norm_2(di) for di, dvi, ai in zip(d, dv, a)]
+        P = ca.horzcat(*a)
+        R = ca.mtimes(P, ca.DM(hub.axes_ref.T))
+        quat = _quat_from_R(R)
+        w_in = 0.5 * (ca.cross(a[0], adot[0]) + ca.cross(a[1], adot[1]) + ca.cross(a[2], adot[2]))
+        w_b = ca.mtimes(R.T, w_in)
+        m = ca.DM(s.node_mass.reshape(1, -1))
+        M = float(np.sum(s.node_mass))
+        c = ca.mtimes(Q, m.T) / M
+        r = Q - ca.repmat(c, 1, N)
+        Hx = ca.mtimes(r[1, :] * V[2, :] - r[2, :] * V[1, :], m.T)
+        Hy = ca.mtimes(r[2, :] * V[0, :] - r[0, :] * V[2, :], m.T)
+        Hz = ca.mtimes(r[0, :] * V[1, :] - r[1, :] * V[0, :], m.T)
+        H = ca.vertcat(Hx, Hy, Hz)
+        ez = R[:, 2] / ca.norm_2(R[:, 2])
+        nut = ca.atan2(ca.norm_2(ca.cross(ez, H)), ca.dot(ez, H))
+        hc = Q[:, hub.centre_node]
+        tips = [ca.dot(R[:, 2], Q[:, int(k)] - hc) / ca.dot(R[:, 2], R[:, 2])
+                for k in self.geometry.tip]
+        return ca.vertcat(quat, w_b, nut, *tips, self._strain_energy_expr(Q))
+
+    def _strain_energy_expr(self, Q):
+        total = 0
+        for g in self.structure.groups:
+            if g.name == "link":
+                continue
+            if g.nnode == 2:
+                xe = ca.SX.sym("xe", 6)
+                p = ca.SX.sym("p", 4)
+                e, _ = truss_strain([xe[0], xe[1], xe[2]], [xe[3], xe[4], xe[5]], p[0])
+                W = truss_energy(CASADI, e, p[1], p[2])
+                fun = ca.Function("w", [xe, p], [W]).map(g.nel)
+                Xe = ca.vertcat(Q[:, g.conn[:, 0].tolist()], Q[:, g.conn[:, 1].tolist()])
+            else:
+                xe = ca.SX.sym("xe", 9)
+                p = ca.SX.sym("p", 10)
+                xs = [[xe[3 * a + k] for k in range(3)] for a in range(3)]
+                G = [[p[2 * a + i] for i in range(2)] for a in range(3)]
+                (ea, eb, eg), _ = membrane_strain(xs, G)
+                W = membrane_energy(CASADI, ea, eb, eg, p[6], p[7], p[8], p[9])
+                fun = ca.Function("w", [xe, p], [W]).map(g.nel)
+                Xe = ca.vertcat(*[Q[:, g.conn[:, a].tolist()] for a in range(3)])
+            total = total + ca.sum2(fun(Xe, ca.DM(g.parameters())))
+        return total
+
+    def outputs(self, x, u=None):
+        """Outputs of a state or of rows of states (numeric, via the CasADi output)."""
+        x = self._x(x)
+        X = x.reshape(-1, self.nstates)
+        k = X.shape[0]
+        if k not in self._hmap:
+            self._hmap = {k: self.h.map(k)}
+        U = np.zeros((self.ninputs, k)) if u is None else np.broadcast_to(
+            np.asarray(u, float).reshape(-1, self.ninputs), (k, self.ninputs)).T
+        Y = np.asarray(self._hmap[k](X.T, U)).T
+        return Y[0] if x.ndim == 1 else Y.reshape(x.shape[:-1] + (len(OUTPUTS),))
+
+    def hub_rotation(self, x):
+        """Rotation matrix body -> inertial of the hub (orthonormalized)."""
+        P = self.positions(x)
+        hub = self.hub
+        D = np.stack([P[hub.rim_nodes[2 * i]] - P[hub.rim_nodes[2 * i + 1]] for i in range(3)],
+                     axis=1)
+        D /= np.linalg.norm(D, axis=0)
+        U, _, Vt = np.linalg.svd(D @ hub.axes_ref.T)
+        return U @ Vt
+
+    def hub_frame_positions(self, x):
+        """Nodal positions relative to the hub centre in the hub body frame, ``(nnodes, 3)``."""
+        P = self.positions(x)
+        return (P - P[self.hub.centre_node]) @ self.hub_rotation(x)
+
+    def inertia_tensor(self, x):
+        """Inertia tensor of the (deformed) craft about its mass centre, inertial axes (kg m2)."""
+        s = self.structure
+        P = self.positions(x)
+        r = P - s.centre_of_mass(P.reshape(-1))
+        m = s.node_mass
+        return np.sum(m) * 0 + (np.eye(3) * np.sum(m * np.sum(r * r, 1))
+                                - np.einsum("i,ij,ik->jk", m, r, r))
+
+    def element_energy_density(self, x):
+        """Strain energy per unit reference area of every membrane triangle (J/m2)."""
+        g = self.structure.group("membrane")
+        q = self._x(x)[:self.ndof]
+        return g.energy(g.strain(g.gather(q))) / g.area
+
+    # -- initial states -------------------------------------------------------------------------
+    def initial_state(self, nutation_deg=0.0, transverse_rate=None):
+        """The spinning equilibrium, optionally with an initial nutation.
+
+        Parameters
+        ----------
+        nutation_deg : float
+            Angle (deg) between the total angular momentum and the
+            equilibrium spin axis (inertial z), set by adding a rigid
+            transverse angular velocity ``w_t`` about the inertial x axis to
+            the equilibrium's velocities, ``w_t`` solved from the deformed
+            craft's inertia tensor ``I``: angle(``I (Omega e_z + w_t e_x)``, e_z).
+            The hub's own axis starts within the equilibrium tilt
+            (``meta["equilibrium"]["hub_tilt_rad"]``) of that value.
+        transverse_rate : float, optional
+            Give ``w_t`` (rad/s) directly instead.
+        """
+        nutation_deg = float(nutation_deg)
+        if not (np.isfinite(nutation_deg) and 0.0 <= nutation_deg < 60.0):
+            raise ParameterError(f"nutation_deg must be in [0, 60), got {nutation_deg!r}")
+        x = self.x_eq.copy()
+        if transverse_rate is None and nutation_deg == 0.0:
+            return x
+        I = self.inertia_tensor(x)
+        Om = self.omega
+        if transverse_rate is None:
+            th = np.radians(nutation_deg)
+
+            def angle(wt):
+                H = I @ np.array([wt, 0.0, Om])
+                return np.arctan2(np.hypot(H[0], H[1]), H[2])
+
+            lo, hi = 0.0, Om * np.tan(th) * I[2, 2] / I[0, 0] * 4 + 1e-12
+            a0 = angle(0.0)
+            for _ in range(200):
+                mid = 0.5 * (lo + hi)
+                if (angle(mid) - a0) < th:     # measured from the equilibrium's own offset
+                    lo = mid
+                else:
+                    hi = mid
+            wt = 0.5 * (lo + hi)
+        else:
+            wt = float(transverse_rate)
+        P = self.positions(x)
+        c = self.structure.centre_of_mass(P.reshape(-1))
+        V = self.velocities(x) + np.cross(np.array([wt, 0.0, 0.0]), P - c)
+        return self.state_from(P, V)
+
+    # -- integration ----------------------------------------------------------------------------
+    @property
+    def integrator(self):
+        if self._integrator is None:
+            self._integrator = SailIntegrator(self.structure, self.srp,
+                                              **self.integrator_options)
+        return self._integrator
+
+    def _simulate(self, t_final, dt, x0, u, progress=False):
+        """Energy-momentum run (``sailctrl.simulate`` dispatches here)."""
+        from tqdm.auto import tqdm
+
+        from ..errors import ConvergenceError, TrajectoryDivergedError
+        from ..simulation import SimulationResult
+        nsteps = int(round(t_final / dt))
+        x0 = check_vector(x0, self.nstates, "x0")
+        m = self.ninputs
+        X = np.full((nsteps + 1, self.nstates), np.nan)
+        U = np.zeros((nsteps + 1, m))
+        X[0] = x0
+        integ = self.integrator
+        stats0 = dict(integ.stats)
+        iters = np.zeros(nsteps, dtype=int)
+        status, message = 0, "ok"
+        wall = time.perf_counter()
+        bar = tqdm(total=nsteps, disable=not progress, desc=f"{self.name}: EMM", unit="step",
+                   leave=False)
+        k = 0
+        x = x0
+        try:
+            if callable(u):
+                uprev = np.zeros(m)
+                for k in range(nsteps):
+                    y = self.outputs(x, uprev)
+                    uk = np.asarray(u(k * dt, y), dtype=float).reshape(-1)
+                    if uk.shape != (m,):
+                        raise ShapeError(f"u(t, y) must return shape ({m},), got {uk.shape}")
+                    res = integ.integrate(x, dt, dt, u=uk, t0=k * dt, run=self.name)
+                    x = res.x[-1]
+                    X[k + 1], U[k] = x, uk
+                    iters[k] = res.newton_iterations.sum()
+                    uprev = uk
+                    bar.update(1)
+                U[-1] = U[-2] if nsteps else 0.0
+            else:
+                uc = self.u_eq if u is None else check_vector(u, m, "u")
+                U[:] = uc
+                chunk = max(1, min(nsteps, 50))
+                while k < nsteps:
+                    nk = min(chunk, nsteps - k)
+                    res = integ.integrate(x, nk * dt, dt, u=uc, t0=k * dt, run=self.name)
+                    X[k + 1:k + nk + 1] = res.x[1:]
+                    iters[k:k + nk] = res.newton_iterations
+                    x = res.x[-1]
+                    k += nk
+                    bar.update(nk)
+        except (ConvergenceError, TrajectoryDivergedError) as exc:
+            status, message = -1, str(exc)
+        finally:
+            bar.close()
+        wall = time.perf_counter() - wall
+        t = dt * np.arange(nsteps + 1)
+        good = np.all(np.isfinite(X), axis=1)
+        last = nsteps + 1 if good.all() else int(np.argmin(good))
+        X, U, t = X[:last], U[:last], t[:last]
+        Y = self.outputs(X, U) if last else np.zeros((0, len(OUTPUTS)))
+        info = {"method": "energy-momentum (implicit midpoint, strain-space discrete gradient)",
+                "dt": dt, "max_step": integ.max_step, "tol": integ.tol, "wall_s": wall,
+                "newton_iterations": int(iters.sum()),
+                "newton_per_step": float(iters[:max(last - 1, 1)].mean()) if nsteps else 0.0,
+                "step_cuts": integ.stats["cuts"] - stats0["cuts"],
+                "gonzalez": integ.stats["gonzalez"] - stats0["gonzalez"],
+                "regime_switches": integ.stats["switches"] - stats0["switches"],
+                "dof": self.ndof}
+        return SimulationResult(t, X, Y, U, list(self.state_labels), list(self.input_labels),
+                                list(self.output_labels), status, message, info)
+
+    # -- products -------------------------------------------------------------------------------
+    def write_report(self, res, out):
+        """Sail-specific products of a simulation in ``out`` (see :mod:`sailctrl.sail.report`)."""
+        from .report import write_report
+        return write_report(self, res, Path(out))
+
+    # -- pickling -------------------------------------------------------------------------------
+    def __getstate__(self):
+        return {"config": self.config, "source": self.source, "x_eq": self.x_eq,
+                "name": self.name, "eq": self.meta.get("equilibrium", {}),
+                "model_file": getattr(self, "model_file", None)}
+
+    def __setstate__(self, state):
+        from .builder import build_structure
+        s, geo, _ = build_structure(state["config"], state["source"])
+        SailPlant.__init__(self, s, geo, state["config"], x_eq=state["x_eq"], name=state["name"],
+                           source=state["source"], eq_info=state["eq"])
+        if state.get("model_file"):
+            self.model_file = state["model_file"]

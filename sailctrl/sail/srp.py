@@ -1,0 +1,108 @@
+"""Solar radiation pressure on the membrane triangles (physics.md section 8).
+
+Non-ideal flat plate (McInnes) per triangle of current area ``A`` and unit
+normal ``n`` (oriented so that ``n . s >= 0`` with ``s`` the direction of the
+sunlight, Sun -> sail), Sun angle ``theta`` (``cos theta = n . s``):
+
+    F_n = P A [(1 + r s_p) cos^2 + B_f (1 - s_p) r cos + (1 - r)(e_f B_f - e_b B_b)/(e_f + e_b) cos]
+    F_t = P A (1 - r s_p) cos sin
+
+The normal component pushes along ``n`` (away from the Sun), the tangential
+one along the in-plane projection of ``s``; ``F_n n + F_t t`` with
+``F_t t = P A (1 - r s_p) cos (s - cos n)``.  Each triangle's force is lumped
+a third per node.  The kernel is written once on coordinate components
+(numpy arrays over all triangles, or CasADi scalars of one triangle).
+
+Reflectivity control: an element with control value ``c`` in [0, 1] has
+``r -> r (1 - c) + r_off c`` and ``s_p -> s_p (1 - c)`` (``c = 1``: the
+device switched to its diffuse, low-reflectivity state, ``r_off = 0.3``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["srp_triangle_force", "SRPLoad"]
+
+R_OFF = 0.3
+
+
+def srp_triangle_force(B, x0, x1, x2, sun, P, r, sp, Bf, Bb, ef, eb, c=0.0):
+    """Force components (list of 3) on one or many triangles (not yet lumped)."""
+    d1 = [b - a for a, b in zip(x0, x1)]
+    d2 = [b - a for a, b in zip(x0, x2)]
+    nx = d1[1] * d2[2] - d1[2] * d2[1]
+    ny = d1[2] * d2[0] - d1[0] * d2[2]
+    nz = d1[0] * d2[1] - d1[1] * d2[0]
+    nn = B.sqrt(nx * nx + ny * ny + nz * nz)
+    A = 0.5 * nn
+    n = [nx / nn, ny / nn, nz / nn]
+    cs = n[0] * sun[0] + n[1] * sun[1] + n[2] * sun[2]
+    sgn = B.where(cs >= 0, 1.0, -1.0)
+    n = [sgn * v for v in n]
+    cs = sgn * cs
+    rr = r * (1.0 - c) + R_OFF * c
+    ss = sp * (1.0 - c)
+    Fn = P * A * ((1.0 + rr * ss) * cs * cs + Bf * (1.0 - ss) * rr * cs
+                  + (1.0 - rr) * (ef * Bf - eb * Bb) / (ef + eb) * cs)
+    Ft = P * A * (1.0 - rr * ss) * cs
+    return [Fn * n[k] + Ft * (sun[k] - cs * n[k]) for k in range(3)]
+
+
+class SRPLoad:
+    """Numeric SRP nodal forces of the membrane triangles of a structure."""
+
+    def __init__(self, conn, nnodes, cfg, control_sets=()):
+        self.conn = np.asarray(conn, dtype=int)
+        self.nnodes = nnodes
+        s = np.asarray(cfg["sun_direction"], dtype=float)
+        self.sun = s / np.linalg.norm(s)
+        self.par = (cfg["pressure"], cfg["reflectivity"], cfg["specular"], cfg["B_front"],
+                    cfg["B_back"], cfg["emissivity_front"], cfg["emissivity_back"])
+        # control_sets: list of element-index arrays, one per control input
+        self.sets = [np.asarray(c, dtype=int) for c in control_sets]
+
+    def element_control(self, u_rcd):
+        c = np.zeros(len(self.conn))
+        for k, idx in enumerate(self.sets):
+            c[idx] = np.clip(u_rcd[k], 0.0, 1.0)
+        return c
+
+    def force(self, q, u_rcd=()):
+        from ..fem.backend import NUMPY
+        X = np.asarray(q).reshape(-1, 3)
+        x = [[X[self.conn[:, a], d] for d in range(3)] for a in range(3)]
+        c = self.element_control(u_rcd) if len(self.sets) else 0.0
+        F = srp_triangle_force(NUMPY, *x, self.sun, *self.par, c=c)
+        f = np.zeros((self.nnodes, 3))
+        for d in range(3):
+            for a in range(3):
+                f[:, d] += np.bincount(self.conn[:, a], F[d] / 3.0, minlength=self.nnodes)
+        return f.reshape(-1)
+
+    def casadi_force(self, q, u_rcd=None):
+        """The same nodal force as a CasADi expression (mapped over the triangles)."""
+        import casadi as ca
+        import scipy.sparse as sps
+
+        from ..fem.backend import CASADI
+        xe = ca.SX.sym("xe", 9)
+        ce = ca.SX.sym("c", 1)
+        F = srp_triangle_force(CASADI, [xe[0], xe[1], xe[2]], [xe[3], xe[4], xe[5]],
+                               [xe[6], xe[7], xe[8]], self.sun.tolist(), *self.par, c=ce)
+        fe = ca.vertcat(*[F[d] / 3.0 for _ in range(3) for d in range(3)])
+        fun = ca.Function("srp", [xe, ce], [fe]).map(len(self.conn))
+        Q = ca.reshape(q, 3, self.nnodes)
+        Xe = ca.vertcat(*[Q[:, self.conn[:, a].tolist()] for a in range(3)])
+        if u_rcd is not None and len(self.sets):
+            S = np.zeros((len(self.conn), len(self.sets)))
+            for k, idx in enumerate(self.sets):
+                S[idx, k] = 1.0
+            c = ca.transpose(ca.mtimes(ca.DM(S), u_rcd))
+        else:
+            c = ca.DM.zeros(1, len(self.conn))
+        fe_all = fun(Xe, c)
+        dofs = (self.conn[:, :, None] * 3 + np.arange(3)[None, None, :]).reshape(len(self.conn), -1)
+        A = sps.csc_matrix((np.ones(dofs.size), (dofs.ravel(), np.arange(dofs.size))),
+                           shape=(3 * self.nnodes, dofs.size))
+        return ca.mtimes(ca.DM(A), ca.vec(fe_all))
