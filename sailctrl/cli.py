@@ -31,6 +31,16 @@ def _overrides(items):
     return out
 
 
+def _jsonable(obj):
+    """JSON fallback for numpy values in summaries."""
+    import numpy as np
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"not JSON serializable: {type(obj).__name__}")
+
+
 def _cmd_reduce(args):
     from .pipeline import reduce_job
     if args.order is not None and args.tol is not None:
@@ -67,7 +77,8 @@ def _cmd_simulate(args):
                       title=f"{Path(str(getattr(plant, 'model_file', args.model))).stem}: outputs")
     (out / "summary.json").write_text(json.dumps(
         {"model": str(getattr(plant, "model_file", args.model)), "t_final": args.t_final,
-         "status": res.status, "message": res.message, "info": res.info}, indent=2))
+         "status": res.status, "message": res.message, "info": res.info}, indent=2,
+        default=_jsonable))
     if hasattr(plant, "write_report"):
         plant.write_report(res, out)
     print(f"simulated {args.t_final:g} s: status {res.status} ({res.message})")

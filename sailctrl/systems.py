@@ -124,9 +124,15 @@ class SymbolicSystem(ct.NonlinearIOSystem):
 
     def is_input_affine(self):
         """True if ``xdot = f0(x) + g(x) u`` (checked symbolically)."""
-        x, u, xdot, _ = self.symbols()
-        g = ca.jacobian(xdot, u)
-        return not ca.depends_on(g, u)
+        if getattr(self, "_input_affine", None) is None:
+            x, u, xdot, _ = self.symbols()
+            g = ca.Function("g_affine", [x, u], [ca.jacobian(xdot, u)])
+            if g.is_a("MXFunction"):
+                # function-call nodes hide the structure: expand to scalar expressions
+                g = g.expand()
+            xs, us = g.sx_in()
+            self._input_affine = not ca.depends_on(g(xs, us), us)
+        return self._input_affine
 
     def input_matrix(self):
         """casadi.Function ``x -> g(x) = d xdot / d u`` (for input-affine systems)."""
