@@ -81,7 +81,10 @@ class ReducedEMM(ReducedModel):
     :func:`~sailctrl.reduction.mechanical_projection` with the plant's
     lumped masses.  :func:`sailctrl.simulate` on it uses the reduced
     energy-momentum step (hook ``_simulate``); :attr:`rk_model` is the same
-    continuous model without the hook, for Runge-Kutta.
+    continuous model without the hook, for Runge-Kutta.  ``save()`` writes
+    the continuous model only (``load_rom`` then gives a plain
+    :class:`ReducedModel`, integrated by Runge-Kutta); pickling keeps the
+    plant and the basis, hence the reduced energy-momentum step.
 
     Parameters
     ----------
