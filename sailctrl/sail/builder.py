@@ -37,6 +37,15 @@ devices; the bare 7.5 um polyimide film is ``1.42e3 * 7.5e-6 = 0.0107``
 kg/m2), the bridges ``bridge.areal_density``; element density is the areal
 density divided by the thickness, lumped a third per node.
 
+Tether stiffness: ``tethers.center_EA`` and ``tip_EA`` are *effective* axial
+stiffnesses (default 100 N).  A 0.75 m Kevlar-class tether (EA ~ 1e4 N)
+carrying the ~0.3 N of centrifugal tension at 1 rpm stretches 20 um, so a
+hub wobble of a few micro-radians slackens it: the energy-momentum step's
+Newton iteration then chatters between taut and slack on nearly every step
+(we measured 40 iterations and step cuts per step).  At 100 N the same
+tension stretches the tether 2 mm, which also stands for the compliance of
+the attachments; raise it to study stiff tethers.
+
 Node order: petal 0 rows (``p0_j_i``, ``j`` outer loop), petals 1..3, the 4
 corners, the 4 tips, the anchors, then the hub cluster (``hub_c``,
 ``hub_r0..5``) appended by the structure builder.
@@ -83,7 +92,7 @@ SIMULATION = {
     "dt": Field(float, default=1.0, positive=True,
                 doc="default sample step and largest energy-momentum step, s"),
     "t_final": Field(float, default=2000.0, positive=True, doc="default horizon, s"),
-    "tol": Field(float, default=1e-10, positive=True,
+    "tol": Field(float, default=1e-7, positive=True,
                  doc="Newton tolerance of the energy-momentum step (relative displacement)"),
 }
 
@@ -132,12 +141,12 @@ SCHEMA = {
     },
     "tethers": {
         "center_per_petal": Field(int, default=2, minimum=1, doc="center tethers per petal"),
-        "center_EA": Field(float, default=1.0e4, positive=True,
+        "center_EA": Field(float, default=100.0, positive=True,
                            doc="axial stiffness of a center tether, N"),
         "center_damping": Field(float, default=5.0, nonnegative=True,
                                 doc="center tether damping, N s/m (while taut)"),
         "tip_length": Field(float, default=1.0, positive=True, doc="tip tether length, m"),
-        "tip_EA": Field(float, default=1.0e4, positive=True,
+        "tip_EA": Field(float, default=100.0, positive=True,
                         doc="axial stiffness of a tip tether, N"),
         "tip_damping": Field(float, default=0.0, nonnegative=True,
                              doc="tip tether damping, N s/m"),

@@ -12,22 +12,38 @@ rigid rotation since the strain rates are zero).  Its velocities are then
 
 physics.md section 10: at low spin the slack and wrinkled membrane makes
 the static tangent singular, and the centrifugal term makes it indefinite
-in-plane, so plain Newton fails.  We use **pseudo-transient continuation**
-(a damped, implicit dynamic relaxation in the rotating frame):
+in-plane, so plain Newton fails.  We use **pseudo-transient continuation** (a damped, implicit dynamic
+relaxation in the rotating frame):
 
     (K(q) - Omega^2 M P + M / tau^2) dq = -R(q),
 
-where ``K`` is the exact sparse tangent of the internal forces and the
-pseudo-time step ``tau`` grows as the residual falls (switched evolution
-relaxation, ``tau <- tau * min(10, r_old / r_new)``, capped at
-``1e4 / Omega``), with a backtracking line search on ``|R|`` and a step cut
-of ``tau`` when it fails.  The ``M / tau^2`` term regularizes the singular
-directions (slack regions, the free spin angle, the axial translation)
-without changing the fixed point: the result satisfies ``R(q) = 0`` to the
-reported tolerance with no regularization left in it.  After every update the
-mass centre is moved back onto the spin axis (translations do not change the
-internal forces; the in-plane translation is the one unstable direction of
-the centrifugal potential).
+where ``K`` is the exact sparse tangent of the internal forces.  Globalization:
+
+* a backtracking (Armijo) line search on the rotating-frame effective
+  potential ``V(q) = W(q) - Omega^2/2 sum m (x^2 + y^2)`` (the equilibrium is
+  its minimum for a major-axis spinner, once the mass centre is held on the
+  axis); a residual-norm merit failed here, because the membrane is floppy
+  out of plane at the flat state and stiffens violently once deflected;
+* ``tau`` doubles after a full step and halves after a cut (capped at
+  ``1e6 / Omega``), so the iteration turns into Newton's method near the
+  solution;
+* the hub cluster (and its tether anchors) is moved rigidly: the rigid part
+  of ``dq`` on those nodes is fitted and its rotation applied exactly
+  (Rodrigues), since a linearized 1 deg turn of the hub would stretch its
+  penalty links by 1e-4;
+* Jacobian-only gauge terms for the free spin angle; the ``M / tau^2`` term
+  regularizes the singular directions (slack regions, axial translation)
+  without changing the fixed point;
+* after every update the mass centre is moved back onto the spin axis
+  (translations do not change internal forces; the in-plane translation is
+  the one unstable direction of the centrifugal potential).
+
+Convergence is measured by the largest residual acceleration ``|R_i|/m_i``
+relative to the largest centrifugal acceleration.  On the default sail it
+reaches ~4e-6 in ~16 iterations (0.5 s); below that, Newton on the
+non-smooth (wrinkle/slack) energy stalls at that level, whose forces are
+~1e-8 N, so the model file asks for 1e-5 and ``plant.meta["equilibrium"]``
+reports the value reached.
 
 The reference is first stretched radially by ``prestretch`` (default 1e-6,
 the order of the centrifugal strains at 1 rpm) so that the membranes and

@@ -43,7 +43,7 @@ from ..fem.backend import CASADI
 from ..fem.membrane import membrane_energy, membrane_strain
 from ..fem.plant import FEPlant
 from ..fem.truss import truss_energy, truss_strain
-from ..integrate.energy_momentum import EnergyMomentumIntegrator
+from ..integrate.energy_momentum import EnergyMomentumIntegrator, _NewtonFailure
 from ..systems import SymbolicSystem, check_vector
 
 __all__ = ["SailPlant", "OUTPUTS"]
@@ -97,7 +97,58 @@ class SailIntegrator(EnergyMomentumIntegrator):
         return (c + vc * h + rr + h * vdef).reshape(-1)
 
     def step(self, q0, v0, h, u, q_guess=None):
-        return super().step(q0, v0, h, u, self._predict(q0, v0, h))
+        guess = self._predict(q0, v0, h)
+        try:
+            return super().step(q0, v0, h, u, guess)
+        except _NewtonFailure:
+            self.stats["damped"] = self.stats.get("damped", 0) + 1
+            return self._damped_step(q0, v0, h, u, guess)
+
+    def _damped_step(self, q0, v0, h, u, guess):
+        """Newton with a backtracking line search on the residual, for regime-switch cycling.
+
+        When cables go slack/taut or triangles switch between taut, wrinkled
+        and slack during the iteration, plain Newton on the piecewise-smooth
+        residual can cycle (physics.md section 10).  This fallback takes the
+        same Newton direction (the engine's residual and Newton matrix) but
+        halves the step until ``max |R| h^2/(2m)`` decreases; it accepts at the
+        engine's tolerance, or at ten times it once the iteration stagnates.
+        On failure the engine cuts the step as usual.
+        """
+        import scipy.sparse.linalg as spla
+        s = self.s
+        scale = h * h / (2.0 * s.mass)
+        atol = self.tol * self.L
+        q1 = guess.copy()
+        caches = [{} for _ in s.groups]
+        R, parts, info = self._residual(q0, v0, q1, h, u, caches)
+        res = float(np.max(np.abs(R * scale)))
+        best = res
+        stall = 0
+        for it in range(1, 61):
+            if res <= atol or (stall >= 4 and res <= 10 * atol):
+                v1 = 2.0 * (q1 - q0) / h - v0
+                for gi in info:
+                    self.stats["gonzalez"] += int(np.count_nonzero(gi["gonzalez"]))
+                    self.stats["switches"] += int(np.count_nonzero(gi["regime0"] != gi["regime1"]))
+                return q1, v1, it, info
+            J = self.asm.assemble(parts)
+            try:
+                dq = spla.splu(J, permc_spec="MMD_AT_PLUS_A").solve(-R)
+            except RuntimeError:
+                break
+            alpha = 1.0
+            for _ in range(10):
+                qt = q1 + alpha * dq
+                Rt, pt, it_info = self._residual(q0, v0, qt, h, u, caches)
+                rt = float(np.max(np.abs(Rt * scale)))
+                if np.isfinite(rt) and rt < res:
+                    break
+                alpha *= 0.5
+            q1, R, parts, info, res = qt, Rt, pt, it_info, rt
+            stall = stall + 1 if res > 0.5 * best else 0
+            best = min(best, res)
+        raise _NewtonFailure("no convergence of the damped Newton fallback", res, q1, info)
 
     def _residual(self, q0, v0, q1, h, u, caches):
         R, parts, info = super()._residual(q0, v0, q1, h, u, caches)
@@ -161,7 +212,7 @@ class SailPlant(FEPlant):
         self.source = source
         self._spec = None
         sim = config["simulation"]
-        self.integrator_options = {"tol": sim["tol"], "max_step": sim["dt"]}
+        self.integrator_options = {"tol": sim["tol"], "max_step": sim["dt"], "max_iter": 12}
         self.omega = config["spin"]["rate_rpm"] * 2 * np.pi / 60.0
         self.hub = s.rigid_bodies[0]
         self.srp = None

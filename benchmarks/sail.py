@@ -1,0 +1,91 @@
+"""Benchmark: wall time of the full-order IKAROS-class sail and where it goes.
+
+Loads ``models/ikaros.toml`` (default mesh unless ``--n``), simulates
+``--t-final`` seconds (default 2000 s, the seed's horizon) from
+``initial_state(nutation_deg=--nutation)`` with the energy-momentum
+integrator on one core, and prints/writes (``benchmarks/results/sail.json``):
+DOF, build + equilibrium time, simulation wall time, Newton iterations per
+step, step cuts and damped-Newton fallbacks, conservation errors, and a
+cProfile summary of the functions the time goes to (``--profile``).
+
+Target (issue 4): default mesh >= 1500 DOF, 2000 s in < 60 s on one core.
+
+Run: ``OMP_NUM_THREADS=1 python benchmarks/sail.py [--t-final 2000] [--n 7] [--profile]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import io
+import json
+import os
+import pstats
+import time
+from pathlib import Path
+
+import numpy as np
+
+import sailctrl
+
+
+def run(t_final, n=None, nutation=1.0, profile=False, out=None):
+    over = {} if n is None else {"mesh.n": n}
+    t0 = time.perf_counter()
+    plant = sailctrl.load_model("ikaros", **over)
+    t_build = time.perf_counter() - t0
+    x0 = plant.initial_state(nutation_deg=nutation)
+    prof = cProfile.Profile() if profile else None
+    t0 = time.perf_counter()
+    if prof:
+        prof.enable()
+    res = sailctrl.simulate(plant, t_final, x0=x0, progress=True)
+    if prof:
+        prof.disable()
+    wall = time.perf_counter() - t0
+    E = plant.energy(res.x[::max(1, len(res.t) // 500)])
+    L = plant.angular_momentum(res.x[::max(1, len(res.t) // 500)])
+    row = {
+        "dof": plant.ndof, "nodes": plant.structure.nnodes, "elements": plant.meta["elements"],
+        "mesh_n": plant.config["mesh"]["n"], "t_final": t_final, "dt": res.info["dt"],
+        "status": res.status, "message": res.message[:300], "samples": len(res.t),
+        "build_and_equilibrium_s": t_build, "equilibrium": plant.meta["equilibrium"],
+        "simulate_wall_s": wall, "wall_per_simulated_s": wall / max(res.t[-1], 1e-9),
+        "extrapolated_2000s_wall_s": wall / max(res.t[-1], 1e-9) * 2000.0,
+        "newton_per_step": res.info["newton_per_step"], "step_cuts": res.info["step_cuts"],
+        "damped_newton_fallbacks": plant.integrator.stats.get("damped", 0),
+        "regime_switches": res.info["regime_switches"],
+        "energy_rel_drift": float(np.max(np.abs(E - E[0])) / E[0]),
+        "angular_momentum_rel_drift": float(np.max(np.linalg.norm(L - L[0], axis=1))
+                                            / np.linalg.norm(L[0])),
+        "target": "default mesh >= 1500 DOF, 2000 s in < 60 s on one core",
+    }
+    print(json.dumps({k: v for k, v in row.items() if k != "equilibrium"}, indent=2))
+    if prof:
+        s = io.StringIO()
+        pstats.Stats(prof, stream=s).sort_stats("tottime").print_stats(12)
+        text = s.getvalue()
+        print(text)
+        row["profile_top"] = text.splitlines()[:40]
+    if out:
+        out = Path(out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(row, indent=2, default=str))
+        print(f"wrote {out}")
+    return row
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--t-final", type=float, default=2000.0)
+    ap.add_argument("--n", type=int, default=None, help="mesh.n (default: the model file's)")
+    ap.add_argument("--nutation", type=float, default=1.0, help="initial nutation, deg")
+    ap.add_argument("--profile", action="store_true")
+    ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "sail.json"))
+    args = ap.parse_args(argv)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    run(args.t_final, args.n, args.nutation, args.profile, args.out)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,188 @@
+"""The IKAROS-class sail plant: model file, equilibrium, conservation, spin, nutation, damping.
+
+Default tests use a coarse mesh (``mesh.n = 3``, ~400 DOF) so the whole file
+runs in a couple of minutes; the 2000 s runs of the default mesh are
+``@pytest.mark.slow``.
+"""
+
+import numpy as np
+import pytest
+
+import sailctrl
+from sailctrl.errors import ModelFileError
+from sailctrl.sail import OUTPUTS, SailPlant
+
+COARSE = {"mesh.n": 3}
+UNDAMPED = {"tethers.center_damping": 0.0, "tethers.tip_damping": 0.0}
+
+
+@pytest.fixture(scope="module")
+def default_plant():
+    return sailctrl.load_model("ikaros")
+
+
+@pytest.fixture(scope="module")
+def coarse_undamped():
+    return sailctrl.load_model("ikaros", **COARSE, **UNDAMPED)
+
+
+def spin_axis_inertia(plant, x):
+    """Inertia of the deformed craft about the axis of H (kg m2), and |H|."""
+    I = plant.inertia_tensor(x)
+    H = plant.angular_momentum(x)
+    h = H / np.linalg.norm(H)
+    return float(h @ I @ h), float(np.linalg.norm(H))
+
+
+def test_default_model_sizes_labels_and_mass(default_plant):
+    p = default_plant
+    assert isinstance(p, SailPlant)
+    assert p.ndof >= 1500 and p.nstates == 2 * p.ndof
+    assert p.input_labels == ["tx", "ty", "tz"]
+    assert p.output_labels == OUTPUTS
+    assert p.output_labels[:8] == ["q0", "q1", "q2", "q3", "wx", "wy", "wz", "nutation"]
+    s = p.structure
+    # hub 290 kg + tips 4 x 0.5 + membranes (petals 0.08 kg/m2, bridges bare film)
+    mem = s.group("membrane")
+    assert s.total_mass == pytest.approx(290 + 2.0 + float(np.sum(mem.rho * mem.V)), rel=1e-12)
+    assert 12.0 < float(np.sum(mem.rho * mem.V)) < 16.0
+    I = p.inertia_tensor(p.x_eq)
+    assert 700 < I[2, 2] < 900 and 1.7 < I[2, 2] / I[0, 0] < 2.1      # major-axis spinner
+    # the hub as a whole (cluster + anchors) keeps hub.mass and hub.inertia
+    hub = s.rigid_bodies[0]
+    idx = [hub.centre_node] + hub.rim_nodes + list(p.geometry.anchor)
+    m, X = s.node_mass[idx], s.X[idx]
+    assert np.sum(m) == pytest.approx(290.0, rel=1e-12)
+    J = sum(mi * (xi @ xi * np.eye(3) - np.outer(xi, xi)) for mi, xi in zip(m, X))
+    assert np.allclose(J, [[66, 0, 0.5], [0, 69, 0], [0.5, 0, 91]], atol=1e-9)
+
+
+def test_equilibrium_is_a_spinning_relative_equilibrium(default_plant):
+    """Truth: x_eq = rotating-frame equilibrium at 1 rpm; tethers taut, membrane partly wrinkled."""
+    p = default_plant
+    eq = p.meta["equilibrium"]
+    assert eq["residual"] <= 1e-5 and "pseudo-transient" in eq["method"]
+    s = p.structure
+    q = p.x_eq[:s.ndof]
+    cab = s.group("cable")
+    assert np.all(cab.axial_force(q) > 0)                             # every tether taut
+    mem = s.group("membrane")
+    reg = mem.regime(mem.strain(mem.gather(q)))
+    assert np.count_nonzero(reg == 0) > 0 and np.count_nonzero(reg == 1) > 0   # taut + wrinkled
+    y = p.output(0.0, p.x_eq, np.zeros(3))
+    assert np.linalg.norm(y[:4]) == pytest.approx(1.0, abs=1e-12)
+    assert y[6] == pytest.approx(2 * np.pi / 60, rel=1e-3)            # wz = 1 rpm
+    assert 0 < y[7] < np.radians(2.0)         # hub tilted by its product of inertia
+    assert y[12] > 0
+    # the spin rate equals H / spin-axis inertia of the deformed craft
+    Is, H = spin_axis_inertia(p, p.x_eq)
+    assert H / Is == pytest.approx(p.omega, rel=1e-9)
+
+
+def test_spin_override_and_nutation_initial_state():
+    p = sailctrl.load_model("ikaros", **{"spin.rate_rpm": 1.5, **COARSE})
+    assert p.omega == pytest.approx(1.5 * 2 * np.pi / 60)
+    assert p.output(0, p.x_eq, np.zeros(3))[6] == pytest.approx(p.omega, rel=1e-3)
+    x = p.initial_state(nutation_deg=3.0)
+    H = p.angular_momentum(x)
+    assert np.degrees(np.arctan2(np.hypot(H[0], H[1]), H[2])) == pytest.approx(3.0, abs=1e-6)
+    assert np.allclose(p.linear_momentum(x), 0.0, atol=1e-10)
+    assert np.array_equal(p.initial_state(), p.x_eq)
+
+
+@pytest.mark.parametrize("key,value,message", [
+    ("membrane.thickness", -7.5e-6, "membrane.thickness: must be > 0"),
+    ("tip.mass", 0.0, "tip.mass: must be > 0"),
+    ("mesh.n", 0, "mesh.n: must be >= 1"),
+    ("membrane.thicknes", 1e-6, "unknown key 'membrane.thicknes' (did you mean 'thickness'?)"),
+    ("bridge.width", 5.0, "bridge.width: must be <"),
+    ("hub.radius", 2.0, "hub.radius: must be smaller"),
+    ("hub.inertia", [[1.0, 0, 0], [0, 1.0, 0], [0, 0, 5.0]], "hub.inertia: principal moments"),
+])
+def test_bad_model_files_name_the_key(key, value, message):
+    with pytest.raises(ModelFileError) as info:
+        sailctrl.load_model("ikaros", **{key: value})
+    assert message in str(info.value) and "ikaros.toml" in str(info.value)
+
+
+def test_bad_file_on_disk(tmp_path):
+    text = (sailctrl.models.MODELS_DIR / "ikaros.toml").read_text()
+    p = tmp_path / "bad.toml"
+    p.write_text(text.replace("thickness = 7.5e-6      # m\n", "thickness = -7.5e-6\n", 1))
+    with pytest.raises(ModelFileError, match=r"bad\.toml: membrane\.thickness: must be > 0"):
+        sailctrl.load_model(p)
+
+
+def test_outputs_match_numeric_hub_frame(coarse_undamped):
+    p = coarse_undamped
+    x = p.initial_state(nutation_deg=5.0)
+    # turn the whole state by a large rotation about an oblique axis: outputs follow
+    th, k = 2.5, np.array([1.0, 2.0, 0.5]) / np.linalg.norm([1.0, 2.0, 0.5])
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    Rg = np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * K @ K
+    xr = p.state_from(p.positions(x) @ Rg.T, p.velocities(x) @ Rg.T)
+    y, yr = p.output(0, x, np.zeros(3)), p.output(0, xr, np.zeros(3))
+    assert np.allclose(yr[4:], y[4:], rtol=1e-9, atol=1e-12)          # rates, nutation, tips, W
+    q0, q1, q2, q3 = yr[:4]
+    R = np.array([[1 - 2 * (q2 * q2 + q3 * q3), 2 * (q1 * q2 - q0 * q3), 2 * (q1 * q3 + q0 * q2)],
+                  [2 * (q1 * q2 + q0 * q3), 1 - 2 * (q1 * q1 + q3 * q3), 2 * (q2 * q3 - q0 * q1)],
+                  [2 * (q1 * q3 - q0 * q2), 2 * (q2 * q3 + q0 * q1), 1 - 2 * (q1 * q1 + q2 * q2)]])
+    assert np.allclose(R, p.hub_rotation(xr), atol=1e-9)
+    assert np.allclose(R, Rg @ p.hub_rotation(x), atol=1e-9)
+    # body rates: R w_body = hub angular velocity from the cluster's velocities
+    w_in = R @ yr[4:7]
+    hub = p.structure.rigid_bodies[0]
+    P, V = p.positions(xr), p.velocities(xr)
+    c = hub.centre_node
+    for k_ in hub.rim_nodes:
+        assert np.allclose(V[k_] - V[c], np.cross(w_in, P[k_] - P[c]), atol=1e-6)
+    # strain energy output = elastic energy without the hub's penalty links
+    s = p.structure
+    W = sum(g.strain_energy(x[:s.ndof]) for g in s.groups if g.name != "link")
+    assert y[12] == pytest.approx(W, rel=1e-10)
+
+
+def test_torque_impulse_changes_angular_momentum_along_body_axis(coarse_undamped):
+    p = coarse_undamped
+    x = p.x_eq
+    R = p.hub_rotation(x)
+    x1 = p.impulse_state(x, [0.0, 2.0, 0.0])
+    assert np.allclose(p.angular_momentum(x1) - p.angular_momentum(x), 2.0 * R[:, 1], atol=1e-9)
+    assert np.allclose(p.linear_momentum(x1), p.linear_momentum(x), atol=1e-12)
+
+
+
+def nutation_frequency(t, w):
+    """Frequency (rad/s) of the dominant oscillation of ``w(t)`` (fine periodogram peak)."""
+    w = w - np.mean(w)
+    om = np.linspace(0.01, 0.6, 6000)
+    P = np.abs(np.exp(-1j * np.outer(om, t)) @ (w * np.hanning(len(t))))
+    return float(om[np.argmax(P)])
+
+
+@pytest.fixture(scope="module")
+def nutating_run(coarse_undamped):
+    """Undamped coarse sail, 1 deg initial nutation, 240 s (module-shared run)."""
+    p = coarse_undamped
+    return sailctrl.simulate(p, 240.0, dt=1.0, x0=p.initial_state(nutation_deg=1.0))
+
+
+def test_conservation_undamped_run_and_spin_rate(coarse_undamped, nutating_run):
+    """Truth: no damping, input or SRP: L conserved to round-off, E to the Newton tolerance.
+
+    And at every sample the hub's spin rate equals |H| / (spin-axis inertia of
+    the deformed craft) to the nutation's share (the transverse rate is ~2 %
+    of the spin at 1 deg of nutation on this craft).
+    """
+    p, res = coarse_undamped, nutating_run
+    assert res.success, res.message
+    E = p.energy(res.x)
+    L = p.angular_momentum(res.x)
+    P = p.linear_momentum(res.x)
+    assert np.max(np.linalg.norm(L - L[0], axis=1)) <= 1e-11 * np.linalg.norm(L[0])
+    assert np.max(np.linalg.norm(P, axis=1)) <= 1e-11 * np.linalg.norm(L[0])
+    assert np.max(np.abs(E - E[0])) <= 1e-6 * E[0]
+    wz = res.output("wz")
+    for k in range(0, len(res.t), 40):
+        Is, H = spin_axis_inertia(p, res.x[k])
+        assert wz[k] == pytest.approx(H / Is, rel=0.03)
