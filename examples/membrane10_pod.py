@@ -41,6 +41,10 @@ from sailctrl.reduction import configuration_pod, reduced_energy_momentum  # noq
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _nr(y, y_ref):
+    return float(np.atleast_1d(nrmse(y, y_ref))[0])
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", default=str(Path("out") / "membrane10_pod"))
@@ -92,7 +96,7 @@ def main(argv=None):
         entry = {"modes": k, "reduced_states": 2 * k, "method": "reduced energy-momentum",
                  "status": "ok" if res.success else res.message, "samples": n,
                  "wall_time_s": w, "cost_ratio_vs_full": w / t_full,
-                 "nrmse_xB": float(nrmse(res.output("xB"), yB[:n])[0]),
+                 "nrmse_xB": _nr(res.output("xB"), yB[:n]),
                  "energy_initial_J": float(E[0]), "energy_full_initial_J": float(E_full[0]),
                  "energy_drift_rel": float(np.max(np.abs(E - E[0])) / E[0]),
                  "newton_per_sample": float(np.mean(res.info["newton_iterations"])),
@@ -112,8 +116,8 @@ def main(argv=None):
                 "method": rk.info.get("method"), "substeps_per_sample": rk.info.get("substeps"),
                 "t_final": Tr, "status": "ok" if rk.success else rk.message, "samples": nr,
                 "wall_time_s": wr, "cost_ratio_vs_full_same_window": wr / t_full_win,
-                "nrmse_xB_window": float(nrmse(rk.output("xB"), yB[:nr])[0]),
-                "nrmse_xB_window_reduced_emm": float(nrmse(res.output("xB")[:nr], yB[:nr])[0])}
+                "nrmse_xB_window": _nr(rk.output("xB"), yB[:nr]),
+                "nrmse_xB_window_reduced_emm": _nr(res.output("xB")[:nr], yB[:nr])}
             curves[f"{k} POD modes ({label}), Runge-Kutta"] = (rk.t, rk.output("xB"))
             print(f"  RK over {Tr:g} s: {wr:.1f} s, {rk.info.get('substeps')} substeps/sample, "
                   f"status {rk.status}, NRMSE {100 * entry['runge_kutta']['nrmse_xB_window']:.2f} %")
