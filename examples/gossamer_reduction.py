@@ -65,7 +65,7 @@ def energy_state_scales(plant, magnitude, x_impulse):
 
 def run_case(case, out, orders=(6, 14, 28), emm_orders=(6, 14, 28), executor=None):
     plant = sailctrl.load_model(case)
-    n, nq = plant.nstates, plant.ndof
+    n = plant.nstates
     c = 0.05
     x1 = plant.impulse_state(plant.x_eq, [c])
     t0 = time.perf_counter()
@@ -80,9 +80,18 @@ def run_case(case, out, orders=(6, 14, 28), emm_orders=(6, 14, 28), executor=Non
            "balanced_truncation_rk": {}, "reduced_emm": {}}
     Dx = energy_state_scales(plant, c, x1)
     t0 = time.perf_counter()
-    g = sailctrl.empirical_gramians(plant, t_final=0.5, dt=1e-3, magnitudes=[c], rotations="pm",
-                                    state_scales=Dx, progress=False, executor=executor)
-    rep["gramians"] = {"wall_time_s": time.perf_counter() - t0, "runs": g.options["runs"],
+    cache = out / f"{case}_gramians.npz"
+    if cache.exists():           # the gramians of an earlier run with the same settings
+        with np.load(cache) as d:
+            g = (d["wc"], d["wo"])
+            runs, cached = int(d["runs"]), True
+    else:
+        g = sailctrl.empirical_gramians(plant, t_final=0.5, dt=1e-3, magnitudes=[c],
+                                        rotations="pm", state_scales=Dx, progress=False,
+                                        executor=executor)
+        runs, cached = g.options["runs"], False
+        np.savez(cache, wc=g.wc, wo=g.wo, runs=runs)
+    rep["gramians"] = {"wall_time_s": time.perf_counter() - t0, "runs": runs, "cached": cached,
                        "state_scales": "energy-equivalent per dof (see docstring)"}
     print(f"{case}: gramians {rep['gramians']['wall_time_s']:.0f} s")
     curves = {}
@@ -160,8 +169,8 @@ def _plot(t, yfull, curves, path, case):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    ks = sorted(curves)[:2]
-    fig, axes = plt.subplots(2, len(ks), figsize=(5.2 * len(ks), 7), sharex=True, squeeze=False)
+    ks = sorted(curves)
+    fig, axes = plt.subplots(2, len(ks), figsize=(4.8 * len(ks), 7), sharex=True, squeeze=False)
     for j, k in enumerate(ks):
         for i, comp in enumerate(("x", "y")):
             ax = axes[i, j]

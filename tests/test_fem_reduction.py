@@ -121,3 +121,21 @@ def test_balanced_truncation_of_gossamer_case2_tracks_node8_velocity():
     res = remm.integrate(remm.reduce_state(x1), T, 1e-3)
     E = remm.energy(res.x)
     assert res.success and np.all(np.diff(E) <= 1e-12 * E[0])
+
+
+@pytest.mark.slow
+def test_membrane10_pod_half_and_quarter_modes_track_node_B():
+    """The seed's Fig. 13 (examples/membrane10_pod.py): measured NRMSE of xB 1.48 % (121 of
+    242 POD modes) and 3.33 % (60 modes), reduced EMM; energy drift below 1e-10 E0."""
+    plant = sailctrl.load_model("membrane10")
+    x0 = plant.meta["x0_excited"]
+    full = sailctrl.simulate(plant, 0.1, dt=1e-4, x0=x0)
+    assert full.success
+    Phi, _ = configuration_pod(plant, full.x)
+    for k, bound in ((121, 0.025), (60, 0.05)):
+        remm = reduced_energy_momentum(plant, Phi[:, :k])
+        res = sailctrl.simulate(remm, 0.1, dt=1e-4, x0=remm.reduce_state(x0))
+        assert res.success
+        assert float(np.atleast_1d(nrmse(res.output("xB"), full.output("xB")))[0]) <= bound
+        E = remm.energy(res.x)
+        assert np.max(np.abs(E - E[0])) <= 1e-9 * E[0]
