@@ -215,6 +215,7 @@ def test_nmpc_solves_and_reports_times(plant, opts):
     assert res.metrics["pointing_final_error_deg"] < 0.5
     if opts.get("compiled"):
         assert info["compiled"] and Path(ctrl.stage_library).is_file()
+        assert info["hessian"] == "exact"          # 7 states: second derivatives compiled too
 
 
 def test_controller_runs_on_any_plant_with_the_labels(plant):

@@ -24,7 +24,7 @@ A controller file (TOML, validated on load; errors name the dotted key)::
     [rate]     gain
     [lqr]      q_transverse, q_spin, q_states, r, estimator, rate_noise, process_noise
     [mpc]      horizon, q_pointing, q_rate, r, terminal_weight, soft, slack_weight,
-               output_max, estimator, solver, qpsol, compiled, substeps, max_iter
+               output_max, estimator, solver, qpsol, compiled, hessian, substeps, max_iter
     [metrics]  nutation_tol_deg, pointing_tol_deg
 
 ``design_job`` builds the controller on the design model, runs it against
@@ -138,6 +138,8 @@ CONTROLLER_SCHEMA = {
         "solver": Field(str, default="ipopt", choices=("ipopt", "sqpmethod"), doc="NMPC solver"),
         "qpsol": Field(str, default="qrqp", choices=("qrqp", "osqp"), doc="QP solver of sqpmethod"),
         "compiled": Field(bool, default=False, doc="NMPC: compile the stage map to C"),
+        "hessian": Field(str, default="auto", choices=("auto", "exact", "limited-memory"),
+                         doc="NMPC Hessian (auto: exact unless compiled and > 10 states)"),
         "substeps": Field(int, default=1, minimum=1, doc="NMPC: RK4 steps per sample"),
         "max_iter": Field(int, default=100, minimum=1, doc="NMPC: iteration limit per solve"),
     },
@@ -212,7 +214,8 @@ def build_controller(cfg, design_model):
                                 estimator=m["estimator"], rate_noise=m["rate_noise"],
                                 process_noise=m["process_noise"], **common)
     return NonlinearMPC.design(design_model, dt, solver=m["solver"], qpsol=m["qpsol"],
-                               compiled=m["compiled"], substeps=m["substeps"],
+                               compiled=m["compiled"], hessian=m["hessian"],
+                               substeps=m["substeps"],
                                max_iter=m["max_iter"], rate_noise=m["rate_noise"],
                                process_noise=m["process_noise"], **common)
 

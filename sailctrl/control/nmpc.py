@@ -12,9 +12,14 @@ subject to ``|u_k| <= torque_max`` per axis (variable bounds) and
 ``|y_k| <= y_max + sigma_k`` for bounded outputs (tip deflection).  Solvers:
 ``"ipopt"`` (interior point, exact Hessian) or ``"sqpmethod"`` (SQP with the
 ``qrqp`` or ``osqp`` QP solver).  ``compiled=True`` generates C for the stage
-map and its first and second derivatives (not for the whole expanded NLP,
-which is slow to compile for large models), compiles it with gcc (cached by
-content hash) and loads it as a CasADi external function.  Every solve is
+map and its derivatives (not for the whole expanded NLP, which is slow to
+compile for large models), compiles it with gcc (cached by content hash) and
+loads it as a CasADi external function.  Second derivatives (the exact
+Hessian) are generated only for small models (``hessian="auto"``: at most
+``EXACT_HESSIAN_MAX_STATES`` states): their C grows as n^3 (a 15-state
+model's took gcc more than 7 minutes and 7 GB); larger models get a
+limited-memory BFGS Hessian, which needs many more iterations (measured on
+the rigid model: 39 instead of 3 per solve).  Every solve is
 timed; failures are counted and fall back on the previous plan, shifted.
 
 When the design model's states are all measured (the rigid model) they are
@@ -42,7 +47,9 @@ from ..systems import is_symbolic, operating_point
 from .base import HUB_SENSORS, HUB_TORQUES, Controller
 from .mpc_linear import tip_labels
 
-__all__ = ["NonlinearMPC", "rk4_stage"]
+__all__ = ["NonlinearMPC", "rk4_stage", "EXACT_HESSIAN_MAX_STATES"]
+
+EXACT_HESSIAN_MAX_STATES = 10
 
 
 def _rot(q):
@@ -68,23 +75,27 @@ def rk4_stage(f, nx, nu, dt, substeps=1, name="F"):
     return ca.Function(name, [x, u], [xk], ["x", "u"], ["xn"])
 
 
-def _compile_stage(F):
-    """Compile ``F``, its Jacobian and the Jacobian's Jacobian to C; return an external."""
+def _compile_stage(F, second=True):
+    """Compile ``F``, its Jacobian (and its second derivatives) to C; return an external.
+
+    The library is cached by content hash (``$SAILCTRL_CACHE`` or the temp dir).
+    """
     cc = os.environ.get("CC", "gcc")
     if shutil.which(cc) is None:
         raise ParameterError(f"compiled = true needs a C compiler ({cc!r} not found)")
-    key = hashlib.sha256(F.serialize().encode()).hexdigest()[:20]
+    key = hashlib.sha256((F.serialize() + str(second)).encode()).hexdigest()[:20]
     cache = Path(os.environ.get("SAILCTRL_CACHE", Path(tempfile.gettempdir()) / "sailctrl-cache"))
     cache.mkdir(parents=True, exist_ok=True)
     so = cache / f"nmpc_stage_{key}.so"
     t0 = time.perf_counter()
     if not so.exists():
         with tempfile.TemporaryDirectory() as tmp:
-            JF = F.jacobian()
             cg = ca.CodeGenerator("stage.c")
             cg.add(F)
+            JF = F.jacobian()
             cg.add(JF)
-            cg.add(JF.jacobian())
+            if second:   # the C of second derivatives grows as n^3: small models only
+                cg.add(JF.jacobian())
             cwd = os.getcwd()
             try:
                 os.chdir(tmp)
@@ -112,7 +123,8 @@ class NonlinearMPC(Controller):
     def __init__(self, model, dt, *, horizon, target_axis, torque_max, q_pointing=1e3,
                  q_rate=1e3, r=1.0, terminal_weight=10.0, output_max=None,
                  tip_deflection_max=None, slack_weight=1e4, solver="ipopt", qpsol="qrqp",
-                 compiled=False, substeps=1, max_iter=100, tol=1e-6, rate_noise=1e-4,
+                 compiled=False, hessian="auto", substeps=1, max_iter=100, tol=1e-6,
+                 rate_noise=1e-4,
                  process_noise=1e-5):
         super().__init__(dt)
         if not is_symbolic(model):
@@ -161,8 +173,16 @@ class NonlinearMPC(Controller):
         F = rk4_stage(f3, nx, 3, float(dt), int(substeps), name="nmpc_stage")
         self.compile_time_s = 0.0
         self.stage_library = None
+        if hessian not in ("auto", "exact", "limited-memory"):
+            raise ParameterError(f"hessian must be 'auto', 'exact' or 'limited-memory', "
+                                 f"got {hessian!r}")
+        if hessian == "auto":
+            hessian = ("exact" if not self.compiled or nx <= EXACT_HESSIAN_MAX_STATES
+                       else "limited-memory")
+        self.hessian = hessian
         if self.compiled:
-            F, self.compile_time_s, self.stage_library = _compile_stage(F)
+            F, self.compile_time_s, self.stage_library = _compile_stage(
+                F, second=hessian == "exact")
         out_labels = list(model.output_labels)
         y_eq = np.asarray(model.output(0.0, x_eq, u_eq), float).reshape(-1)
         w_eq = y_eq[[out_labels.index(w) for w in ("wx", "wy", "wz")]]
@@ -226,13 +246,22 @@ class NonlinearMPC(Controller):
             opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
                     "ipopt.max_iter": int(max_iter), "ipopt.tol": float(tol),
                     "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-3}
+            if self.hessian == "limited-memory":
+                opts["ipopt.hessian_approximation"] = "limited-memory"
         else:
-            qopts = {"print_iter": False, "print_header": False, "error_on_fail": False} \
-                if qpsol == "qrqp" else {"osqp": {"verbose": False}, "error_on_fail": False}
+            if qpsol == "qrqp":
+                qopts = {"print_iter": False, "print_header": False, "error_on_fail": False}
+            else:
+                qopts = {"osqp": {"verbose": False, "eps_abs": 1e-7, "eps_rel": 1e-7},
+                         "error_on_fail": False}
             opts = {"qpsol": qpsol, "qpsol_options": qopts, "print_header": False,
                     "print_iteration": False, "print_time": False, "print_status": False,
                     "max_iter": int(max_iter),
                     "tol_pr": float(tol), "tol_du": float(tol), "error_on_fail": False}
+            if qpsol == "osqp":  # OSQP needs a convex QP: the exact Lagrangian Hessian is not
+                opts["convexify_strategy"] = "eigen-clip"
+            if self.hessian == "limited-memory":
+                opts["hessian_approximation"] = "limited-memory"
         self._solver = ca.nlpsol("nmpc", solver, nlp, opts)
         self._nx, self._N = nx, N
         self._F = F
@@ -288,9 +317,15 @@ class NonlinearMPC(Controller):
         t0 = time.perf_counter()
         try:
             sol = self._solver(**args)
-            st = self._solver.stats()
-            ok, status = bool(st.get("success", False)), str(st.get("return_status", "?"))
-            self.iterations.append(int(st.get("iter_count", -1)))
+            try:
+                st = self._solver.stats()
+                ok, status = bool(st.get("success", False)), str(st.get("return_status", "?"))
+                self.iterations.append(int(st.get("iter_count", -1)))
+            except RuntimeError:  # CasADi 3.8: sqpmethod + osqp cannot report its stats
+                g = np.asarray(sol["g"]).reshape(-1)
+                viol = max(0.0, float(np.max(self._lbg - g)), float(np.max(g - self._ubg)))
+                ok = viol < 1e-6
+                status = "feasible (no solver stats)" if ok else "infeasible (no solver stats)"
         except RuntimeError as exc:  # a solver crash is a failed sample, not a failed loop
             sol, ok, status = None, False, f"error: {str(exc).splitlines()[0][:60]}"
         self.solve_times_ms.append(1e3 * (time.perf_counter() - t0))
@@ -315,7 +350,8 @@ class NonlinearMPC(Controller):
     def info(self):
         st = np.asarray(self.solve_times_ms or [np.nan])
         return {"controller": "nmpc", "solver": self.solver_name, "compiled": self.compiled,
-                "compile_time_s": self.compile_time_s, "horizon": self.horizon,
+                "compile_time_s": self.compile_time_s, "hessian": self.hessian,
+                "horizon": self.horizon,
                 "solve_time_ms_median": float(np.median(st)),
                 "solve_time_ms_max": float(np.max(st)), "solves": len(self.solve_times_ms),
                 "iterations_median": float(np.median(self.iterations)) if self.iterations else None,
