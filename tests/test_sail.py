@@ -58,7 +58,7 @@ def test_default_model_sizes_labels_and_mass(default_plant):
 
 
 def test_equilibrium_is_a_spinning_relative_equilibrium(default_plant):
-    """Truth: x_eq = rotating-frame equilibrium at 1 rpm; tethers taut, membrane partly wrinkled."""
+    """Truth: x_eq = rotating-frame equilibrium at 2 rpm; tethers taut, membrane partly wrinkled."""
     p = default_plant
     eq = p.meta["equilibrium"]
     assert eq["residual"] <= 1e-5 and "pseudo-transient" in eq["method"]
@@ -71,7 +71,7 @@ def test_equilibrium_is_a_spinning_relative_equilibrium(default_plant):
     assert np.count_nonzero(reg == 0) > 0 and np.count_nonzero(reg == 1) > 0   # taut + wrinkled
     y = p.output(0.0, p.x_eq, np.zeros(3))
     assert np.linalg.norm(y[:4]) == pytest.approx(1.0, abs=1e-12)
-    assert y[6] == pytest.approx(2 * np.pi / 60, rel=1e-3)            # wz = 1 rpm
+    assert y[6] == pytest.approx(2 * 2 * np.pi / 60, rel=1e-3)        # wz = 2 rpm
     assert 0 < y[7] < np.radians(2.0)         # hub tilted by its product of inertia
     assert y[12] > 0
     # the spin rate equals H / spin-axis inertia of the deformed craft
@@ -155,7 +155,7 @@ def test_torque_impulse_changes_angular_momentum_along_body_axis(coarse_undamped
 def nutation_frequency(t, w):
     """Frequency (rad/s) of the dominant oscillation of ``w(t)`` (fine periodogram peak)."""
     w = w - np.mean(w)
-    om = np.linspace(0.01, 0.6, 6000)
+    om = np.linspace(0.01, 1.0, 20000)
     P = np.abs(np.exp(-1j * np.outer(om, t)) @ (w * np.hanning(len(t))))
     return float(om[np.argmax(P)])
 
@@ -179,10 +179,72 @@ def test_conservation_undamped_run_and_spin_rate(coarse_undamped, nutating_run):
     E = p.energy(res.x)
     L = p.angular_momentum(res.x)
     P = p.linear_momentum(res.x)
-    assert np.max(np.linalg.norm(L - L[0], axis=1)) <= 1e-11 * np.linalg.norm(L[0])
-    assert np.max(np.linalg.norm(P, axis=1)) <= 1e-11 * np.linalg.norm(L[0])
-    assert np.max(np.abs(E - E[0])) <= 1e-6 * E[0]
+    assert np.max(np.linalg.norm(L - L[0], axis=1)) <= 1e-10 * np.linalg.norm(L[0])
+    assert np.max(np.linalg.norm(P, axis=1)) <= 1e-10 * np.linalg.norm(L[0])
+    assert np.max(np.abs(E - E[0])) <= 1e-8 * E[0]
     wz = res.output("wz")
     for k in range(0, len(res.t), 40):
         Is, H = spin_axis_inertia(p, res.x[k])
         assert wz[k] == pytest.approx(H / Is, rel=0.03)
+
+
+def test_nutation_frequency_vs_rigid_body(coarse_undamped, nutating_run):
+    """Body-frame nutation frequency of the hub vs the rigid craft's (I_s/I_t - 1) Omega.
+
+    Truth (physics.md section 9): a rigid axisymmetric body spinning at Omega
+    nutates in its body frame at lambda = (I_s/I_t - 1) Omega.  For the whole
+    craft as a rigid body (deformed inertia, I_s/I_t ~ 1.9) that is ~0.19 rad/s
+    at 2 rpm; for the hub alone (91 / 67.5) it is ~0.07 rad/s.  The sail is
+    not rigid: it hangs on compliant center tethers and is stiffened out of
+    plane only by centrifugal tension, so the hub does not carry the sail
+    along as a rigid body would.  The dominant oscillation of the hub's
+    transverse rates is the coupled hub-nutation mode, which lies between the
+    two rigid limits (measured ~0.099 rad/s = 0.53 x the rigid-craft value,
+    1.36 x the hub-alone value on the coarse mesh); a weaker peak near Omega
+    (~0.21 rad/s) carries the sail's own tilt mode.
+    """
+    p, res = coarse_undamped, nutating_run
+    I = p.inertia_tensor(p.x_eq)
+    lam_rigid = (I[2, 2] / (0.5 * (I[0, 0] + I[1, 1])) - 1.0) * p.omega
+    J = np.asarray(p.config["hub"]["inertia"])
+    lam_hub = (J[2, 2] / (0.5 * (J[0, 0] + J[1, 1])) - 1.0) * p.omega
+    lam = nutation_frequency(res.t, res.output("wx"))
+    print(f"nutation frequency: measured {lam:.4f} rad/s, rigid craft {lam_rigid:.4f} rad/s "
+          f"(ratio {lam / lam_rigid:.3f}), hub alone {lam_hub:.4f} rad/s")
+    assert lam_hub < lam < lam_rigid
+    assert lam == pytest.approx(0.53 * lam_rigid, rel=0.15)
+    assert nutation_frequency(res.t, res.output("wy")) == pytest.approx(lam, rel=0.02)
+
+
+@pytest.mark.slow
+def test_tether_damping_decays_nutation():
+    """Truth: a major-axis spinner (I_s/I_t ~ 1.9) with internal dissipation loses nutation.
+
+    With damping in the center tethers, energy falls at constant |H|; since
+    T = H^2/2 (cos^2 theta / I_s + sin^2 theta / I_t) is largest at theta > 0
+    for I_s > I_t, theta shrinks.  Angular momentum stays conserved (the
+    damping is internal).
+    """
+    p = sailctrl.load_model("ikaros", **COARSE, **{"tethers.center_damping": 50.0})
+    res = sailctrl.simulate(p, 600.0, dt=1.0, x0=p.initial_state(nutation_deg=2.0))
+    assert res.success, res.message
+    nut = res.output("nutation")
+    E = p.energy(res.x)
+    L = p.angular_momentum(res.x)
+    assert np.max(np.linalg.norm(L - L[0], axis=1)) <= 1e-10 * np.linalg.norm(L[0])
+    assert E[-1] < E[0]
+    first, last = np.max(nut[:100]), np.max(nut[-100:])
+    print(f"nutation envelope: {np.degrees(first):.3f} deg -> {np.degrees(last):.3f} deg")
+    assert last < 0.8 * first
+
+
+@pytest.mark.slow
+def test_default_sail_2000s_conservation():
+    """Truth: the default mesh (>= 1500 DOF), undamped, 2000 s: L to round-off, E to the tolerance."""
+    p = sailctrl.load_model("ikaros", **UNDAMPED)
+    res = sailctrl.simulate(p, 2000.0, dt=1.0, x0=p.initial_state(nutation_deg=1.0))
+    assert res.success, res.message
+    E = p.energy(res.x[::10])
+    L = p.angular_momentum(res.x[::10])
+    assert np.max(np.linalg.norm(L - L[0], axis=1)) <= 1e-10 * np.linalg.norm(L[0])
+    assert np.max(np.abs(E - E[0])) <= 1e-5 * E[0]

@@ -155,7 +155,7 @@ SCHEMA = {
         "mass": Field(float, default=0.5, positive=True, doc="mass of each tip mass, kg"),
     },
     "spin": {
-        "rate_rpm": Field(float, default=1.0, positive=True,
+        "rate_rpm": Field(float, default=2.0, positive=True,
                           doc="spin rate of the relative equilibrium, rpm"),
     },
     "srp": {
