@@ -85,3 +85,17 @@ def test_model_file_errors_name_the_key(tmp_path):
     with pytest.raises(ModelFileError, match="built-in"):
         sailctrl.load_model("rods6")
     assert bad.read_text().count("count = 'five'") == 1    # the file is left as it was
+
+
+def test_closed_form_equations_equal_the_lagrangian_derivation():
+    """The written-out absolute-angle equations (used by rods5) are CasADi's Lagrangian ones."""
+    import casadi as ca
+    from sailctrl.plants.rods import rod_chain_expressions
+    fa, fb = (ca.Function("f", [e[0], e[1]], [e[2], e[3], e[4]]) for e in (
+        rod_chain_expressions(5, 1.0, 1.0, 3.0, 0.5, "absolute", closed_form=cf)
+        for cf in (True, False)))
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        x, u = rng.standard_normal(10), rng.standard_normal()
+        for a, b in zip(fa(x, u), fb(x, u)):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0, atol=1e-12)

@@ -66,12 +66,86 @@ SCHEMA = {
 }
 
 
-def rod_chain_expressions(count, mass, length, spring, damping, coordinates="absolute"):
+def ldl_solve(M, b):
+    """Solve ``M x = b`` for a symmetric positive definite SX matrix (LDL^T, no pivoting)."""
+    n = M.shape[0]
+    L = [[None] * n for _ in range(n)]
+    D = [None] * n
+    for j in range(n):
+        d = M[j, j]
+        for k in range(j):
+            d = d - L[j][k] ** 2 * D[k]
+        D[j] = d
+        for i in range(j + 1, n):
+            acc = M[i, j]
+            for k in range(j):
+                acc = acc - L[i][k] * L[j][k] * D[k]
+            L[i][j] = acc / d
+    y = []
+    for i in range(n):
+        acc = b[i]
+        for k in range(i):
+            acc = acc - L[i][k] * y[k]
+        y.append(acc)
+    x = [None] * n
+    for i in reversed(range(n)):
+        acc = y[i] / D[i]
+        for k in range(i + 1, n):
+            acc = acc - L[k][i] * x[k]
+        x[i] = acc
+    return ca.vertcat(*x)
+
+
+def _closed_form_absolute(count, mass, length, spring, damping):
+    """Equations of motion in absolute angles, written out (the same Lagrangian).
+
+    ``M_ij = m l^2 mu_ij cos(th_i - th_j)`` with ``mu_ii = N - i - 1 + 1/3`` and
+    ``mu_ij = N - max(i, j) - 1 + 1/2`` (0-based), and
+    ``sum_j M_ij th_j'' + m l^2 sum_j mu_ij sin(th_i - th_j) th_j'^2 = Q_i``.
+    """
+    n = count
+    th = ca.SX.sym("theta", n)
+    dth = ca.SX.sym("dtheta", n)
+    tau = ca.SX.sym("tau", 1)
+    ml2 = mass * length**2
+    mu = np.array([[(n - max(i, j) - 1) + (1.0 / 3.0 if i == j else 0.5) for j in range(n)]
+                   for i in range(n)])
+    # one sine and cosine per rod; differences by the addition theorems
+    s, c = ca.sin(th), ca.cos(th)
+    M = ca.SX(n, n)
+    cor = []
+    for i in range(n):
+        ci = 0
+        for j in range(n):
+            if i == j:
+                M[i, i] = ml2 * mu[i, i]
+                continue
+            M[i, j] = ml2 * mu[i, j] * (c[i] * c[j] + s[i] * s[j])
+            ci = ci + ml2 * mu[i, j] * (s[i] * c[j] - c[i] * s[j]) * dth[j] ** 2
+        cor.append(ci)
+    joint = ca.vertcat(th[0], th[1:] - th[:-1])
+    djoint = ca.vertcat(dth[0], dth[1:] - dth[:-1])
+    # generalized forces of the joint springs/dampers: -(k phi_i - k phi_{i+1})
+    sj = spring * joint + damping * djoint
+    Q = -(sj - ca.vertcat(sj[1:], 0)) + ca.vertcat(tau, ca.SX.zeros(n - 1))
+    ddth = ldl_solve(M, Q - ca.vertcat(*cor))
+    T = 0.5 * ca.dot(dth, ca.mtimes(M, dth))
+    V = 0.5 * spring * ca.sumsqr(joint)
+    return (ca.vertcat(th, dth), tau, ca.vertcat(dth, ddth), length * ca.sum1(s), T + V)
+
+
+def rod_chain_expressions(count, mass, length, spring, damping, coordinates="absolute",
+                          closed_form=True):
     """Return ``(x, u, xdot, y, energy)`` CasADi SX expressions of the chain.
 
     ``phi``/``dphi`` below are the generalized coordinates: absolute angles
-    (``coordinates="absolute"``) or joint angles (``"relative"``).
+    (``coordinates="absolute"``) or joint angles (``"relative"``).  In
+    absolute angles the equations are written out (``closed_form``, fewer
+    operations, tested equal to the Lagrangian derivation); otherwise CasADi
+    derives them from the Lagrangian.
     """
+    if coordinates == "absolute" and closed_form:
+        return _closed_form_absolute(count, mass, length, spring, damping)
     n = count
     phi = ca.SX.sym("theta" if coordinates == "absolute" else "phi", n)
     dphi = ca.SX.sym("dtheta" if coordinates == "absolute" else "dphi", n)
@@ -101,7 +175,7 @@ def rod_chain_expressions(count, mass, length, spring, damping, coordinates="abs
     # whose angle is theta_1 = phi_1 in both coordinate sets
     R = 0.5 * damping * ca.sumsqr(djoint)
     Q = -ca.gradient(V, phi) - ca.gradient(R, dphi) + ca.vertcat(tau, ca.SX.zeros(n - 1))
-    ddphi = ca.solve(M, Q - coriolis)
+    ddphi = ldl_solve(M, Q - coriolis)
     x = ca.vertcat(phi, dphi)
     xdot = ca.vertcat(dphi, ddphi)
     y = length * ca.sum1(ca.sin(theta))
