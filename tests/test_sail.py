@@ -248,3 +248,35 @@ def test_default_sail_2000s_conservation():
     L = p.angular_momentum(res.x[::10])
     assert np.max(np.linalg.norm(L - L[0], axis=1)) <= 1e-10 * np.linalg.norm(L[0])
     assert np.max(np.abs(E - E[0])) <= 1e-5 * E[0]
+
+
+def test_solar_radiation_pressure_flat_plate():
+    """Truth: physics.md section 8 flat plate, face-on: F = P A [(1 + r s) + B_f (1 - s) r + (1 - r) k]."""
+    p = sailctrl.load_model("ikaros", **COARSE, **{"srp.enabled": True})
+    s = p.structure
+    x = p.x_eq
+    f = p.srp.force(x[:s.ndof]).reshape(-1, 3)
+    F = f.sum(axis=0)
+    mem = s.group("membrane")
+    A = float(np.sum(mem.area))
+    c = p.config["srp"]
+    k = (c["emissivity_front"] * c["B_front"] - c["emissivity_back"] * c["B_back"]) / (
+        c["emissivity_front"] + c["emissivity_back"])
+    r, sp = c["reflectivity"], c["specular"]
+    Fn = c["pressure"] * A * ((1 + r * sp) + c["B_front"] * (1 - sp) * r + (1 - r) * k)
+    assert F[2] == pytest.approx(Fn, rel=2e-3)            # the sail is nearly face-on
+    assert abs(F[0]) + abs(F[1]) < 1e-3 * F[2]
+    # the symbolic plant carries the same force
+    q, v = x[:s.ndof], x[s.ndof:]
+    acc = p.dynamics(0.0, x, np.zeros(3))[s.ndof:]
+    ref = (p.srp.force(q) - s.internal_force(q, v)) / s.mass
+    assert np.allclose(acc, ref, rtol=1e-8, atol=1e-9 * np.abs(ref).max())
+    # and the energy-momentum run: linear momentum grows by the impulse of the midpoint forces
+    res = sailctrl.simulate(p, 20.0, dt=1.0)
+    Q = res.x[:, :s.ndof]
+    imp = sum(p.srp.force(0.5 * (Q[k] + Q[k + 1])).reshape(-1, 3).sum(axis=0) * 1.0
+              for k in range(len(res.t) - 1))
+    P = p.linear_momentum(res.x[-1])
+    assert np.allclose(P, imp, rtol=0, atol=1e-6 * np.linalg.norm(imp))
+    assert P[2] == pytest.approx(F[2] * 20.0, rel=3e-2)
+    assert not sailctrl.load_model("ikaros", **COARSE).config["srp"]["enabled"]
