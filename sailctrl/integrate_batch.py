@@ -22,17 +22,12 @@ inputs held over each sample interval.  Runners return states
 
 from __future__ import annotations
 
-import hashlib
 import math
-import os
-import shutil
-import subprocess
-import tempfile
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
+from .compile import compile_library
 from .errors import ParameterError
 
 __all__ = ["CasadiRK", "CasadiRK4", "NumpyRK4", "PlantIntegrator", "auto_substeps", "rk4_step"]
@@ -94,12 +89,6 @@ def _rk_expr(f, x, u, h, substeps, method="rk4"):
                 incr = incr + b[i] * ks[i]
         x = x + h * incr
     return x
-
-
-def _cache_dir():
-    d = Path(os.environ.get("SAILCTRL_CACHE", Path(tempfile.gettempdir()) / "sailctrl-cache"))
-    d.mkdir(parents=True, exist_ok=True)
-    return d
 
 
 class _CasadiRunner:
@@ -208,31 +197,7 @@ class CasadiRK:
 
     @staticmethod
     def _compile(traj):
-        cc = os.environ.get("CC", "gcc")
-        if shutil.which(cc) is None:
-            return None
-        key = hashlib.sha256(traj.serialize().encode()).hexdigest()[:24]
-        so = _cache_dir() / f"traj_{key}.so"
-        if so.exists():
-            return str(so)
-        with tempfile.TemporaryDirectory() as tmp:
-            cg = ca.CodeGenerator("traj.c", {"with_header": False})
-            cg.add(traj)
-            cwd = os.getcwd()
-            try:
-                os.chdir(tmp)
-                cg.generate()
-            finally:
-                os.chdir(cwd)
-            tmp_so = Path(tmp) / "traj.so"
-            res = subprocess.run([cc, "-O2", "-fPIC", "-shared", str(Path(tmp) / "traj.c"),
-                                  "-o", str(tmp_so), "-lm"], capture_output=True, text=True)
-            if res.returncode != 0:
-                return None
-            tmp_final = so.with_suffix(f".{os.getpid()}.tmp")
-            shutil.copy(tmp_so, tmp_final)
-            os.replace(tmp_final, so)
-        return str(so)
+        return compile_library([traj], "traj")
 
 
 class CasadiRK4(CasadiRK):

@@ -31,18 +31,14 @@ the rest from the linear Kalman filter of the rate subsystem
 
 from __future__ import annotations
 
-import hashlib
-import os
-import shutil
-import subprocess
-import tempfile
 import time
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
+from ..compile import compile_library
 from ..errors import NotSymbolicError, ParameterError
+from ..integrate_batch import _rk_expr
 from ..systems import is_symbolic, operating_point
 from .base import HUB_SENSORS, HUB_TORQUES, Controller
 from .mpc_linear import tip_labels
@@ -64,14 +60,7 @@ def rk4_stage(f, nx, nu, dt, substeps=1, name="F"):
     """SX function ``F(x, u)``: ``substeps`` RK4 steps of ``f(x, u)`` over ``dt``."""
     x = ca.SX.sym("x", nx)
     u = ca.SX.sym("u", nu)
-    h = dt / substeps
-    xk = x
-    for _ in range(substeps):
-        k1 = f(xk, u)
-        k2 = f(xk + h / 2 * k1, u)
-        k3 = f(xk + h / 2 * k2, u)
-        k4 = f(xk + h * k3, u)
-        xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    xk = _rk_expr(f, x, u, dt / substeps, substeps, "rk4")
     return ca.Function(name, [x, u], [xk], ["x", "u"], ["xn"])
 
 
@@ -80,32 +69,11 @@ def _compile_stage(F, second=True):
 
     The library is cached by content hash (``$SAILCTRL_CACHE`` or the temp dir).
     """
-    cc = os.environ.get("CC", "gcc")
-    if shutil.which(cc) is None:
-        raise ParameterError(f"compiled = true needs a C compiler ({cc!r} not found)")
-    key = hashlib.sha256((F.serialize() + str(second)).encode()).hexdigest()[:20]
-    cache = Path(os.environ.get("SAILCTRL_CACHE", Path(tempfile.gettempdir()) / "sailctrl-cache"))
-    cache.mkdir(parents=True, exist_ok=True)
-    so = cache / f"nmpc_stage_{key}.so"
     t0 = time.perf_counter()
-    if not so.exists():
-        with tempfile.TemporaryDirectory() as tmp:
-            cg = ca.CodeGenerator("stage.c")
-            cg.add(F)
-            JF = F.jacobian()
-            cg.add(JF)
-            if second:   # the C of second derivatives grows as n^3: small models only
-                cg.add(JF.jacobian())
-            cwd = os.getcwd()
-            try:
-                os.chdir(tmp)
-                cg.generate()
-            finally:
-                os.chdir(cwd)
-            tmp_so = Path(tmp) / "stage.so"
-            subprocess.run([cc, "-O1", "-fPIC", "-shared", str(Path(tmp) / "stage.c"), "-o",
-                            str(tmp_so)], check=True, capture_output=True)
-            shutil.move(str(tmp_so), so)
+    fns = [F, F.jacobian()]
+    if second:   # the C of second derivatives grows as n^3: small models only
+        fns.append(fns[1].jacobian())
+    so = compile_library(fns, "nmpc_stage", flags=("-O1",), required=True)
     return ca.external(F.name(), str(so)), time.perf_counter() - t0, str(so)
 
 

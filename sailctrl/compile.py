@@ -1,0 +1,83 @@
+"""Compile CasADi functions to a shared library with gcc, cached on disk by content.
+
+One helper for every hot kernel the toolbox compiles (batched trajectories,
+MPC stage functions): C from CasADi's ``CodeGenerator``, ``gcc -shared``,
+the library kept in ``$SAILCTRL_CACHE`` (default ``<tmp>/sailctrl-cache``)
+under a hash of the functions, and loaded with ``casadi.external``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import casadi as ca
+
+from .errors import ParameterError
+
+__all__ = ["cache_dir", "compile_library", "compiler_available"]
+
+
+def cache_dir():
+    """The on-disk cache of compiled libraries (created)."""
+    d = Path(os.environ.get("SAILCTRL_CACHE", Path(tempfile.gettempdir()) / "sailctrl-cache"))
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+def compiler_available():
+    """True if the C compiler (``$CC``, default gcc) is on the PATH."""
+    return shutil.which(os.environ.get("CC", "gcc")) is not None
+
+
+def compile_library(functions, prefix, flags=("-O2",), required=False):
+    """Path of a shared library holding ``functions`` (compiled once, then cached).
+
+    Parameters
+    ----------
+    functions : list of casadi.Function
+    prefix : str
+        File-name prefix of the cached library.
+    flags : sequence of str
+        Compiler optimisation flags.
+    required : bool
+        Raise ``ParameterError`` when no compiler is found or compilation
+        fails; otherwise return ``None`` (callers fall back to CasADi's
+        virtual machine).
+    """
+    cc = os.environ.get("CC", "gcc")
+    if shutil.which(cc) is None:
+        if required:
+            raise ParameterError(f"compiling needs a C compiler ({cc!r} not found; set $CC)")
+        return None
+    text = "".join(f.serialize() for f in functions) + " ".join(flags)
+    key = hashlib.sha256(text.encode()).hexdigest()[:24]
+    so = cache_dir() / f"{prefix}_{key}.so"
+    if so.exists():
+        return str(so)
+    with tempfile.TemporaryDirectory() as tmp:
+        cg = ca.CodeGenerator(f"{prefix}.c", {"with_header": False})
+        for f in functions:
+            cg.add(f)
+        cwd = os.getcwd()
+        try:
+            os.chdir(tmp)
+            cg.generate()
+        finally:
+            os.chdir(cwd)
+        tmp_so = Path(tmp) / f"{prefix}.so"
+        res = subprocess.run([cc, *flags, "-fPIC", "-shared", str(Path(tmp) / f"{prefix}.c"),
+                              "-o", str(tmp_so), "-lm"], capture_output=True, text=True)
+        if res.returncode != 0:
+            if required:
+                raise ParameterError(f"{cc} failed on the generated C: {res.stderr[-2000:]}")
+            return None
+        # atomic: concurrent processes may compile the same library
+        tmp_final = so.with_suffix(f".{os.getpid()}.tmp")
+        shutil.copy(tmp_so, tmp_final)
+        os.replace(tmp_final, so)
+    return str(so)
