@@ -223,17 +223,20 @@ def test_tether_damping_decays_nutation():
     With damping in the center tethers, energy falls at constant |H|; since
     T = H^2/2 (cos^2 theta / I_s + sin^2 theta / I_t) is largest at theta > 0
     for I_s > I_t, theta shrinks.  Angular momentum stays conserved (the
-    damping is internal).
+    damping is internal).  The nutation energy at 1 deg is ~5e-3 J and the
+    tethers dissipate ~1e-6 J/s, so the decay takes thousands of seconds (the
+    seed: ~1000 s): the envelope of the first and last 300 s of a 2000 s run
+    is compared.
     """
-    p = sailctrl.load_model("ikaros", **COARSE, **{"tethers.center_damping": 50.0})
-    res = sailctrl.simulate(p, 600.0, dt=1.0, x0=p.initial_state(nutation_deg=2.0))
+    p = sailctrl.load_model("ikaros", **COARSE, **{"tethers.center_damping": 20.0})
+    res = sailctrl.simulate(p, 2000.0, dt=1.0, x0=p.initial_state(nutation_deg=1.0))
     assert res.success, res.message
     nut = res.output("nutation")
-    E = p.energy(res.x)
-    L = p.angular_momentum(res.x)
+    E = p.energy(res.x[::10])
+    L = p.angular_momentum(res.x[::10])
     assert np.max(np.linalg.norm(L - L[0], axis=1)) <= 1e-10 * np.linalg.norm(L[0])
-    assert E[-1] < E[0]
-    first, last = np.max(nut[:100]), np.max(nut[-100:])
+    assert np.all(np.diff(E) <= 1e-9 * E[0]) and E[-1] < E[0]
+    first, last = np.max(nut[:300]), np.max(nut[-300:])
     print(f"nutation envelope: {np.degrees(first):.3f} deg -> {np.degrees(last):.3f} deg")
     assert last < 0.8 * first
 
@@ -280,3 +283,15 @@ def test_solar_radiation_pressure_flat_plate():
     assert np.allclose(P, imp, rtol=0, atol=1e-6 * np.linalg.norm(imp))
     assert P[2] == pytest.approx(F[2] * 20.0, rel=3e-2)
     assert not sailctrl.load_model("ikaros", **COARSE).config["srp"]["enabled"]
+
+
+def test_sail_plant_pickles_cheaply(coarse_undamped):
+    import pickle
+    p = coarse_undamped
+    blob = pickle.dumps(p)
+    assert len(blob) < 100_000                    # rebuilt from the config, x_eq carried over
+    c = pickle.loads(blob)
+    x = p.initial_state(nutation_deg=1.0)
+    assert np.array_equal(c.x_eq, p.x_eq)
+    assert np.array_equal(p.dynamics(0, x, [0, 0, 0.1]), c.dynamics(0, x, [0, 0, 0.1]))
+    assert np.allclose(p.output(0, x, np.zeros(3)), c.output(0, x, np.zeros(3)), rtol=0, atol=0)
