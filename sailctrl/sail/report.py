@@ -92,7 +92,9 @@ def write_report(plant, res, out):
     ax[0].set_title(f"deformed shape at t = {t[-1]:g} s (hub frame)")
     ax[0].legend(loc="upper right", fontsize=8)
     r = np.hypot(Pb[:, 0], Pb[:, 1])
-    ax[1].plot(r, Pb[:, 2], ".", ms=2, color="tab:blue", label="all nodes")
+    hub = plant.structure.rigid_bodies[0]
+    sail = np.setdiff1d(np.arange(len(Pb)), [hub.centre_node] + list(hub.rim_nodes))
+    ax[1].plot(r[sail], Pb[sail, 2], ".", ms=2, color="tab:blue", label="sail nodes")
     ax[1].plot(r[g.tip], Pb[g.tip, 2], "ko", label="tip masses")
     ax[1].set_xlabel("radius from the hub axis [m]")
     ax[1].set_ylabel("hub z [m]")
