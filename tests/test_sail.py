@@ -218,10 +218,10 @@ def test_nutation_frequency_vs_rigid_body(coarse_undamped, nutating_run):
 
 @pytest.mark.slow
 @pytest.mark.xfail(reason="not demonstrated yet: on the coarse mesh with 20 N s/m center-tether "
-                   "damping the energy falls monotonically (1.5e-3 J in 1500 s) but the hub's "
-                   "nutation envelope (2-3 deg, beating of the hub and sail modes) shows no "
-                   "decay within 2000 s; the decay is slower than the run or the damper sits "
-                   "where the nutation mode hardly strains it (center tethers carry ~0.03 N: "
+                   "damping the energy falls monotonically (1.9e-3 J in 1900 s) but the hub's "
+                   "nutation envelope (2-3 deg, beating of the hub and sail modes) falls only "
+                   "~20 % in 2000 s (max per 25 s window 3.06 -> ~2.4 deg), at the edge of "
+                   "the threshold; the damper sits where the nutation mode hardly strains it (center tethers carry ~0.03 N: "
                    "the bridged annulus holds itself by hoop tension)", strict=False)
 def test_tether_damping_decays_nutation():
     """Truth: a major-axis spinner (I_s/I_t ~ 1.9) with internal dissipation loses nutation.
