@@ -1,8 +1,8 @@
 """The IKAROS-class sail plant: model file, equilibrium, conservation, spin, nutation, damping.
 
 Default tests use a coarse mesh (``mesh.n = 3``, ~400 DOF) so the whole file
-runs in a couple of minutes; the 2000 s runs of the default mesh are
-``@pytest.mark.slow``.
+runs in a couple of minutes; the 2000 s runs of the default mesh (about 90 minutes each on
+2 shared cores) are ``@pytest.mark.manual`` (run by hand: ``pytest -m manual``).
 """
 
 import numpy as np
@@ -216,7 +216,7 @@ def test_nutation_frequency_vs_rigid_body(coarse_undamped, nutating_run):
     assert nutation_frequency(res.t, res.output("wy")) == pytest.approx(lam, rel=0.02)
 
 
-@pytest.mark.slow
+@pytest.mark.manual
 @pytest.mark.xfail(reason="not demonstrated yet: on the coarse mesh with 20 N s/m center-tether "
                    "damping the energy falls monotonically (1.9e-3 J in 1900 s) but the hub's "
                    "nutation envelope (2-3 deg, beating of the hub and sail modes) falls only "
@@ -247,7 +247,7 @@ def test_tether_damping_decays_nutation():
     assert last < 0.8 * first
 
 
-@pytest.mark.slow
+@pytest.mark.manual
 def test_default_sail_2000s_conservation():
     """Truth: the default mesh (>= 1500 DOF), undamped, 2000 s: L to round-off, E to the tolerance."""
     p = sailctrl.load_model("ikaros", **UNDAMPED)
