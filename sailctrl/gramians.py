@@ -242,8 +242,8 @@ def empirical_gramians(sys, t_final=400.0, dt=0.05, magnitudes=(0.4,), rotations
     if which not in ("both", "wc", "wo"):
         raise ParameterError(f"which must be 'both', 'wc' or 'wo', got {which!r}")
     mags = _positive_list(magnitudes, "magnitudes")
-    if isinstance(sys, ct.StateSpace):
-        sys = as_symbolic(sys)
+    if isinstance(sys, (ct.StateSpace, ct.NonlinearIOSystem)):
+        sys = as_symbolic(sys)      # StateSpace and traceable numpy models get compiled code
     if not isinstance(sys, ct.NonlinearIOSystem):
         raise ParameterError(f"sys must be a python-control system, got {type(sys).__name__}")
     if not ct.isctime(sys, strict=False):

@@ -107,8 +107,8 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, progress=
     t_final = float(t_final)
     if not (np.isfinite(t_final) and t_final > 0):
         raise ParameterError(f"t_final must be positive, got {t_final!r}")
-    if isinstance(sys, ct.StateSpace):
-        sys = as_symbolic(sys)
+    if isinstance(sys, (ct.StateSpace, ct.NonlinearIOSystem)):
+        sys = as_symbolic(sys)      # StateSpace and traceable numpy models get compiled code
     if not isinstance(sys, ct.NonlinearIOSystem):
         raise ParameterError(f"sys must be a python-control system, got {type(sys).__name__}")
     dt = float(dt if dt is not None else (getattr(sys, "dt_hint", None) or 0.01))

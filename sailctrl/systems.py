@@ -184,7 +184,11 @@ def as_symbolic(sys, *, required=False):
     """Return a :class:`SymbolicSystem` equivalent of ``sys`` when possible.
 
     ``SymbolicSystem`` is returned as is; a continuous-time
-    ``control.StateSpace`` becomes ``xdot = A x + B u, y = C x + D u``.
+    ``control.StateSpace`` becomes ``xdot = A x + B u, y = C x + D u``; a
+    ``control.NonlinearIOSystem`` whose update and output functions can be
+    called on CasADi symbols (numpy arithmetic and functions such as
+    ``np.sin`` usually can) is traced, and kept only if the traced
+    expressions reproduce ``dynamics``/``output`` at random points.
     Anything else is returned unchanged, or raises
     :class:`~sailctrl.errors.NotSymbolicError` if ``required``.
     """
@@ -200,8 +204,64 @@ def as_symbolic(sys, *, required=False):
                               ca.mtimes(ca.DM(C), x) + ca.mtimes(ca.DM(D), u),
                               states=list(sys.state_labels), inputs=list(sys.input_labels),
                               outputs=list(sys.output_labels), name=sys.name)
+    if isinstance(sys, ct.NonlinearIOSystem) and ct.isctime(sys, strict=False):
+        traced = _trace(sys)
+        if traced is not None:
+            return traced
     if required:
         raise NotSymbolicError(
-            f"sys must be a sailctrl SymbolicSystem or control.StateSpace for this operation, "
-            f"got {type(sys).__name__}")
+            f"sys must be a sailctrl SymbolicSystem, a control.StateSpace, or a "
+            f"control.NonlinearIOSystem whose update/output functions accept CasADi symbols "
+            f"(numpy operations do; math.sin, float() or branching on values do not) for this "
+            f"operation; got {type(sys).__name__} {sys.name!r}")
     return sys
+
+
+def _as_sx(value, n):
+    arr = np.asarray(value, dtype=object).reshape(-1)
+    if arr.size != n:
+        return None
+    return ca.vertcat(*[v if isinstance(v, ca.SX) else ca.SX(float(v)) for v in arr]) if n else \
+        ca.SX.zeros(0)
+
+
+def _trace(sys, npoints=3, rtol=1e-10):
+    """CasADi expressions of a python-control system's update/output functions, if they trace.
+
+    The functions are called on SX symbols (CasADi's numpy mode 1, restored after); the result
+    is accepted only if it matches ``sys.dynamics``/``sys.output`` at random points to ``rtol``.
+    Returns a :class:`SymbolicSystem` or ``None``.
+    """
+    n, m = sys.nstates, sys.ninputs
+    x = ca.SX.sym("x", n)
+    u = ca.SX.sym("u", m)
+    params = getattr(sys, "params", {}) or {}
+    mode = ca.GlobalOptions.getNumpyMode()
+    xdot = y = None
+    # CasADi's numpy-aware mode first; user code that builds np.array([...]) of
+    # symbols needs the legacy mode (CasADi then warns once that it used it)
+    for trial in (1, 0):
+        try:
+            ca.GlobalOptions.setNumpyMode(trial)
+            xdot = _as_sx(sys.updfcn(0.0, x, u, params), n)
+            y = _as_sx(sys.outfcn(0.0, x, u, params), sys.noutputs) if sys.outfcn else None
+            break
+        except Exception:  # noqa: BLE001 - any failure means "not traceable this way"
+            xdot = y = None
+        finally:
+            ca.GlobalOptions.setNumpyMode(mode)
+    if xdot is None or y is None or ca.depends_on(xdot, ca.SX.sym("t")):
+        return None
+    out = SymbolicSystem(x, u, xdot, y, states=list(sys.state_labels),
+                         inputs=list(sys.input_labels), outputs=list(sys.output_labels),
+                         name=sys.name, x_eq=getattr(sys, "x_eq", None),
+                         u_eq=getattr(sys, "u_eq", None))
+    rng = np.random.default_rng(0)
+    for _ in range(npoints):
+        xs, us = rng.standard_normal(n), rng.standard_normal(m)
+        for a, b in ((out.dynamics(0.0, xs, us), sys.dynamics(0.0, xs, us)),
+                     (out.output(0.0, xs, us), sys.output(0.0, xs, us))):
+            b = np.asarray(b, dtype=float).reshape(-1)
+            if not np.allclose(a, b, rtol=rtol, atol=rtol * (1 + np.max(np.abs(b), initial=0))):
+                return None
+    return out

@@ -113,13 +113,18 @@ def test_executors_give_identical_results():
 
 
 def test_generic_nonlinear_iosystem():
-    """Any control.NonlinearIOSystem (numeric RK4 path) gives the Lyapunov result when linear."""
+    """Any control.NonlinearIOSystem (numeric RK4 path) gives the Lyapunov result when linear.
+
+    With 100 RK4 steps per unit time the result is within 1e-3 of the Lyapunov solution."""
     A = np.array([[-1.0, 1.0], [0.0, -2.0]])
     B = np.array([[0.0], [1.0]])
     C = np.array([[1.0, 0.0]])
-    sys = ct.nlsys(lambda t, x, u, p: A @ x + B @ u, lambda t, x, u, p: C @ x,
-                   states=2, inputs=1, outputs=1)
+    # float() keeps CasADi from tracing it: this exercises the numeric (NumpyRK4) path
+    sys = ct.nlsys(lambda t, x, u, p: np.array([float(v) for v in A @ x + B @ u]),
+                   lambda t, x, u, p: C @ x, states=2, inputs=1, outputs=1)
+    assert not sailctrl.is_symbolic(sailctrl.as_symbolic(sys))
     g = empirical_gramians(sys, t_final=30.0, dt=0.01, executor="serial", progress=False)
+    assert g.options["integrator"] == "NumpyRK4"
     assert relerr(g.wc, ct.lyap(A, B @ B.T)) <= 1e-3
     assert relerr(g.wo, ct.lyap(A.T, C.T @ C)) <= 1e-3
 
