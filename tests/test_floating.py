@@ -79,3 +79,20 @@ def test_pod_truncated_hub_frame_model_tracks_hub_rates(setup):
     assert np.all(err <= 0.01)
     H = np.array([rom4.angular_momentum(z) for z in red.x])
     assert np.max(np.abs(H - H[0])) <= 1e-10 * np.linalg.norm(H[0])
+
+
+def test_save_load_and_c_export(setup, tmp_path):
+    """The hub-frame model saves without pickles, reloads without the plant, and its generated
+    C reproduces the Python model."""
+    from sailctrl.export.codegen import check_c, export_c
+    plant, rom, z0, x0, _, Phi = setup
+    small = FloatingFrameModel(plant, Phi[:, :4], rom.rho_eq, rom.omega_eq)
+    small.save(tmp_path / "rom")
+    back = sailctrl.load_rom(tmp_path / "rom")
+    z = small.reduce_state(x0)
+    u = np.array([0.1, -0.2, 0.05])
+    np.testing.assert_array_equal(back.dynamics(0.0, z, u), small.dynamics(0.0, z, u))
+    np.testing.assert_array_equal(back.reduce_state(x0), z)
+    np.testing.assert_array_equal(back.angular_momentum(z), small.angular_momentum(z))
+    export_c(small, tmp_path / "c")
+    assert check_c(tmp_path / "c", small) <= 1e-12

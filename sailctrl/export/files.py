@@ -123,10 +123,13 @@ def save_rom(rom, path):
     d.mkdir(parents=True, exist_ok=True)
     fun = rom.to_casadi()
     arrays = {"V": rom.V, "W": rom.W, "x_eq": rom.x_eq, "u_eq": np.asarray(rom.u_eq, float)}
-    if rom.hsv is not None:
-        arrays["hsv"] = rom.hsv
+    hsv = getattr(rom, "hsv", None)
+    if hsv is not None:
+        arrays["hsv"] = hsv
+    if hasattr(rom, "extra_arrays"):          # models whose state maps need more (hub frame)
+        arrays.update(rom.extra_arrays())
     info = rom.describe()
-    info["has_hsv"] = rom.hsv is not None
+    info["has_hsv"] = hsv is not None
     info["casadi_version"] = ca.__version__
     info["sha256_V"] = sha256_array(rom.V)
     info["sha256_W"] = sha256_array(rom.W)
@@ -260,6 +263,12 @@ def load_rom(path):
     if fun.n_in() != 2 or fun.n_out() != 2:
         raise RomFileError(f"{str(d / FUNCTION_FILE)!r}: expected a function (x, u) -> "
                            f"(xdot, y), got {fun.n_in()} inputs and {fun.n_out()} outputs")
+    if info.get("class") == "hub_frame":
+        from ..reduction.floating import FloatingFrameModel
+        try:
+            return FloatingFrameModel.from_saved(fun, info, arrays)
+        except Exception as exc:  # noqa: BLE001
+            raise RomFileError(f"{str(d)!r}: inconsistent saved hub-frame model ({exc})") from None
     if arrays["V"].ndim != 2 or arrays["V"].shape[1] != fun.size1_in(0):
         raise RomFileError(f"{str(d / ARRAYS_FILE)!r}: V has shape {arrays['V'].shape}, "
                            f"the function has {fun.size1_in(0)} states")

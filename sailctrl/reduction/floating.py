@@ -270,6 +270,13 @@ class FloatingFrameModel(SymbolicSystem):
         self._p_om = ca.Function("h_body", [z], [p_om])
         self._T = ca.Function("kinetic", [z], [T])
         self.plant = plant
+        self.ndof = nd
+        self.hsv = None
+        self.error_bound = None
+        self.method = "hub_frame"
+        self.notes = []
+        self.model_file = getattr(plant, "model_file", None)
+        self.full_state_labels = list(plant.state_labels)
         self.V = Phi
         self.W = (np.asarray(s.mass)[:, None] * Phi) @ np.linalg.inv(Mee)
         self.rho_eq = rho_eq
@@ -283,7 +290,9 @@ class FloatingFrameModel(SymbolicSystem):
     def reduce_state(self, x):
         """Hub-frame reduced state of a full plant state (zero total linear momentum assumed)."""
         x = np.asarray(x, dtype=float)
-        nd = self.plant.ndof
+        nd = self.ndof
+        if x.shape != (2 * nd,):
+            raise ShapeError(f"x must have shape ({2 * nd},) (a full plant state), got {x.shape}")
         P = x[:nd].reshape(-1, 3)
         Vn = x[nd:].reshape(-1, 3)
         R, x_o, v_o, om = hub_frame(P[self.hub], Vn[self.hub], self.rho_eq[self.hub],
@@ -311,6 +320,61 @@ class FloatingFrameModel(SymbolicSystem):
         P = x_o + rho @ R.T
         V = v_o + (np.cross(om, rho) + rhod) @ R.T
         return np.concatenate([P.reshape(-1), V.reshape(-1)])
+
+    # -- persistence (sailctrl.load_rom reads it back, export_c generates its C) ----------
+    @property
+    def full_nstates(self):
+        return 2 * self.ndof
+
+    def describe(self):
+        """JSON-compatible metadata; the extra functions as CasADi serializations."""
+        return {"class": "hub_frame", "name": self.name, "method": self.method,
+                "nstates": self.nstates, "full_nstates": self.full_nstates,
+                "ninputs": self.ninputs, "noutputs": self.noutputs,
+                "state_labels": list(self.state_labels), "input_labels": list(self.input_labels),
+                "output_labels": list(self.output_labels),
+                "full_state_labels": self.full_state_labels, "error_bound": None,
+                "dt_hint": self.dt_hint, "notes": list(self.notes), "model_file": self.model_file,
+                "meta": {"residual_eq": self.residual_eq, "k": self.k},
+                "h_body": self._p_om.serialize(), "kinetic": self._T.serialize()}
+
+    def extra_arrays(self):
+        """Arrays beyond V, W, x_eq, u_eq that the state maps need."""
+        return {"rho_eq": self.rho_eq, "omega_eq": self.omega_eq, "m_node": self.m_node,
+                "hub": np.asarray(self.hub, dtype=float), "z_eq": self.z_eq}
+
+    def save(self, path):
+        """Save to directory ``path`` (arrays, JSON, CasADi serialization; no pickles)."""
+        from ..export.files import save_rom
+        return save_rom(self, path)
+
+    @classmethod
+    def from_saved(cls, fun, info, arrays):
+        """Rebuild from :func:`sailctrl.load_rom`'s pieces (no plant needed)."""
+        obj = cls.__new__(cls)
+        z = ca.SX.sym("z", fun.size1_in(0)) if fun.is_a("SXFunction") else ca.MX.sym(
+            "z", fun.size1_in(0))
+        u = (ca.SX if fun.is_a("SXFunction") else ca.MX).sym("u", fun.size1_in(1))
+        zdot, y = fun(z, u)
+        SymbolicSystem.__init__(obj, z, u, zdot, y, states=info["state_labels"],
+                                inputs=info["input_labels"], outputs=info["output_labels"],
+                                name=info["name"], x_eq=arrays["z_eq"], u_eq=arrays["u_eq"],
+                                dt_hint=info.get("dt_hint"))
+        obj.plant = None
+        obj.V, obj.W = arrays["V"], arrays["W"]
+        obj.ndof = obj.V.shape[0]
+        obj.k = obj.V.shape[1]
+        obj.rho_eq, obj.omega_eq = arrays["rho_eq"], arrays["omega_eq"]
+        obj.m_node, obj.z_eq = arrays["m_node"], arrays["z_eq"]
+        obj.hub = [int(h) for h in arrays["hub"]]
+        obj.hsv, obj.error_bound, obj.method = None, None, "hub_frame"
+        obj.notes, obj.model_file = list(info.get("notes", [])), info.get("model_file")
+        obj.full_state_labels = info.get("full_state_labels")
+        obj.residual_eq = info.get("meta", {}).get("residual_eq", 0.0)
+        obj.hyper = None
+        obj._p_om = ca.Function.deserialize(info["h_body"])
+        obj._T = ca.Function.deserialize(info["kinetic"])
+        return obj
 
     def angular_momentum(self, z):
         """Inertial angular momentum about the mass centre, ``R(q) dT/domega``."""
