@@ -27,6 +27,7 @@ def _data_dir(name):
 MODELS_DIR = _data_dir("models")
 
 _KINDS = {}
+_BUILTIN_REGISTERED = False
 
 
 def register_kind(kind, schema, build):
@@ -35,14 +36,13 @@ def register_kind(kind, schema, build):
 
 
 def _register_builtin():
+    global _BUILTIN_REGISTERED
+    _BUILTIN_REGISTERED = True
     from .plants import rods
     register_kind("rods", rods.SCHEMA, rods.build)
     from .plants import rigid; register_kind("rigid_spacecraft", rigid.SCHEMA, rigid.build)  # noqa: E702
-    try:  # finite-element families register themselves when present
-        from . import fem  # noqa: F401
-        from . import sail  # noqa: F401
-    except ImportError:  # pragma: no cover - during development
-        pass
+    from . import fem  # noqa: F401  (the finite-element families register on import)
+    from . import sail  # noqa: F401
 
 
 def builtin_models():
@@ -64,7 +64,7 @@ def model_path(name):
 
 def load_config(name, **overrides):
     """Read, override and validate a model file; return ``(config, path)``."""
-    if not _KINDS:
+    if not _BUILTIN_REGISTERED:   # not "if not _KINDS": importing sailctrl.fem registers kinds too
         _register_builtin()
     path = model_path(name)
     data = read_toml(path)

@@ -29,10 +29,7 @@ __all__ = ["ElementGroup", "TrussGroup", "Truss", "Cable", "MembraneGroup", "Mem
 
 
 def _register():
-    from .. import models
     from ..models import register_kind
-    if not models._KINDS:  # keep the built-in kinds when sailctrl.fem is imported first
-        models._register_builtin()
     register_kind("structure", SCHEMA, build)
     register_kind("gossamer", GOSSAMER_SCHEMA, build_gossamer)
     register_kind("membrane_grid", MEMBRANE_SCHEMA, build_membrane_grid)

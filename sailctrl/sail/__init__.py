@@ -19,10 +19,7 @@ __all__ = ["SCHEMA", "SailGeometry", "build_sail", "sail_spec", "spinning_equili
 
 
 def _register():
-    from .. import models
     from ..models import register_kind
-    if not models._KINDS:  # keep the built-in kinds when sailctrl.sail is imported first
-        models._register_builtin()
     register_kind("solar_sail", SCHEMA, build_sail)
 
 

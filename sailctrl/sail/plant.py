@@ -70,18 +70,24 @@ class SailIntegrator(EnergyMomentumIntegrator):
     element stiffnesses of 1e4 N/m).
     """
 
-    def __init__(self, structure, srp=None, **kw):
+    def __init__(self, structure, srp=None, rigid_nodes=None, **kw):
         super().__init__(structure, **kw)
         self.srp = srp
         self._m = structure.node_mass
         self._M = float(np.sum(self._m))
+        self._rigid = None if rigid_nodes is None else np.asarray(rigid_nodes, dtype=int)
 
-    def _predict(self, q0, v0, h):
-        X = q0.reshape(-1, 3)
-        V = v0.reshape(-1, 3)
-        m = self._m
-        c = m @ X / self._M
-        vc = m @ V / self._M
+    @staticmethod
+    def _rigid_motion(X, V, m, h):
+        """Positions after ``h`` of the rigid motion that best fits nodes ``X, V``.
+
+        Angular velocity ``I^-1 H`` about the mass centre (applied as an exact
+        rotation), translation by the mass centre's velocity; returns the
+        predicted positions and the velocity left over (deformation).
+        """
+        M = float(np.sum(m))
+        c = m @ X / M
+        vc = m @ V / M
         r = X - c
         H = np.sum(np.cross(r, m[:, None] * (V - vc)), axis=0)
         I = np.eye(3) * np.sum(m * np.sum(r * r, 1)) - np.einsum("i,ij,ik->jk", m, r, r)
@@ -94,7 +100,20 @@ class SailIntegrator(EnergyMomentumIntegrator):
                   + np.outer(r @ k, k) * (1 - np.cos(th)))
         else:
             rr = r
-        return (c + vc * h + rr + h * vdef).reshape(-1)
+        return c + vc * h + rr, vdef
+
+    def _predict(self, q0, v0, h):
+        X = q0.reshape(-1, 3)
+        V = v0.reshape(-1, 3)
+        P, vdef = self._rigid_motion(X, V, self._m, h)
+        P = P + h * vdef
+        if self._rigid is not None:
+            # the hub and its anchors move as one rigid body of their own (the craft's mean
+            # rotation differs from the hub's by the nutation wobble): predict them exactly so
+            # the stiff links start unstretched.
+            i = self._rigid
+            P[i], _ = self._rigid_motion(X[i], V[i], self._m[i], h)
+        return P.reshape(-1)
 
     def step(self, q0, v0, h, u, q_guess=None):
         guess = self._predict(q0, v0, h)
@@ -134,7 +153,7 @@ class SailIntegrator(EnergyMomentumIntegrator):
                 return q1, v1, it, info
             J = self.asm.assemble(parts)
             try:
-                dq = spla.splu(J, permc_spec="MMD_AT_PLUS_A").solve(-R)
+                dq = self._factorize(J).solve(-R)
             except RuntimeError:
                 break
             alpha = 1.0
@@ -215,6 +234,9 @@ class SailPlant(FEPlant):
         self.integrator_options = {"tol": sim["tol"], "max_step": sim["dt"], "max_iter": 12}
         self.omega = config["spin"]["rate_rpm"] * 2 * np.pi / 60.0
         self.hub = s.rigid_bodies[0]
+        #: the hub cluster and the tether anchors bound to it (one rigid body)
+        self.rigid_nodes = np.array([self.hub.centre_node] + list(self.hub.rim_nodes)
+                                    + list(geometry.anchor), dtype=int)
         self.srp = None
         if config["srp"]["enabled"]:
             from .srp import SRPLoad
@@ -444,6 +466,7 @@ class SailPlant(FEPlant):
     def integrator(self):
         if self._integrator is None:
             self._integrator = SailIntegrator(self.structure, self.srp,
+                                              rigid_nodes=self.rigid_nodes,
                                               **self.integrator_options)
         return self._integrator
 
