@@ -24,7 +24,14 @@ A controller file (TOML, validated on load; errors name the dotted key)::
     [rate]     gain
     [lqr]      q_transverse, q_spin, q_states, r, estimator, rate_noise, process_noise
     [mpc]      horizon, q_pointing, q_rate, r, terminal_weight, soft, slack_weight,
-               output_max, estimator, solver, qpsol, compiled, hessian, substeps, max_iter
+               output_max, estimator, solver, qpsol, compiled, hessian, sqp_iterations,
+               substeps, max_iter
+                                   # NMPC: solver = "ipopt" | "sqpmethod" (qpsol "qrqp" |
+                                   # "osqp"); hessian = "auto" | "exact" | "gauss-newton"
+                                   # (sqpmethod) | "limited-memory"; sqp_iterations = 0
+                                   # (converge) or k >= 1 (real-time iteration: k SQP
+                                   # steps per sample, sqpmethod); compiled = true: the
+                                   # NLP functions as C (gcc, cached)
     [metrics]  nutation_tol_deg, pointing_tol_deg
 
 ``design_job`` builds the controller on the design model, runs it against
@@ -137,9 +144,16 @@ CONTROLLER_SCHEMA = {
                                 doc="KF process noise per state per sample"),
         "solver": Field(str, default="ipopt", choices=("ipopt", "sqpmethod"), doc="NMPC solver"),
         "qpsol": Field(str, default="qrqp", choices=("qrqp", "osqp"), doc="QP solver of sqpmethod"),
-        "compiled": Field(bool, default=False, doc="NMPC: compile the stage map to C"),
-        "hessian": Field(str, default="auto", choices=("auto", "exact", "limited-memory"),
-                         doc="NMPC Hessian (auto: exact unless compiled and > 10 states)"),
+        "compiled": Field(bool, default=False,
+                          doc="NMPC: generate the NLP functions (constraints, Jacobian, "
+                              "Hessian) as C and compile them (gcc, cached)"),
+        "hessian": Field(str, default="auto",
+                         choices=("auto", "exact", "gauss-newton", "limited-memory"),
+                         doc="NMPC Hessian (auto: exact unless compiled and > 10 states; "
+                             "gauss-newton: sqpmethod only)"),
+        "sqp_iterations": Field(int, default=0, minimum=0,
+                                doc="NMPC, sqpmethod: 0 iterates to convergence; k >= 1 is "
+                                    "the real-time iteration (k full SQP steps per sample)"),
         "substeps": Field(int, default=1, minimum=1, doc="NMPC: RK4 steps per sample"),
         "max_iter": Field(int, default=100, minimum=1, doc="NMPC: iteration limit per solve"),
     },
@@ -165,6 +179,12 @@ def load_controller(path, **overrides):
     for lab, v in cfg["mpc"]["output_max"].items():
         if not isinstance(v, (int, float)) or isinstance(v, bool) or not v > 0:
             raise ModelFileError(f"{path}: mpc.output_max.{lab}: must be a number > 0, got {v!r}")
+    if cfg["kind"] == "attitude_nmpc" and cfg["mpc"]["solver"] != "sqpmethod":
+        for key, bad in (("sqp_iterations", cfg["mpc"]["sqp_iterations"] > 0),
+                         ("hessian", cfg["mpc"]["hessian"] == "gauss-newton")):
+            if bad:
+                raise ModelFileError(f"{path}: mpc.{key}: {cfg['mpc'][key]!r} needs "
+                                     f"mpc.solver = 'sqpmethod' (got {cfg['mpc']['solver']!r})")
     cfg["_source"] = str(path)
     return cfg
 
@@ -215,6 +235,7 @@ def build_controller(cfg, design_model):
                                 process_noise=m["process_noise"], **common)
     return NonlinearMPC.design(design_model, dt, solver=m["solver"], qpsol=m["qpsol"],
                                compiled=m["compiled"], hessian=m["hessian"],
+                               sqp_iterations=m["sqp_iterations"],
                                substeps=m["substeps"],
                                max_iter=m["max_iter"], rate_noise=m["rate_noise"],
                                process_noise=m["process_noise"], **common)

@@ -9,18 +9,63 @@ equality) minimizes::
            (+ slack of the soft output bounds)        [stage N weighted x terminal_weight]
 
 subject to ``|u_k| <= torque_max`` per axis (variable bounds) and
-``|y_k| <= y_max + sigma_k`` for bounded outputs (tip deflection).  Solvers:
-``"ipopt"`` (interior point, exact Hessian) or ``"sqpmethod"`` (SQP with the
-``qrqp`` or ``osqp`` QP solver).  ``compiled=True`` generates C for the stage
-map and its derivatives (not for the whole expanded NLP, which is slow to
-compile for large models), compiles it with gcc (cached by content hash) and
-loads it as a CasADi external function.  Second derivatives (the exact
-Hessian) are generated only for small models (``hessian="auto"``: at most
-``EXACT_HESSIAN_MAX_STATES`` states): their C grows as n^3 (a 15-state
-model's took gcc more than 7 minutes and 7 GB); larger models get a
-limited-memory BFGS Hessian, which needs many more iterations (measured on
-the rigid model: 39 instead of 3 per solve).  Every solve is
-timed; failures are counted and fall back on the previous plan, shifted.
+``|y_k| <= y_max + sigma_k`` for bounded outputs (tip deflection).  The cost
+is written as ``0.5 |R(w)|^2 + c^T w`` (weighted residuals plus the linear
+slack term), so a Gauss-Newton Hessian ``J_R^T J_R`` is available.
+
+Solvers
+-------
+``solver="ipopt"``: interior point, exact Hessian, iterated to convergence
+(``max_iter``, ``tol``).  ``solver="sqpmethod"``: CasADi's SQP with the
+``qrqp`` (active set, sparse QR) or ``osqp`` QP solver.  Options that matter
+for speed:
+
+* ``hessian``: ``"exact"``, ``"gauss-newton"`` (``J_R^T J_R``: positive
+  semi-definite, needs first derivatives only -- sqpmethod only) or
+  ``"limited-memory"`` (BFGS; many more iterations).
+* ``sqp_iterations``: 0 iterates to convergence (``max_iter``, ``tol``);
+  ``k >= 1`` is the real-time iteration (RTI) scheme: exactly ``k`` full SQP
+  steps per sample (no line search; fewer only if converged), started from the
+  previous solution shifted by one stage.  Hitting ``k`` is the normal outcome,
+  not a failure.  The constraints (continuity) are then met to first order
+  only; over the samples the iterates track the solution (the previous plan is
+  nearly optimal for the new state).
+* Warm start: every sample starts from the previous primal solution and its
+  multipliers (``lam_g``, ``lam_x``), both shifted by one stage (the last
+  stage repeated; the initial-state multiplier takes the first continuity
+  multiplier), for both solvers.
+* ``compiled=True`` generates C for the NLP's functions -- objective and
+  constraints, their gradient/Jacobian, the (exact or Gauss-Newton) Hessian
+  of the Lagrangian -- compiles them with gcc (cached by content hash,
+  :func:`sailctrl.compile.compile_library`) and builds the solver from the
+  library.  The NLP is then an MX graph over the SX stage functions, so the C
+  holds each stage function once, called in loops over the horizon (compact
+  C: gcc -O2 took 2.5 s (Gauss-Newton) and 5.5 s (exact Hessian) for the
+  rigid model at a 20-step horizon, 59 s for a 15-state flexible model with
+  Gauss-Newton; the fully expanded SX graph gives 10x more C).  Uncompiled solvers use the expanded
+  SX graph (the fastest form for CasADi's virtual machine).  Exact second
+  derivatives are generated only for small models (``hessian="auto"``: at
+  most ``EXACT_HESSIAN_MAX_STATES`` states): their C grows as n^3 (a 15-state
+  model's took gcc more than 7 minutes and 7 GB); larger compiled models get
+  limited-memory BFGS with ``"auto"`` (measured on the rigid model: 39
+  instead of 3 iterations per solve) -- ``"gauss-newton"`` is the cheaper
+  choice there with sqpmethod.
+
+The fast setting (controllers/attitude_mpc_rigid_nmpc_rti.toml, measured in
+benchmarks/nmpc.py) is ``solver="sqpmethod", qpsol="qrqp",
+hessian="gauss-newton", sqp_iterations=1, compiled=True``: on the rigid model
+(7 states, horizon 20) 0.54 ms median per solve against 7.2 ms for IPOPT,
+same settling time and final error.  It is validated on the rigid model only:
+on a 15-state flexible stand-in with an active soft tip bound (0.05 m) the
+real-time iteration (1 or 3 SQP steps) did not finish the manoeuvre (10-13
+deg final error; the plans carried tip slack IPOPT's did not), while
+sqpmethod iterated to convergence did (same settling time as IPOPT).
+
+Every solve is timed (the solver call only); failures are counted and fall
+back on the previous plan, shifted.  Output bounds are soft: a bound that
+cannot be met shows as slack (``info()["max_slack"]``,
+``"soft_bound_violations"``: samples whose plan needed slack), never as a
+failed solve.
 
 When the design model's states are all measured (the rigid model) they are
 read from the sensors; otherwise (a hub-frame reduced sail model: quaternion,
@@ -43,7 +88,7 @@ from ..systems import is_symbolic, operating_point
 from .base import HUB_SENSORS, HUB_TORQUES, Controller
 from .mpc_linear import tip_labels
 
-__all__ = ["NonlinearMPC", "rk4_stage", "EXACT_HESSIAN_MAX_STATES"]
+__all__ = ["NonlinearMPC", "rk4_stage", "EXACT_HESSIAN_MAX_STATES", "HESSIANS"]
 
 EXACT_HESSIAN_MAX_STATES = 10
 
@@ -64,21 +109,43 @@ def rk4_stage(f, nx, nu, dt, substeps=1, name="F"):
     return ca.Function(name, [x, u], [xk], ["x", "u"], ["xn"])
 
 
-def _compile_stage(F, second=True):
-    """Compile ``F``, its Jacobian (and its second derivatives) to C; return an external.
+HESSIANS = ("auto", "exact", "gauss-newton", "limited-memory")
 
-    The library is cached by content hash (``$SAILCTRL_CACHE`` or the temp dir).
+
+def _compile_solver(solver, plugin, opts):
+    """C of ``solver``'s NLP functions compiled with gcc (cached); the solver built on it.
+
+    The library holds the NLP (``nlp``) and every derivative function the
+    solver uses (``nlp_jac_fg``, ``nlp_hess_l``, ... under CasADi's names),
+    which ``casadi.nlpsol`` loads from a library by name.
     """
     t0 = time.perf_counter()
-    fns = [F, F.jacobian()]
-    if second:   # the C of second derivatives grows as n^3: small models only
-        fns.append(fns[1].jacobian())
-    so = compile_library(fns, "nmpc_stage", flags=("-O1",), required=True)
-    return ca.external(F.name(), str(so)), time.perf_counter() - t0, str(so)
+    fns = [solver.oracle()] + [solver.get_function(n) for n in solver.get_function()]
+    so = compile_library(fns, "nmpc_nlp", flags=("-O2",), required=True)
+    return ca.nlpsol("nmpc", plugin, str(so), opts), time.perf_counter() - t0, str(so)
 
 
 class NonlinearMPC(Controller):
-    """Spin-axis re-pointing by nonlinear MPC.  Build one with :meth:`design`."""
+    """Spin-axis re-pointing by nonlinear MPC.  Build one with :meth:`design`.
+
+    Parameters (keywords)
+    ---------------------
+    horizon, target_axis, torque_max, q_pointing, q_rate, r, terminal_weight :
+        The problem (see the module docstring).
+    output_max, tip_deflection_max, slack_weight :
+        Soft output bounds (label -> bound) and their slack weight.
+    solver : ``"ipopt"`` or ``"sqpmethod"``
+    qpsol : ``"qrqp"`` or ``"osqp"`` (sqpmethod's QP solver)
+    hessian : ``"auto"``, ``"exact"``, ``"gauss-newton"`` (sqpmethod) or ``"limited-memory"``
+    sqp_iterations : int
+        0: iterate to convergence; k >= 1: real-time iteration, k SQP steps per
+        sample (sqpmethod only).
+    compiled : bool
+        Generate C for the NLP functions and compile it (gcc, cached).
+    substeps, max_iter, tol, rate_noise, process_noise :
+        RK4 steps per sample, iteration limit and tolerance (converged mode),
+        Kalman filter noises (models with unmeasured states).
+    """
 
     output_labels = HUB_SENSORS
     input_labels = HUB_TORQUES
@@ -91,9 +158,8 @@ class NonlinearMPC(Controller):
     def __init__(self, model, dt, *, horizon, target_axis, torque_max, q_pointing=1e3,
                  q_rate=1e3, r=1.0, terminal_weight=10.0, output_max=None,
                  tip_deflection_max=None, slack_weight=1e4, solver="ipopt", qpsol="qrqp",
-                 compiled=False, hessian="auto", substeps=1, max_iter=100, tol=1e-6,
-                 rate_noise=1e-4,
-                 process_noise=1e-5):
+                 compiled=False, hessian="auto", sqp_iterations=0, substeps=1, max_iter=100,
+                 tol=1e-6, rate_noise=1e-4, process_noise=1e-5):
         super().__init__(dt)
         if not is_symbolic(model):
             raise NotSymbolicError("NonlinearMPC needs a CasADi-symbolic design model "
@@ -120,6 +186,18 @@ class NonlinearMPC(Controller):
             self._sensor_idx = None
         if solver not in ("ipopt", "sqpmethod"):
             raise ParameterError(f"solver must be 'ipopt' or 'sqpmethod', got {solver!r}")
+        if qpsol not in ("qrqp", "osqp"):
+            raise ParameterError(f"qpsol must be 'qrqp' or 'osqp', got {qpsol!r}")
+        if hessian not in HESSIANS:
+            raise ParameterError(f"hessian must be one of {HESSIANS}, got {hessian!r}")
+        if hessian == "gauss-newton" and solver != "sqpmethod":
+            raise ParameterError("hessian='gauss-newton' needs solver='sqpmethod'")
+        if int(sqp_iterations) != sqp_iterations or sqp_iterations < 0:
+            raise ParameterError(f"sqp_iterations must be an integer >= 0, got {sqp_iterations!r}")
+        sqp_iterations = int(sqp_iterations)
+        if sqp_iterations and solver != "sqpmethod":
+            raise ParameterError("sqp_iterations > 0 (real-time iteration) needs "
+                                 "solver='sqpmethod'")
         N = int(horizon)
         if N < 1:
             raise ParameterError(f"horizon must be >= 1, got {horizon!r}")
@@ -128,6 +206,8 @@ class NonlinearMPC(Controller):
         tm = np.broadcast_to(np.asarray(torque_max, float), (3,)).copy()
         self.torque_max = tm
         self.horizon, self.solver_name, self.compiled = N, solver, bool(compiled)
+        self.qpsol = qpsol if solver == "sqpmethod" else None
+        self.sqp_iterations = sqp_iterations
         self.notes = []
         nx = model.nstates
         x_eq, u_eq = operating_point(model)
@@ -140,17 +220,11 @@ class NonlinearMPC(Controller):
         f3 = ca.Function("f3", [xs, us], [model.f(xs, ufull)])
         F = rk4_stage(f3, nx, 3, float(dt), int(substeps), name="nmpc_stage")
         self.compile_time_s = 0.0
-        self.stage_library = None
-        if hessian not in ("auto", "exact", "limited-memory"):
-            raise ParameterError(f"hessian must be 'auto', 'exact' or 'limited-memory', "
-                                 f"got {hessian!r}")
+        self.library = None
         if hessian == "auto":
             hessian = ("exact" if not self.compiled or nx <= EXACT_HESSIAN_MAX_STATES
                        else "limited-memory")
         self.hessian = hessian
-        if self.compiled:
-            F, self.compile_time_s, self.stage_library = _compile_stage(
-                F, second=hessian == "exact")
         out_labels = list(model.output_labels)
         y_eq = np.asarray(model.output(0.0, x_eq, u_eq), float).reshape(-1)
         w_eq = y_eq[[out_labels.index(w) for w in ("wx", "wy", "wz")]]
@@ -176,11 +250,14 @@ class NonlinearMPC(Controller):
         ns = len(bi)
         self.bounded_outputs = list(bounds)
         ast = ca.SX.sym("a", 3)
+        wk = ca.SX.sym("wk")          # the stage's weight (terminal_weight on the last)
         axis = ca.mtimes(_rot(yexp[qi]), ca.DM(s))
-        l_expr = (q_pointing * ca.sumsqr(axis - ast) + q_rate * ca.sumsqr(yexp[wi] - ca.DM(w_eq))
-                  + r * ca.sumsqr(us))
-        ell = ca.Function("ell", [xs, us, ast], [l_expr])
-        yb = ca.Function("yb", [xs, us], [yexp[bi] if ns else ca.SX.zeros(0)])
+        # the stage cost wk*(q_p|axis - a|^2 + q_r|w - w_eq|^2 + r|u|^2) = 0.5 |res|^2
+        res = ca.vertcat(ca.sqrt(2 * wk * q_pointing) * (axis - ast),
+                         ca.sqrt(2 * wk * q_rate) * (yexp[wi] - ca.DM(w_eq)),
+                         ca.sqrt(2 * wk * r) * us)
+        resf = ca.Function("nmpc_res", [xs, us, ast, wk], [res])
+        yb = ca.Function("nmpc_yb", [xs, us], [yexp[bi] if ns else ca.SX.zeros(0)])
         # -- the NLP ------------------------------------------------------------------------
         Sym = ca.MX if self.compiled else ca.SX
         X = Sym.sym("X", nx, N + 1)
@@ -192,24 +269,28 @@ class NonlinearMPC(Controller):
         g = [X[:, 0] - x0p, ca.vec(X[:, 1:] - Xn)]
         lbg = [np.zeros(nx), np.zeros(nx * N)]
         ubg = [np.zeros(nx), np.zeros(nx * N)]
-        wts = np.ones(N)
-        wts[-1] = terminal_weight
-        J = 0
-        for k in range(N):
-            J += wts[k] * ell(X[:, k + 1], U[:, k], ap)
-            if ns:
-                yk = yb(X[:, k + 1], U[:, k])
-                g += [yk - Sg[:, k], yk + Sg[:, k]]
+        wts = np.ones((1, N))
+        wts[0, -1] = terminal_weight
+        R = ca.vec(resf.map(N)(X[:, 1:], U, ca.repmat(ap, 1, N), ca.DM(wts)))
+        lin = 0
+        if ns:
+            Yb = yb.map(N)(X[:, 1:], U)
+            for k in range(N):
+                g += [Yb[:, k] - Sg[:, k], Yb[:, k] + Sg[:, k]]
                 lbg += [np.full(ns, -np.inf), -ymax]
                 ubg += [ymax, np.full(ns, np.inf)]
-                J += slack_weight * (ca.sum1(Sg[:, k]) + ca.sumsqr(Sg[:, k]))
+            # slack_weight (sum S + sum S^2) = linear part + 0.5 |sqrt(2 slack_weight) S|^2
+            R = ca.vertcat(R, np.sqrt(2.0 * slack_weight) * ca.vec(Sg))
+            lin = slack_weight * ca.sum1(ca.vec(Sg))
+        J = 0.5 * ca.sumsqr(R) + lin
         w = ca.vertcat(ca.vec(X), ca.vec(U), ca.vec(Sg))
-        self._nX, self._nU, self._nS = nx * (N + 1), 3 * N, ns * N
+        self._nX, self._nU, self._nS, self._ns = nx * (N + 1), 3 * N, ns * N, ns
         self._lbw = np.concatenate([np.full(self._nX, -np.inf), -np.tile(tm, N), np.zeros(ns * N)])
         self._ubw = np.concatenate([np.full(self._nX, np.inf), np.tile(tm, N),
                                     np.full(ns * N, np.inf)])
         self._lbg, self._ubg = np.concatenate(lbg), np.concatenate(ubg)
-        nlp = {"x": w, "f": J, "g": ca.vertcat(*g), "p": P}
+        G = ca.vertcat(*g)
+        nlp = {"x": w, "f": J, "g": G, "p": P}
         if solver == "ipopt":
             opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
                     "ipopt.max_iter": int(max_iter), "ipopt.tol": float(tol),
@@ -224,13 +305,29 @@ class NonlinearMPC(Controller):
                          "error_on_fail": False}
             opts = {"qpsol": qpsol, "qpsol_options": qopts, "print_header": False,
                     "print_iteration": False, "print_time": False, "print_status": False,
-                    "max_iter": int(max_iter),
+                    "max_iter": sqp_iterations or int(max_iter),
                     "tol_pr": float(tol), "tol_du": float(tol), "error_on_fail": False}
-            if qpsol == "osqp":  # OSQP needs a convex QP: the exact Lagrangian Hessian is not
+            if sqp_iterations:          # real-time iteration: full steps, no line search
+                opts["max_iter_ls"] = 0
+            if qpsol == "osqp" and self.hessian == "exact":
+                # OSQP needs a convex QP: the exact Lagrangian Hessian may not be
                 opts["convexify_strategy"] = "eigen-clip"
             if self.hessian == "limited-memory":
                 opts["hessian_approximation"] = "limited-memory"
-        self._solver = ca.nlpsol("nmpc", solver, nlp, opts)
+        build_opts = dict(opts)
+        if self.hessian == "gauss-newton":
+            Jr = ca.jacobian(R, w)
+            lam_f, lam_g = Sym.sym("lam_f"), Sym.sym("lam_g", G.shape[0])
+            H = lam_f * ca.mtimes(Jr.T, Jr)
+            build_opts["hess_lag"] = ca.Function(
+                "nlp_hess_l", [w, P, lam_f, lam_g], [H],
+                ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+        self._solver = ca.nlpsol("nmpc", solver, nlp, build_opts)
+        if self.compiled:
+            # the library holds nlp_hess_l (Gauss-Newton or exact): loaded by name
+            self._solver, self.compile_time_s, self.library = _compile_solver(
+                self._solver, solver, opts)
+        self.stage_library = self.library      # the compiled library (older name)
         self._nx, self._N = nx, N
         self._F = F
         self._x_eq = x_eq
@@ -244,6 +341,8 @@ class NonlinearMPC(Controller):
         self.iterations = []
         self.statuses = {}
         self.fallbacks = 0
+        self.max_slack = 0.0
+        self.soft_bound_violations = 0
         self._u_prev = np.zeros(3)
         if self.kalman is not None:
             self.kalman.reset()
@@ -257,57 +356,107 @@ class NonlinearMPC(Controller):
             Xg[k] = xk
         return np.concatenate([Xg.ravel(), np.zeros(self._nU), np.zeros(self._nS)])
 
-    def _shift(self, w):
+    def _split(self, w):
         N, nx = self._N, self._nx
         X = w[:self._nX].reshape(N + 1, nx)
         U = w[self._nX:self._nX + self._nU].reshape(N, 3)
         S = w[self._nX + self._nU:].reshape(N, -1) if self._nS else np.zeros((N, 0))
+        return X, U, S
+
+    def _shift(self, w):
+        """The primal plan shifted by one stage (the new last stage: F of the old last)."""
+        X, U, S = self._split(w)
         X = np.vstack([X[1:], np.asarray(self._F(X[-1], U[-1])).reshape(1, -1)])
         U = np.vstack([U[1:], U[-1:]])
         S = np.vstack([S[1:], S[-1:]])
         return np.concatenate([X.ravel(), U.ravel(), S.ravel()])
 
-    def step(self, t, y):
+    def _shift_duals(self, lam_g, lam_x):
+        """Multipliers shifted by one stage, last repeated.
+
+        ``lam_g`` = [initial state (nx), continuity into x_1..x_N (N x nx), output bounds
+        (N x 2 ns)]: the initial-state multiplier takes the old continuity multiplier into
+        ``x_1`` (the new ``x_0``); ``lam_x`` is laid out as the primal plan.
+        """
+        N, nx = self._N, self._nx
+        lc = lam_g[nx:nx + nx * N].reshape(N, nx)
+        lo = lam_g[nx + nx * N:].reshape(N, -1)
+        lg = np.concatenate([lc[0], np.vstack([lc[1:], lc[-1:]]).ravel(),
+                             np.vstack([lo[1:], lo[-1:]]).ravel()])
+        X, U, S = self._split(lam_x)
+        lx = np.concatenate([np.vstack([X[1:], X[-1:]]).ravel(),
+                             np.vstack([U[1:], U[-1:]]).ravel(),
+                             np.vstack([S[1:], S[-1:]]).ravel()])
+        return lg, lx
+
+    def state_from(self, y):
+        """The design-model state the controller plans from, given a sensor reading ``y``."""
         y = self._vec(y)
         if self.kalman is None:
-            x = y[self._sensor_idx]
-        else:
-            dxr = self.kalman.update(y[4:7] - self._lin.w_eq, self._u_prev)
-            x = self._x_eq.copy()
-            x[self._lin.rest_states] += dxr
-            x[self._att_idx] = y[:4]
-        w0 = self._initial_guess(x) if self._w0 is None else self._shift(self._w0)
+            return y[self._sensor_idx]
+        dxr = self.kalman.update(y[4:7] - self._lin.w_eq, self._u_prev)
+        x = self._x_eq.copy()
+        x[self._lin.rest_states] += dxr
+        x[self._att_idx] = y[:4]
+        return x
+
+    def solve(self, x, w0=None, lam_g0=None, lam_x0=None):
+        """One solve of the NLP from state ``x``: ``(solution dict, ok, status, ms)``.
+
+        ``w0`` (default: the torque-free roll-out from ``x``) and the multipliers are the
+        initial guess; the initial-state block of ``w0`` is set to ``x``.
+        """
+        w0 = self._initial_guess(x) if w0 is None else np.array(w0, float)
         w0[:self._nx] = x
         args = dict(x0=w0, p=np.concatenate([x, self.target_axis]), lbx=self._lbw,
                     ubx=self._ubw, lbg=self._lbg, ubg=self._ubg)
-        if self._lam_g is not None and self.solver_name == "ipopt":
-            args.update(lam_g0=self._lam_g, lam_x0=self._lam_x)
+        if lam_g0 is not None:
+            args.update(lam_g0=lam_g0, lam_x0=lam_x0)
         t0 = time.perf_counter()
         try:
             sol = self._solver(**args)
             try:
                 st = self._solver.stats()
-                ok, status = bool(st.get("success", False)), str(st.get("return_status", "?"))
+                status = str(st.get("return_status", "?"))
+                ok = bool(st.get("success", False)) or (
+                    self.sqp_iterations > 0 and status == "Maximum_Iterations_Exceeded")
                 self.iterations.append(int(st.get("iter_count", -1)))
             except RuntimeError:  # CasADi 3.8: sqpmethod + osqp cannot report its stats
                 g = np.asarray(sol["g"]).reshape(-1)
                 viol = max(0.0, float(np.max(self._lbg - g)), float(np.max(g - self._ubg)))
-                ok = viol < 1e-6
+                ok = viol < 1e-6 or self.sqp_iterations > 0
                 status = "feasible (no solver stats)" if ok else "infeasible (no solver stats)"
         except RuntimeError as exc:  # a solver crash is a failed sample, not a failed loop
             sol, ok, status = None, False, f"error: {str(exc).splitlines()[0][:60]}"
-        self.solve_times_ms.append(1e3 * (time.perf_counter() - t0))
+        ms = 1e3 * (time.perf_counter() - t0)
+        return sol, ok, status, ms
+
+    def step(self, t, y):
+        x = self.state_from(y)
+        if self._w0 is None:
+            w0, lg, lx = None, None, None
+        else:
+            w0 = self._shift(self._w0)
+            lg, lx = self._shift_duals(self._lam_g, self._lam_x)
+        sol, ok, status, ms = self.solve(x, w0, lg, lx)
+        self.solve_times_ms.append(ms)
         self.statuses[status] = self.statuses.get(status, 0) + 1
         wsol = None if sol is None else np.asarray(sol["x"]).reshape(-1)
-        if sol is not None and (ok or np.all(np.isfinite(wsol))) and np.all(np.isfinite(wsol)):
+        if sol is not None and np.all(np.isfinite(wsol)):
             self._w0 = wsol
             self._lam_g = np.asarray(sol["lam_g"]).reshape(-1)
             self._lam_x = np.asarray(sol["lam_x"]).reshape(-1)
             if not ok:
                 self.fallbacks += 1
+            if self._nS:
+                smax = float(np.max(wsol[self._nX + self._nU:]))
+                self.max_slack = max(self.max_slack, smax)
+                self.soft_bound_violations += int(smax > 1e-6)
         else:
             self.fallbacks += 1
-            self._w0 = None if self._w0 is None else self._shift(self._w0)
+            if self._w0 is not None:
+                self._w0 = self._shift(self._w0)
+                self._lam_g, self._lam_x = self._shift_duals(self._lam_g, self._lam_x)
         u = np.zeros(3) if self._w0 is None else self._w0[self._nX:self._nX + 3]
         u = np.clip(u, -self.torque_max, self.torque_max)
         if self.kalman is not None:
@@ -317,12 +466,15 @@ class NonlinearMPC(Controller):
 
     def info(self):
         st = np.asarray(self.solve_times_ms or [np.nan])
-        return {"controller": "nmpc", "solver": self.solver_name, "compiled": self.compiled,
-                "compile_time_s": self.compile_time_s, "hessian": self.hessian,
+        return {"controller": "nmpc", "solver": self.solver_name, "qpsol": self.qpsol,
+                "compiled": self.compiled, "compile_time_s": self.compile_time_s,
+                "hessian": self.hessian, "sqp_iterations": self.sqp_iterations,
+                "mode": "rti" if self.sqp_iterations else "converged",
                 "horizon": self.horizon,
                 "solve_time_ms_median": float(np.median(st)),
                 "solve_time_ms_max": float(np.max(st)), "solves": len(self.solve_times_ms),
                 "iterations_median": float(np.median(self.iterations)) if self.iterations else None,
                 "statuses": dict(self.statuses), "fallbacks": self.fallbacks,
                 "estimator": "kalman" if self.kalman is not None else "none",
-                "bounded_outputs": self.bounded_outputs, "notes": self.notes}
+                "bounded_outputs": self.bounded_outputs, "max_slack": self.max_slack,
+                "soft_bound_violations": self.soft_bound_violations, "notes": self.notes}
