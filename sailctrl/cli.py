@@ -41,10 +41,51 @@ def _jsonable(obj):
     raise TypeError(f"not JSON serializable: {type(obj).__name__}")
 
 
+def _executor(args):
+    if getattr(args, "dask", None):
+        try:
+            from dask.distributed import Client
+        except ImportError:
+            raise SystemExit("sailctrl: --dask needs dask.distributed (pip install 'sailctrl[dask]')")
+        return Client(args.dask).get_executor()
+    return None
+
+
+def _cmd_reduce_hub(args, plant):
+    from .reduction.hub_job import hub_reduce_job
+    if args.tol is not None:
+        raise SystemExit("sailctrl reduce: --tol is not supported for hub-frame models; give --order")
+    summary = hub_reduce_job(plant, args.out, order=args.order, method=args.method,
+                             t_train=args.t_final, magnitude=(args.magnitudes or [None])[0],
+                             t_held_out=args.held_out_t_final, executor=_executor(args),
+                             progress=not args.quiet, model_file=args.model)
+    out = Path(args.out)
+    sv = summary["saved"]
+    print(f"reduced {summary['model']}: {summary['full_states']} states ({summary['dof']} DOF) -> "
+          f"{sv['nstates']} (hub attitude + rates exact, {sv['order']} flexible coordinates, "
+          f"{sv['method']})")
+    if summary["hsv_normalized"]:
+        norm = summary["hsv_normalized"]
+        print("normalized Hankel values: " + ", ".join(f"{v:.4f}" for v in norm[:6]) + " ...")
+    for name, sc in summary["held_out"]["scenarios"].items():
+        for label, e in sc.items():
+            if isinstance(e, dict):
+                print(f"  {name}, {label}: NRMSE hub rates {100 * e['nrmse_rates']:.2f} %, "
+                      f"nutation {100 * e['nrmse_nutation']:.2f} %, tips {100 * e['nrmse_tips']:.2f} %,"
+                      f" cost ratio {e['cost_ratio']:.0f}x")
+    print(f"wrote the reduced model in {out} (sailctrl.load_rom('{out}')), {out / 'hankel_values.png'}, "
+          f"held-out plots, {out / 'summary.json'}; full-order runs cached in {out / 'runs'}")
+
+
 def _cmd_reduce(args):
+    from .models import load_model
     from .pipeline import reduce_job
+    from .reduction.hub_job import is_hub_plant
     if args.order is not None and args.tol is not None:
         raise SystemExit("sailctrl reduce: give --order or --tol, not both")
+    plant = load_model(args.model, **_overrides(args.set))
+    if is_hub_plant(plant):
+        return _cmd_reduce_hub(args, plant)
     summary = reduce_job(args.model, args.out, order=args.order, tol=args.tol,
                          overrides=_overrides(args.set), progress=not args.quiet,
                          magnitudes=args.magnitudes, t_final=args.t_final, dt=args.dt)
@@ -133,6 +174,14 @@ def build_parser():
     r.add_argument("--dt", type=float, help="gramian step, s")
     r.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a model-file key (dotted), e.g. rods.mass=2.0")
+    r.add_argument("--method", choices=("balanced", "pod"), default="balanced",
+                   help="hub-frame models: which reduced model is saved (both are compared)")
+    r.add_argument("--held-out-t-final", type=float,
+                   help="hub-frame models: horizon of the held-out comparisons, s "
+                        "(default the model file's simulation.t_final)")
+    r.add_argument("--dask", metavar="ADDRESS",
+                   help="run the full-order runs on a dask.distributed scheduler at ADDRESS "
+                        "(default: local processes)")
     r.add_argument("--out", required=True, help="output directory")
     r.add_argument("--quiet", action="store_true", help="no progress bars")
     r.set_defaults(func=_cmd_reduce)

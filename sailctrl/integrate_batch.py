@@ -70,7 +70,7 @@ _ORDER = {"rk4": 4, "dop853": 8}
 # |h rho(A)| per substep chosen automatically: accuracy targets, well inside stability
 _TARGET = {"rk4": 0.25, "dop853": 0.3}
 # instructions of an inlined step above which the right-hand side is called, not inlined
-_INLINE_LIMIT = 60000
+_INLINE_LIMIT = 20000
 
 
 def _rk_expr(f, x, u, h, substeps, method="rk4"):
@@ -205,6 +205,45 @@ class CasadiRK4(CasadiRK):
 
     def __init__(self, substeps=None, compile=True):
         super().__init__("rk4", substeps, compile)
+
+
+class ImplicitMidpoint(CasadiRK):
+    """Implicit midpoint rule, ``x1 = x0 + h f((x0 + x1)/2, u)``, Newton in CasADi.
+
+    For stiff symbolic systems -- a hub-frame reduced model keeps membrane
+    and tether modes of ~100 rad/s next to a nutation of 0.1 rad/s, where an
+    explicit scheme needs hundreds of substeps per second.  A-stable,
+    symmetric, second order; it keeps quadratic invariants (a rigid body's
+    angular momentum) exactly.  ``substeps`` fixed steps per sample
+    (default 2); each solved by CasADi's ``newton`` rootfinder from the
+    step's initial state to ``tol`` (run in CasADi's virtual machine: the
+    rootfinder is not code-generated).  The whole horizon is one mapaccum,
+    compiled like :class:`CasadiRK`'s.
+    """
+
+    def __init__(self, substeps=2, tol=1e-11, compile=True):
+        if int(substeps) != substeps or substeps < 1:
+            raise ParameterError(f"substeps must be a positive integer, got {substeps!r}")
+        if not tol > 0:
+            raise ParameterError(f"tol must be > 0, got {tol!r}")
+        self.method = "implicit midpoint"
+        self.substeps = int(substeps)
+        self.tol = float(tol)
+        self.compile = compile
+
+    def step_function(self, sys, dt, x_eq, u_eq):
+        self.used_substeps = self.substeps
+        n, m = sys.nstates, sys.ninputs
+        h = dt / self.substeps
+        x1, x0, u = ca.MX.sym("x1", n), ca.MX.sym("x0", n), ca.MX.sym("u", m)
+        G = ca.Function("G", [x1, x0, u], [x1 - x0 - h * sys.f(0.5 * (x0 + x1), u)])
+        rf = ca.rootfinder("midpoint", "newton", G, {"abstol": self.tol, "max_iter": 30,
+                                                    "error_on_fail": False})
+        x, uu = ca.MX.sym("x", n), ca.MX.sym("uu", m)
+        xk = x
+        for _ in range(self.substeps):
+            xk = rf(xk, xk, uu)
+        return ca.Function("step", [x, uu], [xk])
 
 
 class _NumpyRunner:

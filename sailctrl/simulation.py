@@ -71,7 +71,8 @@ def _input_fn(u, m, u_eq):
     return None, check_vector(u, m, "u")
 
 
-def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, progress=False):
+def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrator=None,
+             progress=False):
     """Integrate a system from ``x0`` over ``[0, t_final]``.
 
     Parameters
@@ -90,6 +91,13 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, progress=
         held until the next.
     substeps : int, optional
         Runge-Kutta steps per sample (default from the spectral radius at ``x0``).
+    integrator : strategy, optional
+        Time integration of symbolic systems:
+        :class:`~sailctrl.integrate_batch.CasadiRK` (fixed-step DOP853, the
+        default), :class:`~sailctrl.integrate_batch.ImplicitMidpoint` (stiff
+        systems; the default of hub-frame reduced models, their
+        ``integrator_hint``), or any object with the same ``prepare`` /
+        ``step_function`` methods.
     progress : bool
         Show a progress bar.
 
@@ -129,7 +137,12 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, progress=
     Y = None
     method = "dop853 (fixed step)" if is_symbolic(sys) else "rk4"
     if is_symbolic(sys):
-        integ = CasadiRK(substeps=substeps)
+        # a system may name its own scheme (stiff reduced models: implicit midpoint)
+        integ = integrator
+        if integ is None and substeps is None:
+            integ = getattr(sys, "integrator_hint", None)
+        integ = integ if integ is not None else CasadiRK(substeps=substeps)
+        method = getattr(integ, "method", method)
         if ufun is None:
             runner = integ.prepare(sys, dt, nsteps, x0, uconst)
             X, Y = runner(x0[None, :], np.tile(uconst, (1, nsteps, 1)), outputs=True)

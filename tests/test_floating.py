@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 import sailctrl
+from sailctrl.integrate_batch import CasadiRK
 from sailctrl.pipeline import nrmse
 from sailctrl.reduction.floating import FloatingFrameModel, hub_nodes, relative_equilibrium
 
@@ -54,7 +55,7 @@ def test_full_basis_model_reproduces_the_finite_element_plant(setup):
     """With every flexible DOF kept, the hub-frame ODE (RK) and the inertial FE plant (EMM)
     are the same mechanics: hub rates agree to 1e-5 rad/s over 5 s (measured 5e-7)."""
     plant, rom, z0, x0, full, _ = setup
-    red = sailctrl.simulate(rom, 5.0, dt=1e-2, x0=z0)
+    red = sailctrl.simulate(rom, 5.0, dt=1e-2, x0=z0, integrator=CasadiRK())
     Zf = np.array([rom.reduce_state(x) for x in full.x])
     assert np.max(np.abs(Zf[:, 4:7] - red.x[:, 4:7])) <= 1e-5
     assert np.max(np.abs(Zf[:, 7:] - red.x[:, 7:])) <= 1e-4
@@ -74,7 +75,7 @@ def test_pod_truncated_hub_frame_model_tracks_hub_rates(setup):
     U, _ = sailctrl.pod(Zf[:, 7:7 + rom.k].T, order=4, center=False)
     rom4 = FloatingFrameModel(plant, Phi @ U, rom.rho_eq, rom.omega_eq)
     z4 = rom4.reduce_state(x0)
-    red = sailctrl.simulate(rom4, 5.0, dt=1e-2, x0=z4)
+    red = sailctrl.simulate(rom4, 5.0, dt=1e-2, x0=z4, integrator=CasadiRK())
     err = nrmse(red.x[:, 4:6], Zf[:, 4:6])
     assert np.all(err <= 0.01)
     H = np.array([rom4.angular_momentum(z) for z in red.x])
@@ -96,3 +97,23 @@ def test_save_load_and_c_export(setup, tmp_path):
     np.testing.assert_array_equal(back.angular_momentum(z), small.angular_momentum(z))
     export_c(small, tmp_path / "c")
     assert check_c(tmp_path / "c", small) <= 1e-12
+
+
+def test_implicit_midpoint_default_is_second_order_and_keeps_momentum(setup):
+    """Hub-frame models integrate by default with the implicit midpoint rule (stiff film
+    modes): against DOP853 its error falls 4x when the step halves (second order), and the
+    angular momentum it keeps is measured here (1e-6 relative over 5 s at 5 ms steps)."""
+    from sailctrl.integrate_batch import ImplicitMidpoint
+    plant, rom, z0, x0, full, Phi = setup
+    rom4 = FloatingFrameModel(plant, Phi[:, :4], rom.rho_eq, rom.omega_eq)
+    assert isinstance(rom4.integrator_hint, ImplicitMidpoint)
+    z4 = rom4.reduce_state(x0)
+    ref = sailctrl.simulate(rom4, 2.0, dt=0.1, x0=z4, integrator=CasadiRK())
+    errs = []
+    for sub in (2, 4):
+        r = sailctrl.simulate(rom4, 2.0, dt=0.1, x0=z4, integrator=ImplicitMidpoint(sub))
+        errs.append(np.max(np.abs(r.x[:, 4:7] - ref.x[:, 4:7])))
+    assert 3.0 <= errs[0] / errs[1] <= 5.0
+    r = sailctrl.simulate(rom4, 5.0, dt=1e-2, x0=z4)
+    H = np.array([rom4.angular_momentum(z) for z in r.x])
+    assert np.max(np.abs(H - H[0])) <= 1e-6 * np.linalg.norm(H[0])

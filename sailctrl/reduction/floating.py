@@ -132,6 +132,14 @@ def _rows(base, Phi, dofs, coeff):
     return ca.reshape(col, dofs.shape[1], dofs.shape[0])
 
 
+def _stiff_scheme():
+    """Default time integration of hub-frame models (``sailctrl.simulate``): they keep film
+    and tether modes of ~100 rad/s next to the 0.1 rad/s nutation, so an A-stable implicit
+    midpoint rule at two steps per sample instead of hundreds of explicit substeps."""
+    from ..integrate_batch import ImplicitMidpoint
+    return ImplicitMidpoint(substeps=2)
+
+
 class FloatingFrameModel(SymbolicSystem):
     """Hub-frame reduced model (see module docstring).
 
@@ -267,6 +275,7 @@ class FloatingFrameModel(SymbolicSystem):
                          name=name or f"{plant.name}_hubframe", x_eq=z_eq,
                          u_eq=np.zeros(len(torques)), dt_hint=plant.dt_hint)
         self.z_eq = z_eq
+        self.integrator_hint = _stiff_scheme()
         self._p_om = ca.Function("h_body", [z], [p_om])
         self._T = ca.Function("kinetic", [z], [T])
         self.plant = plant
@@ -361,6 +370,7 @@ class FloatingFrameModel(SymbolicSystem):
                                 name=info["name"], x_eq=arrays["z_eq"], u_eq=arrays["u_eq"],
                                 dt_hint=info.get("dt_hint"))
         obj.plant = None
+        obj.integrator_hint = _stiff_scheme()
         obj.V, obj.W = arrays["V"], arrays["W"]
         obj.ndof = obj.V.shape[0]
         obj.k = obj.V.shape[1]

@@ -1,0 +1,480 @@
+"""Hub-frame reduction of a spinning finite-element plant, from full-order runs.
+
+The pipeline of issue 5 (physics.md sections 6-7, the seed's Sec. 4) on a
+plant with a rigid hub and hub-torque inputs (the IKAROS-class sail):
+
+1. **Training (controllability) runs**: a torque impulse ``+-c`` about each
+   hub body axis from the spinning equilibrium, ``t_train`` seconds of the
+   full energy-momentum plant each.  Every sample is taken to the hub frame
+   (:func:`~sailctrl.reduction.floating.hub_frame`): body-frame nodal
+   displacements from the equilibrium shape ``d = rho - rho_eq``.
+2. **POD** of the mass-weighted displacement snapshots (``Phi^T M Phi = I``):
+   the energies ``sv**2`` say how many shapes the runs excite.
+3. **Empirical gramians in the POD subspace** (balanced truncation only):
+   the controllability gramian of the modal displacements
+   ``a = Phi^T M d`` from the training runs, and an observability gramian
+   from free runs started from the equilibrium displaced by ``+-c_o`` along
+   each of the first ``n_obs`` POD shapes (the seed restricts observability
+   perturbations to a subspace in the same way), outputs hub rates and tip
+   deflections, each output normalized by its RMS over the training runs.
+   Both gramians are of positions only (a position balancing of the
+   second-order system); their Hankel values ``sqrt(eig(Wc Wo))`` rank the
+   balanced shapes, and the kept ones, mass-orthonormalized, are the basis.
+4. **Hyper-reduction** (ECSW, :func:`~sailctrl.reduction.hyper.ecsw`) of the
+   elastic and damping forces on body-frame training configurations.
+5. The :class:`~sailctrl.reduction.floating.FloatingFrameModel`: attitude
+   and body rates exact, the flexible part on the basis.
+
+Every full-order run is cached on disk (:mod:`sailctrl.runcache`) as it
+finishes; runs go to local processes by default or to any executor (a
+``dask.distributed`` cluster's).  :func:`held_out_comparison` runs scenarios
+that the reduction never saw on both models and reports output NRMSE and
+wall-time ratios.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import OrderError, ParameterError
+from ..runcache import RunCache, array_digest, run_cached
+from .floating import FloatingFrameModel, hub_frame, hub_nodes
+
+__all__ = ["HubFrameReduction", "hub_frame_reduction", "held_out_comparison", "full_run",
+           "body_frame_displacements", "plant_digest", "scenario_initial_state"]
+
+#: outputs compared between the full plant and the hub-frame model
+COMPARED = ["wx", "wy", "wz", "nutation", "tip1_w", "tip2_w", "tip3_w", "tip4_w"]
+
+
+def plant_digest(plant):
+    """Identity of a plant for run keys: its validated configuration (and class)."""
+    cfg = getattr(plant, "config", None)
+    text = json.dumps({"class": type(plant).__name__, "config": cfg}, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _input(plant, pulse, m):
+    """Zero-order-hold input function of a torque pulse ``(axis, torque, t_on, t_off)``."""
+    if pulse is None:
+        return None
+    axis, torque, t_on, t_off = pulse
+
+    def u(t, y):
+        out = np.zeros(m)
+        if t_on - 1e-9 <= t < t_off - 1e-9:
+            out[int(axis)] = torque
+        return out
+    return u
+
+
+def full_run(plant, x0, t_final, dt, pulse=None, stride=1):
+    """One run of the full plant (top level, so process pools can pickle it).
+
+    Returns a dict: ``t``, ``y`` (every sample), ``x`` (every ``stride``-th
+    sample), ``wall_s``, ``status`` and ``message``.
+    """
+    from ..simulation import simulate
+    t0 = time.perf_counter()
+    res = simulate(plant, t_final, dt=dt, x0=x0, u=_input(plant, pulse, plant.ninputs))
+    wall = time.perf_counter() - t0
+    return {"t": res.t, "y": res.y, "x": res.x[::stride], "x_stride": np.array(stride),
+            "wall_s": np.array(wall), "status": np.array(res.status),
+            "message": np.array(res.message[:2000])}
+
+
+def body_frame_displacements(X, rho_eq, hub, m_node):
+    """Hub-frame nodal displacements ``rho - rho_eq`` of full states (rows of ``X``).
+
+    Returns ``(D, rho)``: ``D`` (S x ndof) with the hub rows exactly zero
+    and the body-frame configurations ``rho`` (S x ndof).
+    """
+    X = np.atleast_2d(np.asarray(X, dtype=float))
+    nd = rho_eq.size
+    D = np.empty((X.shape[0], nd))
+    Rh = np.empty_like(D)
+    for s, x in enumerate(X):
+        P, V = x[:nd].reshape(-1, 3), x[nd:].reshape(-1, 3)
+        R, x_o, _, _ = hub_frame(P[hub], V[hub], rho_eq[hub], m_node[hub])
+        rho = (P - x_o) @ R
+        Rh[s] = rho.reshape(-1)
+        d = rho - rho_eq
+        d[hub] = 0.0
+        D[s] = d.reshape(-1)
+    return D, Rh
+
+
+def scenario_initial_state(plant, scenario):
+    """Initial full state of a scenario dict (``impulse``, ``pulse``, ``nutation``, ``mode``)."""
+    kind = scenario.get("type")
+    x_eq = np.asarray(plant.x_eq, dtype=float)
+    if kind == "impulse":
+        s = plant.structure
+        du = np.zeros(plant.ninputs)
+        du[int(scenario["axis"])] = float(scenario["magnitude"])
+        B = s.input_matrix(x_eq[:s.ndof])
+        x0 = x_eq.copy()
+        x0[s.ndof:] += (B @ du) / s.mass           # the impulse: a velocity jump M^-1 B du
+        return x0
+    if kind == "pulse":
+        return x_eq.copy()
+    if kind == "nutation":
+        return plant.initial_state(nutation_deg=float(scenario["deg"]))
+    if kind == "mode":
+        x0 = x_eq.copy()
+        x0[:plant.structure.ndof] += np.asarray(scenario["_dx"], dtype=float)
+        return x0
+    raise ParameterError(f"scenario type must be 'impulse', 'pulse', 'nutation' or 'mode', got "
+                         f"{kind!r} in {scenario!r}")
+
+
+def _task(plant, digest, scenario, t_final, dt, stride):
+    spec = {"plant": digest, "scenario": {k: v for k, v in scenario.items() if k != "_dx"},
+            "t_final": float(t_final), "dt": float(dt), "stride": int(stride)}
+    if "_dx" in scenario:
+        spec["dx"] = array_digest(scenario["_dx"])
+    pulse = None
+    if scenario.get("type") == "pulse":
+        pulse = (scenario["axis"], scenario["torque"], scenario["t_on"], scenario["t_off"])
+    return spec, (plant, scenario_initial_state(plant, scenario), t_final, dt, pulse, stride)
+
+
+@dataclass
+class HubFrameReduction:
+    """Result of :func:`hub_frame_reduction`.
+
+    Attributes
+    ----------
+    rom : FloatingFrameModel
+    method : str
+        ``"balanced"`` or ``"pod"``.
+    order : int
+        Flexible coordinates kept.
+    pod_sv : ndarray
+        Singular values of the mass-weighted training snapshots.
+    hsv : ndarray or None
+        Hankel values of the position balancing in the POD subspace (descending).
+    hyper : ECSW or None
+    timings : dict
+        Wall seconds per stage (training runs, observability runs, POD, ECSW, model).
+    cache : dict
+        ``hits``/``misses`` of the run cache.
+    status : int
+        0 on success.
+    message : str
+    info : dict
+        Sizes, options, equilibrium.
+    """
+
+    rom: FloatingFrameModel
+    method: str
+    order: int
+    pod_sv: np.ndarray
+    hsv: np.ndarray | None
+    hyper: object
+    timings: dict = field(default_factory=dict)
+    cache: dict = field(default_factory=dict)
+    status: int = 0
+    message: str = "ok"
+    info: dict = field(default_factory=dict)
+
+
+def _equilibrium_frame(plant, hub):
+    s = plant.structure
+    nd = s.ndof
+    m_node = np.asarray(s.mass, dtype=float).reshape(-1, 3)[:, 0]
+    x = np.asarray(plant.x_eq, dtype=float)
+    P, V = x[:nd].reshape(-1, 3), x[nd:].reshape(-1, 3)
+    ref = np.asarray(s.X, dtype=float)[hub]
+    R, x_o, v_o, om = hub_frame(P[hub], V[hub], ref, m_node[hub])
+    rho = (P - x_o) @ R
+    rho[hub] = ref                           # the hub is the frame (rigid to the links' stretch)
+    return rho, om, m_node
+
+
+def _tip_outputs(plant, rho_eq, hub):
+    geo = getattr(plant, "geometry", None)
+    if geo is None or not hasattr(geo, "tip"):
+        return []
+    centre = plant.structure.rigid_bodies[0].centre_node
+    return [(f"tip{i + 1}_w", int(n), (0.0, 0.0, 1.0), float(rho_eq[centre, 2]))
+            for i, n in enumerate(geo.tip)]
+
+
+def _mass_orthonormal(B, mq):
+    """Columns of ``B`` made orthonormal in the mass inner product (``B^T M B = I``)."""
+    sq = np.sqrt(mq)
+    Q, r = np.linalg.qr(sq[:, None] * B)
+    keep = np.abs(np.diag(r)) > 1e-12 * np.abs(np.diag(r)).max()
+    return Q[:, keep] / sq[:, None]
+
+
+def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, dt=None,
+                        magnitude=None, n_obs=None, obs_scale=0.02, t_obs=None,
+                        hyper_tol=2e-3, hyper=True, n_snapshots=80, cache=None,
+                        executor=None, progress=True):
+    """Reduce a spinning finite-element plant in its hub frame (see module docstring).
+
+    Parameters
+    ----------
+    plant : sailctrl.fem.FEPlant
+        3-D plant with a rigid hub (``structure.rigid_bodies[0]``), inputs hub
+        torques, ``x_eq`` a spinning relative equilibrium (e.g. the sail).
+    order : int, optional
+        Flexible coordinates to keep (default the model file's
+        ``reduction.order``, else 12).
+    method : {"balanced", "pod"}
+        Balanced shapes (Hankel values in the POD subspace) or the leading
+        POD shapes.
+    t_train, dt : float, optional
+        Horizon and sample step of the training runs (default the model
+        file's ``[reduction]`` ``t_final``/``dt``, else 400 s / 1 s).
+    magnitude : float, optional
+        Torque impulse of the training runs, N m s (default the model
+        file's first ``reduction.magnitudes``, else 1).
+    n_obs : int, optional
+        POD shapes spanning the observability perturbations (default
+        ``min(2 order, POD rank)``); ``2 n_obs`` free runs of ``t_obs``
+        (default ``t_train / 2``).
+    obs_scale : float
+        Size of the observability perturbation along POD shape ``j``, in units
+        of the RMS of that shape's coordinate over the training runs (the
+        seed's per-coordinate perturbation scales: each shape is perturbed
+        by as much as the inputs move it, not by a common length -- an
+        in-plane shape displaced by a centimetre would strain the film a
+        thousand times more than spinning does).
+    hyper_tol : float
+        ECSW training tolerance (relative residual of the reduced force).
+    hyper : bool
+        Hyper-reduce the elastic forces (default True); False keeps every element.
+    n_snapshots : int
+        Body-frame configurations the ECSW is trained on.
+    cache : str, path or RunCache, optional
+        Directory of finished runs (resumes an interrupted reduction).
+    executor : concurrent.futures.Executor or "serial", optional
+        Where the full-order runs go (default a local process pool; e.g.
+        ``dask.distributed.Client(address).get_executor()``).
+    progress : bool
+
+    Returns
+    -------
+    HubFrameReduction
+    """
+    from .hyper import ecsw
+    if method not in ("balanced", "pod"):
+        raise ParameterError(f"method must be 'balanced' or 'pod', got {method!r}")
+    s = plant.structure
+    if s.dim != 3 or not s.rigid_bodies:
+        raise ParameterError("plant must be a 3-D finite-element plant with a rigid hub")
+    red = (getattr(plant, "config", None) or {}).get("reduction", {})
+    order = int(red.get("order", 12) if order is None else order)
+    t_train = float(red.get("t_final", 400.0) if t_train is None else t_train)
+    dt = float(red.get("dt", 1.0) if dt is None else dt)
+    magnitude = float((red.get("magnitudes") or [1.0])[0] if magnitude is None else magnitude)
+    if not (t_train > 0 and dt > 0 and magnitude > 0 and obs_scale > 0):
+        raise ParameterError(f"t_train, dt, magnitude and obs_scale must be > 0, got "
+                             f"{t_train!r}, {dt!r}, {magnitude!r}, {obs_scale!r}")
+    if order < 1:
+        raise OrderError(f"order must be >= 1, got {order}")
+    cache = cache if isinstance(cache, RunCache) else RunCache(cache)
+    digest = plant_digest(plant)
+    hub = hub_nodes(s)
+    rho_eq, omega_eq, m_node = _equilibrium_frame(plant, hub)
+    mq = np.repeat(m_node, 3)
+    timings = {}
+
+    # 1. training runs ------------------------------------------------------------------
+    t0 = time.perf_counter()
+    scen = [{"type": "impulse", "axis": i, "magnitude": sg * magnitude}
+            for i in range(plant.ninputs) for sg in (1.0, -1.0)]
+    runs = run_cached(full_run, [_task(plant, digest, sc, t_train, dt, 1) for sc in scen],
+                      cache, executor, progress, "training runs")
+    timings["training_runs_s"] = time.perf_counter() - t0
+    bad = [sc for sc, r in zip(scen, runs) if int(r["status"]) != 0]
+    if bad:
+        raise ParameterError(f"training run {bad[0]} failed: {runs[scen.index(bad[0])]['message']}")
+    Ds, Rhos = [], []
+    for r in runs:
+        D, Rh = body_frame_displacements(r["x"], rho_eq, hub, m_node)
+        Ds.append(D)
+        Rhos.append(Rh)
+    D = np.vstack(Ds)
+
+    # 2. POD ------------------------------------------------------------------------------
+    t0 = time.perf_counter()
+    sq = np.sqrt(mq)
+    U, sv, _ = np.linalg.svd((D * sq).T, full_matrices=False)
+    rank = int(np.sum(sv > 1e-10 * sv[0])) if sv.size and sv[0] > 0 else 0
+    if rank < order:
+        raise OrderError(f"order {order} exceeds the rank {rank} of the training snapshots; "
+                         "lower order or add training runs")
+    Phi_all = U[:, :rank] / sq[:, None]                     # Phi^T M Phi = I
+    Phi_all[(np.array(hub)[:, None] * 3 + np.arange(3)).ravel()] = 0.0
+    timings["pod_s"] = time.perf_counter() - t0
+
+    hsv = None
+    info = {"dof": s.ndof, "training_runs": len(scen), "t_train": t_train, "dt": dt,
+            "magnitude": magnitude, "pod_rank": rank, "omega_eq": omega_eq.tolist()}
+    if method == "pod":
+        basis = Phi_all[:, :order]
+    else:
+        # 3. gramians in the POD subspace ------------------------------------------------
+        n_obs = int(min(2 * order, rank) if n_obs is None else n_obs)
+        if not order <= n_obs <= rank:
+            raise OrderError(f"n_obs must be between order ({order}) and the POD rank ({rank}), "
+                             f"got {n_obs}")
+        t_obs = float(t_train / 2 if t_obs is None else t_obs)
+        Phi = Phi_all[:, :n_obs]
+        A = (D * mq) @ Phi                                   # modal displacements, S x n_obs
+        w = np.full(len(runs[0]["t"]), dt)
+        w[0] = w[-1] = dt / 2
+        W_t = np.concatenate([w] * len(runs))
+        Wc = (A * W_t[:, None]).T @ A / (2 * magnitude ** 2)   # 2 rotations (+-)
+        yi = [plant.output_labels.index(c) for c in COMPARED if c in plant.output_labels]
+        Ytr = np.vstack([r["y"][:, yi] for r in runs])
+        y_scale = np.sqrt(np.mean((Ytr - Ytr.mean(0)) ** 2, axis=0))
+        y_scale[y_scale == 0] = 1.0
+        t0 = time.perf_counter()
+        obs = []
+        R_eq, _, _, _ = hub_frame(np.asarray(plant.x_eq[:s.ndof]).reshape(-1, 3)[hub],
+                                  np.asarray(plant.x_eq[s.ndof:]).reshape(-1, 3)[hub],
+                                  rho_eq[hub], m_node[hub])
+        cj = []
+        a_rms = np.sqrt(np.mean(A ** 2, axis=0))
+        for j in range(n_obs):
+            shape = Phi[:, j].reshape(-1, 3)
+            c = obs_scale * float(a_rms[j])
+            cj.append(c)
+            for sg in (1.0, -1.0):
+                dx = (sg * c * shape @ R_eq.T).reshape(-1)     # body-frame shape, inertial axes
+                obs.append({"type": "mode", "index": j, "sign": sg, "scale": c, "_dx": dx})
+        oruns = run_cached(full_run, [_task(plant, digest, sc, t_obs, dt, 10 ** 9) for sc in obs],
+                           cache, executor, progress, "observability runs")
+        timings["observability_runs_s"] = time.perf_counter() - t0
+        y_eq = np.asarray(plant.outputs(plant.x_eq))[yi]
+        wo_t = np.full(len(oruns[0]["t"]), dt)
+        wo_t[0] = wo_t[-1] = dt / 2
+        Wo = np.zeros((n_obs, n_obs))
+        Z = []
+        for j in range(n_obs):
+            # +- pair: the difference halves the even (quadratic) part of the response
+            yp = (oruns[2 * j]["y"][:, yi] - y_eq) / y_scale
+            ym = (oruns[2 * j + 1]["y"][:, yi] - y_eq) / y_scale
+            Z.append((yp, ym))
+        for i in range(n_obs):
+            for j in range(i, n_obs):
+                v = sum(float(np.sum(wo_t[:, None] * Z[i][k] * Z[j][k])) for k in (0, 1))
+                Wo[i, j] = Wo[j, i] = v / (2 * cj[i] * cj[j])
+        Lc = np.linalg.cholesky(Wc + 1e-14 * np.trace(Wc) * np.eye(n_obs))
+        ew, ev = np.linalg.eigh(Wo)
+        Lo = ev * np.sqrt(np.clip(ew, 0, None))
+        Uh, hs, Vh = np.linalg.svd(Lo.T @ Lc)
+        hsv = hs
+        T = Lc @ Vh.T[:, :order] / np.sqrt(np.where(hs[:order] > 0, hs[:order], 1.0))
+        basis = _mass_orthonormal(Phi @ T, mq)
+        info.update(n_obs=n_obs, t_obs=t_obs, obs_scale=obs_scale,
+                    obs_perturbation_max_m=[float(c * np.max(np.linalg.norm(
+                        Phi[:, j].reshape(-1, 3), axis=1))) for j, c in enumerate(cj)],
+                    output_scales=dict(zip([plant.output_labels[i] for i in yi],
+                                           y_scale.tolist())))
+    basis[(np.array(hub)[:, None] * 3 + np.arange(3)).ravel()] = 0.0
+
+    # 4. hyper-reduction --------------------------------------------------------------------
+    hy = None
+    t0 = time.perf_counter()
+    if hyper:
+        Rh = np.vstack(Rhos)
+        pick = np.linspace(0, len(Rh) - 1, min(n_snapshots, len(Rh))).round().astype(int)
+        hy = ecsw(s, basis, Rh[pick].T, tol=hyper_tol)
+        info["ecsw"] = {"selected": hy.n_selected, "elements": hy.n_elements,
+                        "residual": hy.residual, "tol": hyper_tol}
+    timings["ecsw_s"] = time.perf_counter() - t0
+
+    # 5. the model --------------------------------------------------------------------------
+    t0 = time.perf_counter()
+    rom = FloatingFrameModel(plant, basis, rho_eq, omega_eq, hyper=hy,
+                             node_outputs=_tip_outputs(plant, rho_eq, hub),
+                             name=f"{plant.name}_hub{method[:3]}{order}")
+    rom.method = f"hub_frame_{method}"
+    rom.hsv = hsv
+    rom.notes.append(f"hub-frame {method} reduction, {order} flexible coordinates, "
+                     f"{len(scen)} training runs of {t_train:g} s"
+                     + (f", ECSW {hy.n_selected}/{hy.n_elements} elements" if hy else ""))
+    timings["model_s"] = time.perf_counter() - t0
+    info["residual_eq"] = rom.residual_eq
+    return HubFrameReduction(rom=rom, method=method, order=basis.shape[1], pod_sv=sv,
+                             hsv=hsv, hyper=hy, timings=timings,
+                             cache={"hits": cache.hits, "misses": cache.misses,
+                                    "directory": None if cache.dir is None else str(cache.dir)},
+                             info=info)
+
+
+def default_scenarios(plant, t_final=2000.0):
+    """Held-out scenarios of issue 5: a torque pulse about each hub axis, a 5 deg nutation."""
+    torque = 0.1
+    out = [{"name": f"pulse_{a}", "type": "pulse", "axis": i, "torque": torque,
+            "t_on": 10.0, "t_off": 20.0} for i, a in enumerate("xyz")]
+    out.append({"name": "nutation_5deg", "type": "nutation", "deg": 5.0})
+    return out
+
+
+def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, cache=None,
+                        executor=None, progress=True):
+    """Full plant vs reduced models on scenarios the reduction did not see.
+
+    Parameters
+    ----------
+    plant : the full plant
+    roms : dict label -> FloatingFrameModel
+    scenarios : list of dict, optional
+        Default :func:`default_scenarios` (torque pulses about x, y, z; a 5
+        deg initial nutation).
+    t_final, dt : float
+        Horizon and sample step, s.
+    cache, executor, progress : as for :func:`hub_frame_reduction`
+
+    Returns
+    -------
+    dict
+        ``scenarios``: per scenario the full plant's wall time and, per ROM,
+        NRMSE of hub rates (max over wx, wy, wz), nutation and tip deflections
+        (max over the four), the ROM's wall time and the cost ratio;
+        ``series``: time series for plots.
+    """
+    from ..pipeline import nrmse
+    from ..simulation import simulate
+    scenarios = default_scenarios(plant, t_final) if scenarios is None else scenarios
+    digest = plant_digest(plant)
+    tasks = [_task(plant, digest, sc, t_final, dt, 10 ** 9) for sc in scenarios]
+    fulls = run_cached(full_run, tasks, cache, executor, progress, "held-out full runs")
+    yi = [plant.output_labels.index(c) for c in COMPARED]
+    report, series = {}, {}
+    for sc, (spec, args), fr in zip(scenarios, tasks, fulls):
+        name = sc.get("name", RunCache.key(spec)[:8])
+        yf = fr["y"][:, yi]
+        entry = {"full_wall_s": float(fr["wall_s"]), "full_status": int(fr["status"]),
+                 "samples": int(len(fr["t"]))}
+        series[name] = {"t": fr["t"], "full": yf}
+        x0 = args[1]
+        pulse = args[4]
+        for label, rom in roms.items():
+            ri = [rom.output_labels.index(c) for c in COMPARED]
+            t0 = time.perf_counter()
+            res = simulate(rom, t_final, dt=dt, x0=rom.reduce_state(x0),
+                           u=_input(rom, pulse, rom.ninputs))
+            wall = time.perf_counter() - t0
+            yr = res.y[:, ri]
+            n = min(len(yr), len(yf))
+            e = nrmse(yr[:n], yf[:n])
+            entry[label] = {"nrmse_rates": float(np.max(e[:3])), "nrmse_nutation": float(e[3]),
+                            "nrmse_tips": float(np.max(e[4:])), "wall_s": wall,
+                            "cost_ratio": float(fr["wall_s"]) / wall if wall > 0 else None,
+                            "status": int(res.status), "nrmse": dict(zip(COMPARED, e.tolist()))}
+            series[name][label] = yr
+        report[name] = entry
+    return {"scenarios": report, "series": series, "outputs": COMPARED}

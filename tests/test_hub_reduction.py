@@ -1,0 +1,143 @@
+"""Hub-frame reduction of the sail from full-order runs (issue 5).
+
+Truths: the full finite-element plant (its natural frequencies about the spinning state from
+the tangent, :func:`sailctrl.sail.modes.spinning_modes`, and its time responses), exact state
+maps, and the run cache's bookkeeping.  Coarse mesh (``mesh.n = 2``, 249 DOF) and small
+amplitudes keep the full runs to a fraction of a second each.
+"""
+
+import concurrent.futures as cf
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import sailctrl
+from sailctrl.reduction.hub_pipeline import (COMPARED, held_out_comparison,
+                                              hub_frame_reduction)
+from sailctrl.runcache import RunCache, run_cached
+
+
+def _square(a, b):
+    return {"y": np.array([a * a + b])}
+
+
+def test_run_cache_reuses_finished_runs_and_redoes_broken_ones(tmp_path):
+    tasks = [({"a": a}, (a, 1.0)) for a in range(5)]
+    first = run_cached(_square, tasks, tmp_path, executor="serial", progress=False)
+    assert [float(r["y"][0]) for r in first] == [a * a + 1.0 for a in range(5)]
+    cache = RunCache(tmp_path)
+    # an interrupted campaign: one run missing, one cut short mid-write
+    (tmp_path / f"{RunCache.key({'a': 1})}.npz").unlink()
+    (tmp_path / f"{RunCache.key({'a': 3})}.npz").write_bytes(b"PK\x03\x04 truncated")
+    with cf.ThreadPoolExecutor(2) as ex:        # any concurrent.futures executor
+        again = run_cached(_square, tasks, cache, executor=ex, progress=False)
+    assert (cache.hits, cache.misses) == (3, 2)
+    assert [float(r["y"][0]) for r in again] == [float(r["y"][0]) for r in first]
+    third = RunCache(tmp_path)
+    run_cached(_square, tasks, third, executor="serial", progress=False)
+    assert (third.hits, third.misses) == (5, 0)
+
+
+@pytest.fixture(scope="module")
+def coarse(tmp_path_factory):
+    plant = sailctrl.load_model("ikaros", **{"mesh.n": 2})
+    cache = tmp_path_factory.mktemp("runs")
+    kw = dict(t_train=40.0, magnitude=0.05, hyper=False, cache=cache, executor="serial",
+              progress=False)
+    bt = hub_frame_reduction(plant, 12, method="balanced", **kw)
+    pod = hub_frame_reduction(plant, 12, method="pod", **kw)
+    return plant, bt, pod, cache
+
+
+def test_state_maps_and_equilibrium(coarse):
+    plant, bt, _, _ = coarse
+    rom = bt.rom
+    z = rom.reduce_state(plant.x_eq)
+    np.testing.assert_allclose(z[4:], rom.z_eq[4:], atol=1e-7)     # rates, eta, eta_dot
+    y_full = plant.outputs(plant.x_eq)
+    q_full = y_full[:4] * np.sign(y_full[0])
+    np.testing.assert_allclose(z[:4] * np.sign(z[0]), q_full, atol=1e-9)   # same attitude
+    y_rom = np.asarray(rom.output(0.0, rom.z_eq, np.zeros(3))).ravel()
+    for c in COMPARED:
+        assert abs(y_rom[rom.output_labels.index(c)] - y_full[plant.output_labels.index(c)]) <= 1e-8
+    # the balanced shapes are mass-orthonormal with zero hub rows
+    Mq = np.asarray(plant.structure.mass)
+    np.testing.assert_allclose(rom.V.T @ (Mq[:, None] * rom.V), np.eye(rom.k), atol=1e-9)
+    assert bt.hsv is not None and np.all(np.diff(bt.hsv) <= 1e-12 * bt.hsv[0])
+    assert bt.info["n_obs"] == 24 and bt.cache["misses"] == 6 + 2 * 24
+
+
+def test_reduced_frequencies_match_the_full_tangent(coarse):
+    """The linearized reduced model's first four flexible frequencies (rad/s) are natural
+    frequencies of the full plant about the spinning state (gyroscopic eigenproblem of the FE
+    tangent), to 0.2 %.  The sail's symmetric pair at 0.083 rad/s is a double mode; the
+    torque-impulse training excites one of the two."""
+    from sailctrl.sail.modes import spinning_modes
+    plant, bt, pod, _ = coarse
+    full = np.asarray(spinning_modes(plant, n_modes=10).frequencies)
+    for red in (bt, pod):
+        A = np.asarray(red.rom.linearize_matrices()[0])[4:, 4:]    # rates + flexible part
+        ev = np.linalg.eigvals(A)
+        w = np.sort(np.abs(ev.imag[ev.imag > 1e-6]))[:4]
+        rel = [np.min(np.abs(full - wi)) / wi for wi in w]
+        assert max(rel) <= 2e-3, (w, full)
+        assert abs(w[0] - full[0]) <= 2e-3 * full[0]                # the lowest mode itself
+
+
+def test_held_out_nutation_against_the_full_plant(coarse):
+    """A 0.2 deg nutation (not a training scenario), 40 s, 12 shapes trained on 40 s impulse
+    runs: NRMSE against the full plant, measured hub rates / tips: balanced 7.9 % / 4.3 %, POD
+    5.1 % / 3.3 % (bound 12 %).  (24 POD shapes from 60 s runs over 100 s: 1.7 % / 1.3 %.)"""
+    plant, bt, pod, cache = coarse
+    cmp = held_out_comparison(plant, {"bt": bt.rom, "pod": pod.rom},
+                              [{"name": "nut", "type": "nutation", "deg": 0.2}], t_final=40.0,
+                              cache=cache, executor="serial", progress=False)
+    e = cmp["scenarios"]["nut"]
+    assert e["full_status"] == 0
+    for label in ("bt", "pod"):
+        assert e[label]["status"] == 0
+        assert e[label]["nrmse_rates"] <= 0.12
+        assert e[label]["nrmse_tips"] <= 0.12
+
+
+def test_saved_hub_model_reloads_and_maps_full_states(coarse, tmp_path):
+    plant, bt, _, _ = coarse
+    bt.rom.save(tmp_path / "rom")
+    back = sailctrl.load_rom(tmp_path / "rom")
+    x = plant.initial_state(nutation_deg=0.5)
+    np.testing.assert_array_equal(back.reduce_state(x), bt.rom.reduce_state(x))
+    z = back.reduce_state(x)
+    np.testing.assert_array_equal(back.dynamics(0.0, z, np.zeros(3)),
+                                  bt.rom.dynamics(0.0, z, np.zeros(3)))
+
+
+def test_bad_arguments_are_named(coarse):
+    plant, *_ = coarse
+    with pytest.raises(ValueError, match="method"):
+        hub_frame_reduction(plant, 4, method="krylov", progress=False)
+    with pytest.raises(ValueError, match="obs_scale"):
+        hub_frame_reduction(plant, 4, obs_scale=-1.0, progress=False)
+    with pytest.raises(ValueError, match="rank"):
+        hub_frame_reduction(plant, 10 ** 5, method="pod", t_train=2.0, cache=None,
+                            executor="serial", progress=False)
+
+
+def test_sailctrl_reduce_command_on_the_sail(tmp_path):
+    """``sailctrl reduce models/ikaros.toml`` runs the hub-frame pipeline end to end."""
+    out = tmp_path / "rom"
+    cmd = [sys.executable, "-m", "sailctrl", "reduce", "ikaros", "--set", "mesh.n=2",
+           "--set", "reduction.magnitudes=[0.05]", "--order", "4", "--t-final", "20",
+           "--held-out-t-final", "20", "--out", str(out), "--quiet"]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["saved"]["order"] == 4 and summary["dof"] == 249
+    assert set(summary["held_out"]["scenarios"]) == {"pulse_x", "pulse_y", "pulse_z",
+                                                      "nutation_5deg"}
+    for f in ["hankel_values.png", "held_out_pulse_x.png"]:
+        assert (out / f).stat().st_size > 10_000
+    rom = sailctrl.load_rom(out)
+    assert rom.nstates == 7 + 2 * 4 and rom.k == 4
