@@ -12,10 +12,13 @@ radiation pressure (:mod:`~sailctrl.sail.srp`) and simulation products
 
 from .builder import SCHEMA, SailGeometry, build_sail, sail_spec
 from .equilibrium import spinning_equilibrium
+from .deployment import DeploymentResult, deployment, deployment_release
+from .modes import SpinningModes, spinning_modes
 from .plant import OUTPUTS, SailPlant
 
 __all__ = ["SCHEMA", "SailGeometry", "build_sail", "sail_spec", "spinning_equilibrium",
-           "OUTPUTS", "SailPlant"]
+           "OUTPUTS", "SailPlant", "SpinningModes", "spinning_modes", "DeploymentResult",
+           "deployment", "deployment_release"]
 
 
 def _register():
