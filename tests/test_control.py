@@ -314,3 +314,22 @@ def test_design_refuses_a_point_that_is_not_a_relative_equilibrium(plant):
     with pytest.raises(ParameterError, match="relative equilibrium"):
         LQRNutation.design(moved, 1.0)
     assert spin_linearization(moved, strict=False).notes
+
+
+@pytest.mark.slow
+def test_reduced_sail_lqg_beats_rate_feedback_on_the_finite_element_sail(tmp_path):
+    """Issue 6 on the coarse FE sail (249 DOF): the LQG designed on the 12-shape hub-frame
+    reduced model (design.model = "reduced:12", built from full-order runs) damps a 2 deg
+    nutation below 0.1 deg in the full plant, sooner than transverse-rate feedback with the
+    same 0.2 N m bound, and never exceeds the bound."""
+    from sailctrl.control.design import design_job
+    lqr = design_job("nutation_lqr_sail", tmp_path / "lqr")
+    rate = design_job("nutation_rate_sail", tmp_path / "rate")
+    for s in (lqr, rate):
+        assert s["status"] == 0
+        assert max(s["torque_max_used"]) <= 0.2 + 1e-12
+        assert abs(s["metrics"]["nutation_initial_deg"] - 2.0) <= 1e-6
+    t_lqr = lqr["metrics"]["nutation_decay_time_s"]
+    t_rate = rate["metrics"]["nutation_decay_time_s"]
+    assert t_lqr is not None and lqr["metrics"]["nutation_final_deg"] < 0.1
+    assert t_rate is None or t_lqr < t_rate

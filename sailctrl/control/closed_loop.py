@@ -268,15 +268,39 @@ def run_closed_loop(plant, controller, t_final, *, x0=None, sensors=None, actuat
                                   target_axis=target_axis,
                                   spin_axis=spin_axis_of(plant) if spin_axis is None else spin_axis,
                                   nutation_tol_deg=nutation_tol_deg,
-                                  pointing_tol_deg=pointing_tol_deg)
+                                  pointing_tol_deg=pointing_tol_deg,
+                                  nutation_offset_deg=_equilibrium_nutation_deg(plant))
     metrics["status"] = int(res.status)
     return ClosedLoopResult(res.t, res.y, res.u, out_labels, in_labels, metrics,
                             controller.info(), res.status, res.message)
 
 
+def _equilibrium_nutation_deg(plant):
+    """The ``nutation`` output at the plant's spinning equilibrium, deg (0 if none).
+
+    A hub with a product of inertia spins about a principal axis tilted from its body z
+    axis (the sail: 1.0 deg), so the body-z-to-H angle of the unperturbed spin is that tilt.
+    """
+    labels = list(getattr(plant, "output_labels", []))
+    if "nutation" not in labels or getattr(plant, "x_eq", None) is None:
+        return 0.0
+    try:
+        y = np.asarray(plant.output(0.0, plant.x_eq, getattr(plant, "u_eq", None)
+                                    if getattr(plant, "u_eq", None) is not None
+                                    else np.zeros(plant.ninputs))).reshape(-1)
+    except Exception:  # noqa: BLE001 - a plant without a usable output at x_eq
+        return 0.0
+    return float(np.degrees(y[labels.index("nutation")]))
+
+
 def closed_loop_metrics(t, y, u, output_labels, input_labels, *, target_axis=None,
-                        spin_axis=(0.0, 0.0, 1.0), nutation_tol_deg=0.1, pointing_tol_deg=0.5):
-    """The metrics of :class:`ClosedLoopResult` from time series (JSON-compatible)."""
+                        spin_axis=(0.0, 0.0, 1.0), nutation_tol_deg=0.1, pointing_tol_deg=0.5,
+                        nutation_offset_deg=0.0):
+    """The metrics of :class:`ClosedLoopResult` from time series (JSON-compatible).
+
+    The nutation metrics measure ``|nutation - nutation_offset_deg|``: the nutation output's
+    deviation from its value at the spinning equilibrium (see ``_equilibrium_nutation_deg``).
+    """
     m = {"t_final": float(t[-1]), "samples": int(len(t))}
     dt = float(t[1] - t[0]) if len(t) > 1 else 0.0
     ti = [input_labels.index(lab) for lab in _T if lab in input_labels]
@@ -286,7 +310,8 @@ def closed_loop_metrics(t, y, u, output_labels, input_labels, *, target_axis=Non
         m["torque_impulse_Nms"] = float(np.abs(U).sum() * dt)
         m["torque_rms"] = float(np.sqrt(np.mean(np.sum(U**2, axis=1))))
     if "nutation" in output_labels:
-        nut = np.degrees(y[:, output_labels.index("nutation")])
+        nut = np.abs(np.degrees(y[:, output_labels.index("nutation")]) - nutation_offset_deg)
+        m["nutation_offset_deg"] = float(nutation_offset_deg)
         m["nutation_initial_deg"] = float(nut[0])
         m["nutation_final_deg"] = float(nut[-1])
         m["nutation_decay_time_s"] = settling_time(t, nut, nutation_tol_deg)

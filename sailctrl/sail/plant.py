@@ -461,6 +461,22 @@ class SailPlant(FEPlant):
         V = self.velocities(x) + np.cross(np.array([wt, 0.0, 0.0]), P - c)
         return self.state_from(P, V)
 
+    # -- reduction ------------------------------------------------------------------------------
+    def reduced_model(self, order=None, method="balanced", **kw):
+        """Hub-frame reduced model of this sail (``design.model = "reduced:<order>"``).
+
+        :func:`~sailctrl.reduction.hub_pipeline.hub_frame_reduction` with the
+        model file's ``[reduction]`` defaults, every element kept (``hyper=False``:
+        ECSW on these bases shifts the frequencies, README) and the full-order runs
+        cached under ``$SAILCTRL_CACHE/runs`` (a second call reuses them).
+        """
+        from ..compile import cache_dir
+        from ..reduction.hub_pipeline import hub_frame_reduction
+        kw.setdefault("cache", cache_dir() / "runs")
+        kw.setdefault("progress", False)
+        kw.setdefault("hyper", False)
+        return hub_frame_reduction(self, order, method=method, **kw).rom
+
     # -- integration ----------------------------------------------------------------------------
     @property
     def integrator(self):
