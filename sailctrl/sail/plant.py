@@ -134,7 +134,6 @@ class SailIntegrator(EnergyMomentumIntegrator):
         engine's tolerance, or at ten times it once the iteration stagnates.
         On failure the engine cuts the step as usual.
         """
-        import scipy.sparse.linalg as spla
         s = self.s
         scale = h * h / (2.0 * s.mass)
         atol = self.tol * self.L
