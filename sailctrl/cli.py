@@ -58,6 +58,7 @@ def _cmd_reduce_hub(args, plant):
     summary = hub_reduce_job(plant, args.out, order=args.order, method=args.method,
                              t_train=args.t_final, magnitude=(args.magnitudes or [None])[0],
                              t_held_out=args.held_out_t_final, executor=_executor(args),
+                             hyper=args.ecsw,
                              progress=not args.quiet, model_file=args.model)
     out = Path(args.out)
     sv = summary["saved"]
@@ -139,6 +140,14 @@ def _cmd_export(args):
     print(f"exported {rom.nstates}-state model to {out}{msg}")
 
 
+def _cmd_run(args):
+    from .run_job import run_job
+    rep = run_job(args.out, mesh_n=args.mesh_n, order=args.order, t_held_out=args.t_held_out,
+                  check_c_code=args.check_c, progress=not args.quiet, executor=_executor(args))
+    print((Path(args.out) / "report.md").read_text())
+    print(f"wrote {Path(args.out) / 'report.json'} in {rep['wall_s']:.0f} s")
+
+
 def _cmd_design(args):
     from .control.design import design_job
     s = design_job(args.controller_file, args.out, overrides=_overrides(args.set),
@@ -179,6 +188,8 @@ def build_parser():
     r.add_argument("--held-out-t-final", type=float,
                    help="hub-frame models: horizon of the held-out comparisons, s "
                         "(default the model file's simulation.t_final)")
+    r.add_argument("--ecsw", action="store_true",
+                   help="hub-frame models: ECSW hyper-reduction of the elastic forces")
     r.add_argument("--dask", metavar="ADDRESS",
                    help="run the full-order runs on a dask.distributed scheduler at ADDRESS "
                         "(default: local processes)")
@@ -208,6 +219,19 @@ def build_parser():
     d.add_argument("--out", required=True, help="output directory")
     d.add_argument("--quiet", action="store_true", help="no progress bars")
     d.set_defaults(func=_cmd_design)
+    rn = sub.add_parser("run", help="the whole chain on the sail: reduce, export, nutation "
+                                    "damping against the FE sail, one report")
+    rn.add_argument("--out", required=True, help="output directory")
+    rn.add_argument("--mesh-n", type=int, default=2,
+                    help="mesh.n of the sail (default 2: 249 DOF, a few minutes; 7 = 1509 DOF)")
+    rn.add_argument("--order", type=int, default=12, help="flexible shapes of the reduced model")
+    rn.add_argument("--t-held-out", type=float, default=200.0,
+                    help="horizon of the held-out comparisons, s")
+    rn.add_argument("--check-c", action="store_true",
+                    help="compile the exported C, check it against Python and time it (slow)")
+    rn.add_argument("--dask", metavar="ADDRESS", help="full-order runs on a dask scheduler")
+    rn.add_argument("--quiet", action="store_true")
+    rn.set_defaults(func=_cmd_run)
     return p
 
 

@@ -90,7 +90,7 @@ def _plots(out, red_b, red_p, cmp, order, plant_name):
 
 def hub_reduce_job(plant, out, *, order=None, method="balanced", compare_orders=None,
                    t_train=None, magnitude=None, t_held_out=None, scenarios=None,
-                   cache=None, executor=None, progress=True, model_file=None):
+                   hyper=False, cache=None, executor=None, progress=True, model_file=None):
     """Hub-frame reduction of ``plant`` with products under ``out`` (see module docstring).
 
     Parameters
@@ -111,6 +111,9 @@ def hub_reduce_job(plant, out, *, order=None, method="balanced", compare_orders=
     scenarios : list of dict, optional
         Held-out scenarios (default
         :func:`~sailctrl.reduction.hub_pipeline.default_scenarios`).
+    hyper : bool
+        ECSW hyper-reduction of the elastic forces (default False: on the sail's bases ECSW
+        keeps 3-7 elements and shifts the frequencies, NRMSE ~50 %; README).
     cache : path, optional
         Run cache (default ``out/runs``): rerunning after an interruption
         reuses every finished full-order run.
@@ -135,7 +138,7 @@ def hub_reduce_job(plant, out, *, order=None, method="balanced", compare_orders=
                        if t_held_out is None else t_held_out)
     t0 = time.perf_counter()
     kw = dict(t_train=t_train, magnitude=magnitude, cache=cache, executor=executor,
-              progress=progress)
+              progress=progress, hyper=hyper)
     red_b = hub_frame_reduction(plant, order, method="balanced", **kw)
     t_build = time.perf_counter() - t0
     red_p = hub_frame_reduction(plant, order, method="pod", **kw)

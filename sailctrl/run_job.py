@@ -1,0 +1,141 @@
+"""``sailctrl run``: the whole chain on the sail, one report.
+
+default sail (``models/ikaros.toml``, coarse mesh unless told otherwise) ->
+hub-frame reduced model (:func:`~sailctrl.reduction.hub_job.hub_reduce_job`, held-out
+comparisons) -> exported C (compiled, checked against Python, timed per right-hand side) ->
+nutation damping closed loops against the finite-element sail: the LQG designed on the
+reduced model vs the rate-feedback baseline (``controllers/nutation_lqr_sail.toml``,
+``nutation_rate_sail.toml``) -> ``report.json`` and ``report.md`` listing every figure.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ParameterError
+
+__all__ = ["run_job", "rhs_microseconds"]
+
+
+def rhs_microseconds(c_dir, rom, prefix="rom", batch=2000, repeats=5):
+    """Median time (us) of one right-hand-side evaluation of the compiled C model.
+
+    The shared library of :func:`~sailctrl.export.codegen.check_c` is loaded with
+    ``casadi.external`` and mapped over ``batch`` points per call, so the Python call
+    overhead is spread over the batch; the best of ``repeats`` calls.
+    """
+    import casadi as ca
+    lib = Path(c_dir) / f"lib{prefix}.so"
+    if not lib.is_file():
+        raise ParameterError(f"{lib} not found: run check_c first")
+    f = ca.external(prefix, str(lib.resolve())).map(batch)
+    z = np.tile(np.asarray(rom.x_eq, float).reshape(-1, 1), (1, batch))
+    u = np.tile(np.asarray(rom.u_eq, float).reshape(-1, 1), (1, batch))
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        f(z, u)
+        best = min(best, time.perf_counter() - t0)
+    return 1e6 * best / batch
+
+
+def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, progress=True,
+            executor=None):
+    """Run the chain and write ``out/report.json`` and ``out/report.md``; return the report.
+
+    Parameters
+    ----------
+    out : path
+    mesh_n : int
+        ``mesh.n`` of the sail (default 2: 249 DOF, the whole job in a few minutes; the
+        default mesh 7 is 1509 DOF and far slower, README).
+    order : int
+        Flexible shapes of the reduced model.
+    t_held_out : float
+        Horizon of the held-out comparisons, s.
+    check_c_code : bool
+        Compile the exported C with gcc, compare it with Python and time one right-hand
+        side (default False: gcc -O2 needs more than 5 minutes for a 12-shape model that
+        keeps every element; with ECSW it takes seconds, ``sailctrl export``).
+    """
+    from .control.design import design_job
+    from .export.codegen import check_c, export_c
+    from .models import load_model
+    from .reduction.hub_job import hub_reduce_job
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    plant = load_model("ikaros", **{"mesh.n": mesh_n})
+    scen = [{"name": "pulse_x", "type": "pulse", "axis": 0, "torque": 0.02, "t_on": 10.0,
+             "t_off": 20.0},
+            {"name": "nutation_0p5deg", "type": "nutation", "deg": 0.5}]
+    red = hub_reduce_job(plant, out / "rom", order=order, t_held_out=t_held_out, scenarios=scen,
+                         progress=progress, executor=executor, model_file="ikaros")
+    t_red = time.perf_counter() - t0
+    from .export.files import load_rom
+    rom = load_rom(out / "rom")
+    export_c(rom, out / "c")
+    c_err = us = None
+    if check_c_code:
+        c_err = check_c(out / "c", rom)
+        us = rhs_microseconds(out / "c", rom)
+    over = {"plant.overrides": {"mesh.n": mesh_n}}
+    lqr = design_job("nutation_lqr_sail", out / "lqr",
+                     overrides={**over, "design.model": f"rom:{out / 'rom'}"}, progress=progress)
+    rate = design_job("nutation_rate_sail", out / "rate", overrides=over, progress=progress)
+
+    def tail_rms(d, s):
+        z = np.load(d / "closed_loop.npz")
+        lab = list(z["output_labels"])
+        dev = np.abs(np.degrees(z["y"][:, lab.index("nutation")])
+                     - s["metrics"]["nutation_offset_deg"])
+        return float(np.sqrt(np.mean(dev[len(dev) // 2:] ** 2)))
+
+    report = {
+        "plant": {"model": "ikaros", "mesh.n": mesh_n, "dof": plant.ndof},
+        "reduced_model": {"states": rom.nstates, "flexible": red["saved"]["order"],
+                          "method": red["saved"]["method"], "build_s": t_red,
+                          "held_out": red["held_out"]["scenarios"]},
+        "export": {"dir": "c", "max_abs_c_minus_python": c_err, "rhs_us": us},
+        "nutation": {
+            label: {"initial_deg": s["metrics"]["nutation_initial_deg"],
+                    "final_deg": s["metrics"]["nutation_final_deg"],
+                    "decay_time_s": s["metrics"]["nutation_decay_time_s"],
+                    "tail_rms_deg": tail_rms(out / label, s),
+                    "torque_impulse_Nms": s["torque_impulse_Nms"],
+                    "torque_max_used": s["torque_max_used"]}
+            for label, s in (("lqr", lqr), ("rate", rate))},
+        "wall_s": time.perf_counter() - t0,
+        "figures": ["rom/hankel_values.png"] + [f"rom/{f}" for f in
+                                                red["files"]["held_out_plots"].values()]
+                   + ["lqr/closed_loop.png", "rate/closed_loop.png"],
+    }
+    (out / "report.json").write_text(json.dumps(report, indent=2, default=float))
+    lines = [f"# sailctrl run: IKAROS-class sail, mesh.n = {mesh_n} ({plant.ndof} DOF)", "",
+             f"Reduced model: {rom.nstates} states ({red['saved']['order']} flexible, "
+             f"{red['saved']['method']}), built in {t_red:.0f} s.", "",
+             "| held-out scenario | model | NRMSE hub rates | nutation | tips | cost ratio |",
+             "|---|---|---|---|---|---|"]
+    for name, sc in red["held_out"]["scenarios"].items():
+        for label, e in sc.items():
+            if isinstance(e, dict):
+                lines.append(f"| {name} | {label} | {100 * e['nrmse_rates']:.1f} % | "
+                             f"{100 * e['nrmse_nutation']:.1f} % | {100 * e['nrmse_tips']:.1f} % "
+                             f"| {e['cost_ratio']:.2g}x |")
+    ctext = ("generated in c/, not compiled (sailctrl run --check-c, or sailctrl export)"
+             if c_err is None else f"max |C - Python| = {c_err:.2g}, {us:.1f} us per "
+                                   "right-hand side")
+    lines += ["", f"Exported C: {ctext}.",
+              "", "| nutation damping (FE sail) | from | final | time to 0.1 deg | tail RMS | "
+                  "impulse |", "|---|---|---|---|---|---|"]
+    for label, n in report["nutation"].items():
+        dt = "not reached" if n["decay_time_s"] is None else f"{n['decay_time_s']:.0f} s"
+        lines.append(f"| {label} | {n['initial_deg']:.2f} deg | {n['final_deg']:.3f} deg | {dt} "
+                     f"| {n['tail_rms_deg']:.3f} deg | {n['torque_impulse_Nms']:.2f} N m s |")
+    lines += ["", "Figures: " + ", ".join(report["figures"]), ""]
+    (out / "report.md").write_text("\n".join(lines))
+    return report
