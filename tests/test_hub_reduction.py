@@ -141,3 +141,25 @@ def test_sailctrl_reduce_command_on_the_sail(tmp_path):
         assert (out / f).stat().st_size > 10_000
     rom = sailctrl.load_rom(out)
     assert rom.nstates == 7 + 2 * 4 and rom.k == 4
+
+
+@pytest.mark.slow
+def test_sailctrl_run_writes_one_report(tmp_path):
+    """``sailctrl run``: reduce the coarse sail, export its C, run the LQG designed on the
+    reduced model and the rate-feedback baseline against the FE sail; one report."""
+    out = tmp_path / "run"
+    res = subprocess.run([sys.executable, "-m", "sailctrl", "run", "--out", str(out),
+                          "--t-held-out", "60", "--quiet"], capture_output=True, text=True,
+                         timeout=1200)
+    assert res.returncode == 0, res.stderr[-2000:]
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["plant"]["dof"] == 249 and rep["reduced_model"]["states"] == 7 + 2 * 12
+    for label in ("lqr", "rate"):
+        n = rep["nutation"][label]
+        assert abs(n["initial_deg"] - 2.0) <= 1e-6          # the requested initial nutation
+        assert max(n["torque_max_used"]) <= 0.2 + 1e-12     # inside the actuator bound
+        assert n["final_deg"] < 0.5                         # damped in the FE sail
+    assert (out / "c" / "rom.c").stat().st_size > 1000
+    for f in rep["figures"]:
+        assert (out / f).stat().st_size > 10_000
+    assert "nutation damping" in (out / "report.md").read_text()
