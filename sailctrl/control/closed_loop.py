@@ -285,9 +285,7 @@ def _equilibrium_nutation_deg(plant):
     if "nutation" not in labels or getattr(plant, "x_eq", None) is None:
         return 0.0
     try:
-        y = np.asarray(plant.output(0.0, plant.x_eq, getattr(plant, "u_eq", None)
-                                    if getattr(plant, "u_eq", None) is not None
-                                    else np.zeros(plant.ninputs))).reshape(-1)
+        y = np.asarray(plant.output(0.0, *operating_point(plant))).reshape(-1)
     except Exception:  # noqa: BLE001 - a plant without a usable output at x_eq
         return 0.0
     return float(np.degrees(y[labels.index("nutation")]))

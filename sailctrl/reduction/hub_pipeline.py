@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import OrderError, ParameterError
+from ..gramians import _trapezoid_weights
 from ..runcache import RunCache, array_digest, run_cached
 from .floating import FloatingFrameModel, hub_frame, hub_nodes
 
@@ -114,13 +115,9 @@ def scenario_initial_state(plant, scenario):
     kind = scenario.get("type")
     x_eq = np.asarray(plant.x_eq, dtype=float)
     if kind == "impulse":
-        s = plant.structure
         du = np.zeros(plant.ninputs)
         du[int(scenario["axis"])] = float(scenario["magnitude"])
-        B = s.input_matrix(x_eq[:s.ndof])
-        x0 = x_eq.copy()
-        x0[s.ndof:] += (B @ du) / s.mass           # the impulse: a velocity jump M^-1 B du
-        return x0
+        return plant.impulse_state(x_eq, du)       # a velocity jump M^-1 B du
     if kind == "pulse":
         return x_eq.copy()
     if kind == "nutation":
@@ -194,7 +191,7 @@ def _equilibrium_frame(plant, hub):
     R, x_o, v_o, om = hub_frame(P[hub], V[hub], ref, m_node[hub])
     rho = (P - x_o) @ R
     rho[hub] = ref                           # the hub is the frame (rigid to the links' stretch)
-    return rho, om, m_node
+    return rho, om, m_node, R
 
 
 def _tip_outputs(plant, rho_eq, hub):
@@ -284,7 +281,7 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     cache = cache if isinstance(cache, RunCache) else RunCache(cache)
     digest = plant_digest(plant)
     hub = hub_nodes(s)
-    rho_eq, omega_eq, m_node = _equilibrium_frame(plant, hub)
+    rho_eq, omega_eq, m_node, R_eq = _equilibrium_frame(plant, hub)
     mq = np.repeat(m_node, 3)
     timings = {}
 
@@ -331,9 +328,7 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         t_obs = float(t_train / 2 if t_obs is None else t_obs)
         Phi = Phi_all[:, :n_obs]
         A = (D * mq) @ Phi                                   # modal displacements, S x n_obs
-        w = np.full(len(runs[0]["t"]), dt)
-        w[0] = w[-1] = dt / 2
-        W_t = np.concatenate([w] * len(runs))
+        W_t = np.concatenate([_trapezoid_weights(len(runs[0]["t"]), dt)] * len(runs))
         Wc = (A * W_t[:, None]).T @ A / (2 * magnitude ** 2)   # 2 rotations (+-)
         yi = [plant.output_labels.index(c) for c in COMPARED if c in plant.output_labels]
         Ytr = np.vstack([r["y"][:, yi] for r in runs])
@@ -341,9 +336,6 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         y_scale[y_scale == 0] = 1.0
         t0 = time.perf_counter()
         obs = []
-        R_eq, _, _, _ = hub_frame(np.asarray(plant.x_eq[:s.ndof]).reshape(-1, 3)[hub],
-                                  np.asarray(plant.x_eq[s.ndof:]).reshape(-1, 3)[hub],
-                                  rho_eq[hub], m_node[hub])
         cj = []
         a_rms = np.sqrt(np.mean(A ** 2, axis=0))
         for j in range(n_obs):
@@ -357,8 +349,7 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
                            cache, executor, progress, "observability runs")
         timings["observability_runs_s"] = time.perf_counter() - t0
         y_eq = np.asarray(plant.outputs(plant.x_eq))[yi]
-        wo_t = np.full(len(oruns[0]["t"]), dt)
-        wo_t[0] = wo_t[-1] = dt / 2
+        wo_t = _trapezoid_weights(len(oruns[0]["t"]), dt)
         Wo = np.zeros((n_obs, n_obs))
         Z = []
         for j in range(n_obs):

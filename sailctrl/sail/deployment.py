@@ -57,6 +57,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ParameterError
+from .plant import hub_rotation_from_nodes
 from ..fem.files import SCHEMA as STRUCTURE_SCHEMA
 from ..fem.files import structure_from_spec
 from ..modelfile import validate
@@ -235,13 +236,7 @@ def _inertia(s, q):
 
 
 def _hub_rotation(s, q):
-    P = np.asarray(q).reshape(-1, 3)
-    hub = s.rigid_bodies[0]
-    D = np.stack([P[hub.rim_nodes[2 * i]] - P[hub.rim_nodes[2 * i + 1]] for i in range(3)],
-                 axis=1)
-    D /= np.linalg.norm(D, axis=0)
-    U, _, Vt = np.linalg.svd(D @ hub.axes_ref.T)
-    return U @ Vt
+    return hub_rotation_from_nodes(s.rigid_bodies[0], q)
 
 
 def _hub_body_rate(s, x):

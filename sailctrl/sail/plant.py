@@ -175,6 +175,20 @@ class SailIntegrator(EnergyMomentumIntegrator):
         return R, parts, info
 
 
+def hub_rotation_from_nodes(hub, P):
+    """Rotation body -> inertial of a rigid cluster ``hub`` from nodal positions ``P`` (n x 3).
+
+    The cluster's three axis-node pairs, normalized and fitted to their reference
+    directions (``hub.axes_ref``) by an SVD (the nearest rotation).
+    """
+    P = np.asarray(P, dtype=float).reshape(-1, 3)
+    D = np.stack([P[hub.rim_nodes[2 * i]] - P[hub.rim_nodes[2 * i + 1]] for i in range(3)],
+                 axis=1)
+    D /= np.linalg.norm(D, axis=0)
+    U, _, Vt = np.linalg.svd(D @ hub.axes_ref.T)
+    return U @ Vt
+
+
 def _rotation_expr(Q, body):
     rim = body.rim_nodes
     cols = []
@@ -384,13 +398,7 @@ class SailPlant(FEPlant):
 
     def hub_rotation(self, x):
         """Rotation matrix body -> inertial of the hub (orthonormalized)."""
-        P = self.positions(x)
-        hub = self.hub
-        D = np.stack([P[hub.rim_nodes[2 * i]] - P[hub.rim_nodes[2 * i + 1]] for i in range(3)],
-                     axis=1)
-        D /= np.linalg.norm(D, axis=0)
-        U, _, Vt = np.linalg.svd(D @ hub.axes_ref.T)
-        return U @ Vt
+        return hub_rotation_from_nodes(self.hub, self.positions(x))
 
     def hub_frame_positions(self, x):
         """Nodal positions relative to the hub centre in the hub body frame, ``(nnodes, 3)``."""
