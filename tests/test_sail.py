@@ -13,7 +13,7 @@ from sailctrl.errors import ModelFileError
 from sailctrl.sail import OUTPUTS, SailPlant
 
 COARSE = {"mesh.n": 3}
-UNDAMPED = {"tethers.center_damping": 0.0, "tethers.tip_damping": 0.0}
+UNDAMPED = {"tethers.center_damping": 0.0, "tethers.tip_damping": 0.0, "membrane.damping": 0.0}
 
 
 @pytest.fixture(scope="module")
@@ -98,6 +98,8 @@ def test_spin_override_and_nutation_initial_state():
     ("bridge.width", 5.0, "bridge.width: must be <"),
     ("hub.radius", 2.0, "hub.radius: must be smaller"),
     ("hub.inertia", [[1.0, 0, 0], [0, 1.0, 0], [0, 0, 5.0]], "hub.inertia: principal moments"),
+    ("membrane.damping", -0.01, "membrane.damping: must be >= 0"),
+    ("srp.rcd_width", 1.0, "srp.rcd_width: reflectivity-control devices act through solar"),
 ])
 def test_bad_model_files_name_the_key(key, value, message):
     with pytest.raises(ModelFileError) as info:
@@ -301,3 +303,63 @@ def test_sail_plant_pickles_cheaply(coarse_undamped):
     assert np.array_equal(c.x_eq, p.x_eq)
     assert np.array_equal(p.dynamics(0, x, [0, 0, 0.1]), c.dynamics(0, x, [0, 0, 0.1]))
     assert np.allclose(p.output(0, x, np.zeros(3)), c.output(0, x, np.zeros(3)), rtol=0, atol=0)
+
+
+def _strip_integral(b, d, delta, power):
+    """Integral of 2 (x - d) x^power dx over the outer element row [b - delta, b] of a petal."""
+    F = lambda x: 2 * (x ** (power + 2) / (power + 2) - d * x ** (power + 1) / (power + 1))  # noqa
+    return F(b) - F(b - delta)
+
+
+def test_reflectivity_control_inputs_hand_solution_and_angular_momentum_balance():
+    """Truth: switching petal 1's edge strip (an element row of the trapezoid) to diffuse lowers
+    its face-on pressure from P C_on to P C_off, C = (1 + r s) + B_f (1 - s) r + (1 - r) k, so
+    on the flat reference the hub-frame torque changes by -(C_off - C_on) P int 2 (x - d) x dx
+    about y and not at all about x, z; in the energy-momentum run the angular momentum about
+    the origin changes by exactly the impulse of the midpoint torque."""
+    p = sailctrl.load_model("ikaros", **COARSE, **{"srp.enabled": True, "srp.rcd_width": 1.5})
+    assert p.input_labels == ["tx", "ty", "tz", "refl1", "refl2", "refl3", "refl4"]
+    s, g, c = p.structure, p.geometry, p.config["srp"]
+    q = s.X.reshape(-1)                                       # flat reference, z = 0
+    X = s.X
+
+    def torque(u_rcd):
+        f = p.srp.force(q, np.asarray(u_rcd, float)).reshape(-1, 3)
+        return np.sum(np.cross(X, f), axis=0)
+
+    k = (c["emissivity_front"] * c["B_front"] - c["emissivity_back"] * c["B_back"]) / (
+        c["emissivity_front"] + c["emissivity_back"])
+    C = lambda r, sp: (1 + r * sp) + c["B_front"] * (1 - sp) * r + (1 - r) * k  # noqa: E731
+    dC = C(c["reflectivity_off"], 0.0) - C(c["reflectivity"], c["specular"])
+    delta = (g.b - g.a) / g.n                               # one row (centroids 0.6, 1.2 m in)
+    arm = _strip_integral(g.b, g.d, delta, 1)
+    area = _strip_integral(g.b, g.d, delta, 0)
+    assert sum(s.group("membrane").area[i] for i in p.rcd_sets[0]) == pytest.approx(area, 1e-12)
+    dtau = torque([1, 0, 0, 0]) - torque([0, 0, 0, 0])
+    assert dtau[1] == pytest.approx(-dC * c["pressure"] * arm, rel=1e-10)
+    assert abs(dtau[0]) + abs(dtau[2]) <= 1e-9 * abs(dtau[1])
+    # petal 2 (on +y) turns the torque a quarter turn; half-on is between off and on
+    dtau2 = torque([0, 1, 0, 0]) - torque([0, 0, 0, 0])
+    assert dtau2 == pytest.approx([-dtau[1], 0.0, 0.0], abs=1e-9 * abs(dtau[1]))
+    mid = torque([0.5, 0, 0, 0]) - torque([0, 0, 0, 0])
+    assert 0 < mid[1] / dtau[1] < 1
+    # dynamics: the symbolic plant and the EMM carry the same input
+    u = np.array([0, 0, 0, 1.0, 0, 0, 0])
+    x = p.x_eq
+    acc = p.dynamics(0.0, x, u)[s.ndof:]
+    ref = (p.srp.force(x[:s.ndof], u[3:]) - s.internal_force(x[:s.ndof], x[s.ndof:])) / s.mass
+    assert np.allclose(acc, ref, rtol=1e-8, atol=1e-9 * np.abs(ref).max())
+    res = sailctrl.simulate(p, 10.0, dt=1.0, u=u)
+    assert res.success, res.message
+    m = s.node_mass
+    Q = res.x[:, :s.ndof].reshape(len(res.t), -1, 3)
+    V = res.x[:, s.ndof:].reshape(len(res.t), -1, 3)
+    L = np.einsum("i,tij->tj", m, np.cross(Q, V))
+    imp = sum(np.sum(np.cross(0.5 * (Q[j] + Q[j + 1]),
+                              p.srp.force(0.5 * (Q[j] + Q[j + 1]).reshape(-1), u[3:])
+                              .reshape(-1, 3)), axis=0) for j in range(len(res.t) - 1))
+    assert np.allclose(L[-1] - L[0], imp, rtol=0, atol=1e-6 * np.linalg.norm(imp))
+    with pytest.raises(sailctrl.errors.ParameterError, match="refl1"):
+        p.impulse_state(x, [0, 0, 0, 1.0, 0, 0, 0])
+    with pytest.raises(ModelFileError, match="srp.rcd_width: 0.1 m covers no triangle"):
+        sailctrl.load_model("ikaros", **COARSE, **{"srp.enabled": True, "srp.rcd_width": 0.1})

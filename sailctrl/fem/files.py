@@ -300,6 +300,7 @@ def structure_from_spec(cfg, source="<structure>"):
                                     cat("E", 0.0), cat("nu", 0.0), cat("thickness", 0.0),
                                     density=cat("density", 0.0),
                                     wrinkling=cat("wrinkling", True).astype(float),
+                                    damping=cat("damping", 0.0),
                                     labels=sum((labs for _, _, labs in mem), []), name="membrane"))
     for k, (c, nodes) in enumerate(chk["constraints"]):
         kc = c["stiffness"] or kpen

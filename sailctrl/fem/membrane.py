@@ -112,10 +112,42 @@ def membrane_tangent(B, a, b, g, V, Em, nu, wrinkling):
                  for i in range(3))
 
 
-def membrane_force(B, x, G, V, Em, nu, wrinkling):
-    """Nodal forces ``f[a][d]`` of the triangle(s) at positions ``x[a][d]``."""
+def membrane_damping(B, a, b, g, V, Em, nu, wrinkling, beta):
+    """Kelvin-Voigt strain-rate coefficients ``c`` (Voigt diagonal): ``S_d = c * E_dot``.
+
+    ``c = beta * diag(D_taut)``, the taut plane-stress moduli times the
+    retardation time ``beta`` (s), on taut and wrinkled elements; zero on
+    slack ones (a slack film carries no stress).  ``S_d . E_dot >= 0``: the
+    damping only dissipates.
+    """
+    c = beta * V * Em / (1.0 - nu * nu)
+    _, slack = membrane_regime(B, a, b, g, nu, wrinkling)
+    return tuple(B.where(slack, 0.0, c * w) for w in (1.0, 1.0, 0.5 * (1.0 - nu)))
+
+
+def membrane_strain_rate(x, v, G):
+    """Voigt ``E_dot = (f1.g1, f2.g2, f1.g2 + f2.g1)`` with ``g_i`` the velocity gradients."""
+    dim = len(x[0])
+    f1 = [x[0][d] * G[0][0] + x[1][d] * G[1][0] + x[2][d] * G[2][0] for d in range(dim)]
+    f2 = [x[0][d] * G[0][1] + x[1][d] * G[1][1] + x[2][d] * G[2][1] for d in range(dim)]
+    g1 = [v[0][d] * G[0][0] + v[1][d] * G[1][0] + v[2][d] * G[2][0] for d in range(dim)]
+    g2 = [v[0][d] * G[0][1] + v[1][d] * G[1][1] + v[2][d] * G[2][1] for d in range(dim)]
+    dot = lambda p, q: sum(p[d] * q[d] for d in range(dim))  # noqa: E731
+    return dot(f1, g1), dot(f2, g2), dot(f1, g2) + dot(f2, g1)
+
+
+def membrane_force(B, x, G, V, Em, nu, wrinkling, v=None, beta=0.0):
+    """Nodal forces ``f[a][d]`` of the triangle(s) at positions ``x[a][d]``.
+
+    With velocities ``v[a][d]`` and a retardation time ``beta``, the
+    Kelvin-Voigt damping stress (:func:`membrane_damping`) is included.
+    """
     (a, b, g), (f1, f2) = membrane_strain(x, G)
     S = membrane_stress(B, a, b, g, V, Em, nu, wrinkling)
+    if v is not None:
+        c = membrane_damping(B, a, b, g, V, Em, nu, wrinkling, beta)
+        Ed = membrane_strain_rate(x, v, G)
+        S = tuple(S[k] + c[k] * Ed[k] for k in range(3))
     dim = len(x[0])
     return [[S[0] * G[n][0] * f1[d] + S[1] * G[n][1] * f2[d]
              + S[2] * (G[n][0] * f2[d] + G[n][1] * f1[d]) for d in range(dim)] for n in range(3)]
@@ -172,7 +204,7 @@ class MembraneGroup(ElementGroup):
     regime_names = {TAUT: "taut", WRINKLED: "wrinkled", SLACK: "slack"}
 
     def __init__(self, conn, dim, X, E, nu, thickness, density=0.0, wrinkling=True,
-                 labels=None, name="membrane"):
+                 damping=0.0, labels=None, name="membrane"):
         self.name = name
         super().__init__(conn, dim, labels)
         n = self.nel
@@ -185,6 +217,11 @@ class MembraneGroup(ElementGroup):
         bc = lambda v: np.broadcast_to(np.asarray(v, dtype=float), (n,)).copy()  # noqa: E731
         self.Em, self.nu, self.t, self.rho = bc(E), bc(nu), bc(thickness), bc(density)
         self.wrinkling = bc(wrinkling)
+        #: Kelvin-Voigt retardation time (s) of each element (:func:`membrane_damping`)
+        self.beta = bc(damping)
+        if np.any(self.beta < 0) or not np.all(np.isfinite(self.beta)):
+            raise ValueError(f"{self.name}: damping must be finite and >= 0, got "
+                             f"{self.beta[~(self.beta >= 0)][:1].tolist()}")
         self.V = self.area * self.t
         self._hess = None
 
@@ -239,6 +276,13 @@ class MembraneGroup(ElementGroup):
             D = membrane_tangent(NUMPY, *self._args(E, idx))
         return np.stack([np.stack(row, axis=1) for row in D], axis=1)
 
+    def damping(self, E):
+        if not np.any(self.beta):
+            return None
+        with np.errstate(divide="ignore", invalid="ignore"):
+            c = membrane_damping(NUMPY, *self._args(E), self.beta)
+        return np.stack([np.broadcast_to(ck, (self.nel,)) for ck in c], axis=1)
+
     def regime(self, E, idx=None):
         a = self._args(E, idx)
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -260,16 +304,18 @@ class MembraneGroup(ElementGroup):
     # -- symbolic --------------------------------------------------------------------
     def parameters(self):
         return np.vstack([self.G.reshape(self.nel, 6).T, self.V, self.Em, self.nu,
-                          self.wrinkling])
+                          self.wrinkling, self.beta])
 
     def casadi_function(self):
         dim = self.dim
         xe = ca.SX.sym("xe", 3 * dim)
         ve = ca.SX.sym("ve", 3 * dim)
-        p = ca.SX.sym("p", 10)
+        p = ca.SX.sym("p", 11)
         x = [[xe[a * dim + d] for d in range(dim)] for a in range(3)]
+        v = [[ve[a * dim + d] for d in range(dim)] for a in range(3)]
         G = [[p[2 * a + i] for i in range(2)] for a in range(3)]
-        f = membrane_force(CASADI, x, G, p[6], p[7], p[8], p[9])
+        f = membrane_force(CASADI, x, G, p[6], p[7], p[8], p[9],
+                           v=v if np.any(self.beta) else None, beta=p[10])
         fe = ca.vertcat(*[f[a][d] for a in range(3) for d in range(dim)])
         return ca.Function(f"{self.name}_force", [xe, ve, p], [fe], ["xe", "ve", "p"], ["fe"])
 

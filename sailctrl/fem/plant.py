@@ -151,9 +151,14 @@ class FEPlant(SymbolicSystem):
         x = check_vector(x, self.nstates, "x")
         du = check_vector(du, self.ninputs, "du")
         s = self.structure
+        extra = du[s.ninputs:]
+        if np.any(extra):
+            names = [self.input_labels[s.ninputs + i] for i in np.nonzero(extra)[0]]
+            raise ParameterError(f"du: inputs {names} are not forces or torques and take no "
+                                 f"impulse; got {extra[extra != 0].tolist()}")
         out = x.copy()
         if s.ninputs:
-            out[s.ndof:] += (s.input_matrix(x[:s.ndof]) @ du) / s.mass
+            out[s.ndof:] += (s.input_matrix(x[:s.ndof]) @ du[:s.ninputs]) / s.mass
         return out
 
     @property

@@ -40,7 +40,9 @@ ELEMENT = {
     "name": Field(str, default=None, doc="label used in messages"),
     "nodes": Field(list, doc="list of node-index pairs (truss, cable) or triples (membrane)"),
     "EA": Field(float, default=None, positive=True, doc="axial stiffness, N (truss, cable)"),
-    "damping": Field(float, default=None, nonnegative=True, doc="axial damping, N s/m"),
+    "damping": Field(float, default=None, nonnegative=True,
+                     doc="axial damping, N s/m (truss, cable); retardation time, s (membrane: "
+                         "Kelvin-Voigt S_d = damping x D_taut E_dot, zero while slack)"),
     "rest_length": Field((float, list), default=None, positive=True,
                          doc="rest length(s), m; default the initial distance"),
     "mass_per_length": Field(float, default=None, nonnegative=True, doc="kg/m (truss, cable)"),
@@ -53,7 +55,7 @@ ELEMENT = {
 TYPE_KEYS = {
     "truss": ({"EA"}, {"damping", "rest_length", "mass_per_length"}),
     "cable": ({"EA"}, {"damping", "rest_length", "mass_per_length"}),
-    "membrane": ({"E", "nu", "thickness"}, {"density", "wrinkling"}),
+    "membrane": ({"E", "nu", "thickness"}, {"density", "wrinkling", "damping"}),
 }
 CONSTRAINT = {
     "type": Field(str, choices=("fixed", "pin", "rigid_link"), doc="penalty constraint"),

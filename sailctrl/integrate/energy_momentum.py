@@ -127,6 +127,8 @@ class EnergyMomentumIntegrator:
         self.asm = Assembler(structure, extra)
         self._Kpen_half = 0.5 * extra[0].data
         self.stats = {"newton": 0, "cuts": 0, "gonzalez": 0, "switches": 0}
+        #: length of the input vector ``u`` (subclasses may add inputs of their own)
+        self.ninputs = structure.ninputs
 
     # -- one step ---------------------------------------------------------------------------
     def _residual(self, q0, v0, q1, h, u, caches):
@@ -278,9 +280,10 @@ class EnergyMomentumIntegrator:
         if nsteps < 1:
             raise ParameterError(f"t_final={t_final!r} is shorter than one step dt={dt!r}")
         ufun = u if callable(u) else None
-        uc = np.zeros(s.ninputs) if u is None or callable(u) else np.asarray(u, float).reshape(-1)
-        if ufun is None and uc.shape != (s.ninputs,):
-            raise ShapeError(f"u must have shape ({s.ninputs},), got {uc.shape}")
+        nu = self.ninputs
+        uc = np.zeros(nu) if u is None or callable(u) else np.asarray(u, float).reshape(-1)
+        if ufun is None and uc.shape != (nu,):
+            raise ShapeError(f"u must have shape ({nu},), got {uc.shape}")
         t = t0 + dt * np.arange(nsteps + 1)
         X = np.full((nsteps + 1, n), np.nan)
         X[0] = x0
@@ -295,8 +298,8 @@ class EnergyMomentumIntegrator:
         for k in range(nsteps):
             if ufun is not None:
                 uk = np.asarray(ufun(t[k], X[k]), dtype=float).reshape(-1)
-                if uk.shape != (s.ninputs,) or not np.all(np.isfinite(uk)):
-                    raise ShapeError(f"u(t, x) must return {s.ninputs} finite values, got "
+                if uk.shape != (nu,) or not np.all(np.isfinite(uk)):
+                    raise ShapeError(f"u(t, x) must return {nu} finite values, got "
                                      f"{uk!r} at t = {t[k]:g} s")
             else:
                 uk = uc

@@ -114,6 +114,9 @@ SCHEMA = {
         "areal_density": Field(float, default=0.08, positive=True,
                                doc="effective areal density of the petals incl. devices, kg/m2"),
         "wrinkling": Field(bool, default=True, doc="tension-field (wrinkle/slack) model"),
+        "damping": Field(float, default=0.0, nonnegative=True,
+                         doc="Kelvin-Voigt retardation time of the film (petals and bridges), s: "
+                             "damping stress = damping x taut plane-stress moduli x strain rate"),
     },
     "bridge": {
         "width": Field(float, default=0.3, positive=True,
@@ -169,6 +172,12 @@ SCHEMA = {
         "B_back": Field(float, default=0.67, nonnegative=True, doc="Lambertian coefficient"),
         "emissivity_front": Field(float, default=0.025, nonnegative=True, doc="e_f"),
         "emissivity_back": Field(float, default=0.27, nonnegative=True, doc="e_b"),
+        "rcd_width": Field(float, default=0.0, nonnegative=True,
+                           doc="width (m) of the reflectivity-control strip along each petal's "
+                               "outer edge; > 0 adds inputs refl1..refl4 (one per petal, "
+                               "0 = reflective, 1 = diffuse)"),
+        "reflectivity_off": Field(float, default=0.3, nonnegative=True,
+                                  doc="reflectivity of a device switched to its diffuse state"),
     },
     "equilibrium": {
         "tol": Field(float, default=1e-5, positive=True,
@@ -305,10 +314,12 @@ def sail_spec(cfg, source="<solar_sail>"):
     elements = [
         {"type": "membrane", "name": "petal", "nodes": geo.petal_tri.tolist(), "E": mb["E"],
          "nu": mb["nu"], "thickness": mb["thickness"],
-         "density": mb["areal_density"] / mb["thickness"], "wrinkling": mb["wrinkling"]},
+         "density": mb["areal_density"] / mb["thickness"], "wrinkling": mb["wrinkling"],
+         "damping": mb["damping"]},
         {"type": "membrane", "name": "bridge", "nodes": geo.bridge_tri.tolist(), "E": mb["E"],
          "nu": mb["nu"], "thickness": br["thickness"],
-         "density": br["areal_density"] / br["thickness"], "wrinkling": mb["wrinkling"]},
+         "density": br["areal_density"] / br["thickness"], "wrinkling": mb["wrinkling"],
+         "damping": mb["damping"]},
         {"type": "cable", "name": "center_tether", "nodes": geo.center_tethers.tolist(),
          "EA": te["center_EA"], "damping": te["center_damping"]},
         {"type": "cable", "name": "tip_tether", "nodes": geo.tip_tethers.tolist(),

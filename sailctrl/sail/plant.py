@@ -3,7 +3,10 @@
 State ``x = [q; v]``: inertial absolute nodal positions and velocities of all
 nodes (membrane, corners, tips, tether anchors, hub cluster), as for every
 finite-element plant.  Inputs ``tx, ty, tz``: hub torque about the hub's body
-axes (N m), applied as pure couples on the hub cluster (:mod:`sailctrl.fem.rigid`).
+axes (N m), applied as pure couples on the hub cluster (:mod:`sailctrl.fem.rigid`);
+with solar pressure on and ``srp.rcd_width > 0`` also ``refl1..refl4``: the
+state (0 reflective .. 1 diffuse) of the reflectivity-control strip along each
+petal's outer edge (:mod:`sailctrl.sail.srp`).
 
 Outputs (all CasADi expressions of ``x``, so ``plant.output`` and the
 symbolic plant agree; :meth:`SailPlant.outputs` evaluates them on rows):
@@ -73,6 +76,8 @@ class SailIntegrator(EnergyMomentumIntegrator):
     def __init__(self, structure, srp=None, rigid_nodes=None, **kw):
         super().__init__(structure, **kw)
         self.srp = srp
+        # hub torques, then one reflectivity control per device set
+        self.ninputs = structure.ninputs + (len(srp.sets) if srp is not None else 0)
         self._m = structure.node_mass
         self._M = float(np.sum(self._m))
         self._rigid = None if rigid_nodes is None else np.asarray(rigid_nodes, dtype=int)
@@ -169,10 +174,24 @@ class SailIntegrator(EnergyMomentumIntegrator):
         raise _NewtonFailure("no convergence of the damped Newton fallback", res, q1, info)
 
     def _residual(self, q0, v0, q1, h, u, caches):
-        R, parts, info = super()._residual(q0, v0, q1, h, u, caches)
+        nt = self.s.ninputs
+        R, parts, info = super()._residual(q0, v0, q1, h, u[:nt], caches)
         if self.srp is not None:
-            R = R - self.srp.force(0.5 * (q0 + q1))
+            R = R - self.srp.force(0.5 * (q0 + q1), u[nt:])
         return R, parts, info
+
+
+def _rcd_sets(config, geometry, source):
+    """Element sets of the reflectivity-control devices (checked before anything is built)."""
+    from ..errors import ModelFileError
+    from .srp import rcd_element_sets
+    width = config["srp"]["rcd_width"]
+    if not width > 0:
+        return []
+    if not config["srp"]["enabled"]:
+        raise ModelFileError(f"{source}: srp.rcd_width: reflectivity-control devices act through "
+                             f"solar pressure; set srp.enabled = true (or rcd_width = 0)")
+    return rcd_element_sets(geometry, width, source)
 
 
 def hub_rotation_from_nodes(hub, P):
@@ -251,25 +270,31 @@ class SailPlant(FEPlant):
         self.rigid_nodes = np.array([self.hub.centre_node] + list(self.hub.rim_nodes)
                                     + list(geometry.anchor), dtype=int)
         self.srp = None
+        sets = _rcd_sets(config, geometry, source)
         if config["srp"]["enabled"]:
             from .srp import SRPLoad
             mem = s.group("membrane")
-            self.srp = SRPLoad(mem.conn, s.nnodes, config["srp"])
-        n, m = 2 * s.ndof, s.ninputs
+            self.srp = SRPLoad(mem.conn, s.nnodes, config["srp"], control_sets=sets)
+        #: membrane element indices of each reflectivity-control input (refl1..refl4)
+        self.rcd_sets = sets
+        nt = s.ninputs
+        n, m = 2 * s.ndof, nt + len(sets)
         x = ca.MX.sym("x", n)
         u = ca.MX.sym("u", m)
         q, v = x[:s.ndof], x[s.ndof:]
         f = s.casadi_internal_force(q, v)
-        fext = s.casadi_external_force(q, u)
+        fext = s.casadi_external_force(q, u[:nt])
         if self.srp is not None:
-            fext = fext + self.srp.casadi_force(q)
+            fext = fext + self.srp.casadi_force(q, u[nt:] if sets else None)
         xdot = ca.vertcat(v, ca.DM(1.0 / s.mass) * (fext - f))
         y = self._output_expr(x)
         lab = s.node_labels
         states = [f"{lab[i]}_{a}" for i in range(s.nnodes) for a in "xyz"] + \
                  [f"{lab[i]}_v{a}" for i in range(s.nnodes) for a in "xyz"]
         SymbolicSystem.__init__(self, x, u, xdot, y, states=states,
-                                inputs=[i.name for i in s.inputs], outputs=list(OUTPUTS),
+                                inputs=[i.name for i in s.inputs]
+                                + [f"refl{k + 1}" for k in range(len(sets))],
+                                outputs=list(OUTPUTS),
                                 name=name, x_eq=x_eq, u_eq=np.zeros(m), dt_hint=sim["dt"],
                                 meta={"config": config, "equilibrium": dict(eq_info or {})})
         self._integrator = None
@@ -374,7 +399,7 @@ class SailPlant(FEPlant):
                 Xe = ca.vertcat(Q[:, g.conn[:, 0].tolist()], Q[:, g.conn[:, 1].tolist()])
             else:
                 xe = ca.SX.sym("xe", 9)
-                p = ca.SX.sym("p", 10)
+                p = ca.SX.sym("p", 11)
                 xs = [[xe[3 * a + k] for k in range(3)] for a in range(3)]
                 G = [[p[2 * a + i] for i in range(2)] for a in range(3)]
                 (ea, eb, eg), _ = membrane_strain(xs, G)

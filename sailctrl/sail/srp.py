@@ -15,19 +15,22 @@ a third per node.  The kernel is written once on coordinate components
 
 Reflectivity control: an element with control value ``c`` in [0, 1] has
 ``r -> r (1 - c) + r_off c`` and ``s_p -> s_p (1 - c)`` (``c = 1``: the
-device switched to its diffuse, low-reflectivity state, ``r_off = 0.3``).
+device switched to its diffuse, low-reflectivity state, ``r_off`` =
+``srp.reflectivity_off``, default 0.3).  On the sail the devices are strips
+``srp.rcd_width`` wide along each petal's outer edge, one input per petal
+(``refl1..refl4``, :func:`rcd_element_sets`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["srp_triangle_force", "SRPLoad"]
+__all__ = ["srp_triangle_force", "SRPLoad", "rcd_element_sets"]
 
 R_OFF = 0.3
 
 
-def srp_triangle_force(B, x0, x1, x2, sun, P, r, sp, Bf, Bb, ef, eb, c=0.0):
+def srp_triangle_force(B, x0, x1, x2, sun, P, r, sp, Bf, Bb, ef, eb, c=0.0, r_off=R_OFF):
     """Force components (list of 3) on one or many triangles (not yet lumped)."""
     d1 = [b - a for a, b in zip(x0, x1)]
     d2 = [b - a for a, b in zip(x0, x2)]
@@ -41,7 +44,7 @@ def srp_triangle_force(B, x0, x1, x2, sun, P, r, sp, Bf, Bb, ef, eb, c=0.0):
     sgn = B.where(cs >= 0, 1.0, -1.0)
     n = [sgn * v for v in n]
     cs = sgn * cs
-    rr = r * (1.0 - c) + R_OFF * c
+    rr = r * (1.0 - c) + r_off * c
     ss = sp * (1.0 - c)
     Fn = P * A * ((1.0 + rr * ss) * cs * cs + Bf * (1.0 - ss) * rr * cs
                   + (1.0 - rr) * (ef * Bf - eb * Bb) / (ef + eb) * cs)
@@ -59,6 +62,7 @@ class SRPLoad:
         self.sun = s / np.linalg.norm(s)
         self.par = (cfg["pressure"], cfg["reflectivity"], cfg["specular"], cfg["B_front"],
                     cfg["B_back"], cfg["emissivity_front"], cfg["emissivity_back"])
+        self.r_off = float(cfg.get("reflectivity_off", R_OFF))
         # control_sets: list of element-index arrays, one per control input
         self.sets = [np.asarray(c, dtype=int) for c in control_sets]
 
@@ -73,7 +77,7 @@ class SRPLoad:
         X = np.asarray(q).reshape(-1, 3)
         x = [[X[self.conn[:, a], d] for d in range(3)] for a in range(3)]
         c = self.element_control(u_rcd) if len(self.sets) else 0.0
-        F = srp_triangle_force(NUMPY, *x, self.sun, *self.par, c=c)
+        F = srp_triangle_force(NUMPY, *x, self.sun, *self.par, c=c, r_off=self.r_off)
         f = np.zeros((self.nnodes, 3))
         for d in range(3):
             for a in range(3):
@@ -89,7 +93,8 @@ class SRPLoad:
         xe = ca.SX.sym("xe", 9)
         ce = ca.SX.sym("c", 1)
         F = srp_triangle_force(CASADI, [xe[0], xe[1], xe[2]], [xe[3], xe[4], xe[5]],
-                               [xe[6], xe[7], xe[8]], self.sun.tolist(), *self.par, c=ce)
+                               [xe[6], xe[7], xe[8]], self.sun.tolist(), *self.par, c=ce,
+                               r_off=self.r_off)
         fe = ca.vertcat(*[F[d] / 3.0 for _ in range(3) for d in range(3)])
         fun = ca.Function("srp", [xe, ce], [fe]).map(len(self.conn))
         Q = ca.reshape(q, 3, self.nnodes)
@@ -106,3 +111,29 @@ class SRPLoad:
         A = sps.csc_matrix((np.ones(dofs.size), (dofs.ravel(), np.arange(dofs.size))),
                            shape=(3 * self.nnodes, dofs.size))
         return ca.mtimes(ca.DM(A), ca.vec(fe_all))
+
+
+def rcd_element_sets(geometry, width, source="<solar_sail>"):
+    """Petal triangles of the reflectivity-control strips: one index array per petal.
+
+    A triangle belongs to petal ``k``'s strip when its centroid lies within
+    ``width`` of the petal's outer edge (the sail's outer square side);
+    indices count the membrane group's elements (petals come first).
+    """
+    from ..errors import ModelFileError
+    tri = geometry.petal_tri
+    X = geometry.X
+    per = len(tri) // 4
+    sets = []
+    for k in range(4):
+        e = np.array([np.cos(0.5 * np.pi * k), np.sin(0.5 * np.pi * k), 0.0])
+        cen = X[tri[k * per:(k + 1) * per]].mean(axis=1) @ e
+        idx = k * per + np.nonzero(cen >= geometry.b - width)[0]
+        if len(idx) == 0:
+            row = (geometry.b - geometry.a) / geometry.n
+            raise ModelFileError(
+                f"{source}: srp.rcd_width: {width:g} m covers no triangle of petal {k + 1} at "
+                f"mesh.n = {geometry.n} (outer element row centroids lie {row / 3:.3g}-"
+                f"{2 * row / 3:.3g} m from the edge); use a wider strip or a finer mesh")
+        sets.append(idx)
+    return sets
