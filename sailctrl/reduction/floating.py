@@ -146,8 +146,12 @@ class FloatingFrameModel(SymbolicSystem):
     Parameters
     ----------
     plant : sailctrl.fem.FEPlant
-        A 3-D finite-element plant with a rigid hub; its inputs must be hub
-        torques (body axes).
+        A 3-D finite-element plant with a rigid hub; its structure's inputs
+        must be hub torques (body axes).  A plant with solar pressure
+        (``plant.srp``) brings it along, with its reflectivity inputs: the
+        same kernel on the reconstructed film, the sunlight turned into the
+        body frame, the mass centre's share removed (every triangle is
+        evaluated; ECSW does not cover it).
     basis : array_like (ndof, k)
         Flexible basis ``Phi`` of body-frame displacements (rows of hub
         nodes must be zero).
@@ -217,7 +221,10 @@ class FloatingFrameModel(SymbolicSystem):
         om = ca.SX.sym("omega", 3)
         eta = ca.SX.sym("eta", k)
         etad = ca.SX.sym("eta_dot", k)
-        u = ca.SX.sym("u", len(torques))
+        srp = getattr(plant, "srp", None)
+        nt = len(torques)
+        n_rcd = len(srp.sets) if srp is not None else 0
+        u = ca.SX.sym("u", nt + n_rcd)
         Srr = ca.DM(I0)
         for j in range(k):
             Srr = Srr + eta[j] * ca.DM(I1[j] + I1[j].T)
@@ -239,7 +246,7 @@ class FloatingFrameModel(SymbolicSystem):
         selection = _selection(s, hyper)
         Qg = _generalized_force(s, Phi, rho_eq.reshape(-1), eta, etad, selection)
         tau = 0
-        for a, uj in zip(torques, ca.vertsplit(u)):
+        for a, uj in zip(torques, ca.vertsplit(u)[:nt]):
             tau = tau + ca.DM(a) * uj
         rhs_om = tau - ca.cross(om, p_om) - ca.mtimes(ca.jacobian(p_om, eta), etad)
         rhs_eta = Qg + ca.gradient(T, eta) - ca.mtimes(ca.jacobian(p_eta, eta), etad)
@@ -249,6 +256,21 @@ class FloatingFrameModel(SymbolicSystem):
             r0 = np.asarray(res(np.asarray(omega_eq, float), np.zeros(k), np.zeros(k))).ravel()
             self.residual_eq = float(np.linalg.norm(r0))
             rhs_eta = rhs_eta - ca.DM(r0)
+        if srp is not None:
+            # solar pressure (and reflectivity control) on the reconstructed film, in the body
+            # frame with the sunlight turned into it; the uniform part (the mass centre's
+            # acceleration) is removed, as the frame origin's motion is eliminated
+            Rb = quat_to_matrix(qa / ca.norm_2(qa))
+            rho = ca.DM(rho_eq.reshape(-1)) + ca.mtimes(ca.DM(Phi), eta)
+            fb = ca.reshape(srp.casadi_force(rho, u[nt:] if n_rcd else None,
+                                             sun=ca.mtimes(Rb.T, ca.DM(srp.sun))), 3, nn)
+            fb = fb - ca.mtimes(ca.sum2(fb), ca.DM(m_node / Mt).T)
+            rh = ca.reshape(rho, 3, nn)
+            tau_srp = ca.sum2(ca.vertcat(rh[1, :] * fb[2, :] - rh[2, :] * fb[1, :],
+                                         rh[2, :] * fb[0, :] - rh[0, :] * fb[2, :],
+                                         rh[0, :] * fb[1, :] - rh[1, :] * fb[0, :]))
+            rhs_om = rhs_om + tau_srp
+            rhs_eta = rhs_eta + ca.mtimes(ca.DM(Phi.T), ca.vec(fb))
         Amat = ca.jacobian(ca.vertcat(p_om, p_eta), ca.vertcat(om, etad))
         acc = ca.solve(Amat, ca.vertcat(rhs_om, rhs_eta))
         w0, v = qa[0], qa[1:]
@@ -269,11 +291,11 @@ class FloatingFrameModel(SymbolicSystem):
         y = ca.vertcat(*ys)
         states = ["q0", "q1", "q2", "q3", "wx", "wy", "wz"] + [f"eta{i + 1}" for i in range(k)] + \
                  [f"eta{i + 1}_dot" for i in range(k)]
-        inputs = [i.name for i in s.inputs]
+        inputs = [i.name for i in s.inputs] + list(plant.input_labels[nt:nt + n_rcd])
         z_eq = np.concatenate([[1.0, 0, 0, 0], np.asarray(omega_eq, float), np.zeros(2 * k)])
         super().__init__(z, u, zdot, y, states=states, inputs=inputs, outputs=labels,
                          name=name or f"{plant.name}_hubframe", x_eq=z_eq,
-                         u_eq=np.zeros(len(torques)), dt_hint=plant.dt_hint)
+                         u_eq=np.zeros(nt + n_rcd), dt_hint=plant.dt_hint)
         self.z_eq = z_eq
         self.integrator_hint = _stiff_scheme()
         self._p_om = ca.Function("h_body", [z], [p_om])

@@ -137,7 +137,8 @@ def _task(plant, digest, scenario, t_final, dt, stride):
         spec["dx"] = array_digest(scenario["_dx"])
     pulse = None
     if scenario.get("type") == "pulse":
-        pulse = (scenario["axis"], scenario["torque"], scenario["t_on"], scenario["t_off"])
+        value = scenario["value"] if "value" in scenario else scenario["torque"]
+        pulse = (scenario["axis"], value, scenario["t_on"], scenario["t_off"])
     return spec, (plant, scenario_initial_state(plant, scenario), t_final, dt, pulse, stride)
 
 
@@ -287,8 +288,10 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
 
     # 1. training runs ------------------------------------------------------------------
     t0 = time.perf_counter()
+    # hub torques only: reflectivity inputs (solar pressure, ~1e-4 N m) enter the model
+    # through the projected SRP kernel; their responses would not register in the snapshots
     scen = [{"type": "impulse", "axis": i, "magnitude": sg * magnitude}
-            for i in range(plant.ninputs) for sg in (1.0, -1.0)]
+            for i in range(s.ninputs) for sg in (1.0, -1.0)]
     runs = run_cached(full_run, [_task(plant, digest, sc, t_train, dt, 1) for sc in scen],
                       cache, executor, progress, "training runs")
     timings["training_runs_s"] = time.perf_counter() - t0
@@ -406,11 +409,17 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
 
 
 def default_scenarios(plant, t_final=2000.0):
-    """Held-out scenarios of issue 5: a torque pulse about each hub axis, a 5 deg nutation."""
+    """Held-out scenarios of issue 5: a torque pulse about each hub axis, a 5 deg nutation,
+    and (when the plant has reflectivity inputs) petal 1's devices switched diffuse."""
     torque = 0.1
     out = [{"name": f"pulse_{a}", "type": "pulse", "axis": i, "torque": torque,
             "t_on": 10.0, "t_off": 20.0} for i, a in enumerate("xyz")]
     out.append({"name": "nutation_5deg", "type": "nutation", "deg": 5.0})
+    refl = [i for i, lab in enumerate(plant.input_labels) if lab.startswith("refl")]
+    if refl:
+        # a reflectivity-control pattern: petal 1's devices diffuse for the whole run
+        out.append({"name": "reflectivity_refl1", "type": "pulse", "axis": refl[0],
+                    "value": 1.0, "t_on": 0.0, "t_off": t_final})
     return out
 
 

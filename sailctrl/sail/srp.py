@@ -84,19 +84,26 @@ class SRPLoad:
                 f[:, d] += np.bincount(self.conn[:, a], F[d] / 3.0, minlength=self.nnodes)
         return f.reshape(-1)
 
-    def casadi_force(self, q, u_rcd=None):
-        """The same nodal force as a CasADi expression (mapped over the triangles)."""
+    def casadi_force(self, q, u_rcd=None, sun=None):
+        """The same nodal force as a CasADi expression (mapped over the triangles).
+
+        ``sun``: a symbolic unit sunlight direction in the coordinates of ``q``
+        (e.g. ``R^T s`` for body-frame positions); default the fixed inertial one.
+        """
         import casadi as ca
         import scipy.sparse as sps
 
         from ..fem.backend import CASADI
         xe = ca.SX.sym("xe", 9)
         ce = ca.SX.sym("c", 1)
+        se = ca.SX.sym("sun", 3)
         F = srp_triangle_force(CASADI, [xe[0], xe[1], xe[2]], [xe[3], xe[4], xe[5]],
-                               [xe[6], xe[7], xe[8]], self.sun.tolist(), *self.par, c=ce,
+                               [xe[6], xe[7], xe[8]], [se[0], se[1], se[2]], *self.par, c=ce,
                                r_off=self.r_off)
         fe = ca.vertcat(*[F[d] / 3.0 for _ in range(3) for d in range(3)])
-        fun = ca.Function("srp", [xe, ce], [fe]).map(len(self.conn))
+        nel = len(self.conn)
+        sun_all = ca.repmat(ca.DM(self.sun) if sun is None else sun, 1, nel)
+        fun = lambda X, C: ca.Function("srp", [xe, ce, se], [fe]).map(nel)(X, C, sun_all)  # noqa
         Q = ca.reshape(q, 3, self.nnodes)
         Xe = ca.vertcat(*[Q[:, self.conn[:, a].tolist()] for a in range(3)])
         if u_rcd is not None and len(self.sets):

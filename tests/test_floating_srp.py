@@ -1,0 +1,85 @@
+"""Solar pressure and reflectivity control in the hub-frame reduced model (issue 5).
+
+Truth: the same SRP kernel evaluated by numpy on the body-frame film with the sunlight turned
+into the body frame: the model's rate of change of angular momentum, dH/dt = R (dH_b/dt +
+omega x H_b), must equal R sum (rho_i - c) x f_i, and its flexible coordinates must feel
+Phi^T (f - m F / M); at every attitude.
+"""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import sailctrl
+from sailctrl.reduction.floating import FloatingFrameModel, hub_nodes, quat_to_matrix
+from sailctrl.reduction.hub_pipeline import _equilibrium_frame
+
+
+@pytest.fixture(scope="module")
+def model():
+    plant = sailctrl.load_model("ikaros", **{"mesh.n": 2, "srp.enabled": True,
+                                             "srp.rcd_width": 1.5,
+                                             "srp.sun_direction": [0.3, 0.0, 0.954]})
+    s = plant.structure
+    hub = hub_nodes(s)
+    rho, om, m_node, _ = _equilibrium_frame(plant, hub)
+    # four shapes: out-of-plane and radial motion of two petal nodes (hub rows zero)
+    Phi = np.zeros((s.ndof, 4))
+    nodes = plant.geometry.petal_index[0][2, 2], plant.geometry.petal_index[1][1, 3]
+    for j, (nd, ax) in enumerate([(nodes[0], 2), (nodes[0], 0), (nodes[1], 2), (nodes[1], 1)]):
+        Phi[3 * nd + ax, j] = 1.0
+    rom = FloatingFrameModel(plant, Phi, rho, om)
+    return plant, rom, rho, m_node, Phi
+
+
+def _hand(plant, rho, m_node, Rb, u_rcd, Phi, eta):
+    """numpy: body-frame SRP force with the sun turned into the body frame, CM part removed."""
+    srp = plant.srp
+    sun0 = srp.sun.copy()
+    try:
+        srp.sun = Rb.T @ sun0
+        r = rho.reshape(-1) + Phi @ eta
+        f = srp.force(r, np.asarray(u_rcd, float)).reshape(-1, 3)
+    finally:
+        srp.sun = sun0
+    f = f - np.outer(m_node, f.sum(axis=0)) / m_node.sum()
+    tau = np.sum(np.cross(r.reshape(-1, 3), f), axis=0)
+    return tau, Phi.T @ f.reshape(-1)
+
+
+def test_labels_and_inputs(model):
+    plant, rom, *_ = model
+    assert rom.input_labels == plant.input_labels == ["tx", "ty", "tz", "refl1", "refl2",
+                                                      "refl3", "refl4"]
+    assert rom.ninputs == 7 and np.all(rom.u_eq == 0)
+
+
+@pytest.mark.parametrize("angle", [0.0, 0.5])
+def test_srp_torque_and_generalized_forces_match_the_kernel(model, angle):
+    plant, rom, rho, m_node, Phi = model
+    z = rom.z_eq.copy()
+    z[:4] = [np.cos(angle / 2), np.sin(angle / 2), 0.0, 0.0]        # turned about body x
+    z[7:11] = [0.01, -0.02, 0.005, 0.0]                              # film displaced
+    Rb = quat_to_matrix(z[:4])
+    zs = ca.SX.sym("z", rom.nstates)
+    hb = rom._p_om(zs)
+    Jh = ca.Function("Jh", [zs], [ca.jacobian(hb, zs)])
+    # generalized momenta p = A [omega; eta_dot]: their rates are the generalized forces
+    pe = ca.Function("pe", [zs], [ca.gradient(rom._T(zs), zs[7 + rom.k:])])
+    Jp = ca.Function("Jp", [zs], [ca.jacobian(pe(zs), zs)])
+
+    def rates(u):
+        zd = rom.dynamics(0.0, z, u)
+        return np.asarray(Jh(z)).dot(zd), np.asarray(Jp(z)).dot(zd)
+
+    u0 = np.zeros(7)
+    for u_rcd in ([1.0, 0, 0, 0], [0, 0.5, 0, 1.0]):
+        u1 = np.concatenate([[0.0, 0.0, 0.0], u_rcd])
+        (dh1, dp1), (dh0, dp0) = rates(u1), rates(u0)
+        t1, q1 = _hand(plant, rho, m_node, Rb, u_rcd, Phi, z[7:11])
+        t0, q0 = _hand(plant, rho, m_node, Rb, [0, 0, 0, 0], Phi, z[7:11])
+        # torque differences (the omega x H_b term is the same at equal z)
+        np.testing.assert_allclose(dh1 - dh0, t1 - t0, rtol=1e-8, atol=1e-12)
+        np.testing.assert_allclose(dp1 - dp0, q1 - q0, rtol=1e-8,
+                                   atol=1e-7 * np.abs(q1 - q0).max())
+        assert np.linalg.norm(t1 - t0) > 1e-5          # the devices do act (~1e-4 N m)
