@@ -8,11 +8,12 @@ A controller file (TOML, validated on load; errors name the dotted key)::
     model = "rigid_sail"           # a model name or file (ikaros once it exists)
     overrides = {}                 # dotted model-file overrides
     nutation_deg = 5.0             # initial nutation of the run (plant.initial_state)
-    [design]
+    [design]                       # plant_overrides = {...}: see CONTROLLER_SCHEMA
     model = "plant"                # "plant" (the plant itself), a model name or file,
                                    # "reduced:<order>" (plant.reduced_model(order=...) if the
-                                   # plant has one, else balanced truncation of the plant)
-                                   # or "rom:<dir>" (a saved reduced model)
+                                   # plant has one, else balanced truncation of the plant),
+                                   # "rom:<dir>" (a saved reduced model) or "rigid" (the
+                                   # plant frozen into one rigid body: rigid_equivalent)
     [run]
     t_final = 400.0                # s
     dt = 1.0                       # controller sample time, s
@@ -53,7 +54,8 @@ from ..errors import ModelFileError, ParameterError
 from ..modelfile import Field, apply_overrides, read_toml, validate
 from .closed_loop import Actuators, Sensors, quat_rotate, run_closed_loop, spin_axis_of
 
-__all__ = ["CONTROLLER_SCHEMA", "load_controller", "build_controller", "design_job"]
+__all__ = ["CONTROLLER_SCHEMA", "load_controller", "build_controller", "design_job",
+           "rigid_equivalent"]
 
 KINDS = ("nutation_rate", "nutation_lqr", "attitude_mpc", "attitude_nmpc")
 
@@ -93,8 +95,14 @@ CONTROLLER_SCHEMA = {
     },
     "design": {
         "model": Field(str, default="plant", check=_design_model,
-                       doc="'plant', a model name/file, 'reduced:<order>' or 'rom:<dir>'"),
+                       doc="'plant', a model name/file, 'reduced:<order>', 'rom:<dir>' "
+                           "or 'rigid'"),
         "overrides": Field(dict, default={}, doc="dotted overrides of a named design model"),
+        "plant_overrides": Field(dict, default=None,
+                                 doc="'reduced:<order>' and 'rigid': build the design model "
+                                     "from plant.model with these overrides instead of the "
+                                     "closed-loop plant (robustness: design on the nominal "
+                                     "plant, run against a perturbed one)"),
     },
     "run": {
         "t_final": Field(float, positive=True, default=400.0, doc="closed-loop duration, s"),
@@ -189,12 +197,44 @@ def load_controller(path, **overrides):
     return cfg
 
 
+def rigid_equivalent(plant, name=None):
+    """The plant frozen into one rigid body at its spinning equilibrium (``design.model = "rigid"``).
+
+    A :class:`~sailctrl.plants.rigid.RigidSpacecraft` whose body frame is the plant's hub frame:
+    inertia ``J = R^T I(x_eq) R`` (``I`` the deformed craft's inertia tensor about its mass
+    centre in inertial axes, ``plant.inertia_tensor(x_eq)``; ``R`` the hub rotation at
+    ``x_eq``) and the plant's spin rate.  Its spin axis (the major principal axis of ``J``) is
+    then the hub-frame direction of the equilibrium's spin, tilted from hub z as in the plant.
+    It has the hub outputs ``q0..q3, wx, wy, wz, nutation`` and no tips: it cannot see the film.
+    A rigid plant (``RigidSpacecraft``) is its own rigid equivalent.
+    """
+    from ..plants.rigid import RigidSpacecraft
+    if isinstance(plant, RigidSpacecraft):
+        return plant
+    for attr in ("inertia_tensor", "x_eq", "omega"):
+        if not hasattr(plant, attr):
+            raise ParameterError(f"design.model = 'rigid': the plant {type(plant).__name__} has "
+                                 f"no {attr!r} (needs inertia_tensor(x), x_eq and omega)")
+    x = np.asarray(plant.x_eq, float)
+    I = np.asarray(plant.inertia_tensor(x), float)
+    R = np.asarray(plant.hub_rotation(x), float) if hasattr(plant, "hub_rotation") else np.eye(3)
+    J = R.T @ I @ R
+    J = 0.5 * (J + J.T)
+    return RigidSpacecraft(J, float(plant.omega),
+                           name=name or f"rigid_{getattr(plant, 'name', 'plant')}")
+
+
 def resolve_design_model(cfg, plant):
     """The design model named by ``design.model`` (``plant`` reuses the plant object)."""
     from ..models import load_model
     spec = cfg["design"]["model"]
     if spec == "plant":
         return plant
+    if cfg["design"].get("plant_overrides") is not None and (
+            spec == "rigid" or spec.startswith("reduced:")):
+        plant = load_model(cfg["plant"]["model"], **cfg["design"]["plant_overrides"])
+    if spec == "rigid":
+        return rigid_equivalent(plant)
     if spec.startswith("reduced:"):
         order = int(spec.split(":", 1)[1])
         if hasattr(plant, "reduced_model"):   # a plant that knows its own (hub-frame) reduction
@@ -326,7 +366,10 @@ def design_job(controller_file, out, *, overrides=None, progress=False):
     summary = {
         "controller_file": cfg["_source"], "kind": cfg["kind"], "name": cfg["name"],
         "plant": str(getattr(plant, "model_file", cfg["plant"]["model"])),
+        "plant_overrides": cfg["plant"]["overrides"],
         "design_model": cfg["design"]["model"],
+        "design_plant_overrides": cfg["design"].get("plant_overrides"),
+        "sensors": dict(s),
         "settling_time_s": settling, "final_error_deg": final,
         "torque_max": b["torque_max"], "torque_max_used": met.get("torque_max_used"),
         "torque_impulse_Nms": met.get("torque_impulse_Nms"),
