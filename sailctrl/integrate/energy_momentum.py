@@ -25,6 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.sparse as sps
 import scipy.sparse.linalg as spla
 
 from ..errors import ConvergenceError, ParameterError, ShapeError, TrajectoryDivergedError
@@ -67,6 +68,18 @@ class EMMResult:
     @property
     def success(self):
         return self.status == "success"
+
+
+class _PermutedLU:
+    """LU of ``J[p][:, p]`` solving systems in ``J`` (``x[p] = LU^-1 b[p]``)."""
+
+    def __init__(self, lu, p):
+        self.lu, self.p = lu, p
+
+    def solve(self, b):
+        x = np.empty_like(b)
+        x[self.p] = self.lu.solve(b[self.p])
+        return x
 
 
 class _NewtonFailure(Exception):
@@ -119,6 +132,7 @@ class EnergyMomentumIntegrator:
         self.max_cuts = int(max_cuts)
         self.divergence = float(divergence)
         self.max_step = None if max_step is None else float(max_step)
+        self._order = None                   # fill-reducing order of the Newton matrix
         X = structure.X
         self.L = max(float(np.max(np.ptp(X, axis=0))), 1e-6)
         extra = [structure.springs.K.tocoo()]
@@ -160,14 +174,37 @@ class EnergyMomentumIntegrator:
         minimum-degree order of ``A + A^T`` without threshold pivoting is 2-3x
         faster than with it (7 vs 14-21 ms on the 1509-DOF sail) and converges
         identically; partial pivoting is the fallback on a zero pivot.
+
+        The fill-reducing order depends on the sparsity pattern only, which
+        is the same at every iteration: it is computed once (by SuperLU's
+        first factorization) and later matrices are permuted by it and
+        factorized in their natural order, which halves the cost (the
+        ordering was half of it).
         """
         self.stats["factorizations"] = self.stats.get("factorizations", 0) + 1
+        J = J.tocsc()
+        opts = {"diag_pivot_thresh": 0.0, "options": {"SymmetricMode": True}}
+        o = self._order
+        same = (o is not None and o["shape"] == J.shape and o["indptr"].size == J.indptr.size
+                and o["indices"].size == J.indices.size and np.array_equal(o["indptr"], J.indptr)
+                and np.array_equal(o["indices"], J.indices))
         try:
-            lu = spla.splu(J, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                           options={"SymmetricMode": True})
+            if not same:
+                lu = spla.splu(J, permc_spec="MMD_AT_PLUS_A", **opts)
+                p = np.argsort(lu.perm_c)
+                tag = J.copy()
+                tag.data = np.arange(1, J.nnz + 1, dtype=float)
+                Tp = tag[p][:, p].tocsc()
+                Tp.sort_indices()
+                self._order = {"shape": J.shape, "indptr": J.indptr.copy(),
+                               "indices": J.indices.copy(), "p": p,
+                               "map": Tp.data.astype(np.int64) - 1,
+                               "indptr_p": Tp.indptr, "indices_p": Tp.indices}
+                return lu
+            Jp = sps.csc_matrix((J.data[o["map"]], o["indices_p"], o["indptr_p"]), shape=J.shape)
+            return _PermutedLU(spla.splu(Jp, permc_spec="NATURAL", **opts), o["p"])
         except RuntimeError:
             return spla.splu(J)
-        return lu
 
     def step(self, q0, v0, h, u, q_guess=None):
         """One energy-momentum step; returns ``(q1, v1, iterations, info)``.
