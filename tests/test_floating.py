@@ -117,3 +117,27 @@ def test_implicit_midpoint_default_is_second_order_and_keeps_momentum(setup):
     r = sailctrl.simulate(rom4, 5.0, dt=1e-2, x0=z4)
     H = np.array([rom4.angular_momentum(z) for z in r.x])
     assert np.max(np.abs(H - H[0])) <= 1e-6 * np.linalg.norm(H[0])
+
+
+def test_implicit_midpoint_runner_pickles_and_feedback_steps_agree(setup):
+    """The runner goes to worker processes (pickled, compiled or serialized functions) and the
+    feedback path (one sample per call) takes the same steps as the batch path."""
+    import pickle
+
+    from sailctrl.integrate_batch import ImplicitMidpoint
+    plant, rom, z0, x0, full, Phi = setup
+    rom4 = FloatingFrameModel(plant, Phi[:, :4], rom.rho_eq, rom.omega_eq)
+    z4 = rom4.reduce_state(x0)
+    im = ImplicitMidpoint(substeps=2)
+    runner = im.prepare(rom4, 0.05, 40, rom4.z_eq, np.zeros(3))
+    U = np.zeros((1, 40, 3))
+    U[0, 5:10, 0] = 0.2
+    X = runner(z4[None, :], U)[0]
+    X2 = pickle.loads(pickle.dumps(runner))(z4[None, :], U)[0]
+    np.testing.assert_allclose(X2, X, rtol=0, atol=1e-13)
+    step = im.step_function(rom4, 0.05)
+    x = z4.copy()
+    for i in range(40):
+        x = step(x, U[0, i])
+        np.testing.assert_allclose(x, X[i + 1], rtol=0, atol=1e-13)
+    assert np.all(np.isfinite(X)) and np.abs(X[-1, 4] - X[0, 4]) > 1e-6   # the pulse acted
