@@ -116,7 +116,8 @@ def test_linear_mpc_repoints_the_rigid_equivalent(sail):
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="measured: the linear MPC on the 12-shape reduced model "
                    "does not re-point even its own design model (pointing error 6-10 deg for "
-                   "160 s, 95 N m s); see README, 'MPC on the sail'")
+                   "160 s, 95 N m s): with the tip bound active it holds the tips on the bound "
+                   "instead of slewing the craft; see README, 'MPC on the sail'")
 def test_reduced_mpc_repoints_its_own_design_model(sail):
     """The reduced-model MPC run against the reduced model it was designed on (no model error):
     should settle below 0.5 deg in 200 s.  It does not (xfail, strict: passing would be news)."""
