@@ -71,13 +71,16 @@ report = {"mesh_n": args.mesh, "dof": plant.ndof, "t_final": args.t_final,
           "outputs": COMPARED}
 Path(args.json).parent.mkdir(parents=True, exist_ok=True)
 Path(args.json).write_text(json.dumps(report, indent=1, default=float))
-print(f"{'scenario':22s} {'model':12s} {'rates':>8s} {'nut':>8s} {'tips':>8s} {'cost x':>8s}")
+fmt = lambda v, w=8, p=3: f"{v:{w}.{p}f}" if v is not None else f"{'-':>{w}s}"  # noqa: E731
+print(f"{'scenario':22s} {'model':12s} {'rates':>8s} {'nut':>8s} {'tips':>8s} {'cost x':>8s}"
+      f" {'compared to':>12s}")
 for name, e in out["scenarios"].items():
     for lab in roms:
         if lab in e:
             r = e[lab]
-            print(f"{name:22s} {lab:12s} {r['nrmse_rates']:8.3f} {r['nrmse_nutation']:8.3f} "
-                  f"{r['nrmse_tips']:8.3f} {r['cost_ratio'] or 0:8.2f}")
+            print(f"{name:22s} {lab:12s} {fmt(r['nrmse_rates'])} {fmt(r['nrmse_nutation'])} "
+                  f"{fmt(r['nrmse_tips'])} {fmt(r['cost_ratio'], 8, 1)} "
+                  f"{r['compared_until_s']:10.0f} s" + ("" if r["complete"] else "  (ended early)"))
     print(f"{name:22s} full: status {e['full_status']} samples {e['samples']} "
           f"wall {e['full_wall_s']:.1f} s")
 try:

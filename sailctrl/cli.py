@@ -71,9 +71,10 @@ def _cmd_reduce_hub(args, plant):
     for name, sc in summary["held_out"]["scenarios"].items():
         for label, e in sc.items():
             if isinstance(e, dict):
-                print(f"  {name}, {label}: NRMSE hub rates {100 * e['nrmse_rates']:.2f} %, "
-                      f"nutation {100 * e['nrmse_nutation']:.2f} %, tips {100 * e['nrmse_tips']:.2f} %,"
-                      f" cost ratio {e['cost_ratio']:.0f}x")
+                from .reduction.hub_pipeline import held_out_text
+                r = held_out_text(e)
+                print(f"  {name}, {label}: NRMSE hub rates {r['rates']}, nutation "
+                      f"{r['nutation']}, tips {r['tips']}, cost ratio {r['cost']}{r['note']}")
     print(f"wrote the reduced model in {out} (sailctrl.load_rom('{out}')), {out / 'hankel_values.png'}, "
           f"held-out plots, {out / 'summary.json'}; full-order runs cached in {out / 'runs'}")
 

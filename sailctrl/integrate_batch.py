@@ -226,13 +226,14 @@ class ImplicitMidpoint:
     expressions, compiled to C when their size allows (``compile_limit``
     instructions, gcc time grows fast beyond) and run in CasADi's virtual
     machine otherwise.  A step that does not converge in ``max_iter``
-    iterations ends the trajectory there (NaN rows, the simulation reports it).
+    iterations is halved (recursively, up to ``max_cuts`` times); when even
+    that fails the trajectory ends there (NaN rows, the simulation reports it).
     """
 
     method = "implicit midpoint"
 
     def __init__(self, substeps=2, tol=1e-10, max_iter=30, refresh=0.3, compile=True,
-                 compile_limit=20000):
+                 compile_limit=20000, max_cuts=6):
         if int(substeps) != substeps or substeps < 1:
             raise ParameterError(f"substeps must be a positive integer, got {substeps!r}")
         if not tol > 0:
@@ -243,6 +244,7 @@ class ImplicitMidpoint:
         self.tol = float(tol)
         self.max_iter = int(max_iter)
         self.refresh = float(refresh)
+        self.max_cuts = int(max_cuts)
         self.compile = compile
         self.compile_limit = int(compile_limit)
         self.used_substeps = self.substeps
@@ -281,6 +283,8 @@ class _MidpointRunner:
         self.h = dt / opts.substeps
         self.substeps, self.tol, self.max_iter = opts.substeps, opts.tol, opts.max_iter
         self.refresh = opts.refresh
+        self.max_cuts = opts.max_cuts
+        self.cuts = 0                          # step halvings so far (Newton failures)
         self.u_eq = np.zeros(self.m) if u_eq is None else np.asarray(u_eq, dtype=float)
         self._f = None if so else (f, fj)
         self._hf = sys.h
@@ -302,41 +306,56 @@ class _MidpointRunner:
                 self._f = tuple(ca.Function.deserialize(t) for t in self.ser)
         return self._f
 
-    def sample(self, x, u):
-        """Advance one sample interval (``substeps`` steps); NaN when Newton fails."""
+    def _step(self, x, u, h, f, fj):
+        """One midpoint step of length ``h``; None when Newton does not converge."""
         import scipy.linalg as sla
+        n = self.n
+        eye = np.eye(n)
+        z = x + h * np.asarray(f(x, u)).reshape(-1)
+        lu = None
+        prev = np.inf
+        for _ in range(self.max_iter):
+            xm = 0.5 * (x + z)
+            fresh = lu is None
+            if fresh:
+                fm, J = fj(xm, u)
+            else:
+                fm = f(xm, u)
+            G = z - x - h * np.asarray(fm).reshape(-1)
+            err = float(np.max(np.abs(G)))
+            if not np.isfinite(err):
+                return None
+            if err <= self.tol or (fresh and err >= prev and err <= 1e3 * self.tol):
+                return z                                # converged, or at round-off
+            if not fresh and err > self.refresh * prev:
+                _, J = fj(xm, u)                      # slow contraction: a new Jacobian
+                fresh = True
+            if fresh:
+                lu = sla.lu_factor(eye - 0.5 * h * np.asarray(J))
+            prev = err
+            z = z - sla.lu_solve(lu, G)
+        return None
+
+    def _advance(self, x, u, h, f, fj, depth):
+        z = self._step(x, u, h, f, fj)
+        if z is not None:
+            return z
+        if depth >= self.max_cuts:
+            return None
+        self.cuts += 1
+        z = self._advance(x, u, 0.5 * h, f, fj, depth + 1)
+        return None if z is None else self._advance(z, u, 0.5 * h, f, fj, depth + 1)
+
+    def sample(self, x, u):
+        """Advance one sample interval (``substeps`` steps, each halved recursively up to
+        ``max_cuts`` times when Newton fails); NaN when even that fails."""
         f, fj = self._funs()
         x = np.asarray(x, dtype=float).reshape(-1)
         u = np.asarray(u, dtype=float).reshape(-1)
-        h, n = self.h, self.n
-        eye = np.eye(n)
         for _ in range(self.substeps):
-            z = x + h * np.asarray(f(x, u)).reshape(-1)
-            lu = None
-            prev = np.inf
-            for _ in range(self.max_iter):
-                xm = 0.5 * (x + z)
-                fresh = lu is None
-                if fresh:
-                    fm, J = fj(xm, u)
-                else:
-                    fm = f(xm, u)
-                G = z - x - h * np.asarray(fm).reshape(-1)
-                err = float(np.max(np.abs(G)))
-                if not np.isfinite(err):
-                    return np.full(n, np.nan)
-                if err <= self.tol or (fresh and err >= prev and err <= 1e3 * self.tol):
-                    break                               # converged, or at round-off
-                if not fresh and err > self.refresh * prev:
-                    _, J = fj(xm, u)                  # slow contraction: a new Jacobian
-                    fresh = True
-                if fresh:
-                    lu = sla.lu_factor(eye - 0.5 * h * np.asarray(J))
-                prev = err
-                z = z - sla.lu_solve(lu, G)
-            else:
-                return np.full(n, np.nan)
-            x = z
+            x = self._advance(x, u, self.h, f, fj, 0)
+            if x is None:
+                return np.full(self.n, np.nan)
         return x
 
     def __call__(self, X0, U=None, outputs=False):

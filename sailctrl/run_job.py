@@ -65,6 +65,7 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
     from .control.design import design_job
     from .export.codegen import check_c, export_c
     from .models import load_model
+    from .reduction.hub_pipeline import held_out_text
     from .reduction.hub_job import hub_reduce_job
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -123,9 +124,9 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
     for name, sc in red["held_out"]["scenarios"].items():
         for label, e in sc.items():
             if isinstance(e, dict):
-                lines.append(f"| {name} | {label} | {100 * e['nrmse_rates']:.1f} % | "
-                             f"{100 * e['nrmse_nutation']:.1f} % | {100 * e['nrmse_tips']:.1f} % "
-                             f"| {e['cost_ratio']:.2g}x |")
+                r = held_out_text(e)
+                lines.append(f"| {name} | {label} | {r['rates']}{r['note']} | {r['nutation']} | "
+                             f"{r['tips']} | {r['cost']} |")
     ctext = ("generated in c/, not compiled (sailctrl run --check-c, or sailctrl export)"
              if c_err is None else f"max |C - Python| = {c_err:.2g}, {us:.1f} us per "
                                    "right-hand side")

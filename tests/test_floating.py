@@ -141,3 +141,23 @@ def test_implicit_midpoint_runner_pickles_and_feedback_steps_agree(setup):
         x = step(x, U[0, i])
         np.testing.assert_allclose(x, X[i + 1], rtol=0, atol=1e-13)
     assert np.all(np.isfinite(X)) and np.abs(X[-1, 4] - X[0, 4]) > 1e-6   # the pulse acted
+
+
+def test_implicit_midpoint_halves_a_step_that_newton_cannot_take(setup):
+    """A 1-iteration Newton cannot meet the tolerance: steps are halved (counted) and, with no
+    halving allowed, the trajectory ends in NaN (reported, never silently continued)."""
+    from sailctrl.integrate_batch import ImplicitMidpoint
+    plant, rom, z0, x0, full, Phi = setup
+    rom4 = FloatingFrameModel(plant, Phi[:, :4], rom.rho_eq, rom.omega_eq)
+    z4 = rom4.reduce_state(x0)
+    ref = ImplicitMidpoint(substeps=2).prepare(rom4, 0.05, 10, rom4.z_eq, np.zeros(3))(z4)[0]
+    strict = ImplicitMidpoint(substeps=2, max_iter=2, max_cuts=0)
+    out = strict.prepare(rom4, 0.05, 10, rom4.z_eq, np.zeros(3))(z4)[0]
+    assert np.isnan(out[-1]).all()
+    r = sailctrl.simulate(rom4, 0.5, dt=0.05, x0=z4, integrator=strict)
+    assert r.status == -1 and "non-finite" in r.message and len(r.t) < 11
+    halving = ImplicitMidpoint(substeps=2, max_iter=2, max_cuts=10)
+    runner = halving.prepare(rom4, 0.05, 10, rom4.z_eq, np.zeros(3))
+    out = runner(z4)[0]
+    assert runner.cuts > 0 and np.all(np.isfinite(out))
+    assert np.max(np.abs(out[:, 4:7] - ref[:, 4:7])) <= 1e-6

@@ -98,7 +98,8 @@ def test_held_out_nutation_against_the_full_plant(coarse):
     e = cmp["scenarios"]["nut"]
     assert e["full_status"] == 0
     for label in ("bt", "pod"):
-        assert e[label]["status"] == 0
+        assert e[label]["status"] == 0 and e[label]["complete"]
+        assert e[label]["compared_until_s"] == 40.0 and e[label]["cost_ratio"] > 0
         assert e[label]["nrmse_rates"] <= 0.12
         assert e[label]["nrmse_tips"] <= 0.12
 

@@ -423,6 +423,18 @@ def default_scenarios(plant, t_final=2000.0):
     return out
 
 
+def held_out_text(e):
+    """Strings of one model's held-out entry: NRMSE in percent ("-" when not compared), the
+    cost ratio ("-" unless both runs were complete) and a note when a run ended early."""
+    pct = lambda v: "-" if v is None else f"{100 * v:.1f} %"  # noqa: E731
+    cost = e.get("cost_ratio")
+    note = "" if e.get("complete", True) else \
+        f" (compared to {e.get('compared_until_s', 0):.0f} s: a run ended early)"
+    return {"rates": pct(e["nrmse_rates"]), "nutation": pct(e["nrmse_nutation"]),
+            "tips": pct(e["nrmse_tips"]), "cost": "-" if cost is None else f"{cost:.2g}x",
+            "note": note}
+
+
 def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, cache=None,
                         executor=None, progress=True):
     """Full plant vs reduced models on scenarios the reduction did not see.
@@ -441,9 +453,12 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
     Returns
     -------
     dict
-        ``scenarios``: per scenario the full plant's wall time and, per ROM,
-        NRMSE of hub rates (max over wx, wy, wz), nutation and tip deflections
-        (max over the four), the ROM's wall time and the cost ratio;
+        ``scenarios``: per scenario the full plant's wall time and status and,
+        per ROM, NRMSE of hub rates (max over wx, wy, wz), nutation and tip
+        deflections (max over the four) over the samples both runs reached
+        (``compared_until_s``; ``complete`` is False when either ended early,
+        and the NRMSE is None below 10 samples), the ROM's wall time, status
+        and the cost ratio (None unless both ran the whole horizon);
         ``series``: time series for plots.
     """
     from ..pipeline import nrmse
@@ -458,7 +473,7 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
         name = sc.get("name", RunCache.key(spec)[:8])
         yf = fr["y"][:, yi]
         entry = {"full_wall_s": float(fr["wall_s"]), "full_status": int(fr["status"]),
-                 "samples": int(len(fr["t"]))}
+                 "full_message": str(fr["message"]), "samples": int(len(fr["t"]))}
         series[name] = {"t": fr["t"], "full": yf}
         x0 = args[1]
         pulse = args[4]
@@ -470,11 +485,20 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
             wall = time.perf_counter() - t0
             yr = res.y[:, ri]
             n = min(len(yr), len(yf))
-            e = nrmse(yr[:n], yf[:n])
-            entry[label] = {"nrmse_rates": float(np.max(e[:3])), "nrmse_nutation": float(e[3]),
-                            "nrmse_tips": float(np.max(e[4:])), "wall_s": wall,
-                            "cost_ratio": float(fr["wall_s"]) / wall if wall > 0 else None,
-                            "status": int(res.status), "nrmse": dict(zip(COMPARED, e.tolist()))}
+            full_len = int(round(t_final / dt)) + 1
+            # compared over the samples both runs reached; a run that ended early is said so
+            # (and a comparison over fewer than 10 samples is no comparison)
+            e = nrmse(yr[:n], yf[:n]) if n >= 10 else np.full(len(COMPARED), np.nan)
+            val = (lambda v: None if not np.isfinite(v) else float(v))  # noqa: E731
+            entry[label] = {"nrmse_rates": val(np.max(e[:3])), "nrmse_nutation": val(e[3]),
+                            "nrmse_tips": val(np.max(e[4:])), "wall_s": wall,
+                            "compared_until_s": float((n - 1) * dt),
+                            "complete": bool(n == full_len and len(yr) == full_len),
+                            "cost_ratio": (float(fr["wall_s"]) / wall
+                                           if wall > 0 and len(yr) == full_len
+                                           and len(yf) == full_len else None),
+                            "status": int(res.status), "message": res.message,
+                            "nrmse": dict(zip(COMPARED, [val(v) for v in e]))}
             series[name][label] = yr
         report[name] = entry
     return {"scenarios": report, "series": series, "outputs": COMPARED}
