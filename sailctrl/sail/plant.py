@@ -560,9 +560,14 @@ class SailPlant(FEPlant):
                 chunk = max(1, min(nsteps, 50))
                 while k < nsteps:
                     nk = min(chunk, nsteps - k)
-                    res = integ.integrate(x, nk * dt, dt, u=uc, t0=k * dt, run=self.name)
+                    # keep the samples a failing chunk did reach (NaN rows after the failure)
+                    res = integ.integrate(x, nk * dt, dt, u=uc, t0=k * dt, run=self.name,
+                                          raise_errors=False)
                     X[k + 1:k + nk + 1] = res.x[1:]
                     iters[k:k + nk] = res.newton_iterations
+                    if not res.success:
+                        status, message = -1, f"{self.name}: {res.message}"
+                        break
                     x = res.x[-1]
                     k += nk
                     bar.update(nk)
