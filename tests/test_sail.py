@@ -363,3 +363,21 @@ def test_reflectivity_control_inputs_hand_solution_and_angular_momentum_balance(
         p.impulse_state(x, [0, 0, 0, 1.0, 0, 0, 0])
     with pytest.raises(ModelFileError, match="srp.rcd_width: 0.1 m covers no triangle"):
         sailctrl.load_model("ikaros", **COARSE, **{"srp.enabled": True, "srp.rcd_width": 0.1})
+
+
+@pytest.mark.slow
+def test_large_nutation_run_is_reported_and_keeps_its_samples():
+    """5 deg on the coarse sail (measured: Newton stagnates on a slack/wrinkled pair at 52 s).
+    Truth: whatever happens, the run ends with success, or with status -1, a message naming the
+    time, and every sample before that time kept; angular momentum conserved to the Newton
+    tolerance (measured 2e-9 relative: the line-search fallback accepts stagnated iterates
+    within 10 x tol, and L is exact only at an exact solution)."""
+    import re
+    p = sailctrl.load_model("ikaros", **{"mesh.n": 2})
+    res = sailctrl.simulate(p, 100.0, dt=1.0, x0=p.initial_state(nutation_deg=5.0))
+    if res.status != 0:
+        t_fail = float(re.search(r"failed at t = ([0-9.eE+-]+) s", res.message).group(1))
+        assert res.t[-1] <= t_fail < res.t[-1] + 1.0 + 1e-9
+        assert len(res.t) == int(res.t[-1]) + 1 and len(res.t) > 10
+    L = p.angular_momentum(res.x)
+    assert np.max(np.linalg.norm(L - L[0], axis=1)) <= 1e-8 * np.linalg.norm(L[0])
