@@ -217,9 +217,9 @@ class ImplicitMidpoint:
     symmetric, second order; it keeps quadratic invariants (a rigid body's
     angular momentum) exactly.  ``substeps`` fixed steps per sample
     (default 2).  Each step: an explicit Euler guess, then simplified Newton
-    on ``G(x1) = x1 - x0 - h f(x_mid)`` with the Jacobian ``I - h/2 df/dx``
-    made and LU-factorized at the first iteration and again only when the
-    iteration slows (contraction > ``refresh``), until ``max |G| <= tol`` (or,
+    on ``G(x1) = x1 - x0 - h f(x_mid)`` with the factorized ``I - h/2 df/dx``
+    kept over iterations and steps and made anew only when the iteration
+    slows (contraction > ``refresh``), until ``max |G| <= tol`` (or,
     within ``1e3 tol``, until a fresh Jacobian no longer lowers it: the
     round-off of stiff film coordinates, ~5e-11 on the sail's models).
     ``f`` and ``[f, df/dx]`` are CasADi functions of the system's
@@ -285,6 +285,7 @@ class _MidpointRunner:
         self.refresh = opts.refresh
         self.max_cuts = opts.max_cuts
         self.cuts = 0                          # step halvings so far (Newton failures)
+        self._lu = None                        # (h, LU of I - h/2 J) kept over steps
         self.u_eq = np.zeros(self.m) if u_eq is None else np.asarray(u_eq, dtype=float)
         self._f = None if so else (f, fj)
         self._hf = sys.h
@@ -296,6 +297,7 @@ class _MidpointRunner:
         if s["h_ser"] is None:
             s["h_ser"] = self._hf.serialize()
         s["_f"] = s["_hf"] = None
+        s["_lu"] = None
         return s
 
     def _funs(self):
@@ -312,7 +314,8 @@ class _MidpointRunner:
         n = self.n
         eye = np.eye(n)
         z = x + h * np.asarray(f(x, u)).reshape(-1)
-        lu = None
+        # the last step's factorization, while the iteration contracts with it
+        lu = self._lu[1] if self._lu is not None and self._lu[0] == h else None
         prev = np.inf
         for _ in range(self.max_iter):
             xm = 0.5 * (x + z)
@@ -332,6 +335,7 @@ class _MidpointRunner:
                 fresh = True
             if fresh:
                 lu = sla.lu_factor(eye - 0.5 * h * np.asarray(J))
+                self._lu = (h, lu)
             prev = err
             z = z - sla.lu_solve(lu, G)
         return None
