@@ -104,7 +104,9 @@ def run_cached(fun, tasks, cache=None, executor=None, progress=True, desc="runs"
     Returns
     -------
     list of dict
-        In task order.  ``cache.hits`` / ``cache.misses`` count reuse.
+        In task order.  ``cache.hits`` / ``cache.misses`` count reuse.  A result
+        with a true ``"_transient"`` entry (e.g. a run stopped by a wall-clock
+        budget) is returned but not cached.
     """
     from tqdm.auto import tqdm
     if not isinstance(cache, RunCache):
@@ -127,7 +129,8 @@ def run_cached(fun, tasks, cache=None, executor=None, progress=True, desc="runs"
                 for fut in cf.as_completed(futs):
                     i = futs[fut]
                     out = fut.result()
-                    cache.save(tasks[i][0], out)
+                    if not bool(np.asarray(out.get("_transient", False))):
+                        cache.save(tasks[i][0], out)      # a transient failure is redone
                     cache.misses += 1
                     results[i] = {k: np.asarray(v) for k, v in out.items()}
                     bar.update(1)

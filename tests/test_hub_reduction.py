@@ -164,3 +164,19 @@ def test_sailctrl_run_writes_one_report(tmp_path):
     for f in rep["figures"]:
         assert (out / f).stat().st_size > 10_000
     assert "nutation damping" in (out / "report.md").read_text()
+
+
+def test_run_budget_stops_a_run_reports_it_and_caches_nothing(tmp_path):
+    """A wall-clock budget per full-order run: the reduction fails with a message naming the
+    budget instead of hanging, and the stopped runs are not cached (a rerun redoes them)."""
+    plant = sailctrl.load_model("ikaros", **{"mesh.n": 2})
+    with pytest.raises(sailctrl.errors.ParameterError, match="wall-clock budget"):
+        hub_frame_reduction(plant, 4, method="pod", t_train=20.0, magnitude=0.05, hyper=False,
+                            cache=tmp_path, executor="serial", progress=False,
+                            run_budget_s=0.0)
+    assert not list(tmp_path.glob("*.npz"))
+    assert plant.integrator.deadline is None                 # the budget does not linger
+    red = hub_frame_reduction(plant, 4, method="pod", t_train=20.0, magnitude=0.05,
+                              hyper=False, cache=tmp_path, executor="serial", progress=False,
+                              run_budget_s=600.0)
+    assert red.cache["misses"] == 6 and len(list(tmp_path.glob("*.npz"))) == 6

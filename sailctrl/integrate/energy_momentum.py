@@ -22,6 +22,7 @@ and the elements that switched state when even that fails.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -133,6 +134,8 @@ class EnergyMomentumIntegrator:
         self.divergence = float(divergence)
         self.max_step = None if max_step is None else float(max_step)
         self._order = None                   # fill-reducing order of the Newton matrix
+        #: ``time.perf_counter()`` value after which :meth:`integrate` stops (None: no budget)
+        self.deadline = None
         X = structure.X
         self.L = max(float(np.max(np.ptp(X, axis=0))), 1e-6)
         extra = [structure.springs.K.tocoo()]
@@ -342,6 +345,9 @@ class EnergyMomentumIntegrator:
                 uk = uc
             n0 = self.stats["newton"]
             try:
+                if self.deadline is not None and time.perf_counter() > self.deadline:
+                    raise ConvergenceError(f"{run + ': ' if run else ''}wall-clock budget "
+                                           f"exceeded at t = {t[k]:.6g} s")
                 for j in range(nsub):
                     q, v, acc = self._advance(q, v, t[k] + j * hs, hs, uk, 0, acc)
                 if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):

@@ -74,19 +74,29 @@ def _input(plant, pulse, m):
     return u
 
 
-def full_run(plant, x0, t_final, dt, pulse=None, stride=1):
+def full_run(plant, x0, t_final, dt, pulse=None, stride=1, budget=None):
     """One run of the full plant (top level, so process pools can pickle it).
 
+    ``budget``: wall-clock seconds after which an energy-momentum run stops
+    (status -1; the result is marked transient, so the run cache redoes it).
     Returns a dict: ``t``, ``y`` (every sample), ``x`` (every ``stride``-th
     sample), ``wall_s``, ``status`` and ``message``.
     """
     from ..simulation import simulate
     t0 = time.perf_counter()
-    res = simulate(plant, t_final, dt=dt, x0=x0, u=_input(plant, pulse, plant.ninputs))
+    integ = getattr(plant, "integrator", None) if budget is not None else None
+    if integ is not None and hasattr(integ, "deadline"):
+        integ.deadline = t0 + float(budget)
+    try:
+        res = simulate(plant, t_final, dt=dt, x0=x0, u=_input(plant, pulse, plant.ninputs))
+    finally:
+        if integ is not None and hasattr(integ, "deadline"):
+            integ.deadline = None
     wall = time.perf_counter() - t0
     return {"t": res.t, "y": res.y, "x": res.x[::stride], "x_stride": np.array(stride),
             "wall_s": np.array(wall), "status": np.array(res.status),
-            "message": np.array(res.message[:2000])}
+            "message": np.array(res.message[:2000]),
+            "_transient": np.array("wall-clock budget" in res.message)}
 
 
 def body_frame_displacements(X, rho_eq, hub, m_node):
@@ -130,7 +140,7 @@ def scenario_initial_state(plant, scenario):
                          f"{kind!r} in {scenario!r}")
 
 
-def _task(plant, digest, scenario, t_final, dt, stride):
+def _task(plant, digest, scenario, t_final, dt, stride, budget=None):
     spec = {"plant": digest, "scenario": {k: v for k, v in scenario.items() if k != "_dx"},
             "t_final": float(t_final), "dt": float(dt), "stride": int(stride)}
     if "_dx" in scenario:
@@ -139,7 +149,8 @@ def _task(plant, digest, scenario, t_final, dt, stride):
     if scenario.get("type") == "pulse":
         value = scenario["value"] if "value" in scenario else scenario["torque"]
         pulse = (scenario["axis"], value, scenario["t_on"], scenario["t_off"])
-    return spec, (plant, scenario_initial_state(plant, scenario), t_final, dt, pulse, stride)
+    return spec, (plant, scenario_initial_state(plant, scenario), t_final, dt, pulse, stride,
+                  budget)
 
 
 @dataclass
@@ -215,7 +226,7 @@ def _mass_orthonormal(B, mq):
 def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, dt=None,
                         magnitude=None, n_obs=None, obs_scale=0.02, t_obs=None,
                         hyper_tol=2e-3, hyper=True, n_snapshots=80, cache=None,
-                        executor=None, progress=True):
+                        executor=None, progress=True, run_budget_s=None):
     """Reduce a spinning finite-element plant in its hub frame (see module docstring).
 
     Parameters
@@ -258,6 +269,11 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         Where the full-order runs go (default a local process pool; e.g.
         ``dask.distributed.Client(address).get_executor()``).
     progress : bool
+    run_budget_s : float, optional
+        Wall-clock seconds per full-order run; a run that exceeds it stops and
+        the reduction fails with a message naming the run (instead of hanging
+        on one hard run; such a run is not cached, so a rerun with more time
+        redoes it).
 
     Returns
     -------
@@ -292,8 +308,8 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     # through the projected SRP kernel; their responses would not register in the snapshots
     scen = [{"type": "impulse", "axis": i, "magnitude": sg * magnitude}
             for i in range(s.ninputs) for sg in (1.0, -1.0)]
-    runs = run_cached(full_run, [_task(plant, digest, sc, t_train, dt, 1) for sc in scen],
-                      cache, executor, progress, "training runs")
+    runs = run_cached(full_run, [_task(plant, digest, sc, t_train, dt, 1, run_budget_s)
+                                 for sc in scen], cache, executor, progress, "training runs")
     timings["training_runs_s"] = time.perf_counter() - t0
     bad = [sc for sc, r in zip(scen, runs) if int(r["status"]) != 0]
     if bad:
@@ -348,8 +364,16 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
             for sg in (1.0, -1.0):
                 dx = (sg * c * shape @ R_eq.T).reshape(-1)     # body-frame shape, inertial axes
                 obs.append({"type": "mode", "index": j, "sign": sg, "scale": c, "_dx": dx})
-        oruns = run_cached(full_run, [_task(plant, digest, sc, t_obs, dt, 10 ** 9) for sc in obs],
-                           cache, executor, progress, "observability runs")
+        oruns = run_cached(full_run, [_task(plant, digest, sc, t_obs, dt, 10 ** 9, run_budget_s)
+                                      for sc in obs], cache, executor, progress,
+                           "observability runs")
+        bad = [j for j, r in enumerate(oruns) if int(r["status"]) != 0]
+        if bad:
+            sc = obs[bad[0]]
+            raise ParameterError(
+                f"observability run along POD shape {sc['index'] + 1} (sign {sc['sign']:+g}, "
+                f"scale {sc['scale']:.3g}) failed: {oruns[bad[0]]['message']}; lower obs_scale "
+                f"or n_obs, or give the runs more time (run_budget_s)")
         timings["observability_runs_s"] = time.perf_counter() - t0
         y_eq = np.asarray(plant.outputs(plant.x_eq))[yi]
         wo_t = _trapezoid_weights(len(oruns[0]["t"]), dt)
