@@ -379,12 +379,12 @@ class _MidpointRunner:
             return out
         if self._hf is None:
             self._hf = ca.Function.deserialize(self.h_ser)
+        hm = self._hf.map(self.nsteps + 1)
         ys = []
         for j in range(k):
             # y_0 at u_0, y_{i+1} at the input held over the interval before it
             Uj = (np.tile(self.u_eq, (self.nsteps + 1, 1)) if U is None else
                   np.vstack([np.asarray(U[j], dtype=float)[:1], np.asarray(U[j], dtype=float)]))
-            hm = self._hf.map(self.nsteps + 1)
             ys.append(np.asarray(hm(out[j].T, Uj.T)).T)
         return out, np.stack(ys)
 

@@ -192,26 +192,24 @@ def test_reused_fill_reducing_order_solves_the_same_systems():
     a fresh direct solve to round-off, and a new pattern recomputes the order."""
     import scipy.sparse as sps
     import scipy.sparse.linalg as spla
+
+    from sailctrl.integrate.energy_momentum import _PermutedLU
     s, x0 = spinning_sail()
     integ = EnergyMomentumIntegrator(s, tol=1e-12)
     q0, v0 = x0[:27], x0[27:]
     rng = np.random.default_rng(4)
     for k in range(3):
-        q1 = q0 + 0.01 * h_v(v0, k)
+        q1 = q0 + 0.01 * (1.0 + 0.1 * k) * v0
         R, parts, _ = integ._residual(q0, v0, q1, 0.01, np.zeros(0), [{} for _ in s.groups])
         J = integ.asm.assemble(parts).tocsc()
         b = rng.normal(size=J.shape[0])
         x = integ._factorize(J).solve(b)
         ref = spla.spsolve(J, b)
         assert np.max(np.abs(x - ref)) <= 1e-10 * np.max(np.abs(ref))
-        assert (type(integ._factorize(J)).__name__ == "_PermutedLU") == (integ._order is not None)
+        assert isinstance(integ._factorize(J), _PermutedLU)      # the order is reused
     order = integ._order
-    J2 = (J + sps.eye(J.shape[0], format="csc") * 0 + sps.csc_matrix(
-        ([1.0], ([0], [J.shape[0] - 1])), shape=J.shape)).tocsc()
+    J2 = (J + sps.csc_matrix(([1.0], ([0], [J.shape[0] - 1])), shape=J.shape)).tocsc()
     x = integ._factorize(J2).solve(b)
     assert integ._order is not order                       # new pattern: new order
     assert np.max(np.abs(x - spla.spsolve(J2, b))) <= 1e-10 * np.max(np.abs(x))
 
-
-def h_v(v, k):
-    return v * (1.0 + 0.1 * k)

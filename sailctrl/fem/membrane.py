@@ -125,11 +125,10 @@ def membrane_damping(B, a, b, g, V, Em, nu, wrinkling, beta):
     return tuple(B.where(slack, 0.0, c * w) for w in (1.0, 1.0, 0.5 * (1.0 - nu)))
 
 
-def membrane_strain_rate(x, v, G):
-    """Voigt ``E_dot = (f1.g1, f2.g2, f1.g2 + f2.g1)`` with ``g_i`` the velocity gradients."""
-    dim = len(x[0])
-    f1 = [x[0][d] * G[0][0] + x[1][d] * G[1][0] + x[2][d] * G[2][0] for d in range(dim)]
-    f2 = [x[0][d] * G[0][1] + x[1][d] * G[1][1] + x[2][d] * G[2][1] for d in range(dim)]
+def membrane_strain_rate(f1, f2, v, G):
+    """Voigt ``E_dot = (f1.g1, f2.g2, f1.g2 + f2.g1)``: ``f1, f2`` the columns of ``F``
+    (:func:`membrane_strain`), ``g_i`` the velocity gradients."""
+    dim = len(f1)
     g1 = [v[0][d] * G[0][0] + v[1][d] * G[1][0] + v[2][d] * G[2][0] for d in range(dim)]
     g2 = [v[0][d] * G[0][1] + v[1][d] * G[1][1] + v[2][d] * G[2][1] for d in range(dim)]
     dot = lambda p, q: sum(p[d] * q[d] for d in range(dim))  # noqa: E731
@@ -146,7 +145,7 @@ def membrane_force(B, x, G, V, Em, nu, wrinkling, v=None, beta=0.0):
     S = membrane_stress(B, a, b, g, V, Em, nu, wrinkling)
     if v is not None:
         c = membrane_damping(B, a, b, g, V, Em, nu, wrinkling, beta)
-        Ed = membrane_strain_rate(x, v, G)
+        Ed = membrane_strain_rate(f1, f2, v, G)
         S = tuple(S[k] + c[k] * Ed[k] for k in range(3))
     dim = len(x[0])
     return [[S[0] * G[n][0] * f1[d] + S[1] * G[n][1] * f2[d]

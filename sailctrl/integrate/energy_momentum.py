@@ -188,8 +188,7 @@ class EnergyMomentumIntegrator:
         J = J.tocsc()
         opts = {"diag_pivot_thresh": 0.0, "options": {"SymmetricMode": True}}
         o = self._order
-        same = (o is not None and o["shape"] == J.shape and o["indptr"].size == J.indptr.size
-                and o["indices"].size == J.indices.size and np.array_equal(o["indptr"], J.indptr)
+        same = (o is not None and o["shape"] == J.shape and np.array_equal(o["indptr"], J.indptr)
                 and np.array_equal(o["indices"], J.indices))
         try:
             if not same:

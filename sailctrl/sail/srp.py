@@ -103,7 +103,7 @@ class SRPLoad:
         fe = ca.vertcat(*[F[d] / 3.0 for _ in range(3) for d in range(3)])
         nel = len(self.conn)
         sun_all = ca.repmat(ca.DM(self.sun) if sun is None else sun, 1, nel)
-        fun = lambda X, C: ca.Function("srp", [xe, ce, se], [fe]).map(nel)(X, C, sun_all)  # noqa
+        fun = ca.Function("srp", [xe, ce, se], [fe]).map(nel)
         Q = ca.reshape(q, 3, self.nnodes)
         Xe = ca.vertcat(*[Q[:, self.conn[:, a].tolist()] for a in range(3)])
         if u_rcd is not None and len(self.sets):
@@ -113,7 +113,7 @@ class SRPLoad:
             c = ca.transpose(ca.mtimes(ca.DM(S), u_rcd))
         else:
             c = ca.DM.zeros(1, len(self.conn))
-        fe_all = fun(Xe, c)
+        fe_all = fun(Xe, c, sun_all)
         dofs = (self.conn[:, :, None] * 3 + np.arange(3)[None, None, :]).reshape(len(self.conn), -1)
         A = sps.csc_matrix((np.ones(dofs.size), (dofs.ravel(), np.arange(dofs.size))),
                            shape=(3 * self.nnodes, dofs.size))
