@@ -190,6 +190,26 @@ def test_conservation_undamped_run_and_spin_rate(coarse_undamped, nutating_run):
         assert wz[k] == pytest.approx(H / Is, rel=0.03)
 
 
+def test_extrapolated_guess_changes_the_iterations_not_the_trajectory():
+    """Truth: the Newton guess does not change the step's equations.  40 s of the coarse sail
+    at 1 deg of nutation with the deformation extrapolated in the turning frame and with the
+    rigid-motion + h vdef guess: the states agree to the Newton tolerance (1e-9 m here), and
+    the extrapolated guess is actually used (the first guesses differ)."""
+    runs = []
+    for extrapolate in (True, False):
+        p = sailctrl.load_model("ikaros", **COARSE, **{"simulation.tol": 1e-10})
+        integ = p.integrator
+        integ.extrapolate = extrapolate
+        res = sailctrl.simulate(p, 40.0, dt=1.0, x0=p.initial_state(nutation_deg=1.0))
+        assert res.success, res.message
+        # the guess for the next step from the last two states of the run
+        q0, v0 = res.x[-1][:p.ndof], res.x[-1][p.ndof:]
+        runs.append((res, integ._predict(q0, v0, 1.0)))
+    (a, ga), (b, gb) = runs
+    assert np.max(np.abs(a.x[:, :a.x.shape[1] // 2] - b.x[:, :b.x.shape[1] // 2])) < 1e-9
+    assert np.max(np.abs(ga - gb)) > 1e-6
+
+
 def test_nutation_frequency_vs_rigid_body(coarse_undamped, nutating_run):
     """Body-frame nutation frequency of the hub vs the rigid craft's (I_s/I_t - 1) Omega.
 
