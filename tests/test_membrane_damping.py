@@ -75,3 +75,31 @@ def test_damped_film_dissipates_in_the_energy_momentum_step_and_keeps_momenta():
     assert E[-1] < E[0] * (1 - 1e-3)
     assert np.max(np.abs(L - L[0])) <= 1e-10 * np.linalg.norm(L[0])
     assert np.max(np.abs(P - P[0])) <= 1e-10 * np.abs(P[0]).max() + 1e-12
+
+
+@pytest.mark.parametrize("kind", ["membrane", "cable"])
+def test_step_damping_force_is_continuous_where_the_midpoint_strain_goes_slack(kind):
+    """Truth: the step's damping on/off state is the start state's, so the damping part of the
+    algorithmic force is continuous in q1 (Newton cannot converge across a jump).  Start taut,
+    end states q1 on both sides of the point where the midpoint strain turns slack, 2e-9
+    apart: the damping force c (E1 - E0)/h is the same on both sides to 1e-4 (E1 - E0 moves
+    by 2e-6 of itself), where a
+    switch at the midpoint strain would drop all of it."""
+    h = 1e-2
+    if kind == "membrane":
+        X, g = triangle(beta=0.05)
+        e0 = 1.0005                                       # biaxially taut start, e = 5e-4
+    else:
+        X = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+        g = TrussGroup([[0, 1]], 3, X, 50.0, cable=True, damping=2.0)
+        e0 = 1.001
+    q0 = (e0 * X).reshape(-1)
+    lam_m = np.sqrt(2.0 - e0 ** 2)                        # E0 + E1 = 0: midpoint strain zero
+
+    def damping_force(lam):
+        q1 = (lam * X).reshape(-1)
+        return g.emm_terms(q0, q1, h)[0] - g.emm_terms(q0, q1, h, with_damping=False)[0]
+
+    lo, hi = damping_force(lam_m - 1e-9), damping_force(lam_m + 1e-9)
+    assert np.abs(lo).max() > 1e-3                        # a real damping force on both sides
+    assert np.abs(hi - lo).max() <= 1e-4 * np.abs(lo).max()   # E1 - E0 itself moves 2e-6

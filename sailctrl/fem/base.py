@@ -213,7 +213,11 @@ class ElementGroup:
         B1 = self.strain_grad(X1)
         S, dS, gon, r1 = self.algorithmic_stress(E0, E1, W0=cache["W0"], r0=cache["r0"])
         if with_damping:
-            c = self.damping(0.5 * (E0 + E1))
+            # the damping's on/off state (slack elements carry none) is that of the step's
+            # start: known before the step, so the step's equations stay continuous in q1
+            if "c0" not in cache:
+                cache["c0"] = self.damping(E0)
+            c = cache["c0"]
             if c is not None:
                 S = S + c * (E1 - E0) / h
                 dS = dS + np.einsum("ek,kl->ekl", c / h, np.eye(self.nstrain))

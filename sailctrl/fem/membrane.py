@@ -118,7 +118,8 @@ def membrane_damping(B, a, b, g, V, Em, nu, wrinkling, beta):
     ``c = beta * diag(D_taut)``, the taut plane-stress moduli times the
     retardation time ``beta`` (s), on taut and wrinkled elements; zero on
     slack ones (a slack film carries no stress).  ``S_d . E_dot >= 0``: the
-    damping only dissipates.
+    damping only dissipates.  (The energy-momentum step evaluates it at the
+    step's start strain, so that it stays continuous in the unknown end state.)
     """
     c = beta * V * Em / (1.0 - nu * nu)
     _, slack = membrane_regime(B, a, b, g, nu, wrinkling)

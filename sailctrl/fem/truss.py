@@ -201,7 +201,7 @@ class TrussGroup(ElementGroup):
             S = np.where(cross, Sg, S)
             dS = np.where(cross, dSg, dS)
         if with_damping and np.any(self.c):
-            c = np.where(slack_m, 0.0, self.c)
+            c = np.where(r0 == SLACK, 0.0, self.c)     # on/off as at the step's start
             S = S + c * de / h
             dS = dS + c / h
         dm = 0.5 * (d0 + d1)

@@ -9,7 +9,11 @@ space, ``F_alg = sum_e B_e(q_mid)^T S_alg,e``: the mean-strain stress
 (Simo-Tarnow) on quadratic pieces of the energy, the Gonzalez discrete
 gradient elsewhere (slack/taut cables, wrinkling membranes), plus
 strain-rate damping ``c (E1 - E0)/h`` and the midpoint force of the linear
-penalty springs.  Undamped and unforced, the step conserves the total
+penalty springs.  The damping's on/off state (slack cables and film carry none)
+is taken at the start of the step: a switch on the midpoint strain would make
+the step's equations jump in ``q1`` by the whole damping stress, and Newton
+cycles at such a jump without ever converging (it stopped 5 deg nutation runs
+of the sail at h = 4 ms).  Undamped and unforced, the step conserves the total
 energy up to the Newton tolerance and the linear and angular momentum to
 round-off (the strains are frame invariant).
 
