@@ -386,18 +386,32 @@ def test_reflectivity_control_inputs_hand_solution_and_angular_momentum_balance(
 
 
 @pytest.mark.slow
-def test_large_nutation_run_is_reported_and_keeps_its_samples():
-    """5 deg on the coarse sail (measured: Newton stagnates on a slack/wrinkled pair at 52 s).
-    Truth: whatever happens, the run ends with success, or with status -1, a message naming the
-    time, and every sample before that time kept; angular momentum conserved to the Newton
-    tolerance (measured 2e-9 relative: the line-search fallback accepts stagnated iterates
-    within 10 x tol, and L is exact only at an exact solution)."""
-    import re
+def test_large_nutation_run_completes_dissipates_and_keeps_angular_momentum():
+    """5 deg of nutation on the coarse sail, 100 s (until the damping's on/off state was taken
+    at the step's start, Newton cycled on a slack/wrinkled pair and the run stopped at 40 s).
+    Truth: damped and unforced, angular momentum is conserved to the Newton tolerance
+    (the line-search fallback accepts stagnated iterates within 10 x tol) and the energy
+    never rises by more than the step's energy tolerance."""
     p = sailctrl.load_model("ikaros", **{"mesh.n": 2})
     res = sailctrl.simulate(p, 100.0, dt=1.0, x0=p.initial_state(nutation_deg=5.0))
-    if res.status != 0:
-        t_fail = float(re.search(r"failed at t = ([0-9.eE+-]+) s", res.message).group(1))
-        assert res.t[-1] <= t_fail < res.t[-1] + 1.0 + 1e-9
-        assert len(res.t) == int(res.t[-1]) + 1 and len(res.t) > 10
+    assert res.success, res.message
     L = p.angular_momentum(res.x)
     assert np.max(np.linalg.norm(L - L[0], axis=1)) <= 1e-8 * np.linalg.norm(L[0])
+    E = p.energy(res.x)
+    assert np.all(np.diff(E) <= 1e-9 * E[0]) and E[-1] < E[0]
+
+
+def test_failed_run_is_reported_with_its_time_and_keeps_its_samples():
+    """A run whose Newton iteration cannot converge (one iteration allowed, no step cuts):
+    status -1, a message naming the failure time, and every sample before it kept."""
+    import re
+    p = sailctrl.load_model("ikaros", **{"mesh.n": 2})
+    integ = p.integrator
+    res0 = sailctrl.simulate(p, 3.0, dt=1.0, x0=p.initial_state(nutation_deg=5.0))
+    assert res0.success
+    integ.max_iter, integ.max_cuts = 1, 0
+    res = sailctrl.simulate(p, 100.0, dt=1.0, x0=res0.x[-1])
+    assert res.status == -1
+    t_fail = float(re.search(r"failed at t = ([0-9.eE+-]+) s", res.message).group(1))
+    assert res.t[-1] <= t_fail < res.t[-1] + 1.0 + 1e-9
+    assert len(res.t) == int(round(res.t[-1])) + 1 and np.all(np.isfinite(res.x))
