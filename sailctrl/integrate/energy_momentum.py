@@ -36,7 +36,12 @@ import scipy.sparse.linalg as spla
 from ..errors import ConvergenceError, ParameterError, ShapeError, TrajectoryDivergedError
 from ..fem.structure import Assembler
 
-__all__ = ["EnergyMomentumIntegrator", "EMMResult"]
+__all__ = ["EnergyMomentumIntegrator", "EMMResult", "REVISION"]
+
+#: Revision of the step's equations; part of the cache keys of full-order runs, so a change
+#: that alters trajectories (not only speed) invalidates runs cached by an older one.
+#: 2: the damping's on/off state is the step's start state (was: the midpoint strain's).
+REVISION = 2
 
 
 @dataclass

@@ -54,9 +54,12 @@ COMPARED = ["wx", "wy", "wz", "nutation", "tip1_w", "tip2_w", "tip3_w", "tip4_w"
 
 
 def plant_digest(plant):
-    """Identity of a plant for run keys: its validated configuration (and class)."""
+    """Identity of a plant for run keys: its validated configuration, class and the
+    integrator's :data:`~sailctrl.integrate.energy_momentum.REVISION`."""
+    from ..integrate.energy_momentum import REVISION
     cfg = getattr(plant, "config", None)
-    text = json.dumps({"class": type(plant).__name__, "config": cfg}, sort_keys=True, default=str)
+    text = json.dumps({"class": type(plant).__name__, "config": cfg, "integrator": REVISION},
+                      sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
