@@ -159,6 +159,10 @@ def _cmd_design(args):
           f"{Path(s['plant']).stem}: settling time "
           f"{'not reached' if settle is None else f'{settle:g} s'}, final error "
           f"{s['final_error_deg']:.3g} deg, torque impulse {s['torque_impulse_Nms']:.3g} N m s")
+    met = s.get("metrics", {})
+    if "nutation_tail_max_deg" in met and "pointing_final_error_deg" not in met:
+        print(f"  nutation over the second half: max {met['nutation_tail_max_deg']:.3g} deg, "
+              f"RMS {met['nutation_tail_rms_deg']:.3g} deg")
     if "solve_time_ms_median" in s:
         print(f"  solve time median {s['solve_time_ms_median']:.3g} ms, "
               f"max {s['solve_time_ms_max']:.3g} ms")

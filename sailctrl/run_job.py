@@ -89,13 +89,6 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
                      overrides={**over, "design.model": f"rom:{out / 'rom'}"}, progress=progress)
     rate = design_job("nutation_rate_sail", out / "rate", overrides=over, progress=progress)
 
-    def tail_rms(d, s):
-        z = np.load(d / "closed_loop.npz")
-        lab = list(z["output_labels"])
-        dev = np.abs(np.degrees(z["y"][:, lab.index("nutation")])
-                     - s["metrics"]["nutation_offset_deg"])
-        return float(np.sqrt(np.mean(dev[len(dev) // 2:] ** 2)))
-
     report = {
         "plant": {"model": "ikaros", "mesh.n": mesh_n, "dof": plant.ndof},
         "reduced_model": {"states": rom.nstates, "flexible": red["saved"]["order"],
@@ -106,7 +99,7 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
             label: {"initial_deg": s["metrics"]["nutation_initial_deg"],
                     "final_deg": s["metrics"]["nutation_final_deg"],
                     "decay_time_s": s["metrics"]["nutation_decay_time_s"],
-                    "tail_rms_deg": tail_rms(out / label, s),
+                    "tail_rms_deg": s["metrics"]["nutation_tail_rms_deg"],
                     "torque_impulse_Nms": s["torque_impulse_Nms"],
                     "torque_max_used": s["torque_max_used"]}
             for label, s in (("lqr", lqr), ("rate", rate))},

@@ -124,6 +124,9 @@ def test_nutation_damped_rate_and_lqr(plant):
         m = res.metrics
         assert m["nutation_initial_deg"] == pytest.approx(5.0, abs=1e-6)
         assert m["nutation_final_deg"] < 0.1
+        # gone, not passing through zero: the second half stays below the tolerance
+        assert m["nutation_tail_max_deg"] < 0.1
+        assert m["nutation_tail_rms_deg"] <= m["nutation_tail_max_deg"]
         assert max(m["torque_max_used"]) <= tm + 1e-12
         times[name] = m["nutation_decay_time_s"]
     assert times["nutation_lqr"] < times["nutation_rate"]

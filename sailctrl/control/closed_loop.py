@@ -312,6 +312,11 @@ def closed_loop_metrics(t, y, u, output_labels, input_labels, *, target_axis=Non
         m["nutation_offset_deg"] = float(nutation_offset_deg)
         m["nutation_initial_deg"] = float(nut[0])
         m["nutation_final_deg"] = float(nut[-1])
+        # the last sample alone can be small in passing through an oscillation: the second
+        # half's RMS and largest deviation say whether the nutation is gone
+        tail = nut[len(nut) // 2:]
+        m["nutation_tail_rms_deg"] = float(np.sqrt(np.mean(tail ** 2)))
+        m["nutation_tail_max_deg"] = float(np.max(tail))
         m["nutation_decay_time_s"] = settling_time(t, nut, nutation_tol_deg)
         m["nutation_tol_deg"] = float(nutation_tol_deg)
     if target_axis is not None and all(q in output_labels for q in _Q):
