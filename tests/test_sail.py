@@ -204,7 +204,7 @@ def test_extrapolated_guess_changes_the_iterations_not_the_trajectory():
         assert res.success, res.message
         # the guess for the next step from the last two states of the run
         q0, v0 = res.x[-1][:p.ndof], res.x[-1][p.ndof:]
-        runs.append((res, integ._predict(q0, v0, 1.0)))
+        runs.append((res, integ._predict(q0, v0, integ.max_step)))
     (a, ga), (b, gb) = runs
     assert np.max(np.abs(a.x[:, :a.x.shape[1] // 2] - b.x[:, :b.x.shape[1] // 2])) < 1e-9
     assert np.max(np.abs(ga - gb)) > 1e-6
@@ -303,9 +303,10 @@ def test_solar_radiation_pressure_flat_plate():
     ref = (p.srp.force(q) - s.internal_force(q, v)) / s.mass
     assert np.allclose(acc, ref, rtol=1e-8, atol=1e-9 * np.abs(ref).max())
     # and the energy-momentum run: linear momentum grows by the impulse of the midpoint forces
-    res = sailctrl.simulate(p, 20.0, dt=1.0)
+    h = p.integrator.max_step                            # samples = steps (the midpoints)
+    res = sailctrl.simulate(p, 20.0, dt=h)
     Q = res.x[:, :s.ndof]
-    imp = sum(p.srp.force(0.5 * (Q[k] + Q[k + 1])).reshape(-1, 3).sum(axis=0) * 1.0
+    imp = sum(p.srp.force(0.5 * (Q[k] + Q[k + 1])).reshape(-1, 3).sum(axis=0) * h
               for k in range(len(res.t) - 1))
     P = p.linear_momentum(res.x[-1])
     assert np.allclose(P, imp, rtol=0, atol=1e-6 * np.linalg.norm(imp))
@@ -369,7 +370,8 @@ def test_reflectivity_control_inputs_hand_solution_and_angular_momentum_balance(
     acc = p.dynamics(0.0, x, u)[s.ndof:]
     ref = (p.srp.force(x[:s.ndof], u[3:]) - s.internal_force(x[:s.ndof], x[s.ndof:])) / s.mass
     assert np.allclose(acc, ref, rtol=1e-8, atol=1e-9 * np.abs(ref).max())
-    res = sailctrl.simulate(p, 10.0, dt=1.0, u=u)
+    h = p.integrator.max_step                            # samples = steps (the midpoints)
+    res = sailctrl.simulate(p, 10.0, dt=h, u=u)
     assert res.success, res.message
     m = s.node_mass
     Q = res.x[:, :s.ndof].reshape(len(res.t), -1, 3)
@@ -377,7 +379,7 @@ def test_reflectivity_control_inputs_hand_solution_and_angular_momentum_balance(
     L = np.einsum("i,tij->tj", m, np.cross(Q, V))
     imp = sum(np.sum(np.cross(0.5 * (Q[j] + Q[j + 1]),
                               p.srp.force(0.5 * (Q[j] + Q[j + 1]).reshape(-1), u[3:])
-                              .reshape(-1, 3)), axis=0) for j in range(len(res.t) - 1))
+                              .reshape(-1, 3)), axis=0) * h for j in range(len(res.t) - 1))
     assert np.allclose(L[-1] - L[0], imp, rtol=0, atol=1e-6 * np.linalg.norm(imp))
     with pytest.raises(sailctrl.errors.ParameterError, match="refl1"):
         p.impulse_state(x, [0, 0, 0, 1.0, 0, 0, 0])
