@@ -48,6 +48,7 @@ from ..fem.plant import FEPlant
 from ..fem.truss import truss_energy, truss_strain
 from ..integrate.energy_momentum import EnergyMomentumIntegrator, _NewtonFailure
 from ..systems import SymbolicSystem, check_vector
+from .equilibrium import _rotate
 
 __all__ = ["SailPlant", "OUTPUTS"]
 
@@ -98,21 +99,13 @@ class SailIntegrator(EnergyMomentumIntegrator):
         self._last = None
 
     @staticmethod
-    def _rotation(w, h):
-        th = float(np.linalg.norm(w)) * h
-        if th == 0.0:
-            return np.eye(3)
-        k = w / np.linalg.norm(w)
-        K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-        return np.eye(3) + np.sin(th) * K + (1.0 - np.cos(th)) * (K @ K)
-
-    @staticmethod
     def _rigid_motion(X, V, m, h):
         """Positions after ``h`` of the rigid motion that best fits nodes ``X, V``.
 
         Angular velocity ``I^-1 H`` about the mass centre (applied as an exact
         rotation), translation by the mass centre's velocity; returns the
-        predicted positions and the velocity left over (deformation).
+        predicted positions, the velocity left over (deformation), the mass
+        centre and the rotation vector ``h w`` of the step.
         """
         M = float(np.sum(m))
         c = m @ X / M
@@ -122,21 +115,19 @@ class SailIntegrator(EnergyMomentumIntegrator):
         I = np.eye(3) * np.sum(m * np.sum(r * r, 1)) - np.einsum("i,ij,ik->jk", m, r, r)
         w = np.linalg.solve(I, H)
         vdef = V - vc - np.cross(w, r)
-        Rh = SailIntegrator._rotation(w, h)
-        return c + vc * h + r @ Rh.T, vdef, Rh
+        return c + vc * h + _rotate(r, h * w), vdef, c, h * w
 
     def _predict(self, q0, v0, h):
         X = q0.reshape(-1, 3)
         V = v0.reshape(-1, 3)
-        P, vdef, Rh = self._rigid_motion(X, V, self._m, h)
+        P, vdef, c, wh = self._rigid_motion(X, V, self._m, h)
         last = self._last
         if (self.extrapolate and last is not None and last[0] == h
                 and np.array_equal(last[2], q0)):
             # extrapolate the deformation in the turning frame: r1 = 2 r0 - Rh r-1
             Xp = last[1].reshape(-1, 3)
-            c = self._m @ X / self._M
             cp = self._m @ Xp / self._M
-            P = P + (X - c - (Xp - cp) @ Rh.T) @ Rh.T
+            P = P + _rotate(X - c - _rotate(Xp - cp, wh), wh)
         else:
             P = P + h * vdef
         if self._rigid is not None:
