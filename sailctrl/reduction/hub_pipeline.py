@@ -88,12 +88,14 @@ def full_run(plant, x0, t_final, dt, pulse=None, stride=1, budget=None):
     from ..simulation import simulate
     t0 = time.perf_counter()
     integ = getattr(plant, "integrator", None) if budget is not None else None
-    if integ is not None and hasattr(integ, "deadline"):
+    if not hasattr(integ, "deadline"):             # no budget, or a plant without one
+        integ = None
+    if integ is not None:
         integ.deadline = t0 + float(budget)
     try:
         res = simulate(plant, t_final, dt=dt, x0=x0, u=_input(plant, pulse, plant.ninputs))
     finally:
-        if integ is not None and hasattr(integ, "deadline"):
+        if integ is not None:
             integ.deadline = None
     wall = time.perf_counter() - t0
     return {"t": res.t, "y": res.y, "x": res.x[::stride], "x_stride": np.array(stride),
@@ -492,6 +494,8 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
     from ..simulation import simulate
     scenarios = default_scenarios(plant, t_final) if scenarios is None else scenarios
     digest = plant_digest(plant)
+    full_len = int(round(t_final / dt)) + 1
+    val = (lambda v: None if not np.isfinite(v) else float(v))  # noqa: E731
     tasks = [_task(plant, digest, sc, t_final, dt, 10 ** 9) for sc in scenarios]
     fulls = run_cached(full_run, tasks, cache, executor, progress, "held-out full runs")
     yi = [plant.output_labels.index(c) for c in COMPARED]
@@ -512,11 +516,9 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
             wall = time.perf_counter() - t0
             yr = res.y[:, ri]
             n = min(len(yr), len(yf))
-            full_len = int(round(t_final / dt)) + 1
             # compared over the samples both runs reached; a run that ended early is said so
             # (and a comparison over fewer than 10 samples is no comparison)
             e = nrmse(yr[:n], yf[:n]) if n >= 10 else np.full(len(COMPARED), np.nan)
-            val = (lambda v: None if not np.isfinite(v) else float(v))  # noqa: E731
             entry[label] = {"nrmse_rates": val(np.max(e[:3])), "nrmse_nutation": val(e[3]),
                             "nrmse_tips": val(np.max(e[4:])), "wall_s": wall,
                             "compared_until_s": float((n - 1) * dt),
