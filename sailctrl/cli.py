@@ -53,6 +53,7 @@ def _executor(args):
 
 def _cmd_reduce_hub(args, plant):
     from .reduction.hub_job import hub_reduce_job
+    from .reduction.hub_pipeline import held_out_text
     if args.tol is not None:
         raise SystemExit("sailctrl reduce: --tol is not supported for hub-frame models; give --order")
     summary = hub_reduce_job(plant, args.out, order=args.order, method=args.method,
@@ -71,7 +72,6 @@ def _cmd_reduce_hub(args, plant):
     for name, sc in summary["held_out"]["scenarios"].items():
         for label, e in sc.items():
             if isinstance(e, dict):
-                from .reduction.hub_pipeline import held_out_text
                 r = held_out_text(e)
                 print(f"  {name}, {label}: NRMSE hub rates {r['rates']}, nutation "
                       f"{r['nutation']}, tips {r['tips']}, cost ratio {r['cost']}{r['note']}")

@@ -280,6 +280,7 @@ class _MidpointRunner:
         self.so = so
         self.ser = self.h_ser = None          # serialized only when pickled (for workers)
         self.n, self.m, self.nsteps = sys.nstates, sys.ninputs, nsteps
+        self._eye = np.eye(self.n)
         self.h = dt / opts.substeps
         self.substeps, self.tol, self.max_iter = opts.substeps, opts.tol, opts.max_iter
         self.refresh = opts.refresh
@@ -311,8 +312,6 @@ class _MidpointRunner:
     def _step(self, x, u, h, f, fj):
         """One midpoint step of length ``h``; None when Newton does not converge."""
         import scipy.linalg as sla
-        n = self.n
-        eye = np.eye(n)
         z = x + h * np.asarray(f(x, u)).reshape(-1)
         # the last step's factorization, while the iteration contracts with it
         lu = self._lu[1] if self._lu is not None and self._lu[0] == h else None
@@ -334,7 +333,7 @@ class _MidpointRunner:
                 _, J = fj(xm, u)                      # slow contraction: a new Jacobian
                 fresh = True
             if fresh:
-                lu = sla.lu_factor(eye - 0.5 * h * np.asarray(J))
+                lu = sla.lu_factor(self._eye - 0.5 * h * np.asarray(J))
                 self._lu = (h, lu)
             prev = err
             z = z - sla.lu_solve(lu, G)
