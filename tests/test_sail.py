@@ -99,6 +99,7 @@ def test_spin_override_and_nutation_initial_state():
     ("hub.radius", 2.0, "hub.radius: must be smaller"),
     ("hub.inertia", [[1.0, 0, 0], [0, 1.0, 0], [0, 0, 5.0]], "hub.inertia: principal moments"),
     ("membrane.damping", -0.01, "membrane.damping: must be >= 0"),
+    ("tethers.center_anchor_angle", 75.0, "tethers.center_anchor_angle: must be within [-60, 60]"),
     ("srp.rcd_width", 1.0, "srp.rcd_width: reflectivity-control devices act through solar"),
 ])
 def test_bad_model_files_name_the_key(key, value, message):

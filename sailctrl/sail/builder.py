@@ -22,8 +22,14 @@ plane ``z = 0``, spin axis ``+z``:
 * a **tip tether** (cable) from each corner outward along the diagonal to
   a **tip mass** ``tip.mass`` (tips 1..4 counter-clockwise from ``(+x, +y)``);
 * **center tethers** (cables, with strain-rate damping): ``tethers.center_per_petal``
-  per petal, from inner-edge nodes of the petal radially inward to anchor
-  nodes on the hub's rim (radius ``hub.radius``, ``z = 0``);
+  per petal, from inner-edge nodes of the petal inward to anchor nodes on
+  the hub's rim (radius ``hub.radius``, ``z = 0``): radially, or with
+  ``tethers.center_anchor_angle`` the anchors turned about the spin axis by
+  that angle, alternately + and - along a petal's tethers (a V pattern,
+  mirror-symmetric on each petal).  Radial tethers meet a hub-sail twist
+  or tilt at right angles, so they stretch only to second order and their
+  damping hardly acts on those modes; turned anchors stretch them to first
+  order;
 * the **hub**: a rigid cluster (:func:`sailctrl.fem.rigid_cluster`) of
   ``hub.mass`` and inertia tensor ``hub.inertia`` about its centre (at the
   origin), the anchor nodes bound to it by stiff penalty links.  The anchor
@@ -65,6 +71,12 @@ __all__ = ["SCHEMA", "sail_spec", "build_sail", "SailGeometry"]
 
 def _nu(v):
     return None if -1.0 < v < 0.5 else f"must be in (-1, 0.5), got {v!r}"
+
+
+def _anchor_angle(v):
+    if not -60.0 <= v <= 60.0:
+        return f"must be within [-60, 60] deg, got {v!r}"
+    return None
 
 
 def _inertia(v):
@@ -148,6 +160,9 @@ SCHEMA = {
                            doc="axial stiffness of a center tether, N"),
         "center_damping": Field(float, default=5.0, nonnegative=True,
                                 doc="center tether damping, N s/m (while taut)"),
+        "center_anchor_angle": Field(float, default=0.0, check=_anchor_angle,
+                                     doc="anchor offset about the spin axis, deg, alternating "
+                                         "+/- along a petal's tethers (0 = radial)"),
         "tip_length": Field(float, default=1.0, positive=True, doc="tip tether length, m"),
         "tip_EA": Field(float, default=100.0, positive=True,
                         doc="axial stiffness of a tip tether, N"),
@@ -272,10 +287,13 @@ class SailGeometry:
                       f"nodes of a petal (mesh.n = {n}); use fewer or a finer mesh")
         anchors, ct = [], []
         P = np.vstack(pos)
+        off = np.radians(te["center_anchor_angle"])
         for k in range(4):
-            for i in cols:
+            for j, i in enumerate(cols):
                 node = self.petal_index[k][0, i]
-                p = P[node]
+                a = off if j % 2 == 0 else -off
+                c, s_ = np.cos(a), np.sin(a)
+                p = P[node] @ np.array([[c, s_, 0.0], [-s_, c, 0.0], [0.0, 0.0, 1.0]])
                 anchors.append(hub["radius"] * p / np.linalg.norm(p))
                 ct.append([node, nxt])
                 labels.append(f"anchor{len(anchors)}")

@@ -1,0 +1,145 @@
+"""Center-tether geometry and the hub-sail twist ("in-plane") mode it damps.
+
+Radial center tethers meet a twist of the hub against the sail at right angles: they stretch
+only to second order, so their damping hardly acts on that mode.  With
+``tethers.center_anchor_angle`` the anchors are turned about the spin axis (a V per petal)
+and a twist stretches every tether to first order, ``dl/dtheta = g``.  Hand solution for the
+small-amplitude twist mode (tethers taut, sail rigid in its plane, relative coordinate
+theta = hub - sail rotation): ``I_eff theta'' + c_t theta' + k_t theta = 0`` with
+``I_eff = I_hub I_sail / (I_hub + I_sail)``, ``k_t = sum EA/L0 g^2 + sum T/l (|dA|^2 - g^2)``
+(axial plus geometric stiffness), ``c_t = sum c g^2``; so ``omega = sqrt(k_t / I_eff)`` and
+the amplitude decays at ``sigma = c_t / (2 I_eff)``.
+"""
+
+import numpy as np
+import pytest
+from scipy.optimize import curve_fit
+
+import sailctrl
+
+EZ = np.array([0.0, 0.0, 1.0])
+
+
+def _center_tethers(p):
+    cab = p.structure.group("cable")
+    idx = [i for i, lab in enumerate(cab.labels) if lab.startswith("center_tether")]
+    return cab, idx
+
+
+def test_anchor_angle_turns_anchors_in_mirror_pairs():
+    """Truth: anchors stay on the hub rim at z = 0, turned by +-angle from their petal node's
+    azimuth, the pair of each petal mirror-symmetric; angle 0 is the radial layout."""
+    for ang in (0.0, 20.0):
+        p = sailctrl.load_model("ikaros", **{"mesh.n": 2, "tethers.center_anchor_angle": ang})
+        X = p.structure.X
+        cab, idx = _center_tethers(p)
+        turns = []
+        for i in idx:
+            node, anchor = cab.conn[i]
+            A, P = X[anchor], X[node]
+            assert np.hypot(A[0], A[1]) == pytest.approx(p.config["hub"]["radius"], rel=1e-12)
+            assert A[2] == pytest.approx(0.0, abs=1e-12)
+            d = np.degrees(np.arctan2(P[0] * A[1] - P[1] * A[0], P[:2] @ A[:2]))
+            turns.append(d)
+        assert np.allclose(np.abs(turns), ang, atol=1e-9)
+        assert np.allclose(np.array(turns[0::2]) + np.array(turns[1::2]), 0.0, atol=1e-9)
+    # the V leaves the equilibrium torque-free about the spin axis: same spin, same tilt
+    p0 = sailctrl.load_model("ikaros", **{"mesh.n": 2})
+    assert p.omega == p0.omega
+    assert p.meta["equilibrium"]["hub_tilt_rad"] == pytest.approx(
+        p0.meta["equilibrium"]["hub_tilt_rad"], rel=0.05)
+
+
+def twist_hand_solution(p, c):
+    """omega, sigma of the hub-sail twist mode from the equilibrium geometry (module doc)."""
+    s = p.structure
+    X = p.x_eq[:p.ndof].reshape(-1, 3)
+    hc = X[s.node_labels.index("hub_c")]
+    cab, idx = _center_tethers(p)
+    EA = np.broadcast_to(cab.EA, (cab.nel,))
+    k = ct = 0.0
+    for i in idx:
+        P, A = X[cab.conn[i, 0]], X[cab.conn[i, 1]]
+        d = P - A
+        lng = np.linalg.norm(d)
+        dA = np.cross(EZ, A - hc)
+        g = -(d / lng) @ dA
+        T = EA[i] * (lng - cab.L0[i]) / cab.L0[i]
+        assert T > 0                                        # taut at equilibrium
+        k += EA[i] / cab.L0[i] * g * g + T / lng * (dA @ dA - g * g)
+        ct += c * g * g
+    Ih = np.asarray(p.config["hub"]["inertia"])[2, 2]
+    Is = p.inertia_tensor(p.x_eq)[2, 2] - Ih
+    Ieff = Ih * Is / (Ih + Is)
+    return np.sqrt(k / Ieff), ct / (2.0 * Ieff), hc
+
+
+def twisted_state(p, dw, hc):
+    """x_eq with the hub (cluster and anchors) turning dw rad/s faster than the sail."""
+    x = p.x_eq.copy()
+    X = x[:p.ndof].reshape(-1, 3)
+    V = x[p.ndof:].reshape(-1, 3)
+    for i, lab in enumerate(p.structure.node_labels):
+        if lab.startswith(("hub", "anchor")):
+            V[i] += dw * np.cross(EZ, X[i] - hc)
+    return x
+
+
+def test_twist_mode_frequency_and_decay_match_hand_solution():
+    """Truth: the hand solution of the module doc.  Coarse sail, anchors turned 20 deg,
+    5 N s/m, a 2e-5 rad/s twist (stretch 6 um, below the tethers' pre-stretch: taut), 0.1 s
+    steps (the midpoint rule's phase error (w h)^2/12 is 0.2 %): a damped cosine fitted to
+    the hub's spin rate has the hand frequency (measured 1.573 vs 1.542 rad/s) and decay rate
+    (0.0545 vs 0.0553 1/s); angular momentum is conserved (the damping is internal)."""
+    c = 5.0
+    p = sailctrl.load_model("ikaros", **{"mesh.n": 2, "tethers.center_anchor_angle": 20.0,
+                                         "tethers.center_damping": c, "simulation.dt": 0.1})
+    w, sigma, hc = twist_hand_solution(p, c)
+    res = sailctrl.simulate(p, 120.0, x0=twisted_state(p, 2e-5, hc), dt=0.1)
+    assert res.success, res.message
+    t, y = res.t, res.output("wz")
+    y = y - np.mean(y)
+
+    def f(t, a, s, om, ph, b):
+        return a * np.exp(-s * t) * np.cos(om * t + ph) + b
+
+    fit, _ = curve_fit(f, t, y, p0=[np.max(np.abs(y)), sigma, w, 0.0, 0.0], maxfev=20000)
+    print(f"twist mode: omega {fit[2]:.4f} (hand {w:.4f}) rad/s, sigma {fit[1]:.5f} "
+          f"(hand {sigma:.5f}) 1/s")
+    assert fit[2] == pytest.approx(w, rel=0.05)
+    assert fit[1] == pytest.approx(sigma, rel=0.10)
+    L = p.angular_momentum(res.x[::50])
+    assert np.max(np.linalg.norm(L - L[0], axis=1)) <= 1e-10 * np.linalg.norm(L[0])
+
+
+def _swing(res, a, b):
+    m = (res.t >= a) & (res.t < b)
+    return float(np.ptp(res.output("wz")[m]))
+
+
+def test_in_plane_oscillation_decays_over_about_1000_s_with_v_tethers():
+    """The seed: after deployment "the in-plane oscillation continues for a while [and] gets
+    small around one thousand seconds after the second stage starts because of the damping
+    of the center tethers".  Coarse sail, the hub turning 0.005 rad/s (2.4 % of the spin)
+    faster than the sail, 1000 s.  Anchors turned 20 deg, 0.5 N s/m: the hub's spin-rate swing
+    falls to below a quarter by 900-1000 s (measured 8.5e-3 -> 1.2e-3 rad/s), energy falls
+    monotonically, angular momentum is conserved.  Radial tethers (5 N s/m, ten times the
+    damping) do not do it: the swing still exceeds 40 % of its start (measured 4.1e-3; the
+    twist energy goes into nutation, which grows to 1.8 deg)."""
+    runs = {}
+    for ang, c in ((20.0, 0.5), (0.0, 5.0)):
+        p = sailctrl.load_model("ikaros", **{"mesh.n": 2, "tethers.center_anchor_angle": ang,
+                                             "tethers.center_damping": c})
+        hc = p.structure.X[p.structure.node_labels.index("hub_c")]
+        res = sailctrl.simulate(p, 1000.0, x0=twisted_state(p, 0.005, hc))
+        assert res.success, res.message
+        first, last = _swing(res, 0.0, 100.0), _swing(res, 900.0, 1000.0)
+        print(f"anchor angle {ang:g} deg, {c:g} N s/m: wz swing {first:.3e} -> {last:.3e} rad/s")
+        runs[ang] = (first, last)
+        if ang:
+            E = p.energy(res.x[::10])
+            assert np.all(np.diff(E) <= 1e-9 * E[0]) and E[-1] < E[0]
+            L = p.angular_momentum(res.x[::50])
+            assert np.max(np.linalg.norm(L - L[0], axis=1)) <= 1e-10 * np.linalg.norm(L[0])
+    assert runs[20.0][1] < 0.25 * runs[20.0][0]
+    assert runs[0.0][1] > 0.4 * runs[0.0][0]
