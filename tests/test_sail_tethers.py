@@ -9,6 +9,10 @@ theta = hub - sail rotation): ``I_eff theta'' + c_t theta' + k_t theta = 0`` wit
 ``I_eff = I_hub I_sail / (I_hub + I_sail)``, ``k_t = sum EA/L0 g^2 + sum T/l (|dA|^2 - g^2)``
 (axial plus geometric stiffness), ``c_t = sum c g^2``; so ``omega = sqrt(k_t / I_eff)`` and
 the amplitude decays at ``sigma = c_t / (2 I_eff)``.
+
+A tilt of the hub against the sail moves in-plane anchors out of the tethers' plane: second
+order again.  ``tethers.center_anchor_z`` puts a petal's anchors alternately above and below
+the sail plane (two rows on the hub's side), which couples hub and sail in tilt to first order.
 """
 
 import numpy as np
@@ -30,7 +34,8 @@ def test_anchor_angle_turns_anchors_in_mirror_pairs():
     """Truth: anchors stay on the hub rim at z = 0, turned by +-angle from their petal node's
     azimuth, the pair of each petal mirror-symmetric; angle 0 is the radial layout."""
     for ang in (0.0, 20.0):
-        p = sailctrl.load_model("ikaros", **{"mesh.n": 2, "tethers.center_anchor_angle": ang})
+        p = sailctrl.load_model("ikaros", **{"mesh.n": 2, "tethers.center_anchor_angle": ang,
+                                             "tethers.center_anchor_z": 0.3 if ang else 0.0})
         X = p.structure.X
         cab, idx = _center_tethers(p)
         turns = []
@@ -38,15 +43,18 @@ def test_anchor_angle_turns_anchors_in_mirror_pairs():
             node, anchor = cab.conn[i]
             A, P = X[anchor], X[node]
             assert np.hypot(A[0], A[1]) == pytest.approx(p.config["hub"]["radius"], rel=1e-12)
-            assert A[2] == pytest.approx(0.0, abs=1e-12)
+            assert abs(A[2]) == pytest.approx(0.3 if ang else 0.0, abs=1e-12)
             d = np.degrees(np.arctan2(P[0] * A[1] - P[1] * A[0], P[:2] @ A[:2]))
             turns.append(d)
         assert np.allclose(np.abs(turns), ang, atol=1e-9)
         assert np.allclose(np.array(turns[0::2]) + np.array(turns[1::2]), 0.0, atol=1e-9)
-    # the V leaves the equilibrium torque-free about the spin axis: same spin, same tilt
+        za = X[cab.conn[idx, 1], 2]
+        assert np.allclose(za[0::2] + za[1::2], 0.0, atol=1e-12)
+    # the V leaves the equilibrium torque-free about the spin axis: same spin and tilt
     p0 = sailctrl.load_model("ikaros", **{"mesh.n": 2})
-    assert p.omega == p0.omega
-    assert p.meta["equilibrium"]["hub_tilt_rad"] == pytest.approx(
+    p1 = sailctrl.load_model("ikaros", **{"mesh.n": 2, "tethers.center_anchor_angle": 20.0})
+    assert p1.omega == p0.omega
+    assert p1.meta["equilibrium"]["hub_tilt_rad"] == pytest.approx(
         p0.meta["equilibrium"]["hub_tilt_rad"], rel=0.05)
 
 
@@ -143,3 +151,45 @@ def test_in_plane_oscillation_decays_over_about_1000_s_with_v_tethers():
             assert np.max(np.linalg.norm(L - L[0], axis=1)) <= 1e-10 * np.linalg.norm(L[0])
     assert runs[20.0][1] < 0.25 * runs[20.0][0]
     assert runs[0.0][1] > 0.4 * runs[0.0][0]
+
+
+def _amplitude(res, label, a, b):
+    m = (res.t >= a) & (res.t < b)
+    return 0.5 * float(np.ptp(res.output(label)[m]))
+
+
+def test_nutation_decays_by_the_energy_sink_with_two_row_anchors():
+    """Truth (physics.md section 9, the energy sink): at constant |H| the nutation energy is
+    ``E_nut = H^2/2 sin^2(theta) (1/I_t - 1/I_s)``; internal dissipation Delta E shrinks it, so
+    for a major-axis spinner (I_s/I_t = 1.9) the nutation amplitude falls as
+    ``(A1/A0)^2 = 1 - Delta E / E_nut(theta0)``.  Coarse sail, 1 deg nutation, 1000 s.
+    Anchors 0.3 m above and below the sail plane: energy falls 4.0e-3 J of E_nut = 5.2e-3 J,
+    the hub's transverse-rate amplitude falls from 1.39e-2 to 7.1e-3 rad/s,
+    (A1/A0)^2 = 0.26 against 1 - Delta E / E_nut = 0.22.  The dissipation is the film's
+    (with center_damping = 0 it is 3.9e-3 J): the stiff tilt coupling makes the nutation
+    work the membrane.  In-plane anchors (the default): the amplitude does not fall
+    (1.05e-2 -> 1.09e-2 rad/s over the same 1000 s)."""
+    ratios = {}
+    for z in (0.3, 0.0):
+        p = sailctrl.load_model("ikaros", **{"mesh.n": 2, "tethers.center_anchor_z": z})
+        x0 = p.initial_state(nutation_deg=1.0)
+        res = sailctrl.simulate(p, 1000.0, x0=x0)
+        assert res.success, res.message
+        a0, a1 = _amplitude(res, "wx", 0.0, 100.0), _amplitude(res, "wx", 900.0, 1000.0)
+        E = p.energy(res.x[::10])
+        assert np.all(np.diff(E) <= 1e-9 * E[0])
+        L = p.angular_momentum(res.x[::50])
+        assert np.max(np.linalg.norm(L - L[0], axis=1)) <= 1e-10 * np.linalg.norm(L[0])
+        I = p.inertia_tensor(p.x_eq)
+        H = np.linalg.norm(L[0])
+        E_nut = 0.5 * H * H * np.sin(np.radians(1.0)) ** 2 * (
+            2.0 / (I[0, 0] + I[1, 1]) - 1.0 / I[2, 2])
+        dE = float(E[0] - E[-1])
+        print(f"anchor z {z:g} m: wx amplitude {a0:.3e} -> {a1:.3e} rad/s, (A1/A0)^2 "
+              f"{(a1 / a0) ** 2:.3f}; energy drop {dE:.3e} J of E_nut {E_nut:.3e} J, "
+              f"1 - dE/E_nut = {1 - dE / E_nut:.3f}")
+        ratios[z] = (a1 / a0, dE / E_nut)
+    r, f = ratios[0.3]
+    assert r < 0.6
+    assert r * r == pytest.approx(1.0 - f, abs=0.1)
+    assert ratios[0.0][0] > 0.85

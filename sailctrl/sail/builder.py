@@ -163,6 +163,9 @@ SCHEMA = {
         "center_anchor_angle": Field(float, default=0.0, check=_anchor_angle,
                                      doc="anchor offset about the spin axis, deg, alternating "
                                          "+/- along a petal's tethers (0 = radial)"),
+        "center_anchor_z": Field(float, default=0.0, nonnegative=True,
+                                 doc="anchor height off the sail plane, m, alternating +/- "
+                                     "along a petal's tethers (0 = in the plane)"),
         "tip_length": Field(float, default=1.0, positive=True, doc="tip tether length, m"),
         "tip_EA": Field(float, default=100.0, positive=True,
                         doc="axial stiffness of a tip tether, N"),
@@ -294,7 +297,9 @@ class SailGeometry:
                 a = off if j % 2 == 0 else -off
                 c, s_ = np.cos(a), np.sin(a)
                 p = P[node] @ np.array([[c, s_, 0.0], [-s_, c, 0.0], [0.0, 0.0, 1.0]])
-                anchors.append(hub["radius"] * p / np.linalg.norm(p))
+                p = hub["radius"] * p / np.linalg.norm(p)
+                p[2] = te["center_anchor_z"] * (1.0 if j % 2 == 0 else -1.0)
+                anchors.append(p)
                 ct.append([node, nxt])
                 labels.append(f"anchor{len(anchors)}")
                 nxt += 1
