@@ -132,6 +132,31 @@ def test_nutation_damped_rate_and_lqr(plant):
     assert times["nutation_lqr"] < times["nutation_rate"]
 
 
+def test_nutation_weight_uses_the_body_angular_momentum(plant):
+    """Truth: for a rigid body the hub-axes angular momentum is ``J w``, so its rows along the
+    rate subsystem are ``J C_w``; an LQR weighting the nutation angle (``q_nutation``, the
+    transverse momentum over |H|) alone damps 5 deg below 0.1 deg in the 0.2 N m bound; a
+    design model without ``body_angular_momentum`` is refused by name."""
+    from sailctrl.control.linear import body_momentum_rows
+    lin = spin_linearization(plant)
+    assert np.allclose(body_momentum_rows(plant, lin), plant.inertia @ lin.C_w, rtol=1e-7,
+                       atol=1e-6)
+    ctrl = LQRNutation.design(plant, 1.0, q_transverse=1e-6, q_spin=1e4, q_nutation=1e6,
+                              r=1.0, torque_max=0.2)
+    res = run_closed_loop(plant, ctrl, 400.0, x0=plant.initial_state(nutation_deg=5.0),
+                          actuators=Actuators(torque_max=0.2))
+    assert res.metrics["nutation_tail_max_deg"] < 0.1
+
+    class NoMomentum:
+        def __getattr__(self, name):
+            if name == "body_angular_momentum":
+                raise AttributeError(name)
+            return getattr(plant, name)
+
+    with pytest.raises(ParameterError, match="body_angular_momentum"):
+        body_momentum_rows(NoMomentum(), lin)
+
+
 def test_lqg_with_noise_and_delay(plant):
     """LQG (Kalman filter forced) with gyro noise and a one-sample delay still damps the nutation."""
     ctrl = LQRNutation.design(plant, 1.0, q_transverse=1e4, q_spin=1e4, r=1.0,

@@ -23,7 +23,8 @@ A controller file (TOML, validated on load; errors name the dotted key)::
     tip_deflection_max = 0.5       # m (MPC; ignored with a note when the model has no tips)
     [sensors]  rate_noise, attitude_noise, delay, seed
     [rate]     gain
-    [lqr]      q_transverse, q_spin, q_states, r, estimator, rate_noise, process_noise
+    [lqr]      q_transverse, q_spin, q_states, q_nutation, r, estimator, rate_noise,
+               process_noise
     [mpc]      horizon, q_pointing, q_rate, r, terminal_weight, soft, slack_weight,
                output_max, estimator, solver, qpsol, compiled, hessian, sqp_iterations,
                substeps, max_iter
@@ -130,6 +131,9 @@ CONTROLLER_SCHEMA = {
                               doc="weight on transverse rates, 1/(rad/s)^2"),
         "q_spin": Field(float, default=1e4, positive=True, doc="weight on the spin rate"),
         "q_states": Field(float, default=1e-6, positive=True, doc="weight on every state"),
+        "q_nutation": Field(float, default=0.0, nonnegative=True,
+                            doc="weight on the nutation angle (transverse body angular "
+                                "momentum / |H|), 1/rad^2; needs body_angular_momentum"),
         "r": Field(float, default=1.0, positive=True, doc="torque weight, 1/(N m)^2"),
         "estimator": Field(str, default="auto", check=_estimator, doc="Kalman filter use"),
         "rate_noise": Field(float, default=1e-4, positive=True, doc="KF gyro noise, rad/s"),
@@ -262,6 +266,7 @@ def build_controller(cfg, design_model):
         q = cfg["lqr"]
         return LQRNutation.design(design_model, dt, q_transverse=q["q_transverse"],
                                   q_spin=q["q_spin"], q_states=q["q_states"], r=q["r"],
+                                  q_nutation=q["q_nutation"],
                                   estimator=q["estimator"], rate_noise=q["rate_noise"],
                                   process_noise=q["process_noise"], torque_max=b["torque_max"])
     m = cfg["mpc"]

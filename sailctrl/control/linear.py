@@ -31,7 +31,8 @@ import scipy.linalg as sla
 from ..errors import ParameterError
 from ..systems import is_symbolic, operating_point
 
-__all__ = ["SpinLinearization", "spin_linearization", "skew", "rotvec_from_quat"]
+__all__ = ["SpinLinearization", "spin_linearization", "skew", "rotvec_from_quat",
+           "body_momentum", "body_momentum_rows"]
 
 RATES = ("wx", "wy", "wz")
 NONSMOOTH = ("nutation",)
@@ -237,3 +238,30 @@ def spin_linearization(sys, x_eq=None, u_eq=None, *, tol=1e-6, strict=True):
     return SpinLinearization(Aa, Ba, Ca, D[keep], [labels_out[i] for i in keep],
                              list(sys.input_labels), y_eq[keep], u_eq, w_eq, omega,
                              w_eq / omega, rest, x_eq, C_w, notes)
+
+
+def body_momentum(sys, x):
+    """Angular momentum in hub axes of a design-model state (``sys.body_angular_momentum``)."""
+    fun = getattr(sys, "body_angular_momentum", None)
+    if fun is None:
+        raise ParameterError(f"the design model {getattr(sys, 'name', sys)!r} has no "
+                             "body_angular_momentum(x): q_nutation needs it (rigid and "
+                             "reduced sail models have it)")
+    return np.asarray(fun(np.asarray(x, dtype=float)), dtype=float).reshape(3)
+
+
+def body_momentum_rows(sys, lin, rel=1e-6):
+    """``C_H`` (3 x nrest): the hub-axes angular momentum's derivative along ``dx_r``.
+
+    Central differences about ``lin.x_eq`` over the rest states (the hub-axes momentum
+    does not depend on the attitude).
+    """
+    x0 = np.asarray(lin.x_eq, dtype=float)
+    C = np.zeros((3, lin.nrest))
+    for k, i in enumerate(lin.rest_states):
+        e = rel * max(1.0, abs(x0[i]))
+        xp, xm = x0.copy(), x0.copy()
+        xp[i] += e
+        xm[i] -= e
+        C[:, k] = (body_momentum(sys, xp) - body_momentum(sys, xm)) / (2.0 * e)
+    return C

@@ -18,7 +18,7 @@ import numpy as np
 from ..errors import ParameterError
 from .base import HUB_TORQUES, Controller
 from .estimation import design_kalman
-from .linear import spin_linearization
+from .linear import body_momentum, body_momentum_rows, spin_linearization
 
 __all__ = ["RateFeedback", "LQRNutation"]
 
@@ -96,7 +96,8 @@ class LQRNutation(Controller):
 
     @classmethod
     def design(cls, model, dt, *, q_transverse=1.0, q_spin=1.0, q_states=1e-6, r=1.0,
-               estimator="auto", rate_noise=1e-4, process_noise=1e-5, torque_max=None):
+               q_nutation=0.0, estimator="auto", rate_noise=1e-4, process_noise=1e-5,
+               torque_max=None):
         """Design on ``model`` (any plant with hub-rate outputs and torque inputs).
 
         Parameters
@@ -111,6 +112,13 @@ class LQRNutation(Controller):
             A small weight on every state of the subsystem (keeps Q positive definite).
         r : float
             Weight on each torque, 1/(N m)^2.
+        q_nutation : float
+            Weight on the nutation angle, 1/rad^2: ``theta = |P dH| / |H|`` with ``dH``
+            the deviation of the angular momentum in hub axes and ``P`` the projection
+            off the spin axis (:func:`~sailctrl.control.linear.body_momentum_rows`).
+            Weighting the hub rates alone lets the LQR stop the hub while the film
+            still carries transverse momentum: on a flexible craft the nutation then
+            stays.  Needs a design model with ``body_angular_momentum(x)``.
         estimator : {"auto", "kalman", "none"}
             ``"auto"``: a Kalman filter only when the gyro does not determine the state.
         rate_noise, process_noise : float
@@ -128,6 +136,12 @@ class LQRNutation(Controller):
         s = lin.spin_axis
         Qw = q_transverse * (np.eye(3) - np.outer(s, s)) + q_spin * np.outer(s, s)
         Q = lin.C_w.T @ Qw @ lin.C_w + q_states * np.eye(lin.nrest)
+        if q_nutation > 0:
+            C_H = body_momentum_rows(model, lin)
+            H = np.linalg.norm(body_momentum(model, lin.x_eq))
+            CP = (np.eye(3) - np.outer(s, s)) @ C_H / H
+            Q = Q + q_nutation * CP.T @ CP
+        Q = 0.5 * (Q + Q.T)
         K, _, E = ct.dlqr(Ad, Bd, Q, r * np.eye(3))
         determined = lin.C_w.shape == (3, 3) and np.linalg.cond(lin.C_w) < 1e8
         kf = None

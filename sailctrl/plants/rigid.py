@@ -169,6 +169,10 @@ class RigidSpacecraft(SymbolicSystem):
                         for r in X])
         return out[0] if single else out
 
+    def body_angular_momentum(self, x):
+        """Angular momentum in body axes ``J w`` (N m s) of one state."""
+        return self.inertia @ np.asarray(x, dtype=float)[4:7]
+
     def spin_axis_inertial(self, x):
         """The spin axis ``R(q) s`` in inertial axes, per state row."""
         X, single = self._rows(x)

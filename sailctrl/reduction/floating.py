@@ -412,7 +412,11 @@ class FloatingFrameModel(SymbolicSystem):
         """Inertial angular momentum about the mass centre, ``R(q) dT/domega``."""
         z = np.asarray(z, dtype=float)
         R = quat_to_matrix(z[:4] / np.linalg.norm(z[:4]))
-        return R @ np.asarray(self._p_om(z)).ravel()
+        return R @ self.body_angular_momentum(z)
+
+    def body_angular_momentum(self, z):
+        """Angular momentum about the mass centre in hub axes, ``dT/domega`` (N m s)."""
+        return np.asarray(self._p_om(np.asarray(z, dtype=float))).ravel()
 
     def kinetic_energy(self, z):
         return float(self._T(np.asarray(z, dtype=float)))
