@@ -171,7 +171,8 @@ def test_nutation_decays_by_the_energy_sink_with_two_row_anchors():
     (1.05e-2 -> 1.09e-2 rad/s over the same 1000 s)."""
     ratios = {}
     for z in (0.3, 0.0):
-        p = sailctrl.load_model("ikaros", **{"mesh.n": 2, "tethers.center_anchor_z": z})
+        p = sailctrl.load_model("ikaros", **{"mesh.n": 2, "tethers.center_anchor_z": z,
+                                             "tethers.center_anchor_angle": 0.0})
         x0 = p.initial_state(nutation_deg=1.0)
         res = sailctrl.simulate(p, 1000.0, x0=x0)
         assert res.success, res.message
@@ -193,3 +194,27 @@ def test_nutation_decays_by_the_energy_sink_with_two_row_anchors():
     assert r < 0.6
     assert r * r == pytest.approx(1.0 - f, abs=0.1)
     assert ratios[0.0][0] > 0.85
+
+
+def test_v_and_two_row_layout_shows_both_seed_behaviours():
+    """One layout with both seed behaviours (coarse sail, 1000 s each): anchors turned 20 deg
+    and 0.1 m off the plane, 0.5 N s/m.  The 0.005 rad/s twist's spin-rate swing falls below a
+    quarter (measured 6.7e-3 over the first 100 s -> 1.2e-3 rad/s over 900-1000 s) and a 1 deg
+    nutation decays (transverse-rate amplitude 1.38e-2 -> 8.6e-3 rad/s) with the energy
+    monotone.  Not the default (README: the reduced models and the undamped runs change)."""
+    over = {"mesh.n": 2, "tethers.center_anchor_angle": 20.0, "tethers.center_anchor_z": 0.1,
+            "tethers.center_damping": 0.5}
+    p = sailctrl.load_model("ikaros", **over)
+    hc = p.structure.X[p.structure.node_labels.index("hub_c")]
+    res = sailctrl.simulate(p, 1000.0, x0=twisted_state(p, 0.005, hc))
+    assert res.success, res.message
+    first, last = _swing(res, 0.0, 100.0), _swing(res, 900.0, 1000.0)
+    print(f"in-plane swing {first:.3e} -> {last:.3e} rad/s")
+    assert last < 0.25 * first
+    res = sailctrl.simulate(p, 1000.0, x0=p.initial_state(nutation_deg=1.0))
+    assert res.success, res.message
+    a0, a1 = _amplitude(res, "wx", 0.0, 100.0), _amplitude(res, "wx", 900.0, 1000.0)
+    print(f"nutation: wx amplitude {a0:.3e} -> {a1:.3e} rad/s")
+    assert a1 < 0.7 * a0
+    E = p.energy(res.x[::10])
+    assert np.all(np.diff(E) <= 1e-9 * E[0]) and E[-1] < E[0]
