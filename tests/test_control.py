@@ -361,3 +361,16 @@ def test_reduced_sail_lqg_runs_against_the_finite_element_sail(tmp_path):
     dev = np.abs(np.degrees(z["y"][:, lab.index("nutation")]) - lqr["metrics"]["nutation_offset_deg"])
     assert np.min(dev[:31]) < 0.5
     assert np.max(dev[100:]) < 1.0          # stays damped: no growth after the transient
+
+
+def test_settling_time_needs_the_hold_window():
+    """A signal that enters the band only in the last samples has not settled."""
+    from sailctrl.control.closed_loop import settling_time
+    t = np.arange(0.0, 101.0)
+    err = np.where(t < 97, 1.0, 0.0)
+    assert settling_time(t, err, 0.5) == 97.0
+    assert settling_time(t, err, 0.5, min_hold=10.0) is None
+    err = np.where(t < 50, 1.0, 0.0)
+    assert settling_time(t, err, 0.5, min_hold=10.0) == 50.0
+    err[-1] = np.nan                               # a failed run's last row is outside
+    assert settling_time(t, err, 0.5) is None

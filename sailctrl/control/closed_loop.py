@@ -56,15 +56,57 @@ def spin_axis_of(plant):
     return np.array([0.0, 0.0, 1.0]) if s is None else np.asarray(s, float) / np.linalg.norm(s)
 
 
-def settling_time(t, err, tol):
-    """First time after which ``err`` stays within ``tol`` (None if it ends outside)."""
+def settling_time(t, err, tol, min_hold=0.0):
+    """First time after which ``err`` stays within ``tol`` (None if it ends outside).
+
+    ``min_hold`` (s): the stay inside must last at least that long before the run ends
+    (None otherwise): an oscillation passing through the band in the last samples has not
+    settled.
+    """
     err = np.asarray(err)
-    outside = np.nonzero(err > tol)[0]
+    outside = np.nonzero(~(err <= tol))[0]          # NaN (a failed run's rows) counts outside
     if len(outside) == 0:
         return float(t[0])
     if outside[-1] == len(err) - 1:
         return None
-    return float(t[outside[-1] + 1])
+    ts = float(t[outside[-1] + 1])
+    return ts if float(t[-1]) - ts >= min_hold else None
+
+
+def quat_rotate_inverse(q, v):
+    """``R(q)^T v`` for rows of quaternions ``q`` and rows (or one) of vectors ``v``."""
+    q = np.atleast_2d(np.asarray(q, dtype=float)).copy()
+    q[:, 1:] *= -1.0
+    return quat_rotate(q, v)
+
+
+def nutation_deviation_deg(plant, x, y, output_labels, spin_axis):
+    """Angle between the angular momentum in hub axes and the hub's spin axis, deg, per sample.
+
+    The nutation measured as a vector: at the spinning relative equilibrium H lies along the
+    spin axis ``s`` (the direction of the equilibrium's hub rates), so this angle is zero
+    there and grows with any nutation, whichever way the hub's body z axis is tilted.  (The
+    difference of the ``nutation`` output and its equilibrium value is a difference of cone
+    angles: it passes through zero every cycle when the nutation is smaller than the tilt.)
+    None when the plant has no ``angular_momentum(x)`` or no quaternion outputs.
+    """
+    fun = getattr(plant, "angular_momentum", None)
+    if fun is None or x is None or not all(q in output_labels for q in _Q):
+        return None
+    X = np.asarray(x, dtype=float)
+    ok = np.all(np.isfinite(X), axis=1)
+    H = np.full((len(X), 3), np.nan)
+    try:
+        H[ok] = np.asarray(fun(X[ok]), dtype=float).reshape(-1, 3)
+    except (ValueError, TypeError, IndexError):
+        H[ok] = np.array([np.asarray(fun(r), dtype=float).reshape(3) for r in X[ok]])
+    Q = np.asarray(y, dtype=float)[:, [list(output_labels).index(q) for q in _Q]]
+    out = np.full(len(X), np.nan)
+    hb = quat_rotate_inverse(Q[ok], H[ok])
+    hb /= np.linalg.norm(hb, axis=1, keepdims=True)
+    s = np.asarray(spin_axis, dtype=float) / np.linalg.norm(spin_axis)
+    out[ok] = np.degrees(np.arctan2(np.linalg.norm(np.cross(hb, s), axis=1), hb @ s))
+    return out
 
 
 @dataclass
@@ -264,12 +306,15 @@ def run_closed_loop(plant, controller, t_final, *, x0=None, sensors=None, actuat
         return np.clip(u, lo, hi)
 
     res = simulate(plant, t_final, dt=controller.dt, x0=x0, u=feedback, progress=progress)
+    s_axis = spin_axis_of(plant)
     metrics = closed_loop_metrics(res.t, res.y, res.u, out_labels, in_labels,
                                   target_axis=target_axis,
-                                  spin_axis=spin_axis_of(plant) if spin_axis is None else spin_axis,
+                                  spin_axis=s_axis if spin_axis is None else spin_axis,
                                   nutation_tol_deg=nutation_tol_deg,
                                   pointing_tol_deg=pointing_tol_deg,
-                                  nutation_offset_deg=_equilibrium_nutation_deg(plant))
+                                  nutation_offset_deg=_equilibrium_nutation_deg(plant),
+                                  nutation_deviation=nutation_deviation_deg(
+                                      plant, getattr(res, "x", None), res.y, out_labels, s_axis))
     metrics["status"] = int(res.status)
     return ClosedLoopResult(res.t, res.y, res.u, out_labels, in_labels, metrics,
                             controller.info(), res.status, res.message)
@@ -293,11 +338,14 @@ def _equilibrium_nutation_deg(plant):
 
 def closed_loop_metrics(t, y, u, output_labels, input_labels, *, target_axis=None,
                         spin_axis=(0.0, 0.0, 1.0), nutation_tol_deg=0.1, pointing_tol_deg=0.5,
-                        nutation_offset_deg=0.0):
+                        nutation_offset_deg=0.0, nutation_deviation=None):
     """The metrics of :class:`ClosedLoopResult` from time series (JSON-compatible).
 
-    The nutation metrics measure ``|nutation - nutation_offset_deg|``: the nutation output's
-    deviation from its value at the spinning equilibrium (see ``_equilibrium_nutation_deg``).
+    The nutation metrics measure ``nutation_deviation`` (deg per sample, the vector measure
+    of :func:`nutation_deviation_deg`) when given, else ``|nutation - nutation_offset_deg|``:
+    the nutation output's deviation from its value at the spinning equilibrium (see
+    ``_equilibrium_nutation_deg``); ``nutation_measure`` says which.  Decay and settling
+    times need the stay in the band to last ``max(5 dt, t_final / 10)``.
     """
     m = {"t_final": float(t[-1]), "samples": int(len(t))}
     dt = float(t[1] - t[0]) if len(t) > 1 else 0.0
@@ -307,8 +355,13 @@ def closed_loop_metrics(t, y, u, output_labels, input_labels, *, target_axis=Non
         m["torque_max_used"] = [float(v) for v in np.abs(U).max(axis=0)]
         m["torque_impulse_Nms"] = float(np.abs(U).sum() * dt)
         m["torque_rms"] = float(np.sqrt(np.mean(np.sum(U**2, axis=1))))
+    hold = max(5.0 * dt, 0.1 * (float(t[-1]) - float(t[0]))) if len(t) > 1 else 0.0
     if "nutation" in output_labels:
         nut = np.abs(np.degrees(y[:, output_labels.index("nutation")]) - nutation_offset_deg)
+        m["nutation_measure"] = "|nutation - nutation_offset_deg|"
+        if nutation_deviation is not None:
+            nut = np.asarray(nutation_deviation, dtype=float)
+            m["nutation_measure"] = "angle(H in hub axes, spin axis)"
         m["nutation_offset_deg"] = float(nutation_offset_deg)
         m["nutation_initial_deg"] = float(nut[0])
         m["nutation_final_deg"] = float(nut[-1])
@@ -317,7 +370,7 @@ def closed_loop_metrics(t, y, u, output_labels, input_labels, *, target_axis=Non
         tail = nut[len(nut) // 2:]
         m["nutation_tail_rms_deg"] = float(np.sqrt(np.mean(tail ** 2)))
         m["nutation_tail_max_deg"] = float(np.max(tail))
-        m["nutation_decay_time_s"] = settling_time(t, nut, nutation_tol_deg)
+        m["nutation_decay_time_s"] = settling_time(t, nut, nutation_tol_deg, hold)
         m["nutation_tol_deg"] = float(nutation_tol_deg)
     if target_axis is not None and all(q in output_labels for q in _Q):
         a_star = np.asarray(target_axis, float) / np.linalg.norm(target_axis)
@@ -326,6 +379,6 @@ def closed_loop_metrics(t, y, u, output_labels, input_labels, *, target_axis=Non
         err = np.degrees(np.arccos(np.clip(a @ a_star, -1.0, 1.0)))
         m["pointing_initial_deg"] = float(err[0])
         m["pointing_final_error_deg"] = float(err[-1])
-        m["pointing_settling_time_s"] = settling_time(t, err, pointing_tol_deg)
+        m["pointing_settling_time_s"] = settling_time(t, err, pointing_tol_deg, hold)
         m["pointing_tol_deg"] = float(pointing_tol_deg)
     return m
