@@ -144,7 +144,8 @@ def _cmd_export(args):
 def _cmd_run(args):
     from .run_job import run_job
     rep = run_job(args.out, mesh_n=args.mesh_n, order=args.order, t_held_out=args.t_held_out,
-                  check_c_code=args.check_c, progress=not args.quiet, executor=_executor(args))
+                  check_c_code=args.check_c, progress=not args.quiet, executor=_executor(args),
+                  mpc_t_final=args.mpc_t_final)
     print((Path(args.out) / "report.md").read_text())
     print(f"wrote {Path(args.out) / 'report.json'} in {rep['wall_s']:.0f} s")
 
@@ -225,7 +226,7 @@ def build_parser():
     d.add_argument("--quiet", action="store_true", help="no progress bars")
     d.set_defaults(func=_cmd_design)
     rn = sub.add_parser("run", help="the whole chain on the sail: reduce, export, nutation "
-                                    "damping against the FE sail, one report")
+                                    "damping and MPC re-pointing against the FE sail, one report")
     rn.add_argument("--out", required=True, help="output directory")
     rn.add_argument("--mesh-n", type=int, default=2,
                     help="mesh.n of the sail (default 2: 249 DOF, a few minutes; 7 = 1509 DOF)")
@@ -234,6 +235,8 @@ def build_parser():
                     help="horizon of the held-out comparisons, s")
     rn.add_argument("--check-c", action="store_true",
                     help="compile the exported C, check it against Python and time it (slow)")
+    rn.add_argument("--mpc-t-final", type=float, default=120.0,
+                    help="horizon of the 10 deg MPC re-pointing runs, s (0: leave them out)")
     rn.add_argument("--dask", metavar="ADDRESS", help="full-order runs on a dask scheduler")
     rn.add_argument("--quiet", action="store_true")
     rn.set_defaults(func=_cmd_run)

@@ -21,6 +21,12 @@ from .errors import ParameterError
 __all__ = ["run_job", "rhs_microseconds"]
 
 
+def _bound(summary):
+    """The tip bound of a design summary's controller file (None if it has none)."""
+    from .control.design import load_controller
+    return load_controller(summary["controller_file"])["bounds"]["tip_deflection_max"]
+
+
 def rhs_microseconds(c_dir, rom, prefix="rom", batch=2000, repeats=5):
     """Median time (us) of one right-hand-side evaluation of the compiled C model.
 
@@ -44,7 +50,7 @@ def rhs_microseconds(c_dir, rom, prefix="rom", batch=2000, repeats=5):
 
 
 def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, progress=True,
-            executor=None):
+            executor=None, mpc_t_final=120.0):
     """Run the chain and write ``out/report.json`` and ``out/report.md``; return the report.
 
     Parameters
@@ -61,8 +67,14 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
         Compile the exported C with gcc, compare it with Python and time one right-hand
         side (default False: gcc -O2 needs more than 5 minutes for a 12-shape model that
         keeps every element; with ECSW it takes seconds, ``sailctrl export``).
+    mpc_t_final : float
+        Horizon (s) of the two 10 deg re-pointing closed loops against the FE sail, linear
+        MPC designed on the reduced model (``controllers/attitude_mpc_sail.toml``) and on the
+        rigid equivalent (``attitude_mpc_sail_rigid.toml``); 0 leaves them out.
     """
     from .control.design import design_job
+    if not mpc_t_final >= 0:
+        raise ParameterError(f"mpc_t_final must be >= 0 s, got {mpc_t_final!r}")
     from .export.codegen import check_c, export_c
     from .models import load_model
     from .reduction.hub_pipeline import held_out_text
@@ -88,6 +100,14 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
     lqr = design_job("nutation_lqr_sail", out / "lqr",
                      overrides={**over, "design.model": f"rom:{out / 'rom'}"}, progress=progress)
     rate = design_job("nutation_rate_sail", out / "rate", overrides=over, progress=progress)
+    mpc = {}
+    if mpc_t_final > 0:
+        for label, name, extra in (("reduced", "attitude_mpc_sail", {"design.model":
+                                                                   f"rom:{out / 'rom'}"}),
+                                   ("rigid", "attitude_mpc_sail_rigid", {})):
+            mpc[label] = design_job(name, out / f"mpc_{label}",
+                                    overrides={**over, **extra, "run.t_final": mpc_t_final},
+                                    progress=progress)
 
     report = {
         "plant": {"model": "ikaros", "mesh.n": mesh_n, "dof": plant.ndof},
@@ -103,10 +123,22 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
                     "torque_impulse_Nms": s["torque_impulse_Nms"],
                     "torque_max_used": s["torque_max_used"]}
             for label, s in (("lqr", lqr), ("rate", rate))},
+        "repointing": {
+            label: {"design_model": s["design_model"], "t_final": s["metrics"]["t_final"],
+                    "initial_deg": s["metrics"]["pointing_initial_deg"],
+                    "final_error_deg": s["metrics"]["pointing_final_error_deg"],
+                    "settling_time_s": s["metrics"]["pointing_settling_time_s"],
+                    "tip_deflection_peak_m": s["metrics"].get("tip_deflection_peak_m"),
+                    "tip_deflection_bound_m": _bound(s),
+                    "torque_impulse_Nms": s["torque_impulse_Nms"],
+                    "solve_time_ms_median": s["solve_time_ms_median"],
+                    "solve_time_ms_max": s["solve_time_ms_max"]}
+            for label, s in mpc.items()},
         "wall_s": time.perf_counter() - t0,
         "figures": ["rom/hankel_values.png"] + [f"rom/{f}" for f in
                                                 red["files"]["held_out_plots"].values()]
-                   + ["lqr/closed_loop.png", "rate/closed_loop.png"],
+                   + ["lqr/closed_loop.png", "rate/closed_loop.png"]
+                   + [f"mpc_{label}/closed_loop.png" for label in mpc],
     }
     (out / "report.json").write_text(json.dumps(report, indent=2, default=float))
     lines = [f"# sailctrl run: IKAROS-class sail, mesh.n = {mesh_n} ({plant.ndof} DOF)", "",
@@ -130,6 +162,21 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
         dt = "not reached" if n["decay_time_s"] is None else f"{n['decay_time_s']:.0f} s"
         lines.append(f"| {label} | {n['initial_deg']:.2f} deg | {n['final_deg']:.3f} deg | {dt} "
                      f"| {n['tail_rms_deg']:.3f} deg | {n['torque_impulse_Nms']:.2f} N m s |")
+    if mpc:
+        lines += ["", f"| 10 deg re-pointing, linear MPC, {mpc_t_final:g} s (FE sail) | final error "
+                      "| settled | peak tip (bound) | impulse | solve median / max |",
+                  "|---|---|---|---|---|---|"]
+        for label, r in report["repointing"].items():
+            st = ("not settled" if r["settling_time_s"] is None
+                  else f"{r['settling_time_s']:.0f} s")
+            bound = r["tip_deflection_bound_m"]
+            tip = ("-" if r["tip_deflection_peak_m"] is None else
+                   f"{r['tip_deflection_peak_m']:.2f} m"
+                   + (f" ({bound:g} m)" if bound else ""))
+            lines.append(f"| designed on {label} ({r['design_model']}) | "
+                         f"{r['final_error_deg']:.2f} deg | {st} | {tip} | "
+                         f"{r['torque_impulse_Nms']:.1f} N m s | {r['solve_time_ms_median']:.2f} / "
+                         f"{r['solve_time_ms_max']:.2f} ms |")
     lines += ["", "Figures: " + ", ".join(report["figures"]), ""]
     (out / "report.md").write_text("\n".join(lines))
     return report

@@ -70,6 +70,27 @@ def test_state_maps_and_equilibrium(coarse):
     assert bt.info["n_obs"] == 24 and bt.cache["misses"] == 6 + 2 * 24
 
 
+def test_reduced_model_runs_as_a_closed_loop_plant(coarse):
+    """A reduced model is a plant like any other for the closed-loop harness: the vector
+    nutation measure (H in hub axes vs the spin axis, from the model's own angular momentum)
+    reads 0.5 deg from the reduced 0.5 deg initial state (truth: the full plant's initial
+    nutation; the reduction keeps the hub's rates exactly) and the rate feedback keeps the
+    torque inside its bound."""
+    from sailctrl.control import Actuators, RateFeedback, run_closed_loop
+    from sailctrl.control.closed_loop import spin_axis_of
+    plant, bt, _, _ = coarse
+    rom = bt.rom
+    z0 = rom.reduce_state(plant.initial_state(nutation_deg=0.5))
+    res = run_closed_loop(rom, RateFeedback(1.0, 20.0, spin_axis=spin_axis_of(rom)), 10.0,
+                          x0=z0, actuators=Actuators(torque_max=0.2))
+    m = res.metrics
+    assert m["nutation_measure"] == "angle(H in hub axes, spin axis)"
+    assert m["nutation_initial_deg"] == pytest.approx(0.5, abs=0.02)
+    assert max(m["torque_max_used"]) <= 0.2 + 1e-12
+    with pytest.raises(sailctrl.errors.ShapeError, match="one state"):
+        rom.body_angular_momentum(np.vstack([z0, z0]))
+
+
 def test_reduced_frequencies_match_the_full_tangent(coarse):
     """The linearized reduced model's first four flexible frequencies (rad/s) are natural
     frequencies of the full plant about the spinning state (gyroscopic eigenproblem of the FE
@@ -147,11 +168,15 @@ def test_sailctrl_reduce_command_on_the_sail(tmp_path):
 @pytest.mark.slow
 def test_sailctrl_run_writes_one_report(tmp_path):
     """``sailctrl run``: reduce the coarse sail, export its C, run the LQG designed on the
-    reduced model and the rate-feedback baseline against the FE sail; one report."""
+    reduced model and the rate-feedback baseline against the FE sail, and the 10 deg MPC
+    re-pointing designed on the reduced model and on the rigid equivalent; one report.
+    The rigid design's weakness is measured, not assumed: it cannot see the film, and its
+    tips swing past the 0.5 m bound (2.2 m measured within 20 s), while the design on the
+    reduced model keeps them near it (0.54 m)."""
     out = tmp_path / "run"
     res = subprocess.run([sys.executable, "-m", "sailctrl", "run", "--out", str(out),
-                          "--t-held-out", "60", "--quiet"], capture_output=True, text=True,
-                         timeout=1200)
+                          "--t-held-out", "60", "--mpc-t-final", "60", "--quiet"],
+                         capture_output=True, text=True, timeout=1200)
     assert res.returncode == 0, res.stderr[-2000:]
     rep = json.loads((out / "report.json").read_text())
     assert rep["plant"]["dof"] == 249 and rep["reduced_model"]["states"] == 7 + 2 * 12
@@ -160,6 +185,11 @@ def test_sailctrl_run_writes_one_report(tmp_path):
         assert abs(n["initial_deg"] - 2.0) <= 1e-6          # the requested initial nutation
         assert max(n["torque_max_used"]) <= 0.2 + 1e-12     # inside the actuator bound
         assert n["final_deg"] < 0.5                         # damped in the FE sail
+    rp = rep["repointing"]
+    assert rp["rigid"]["tip_deflection_peak_m"] > 2.0 * rp["rigid"]["tip_deflection_bound_m"]
+    assert rp["reduced"]["tip_deflection_peak_m"] < 1.25 * rp["reduced"]["tip_deflection_bound_m"]
+    for r in rp.values():
+        assert abs(r["initial_deg"] - 10.0) < 0.1
     assert (out / "c" / "rom.c").stat().st_size > 1000
     for f in rep["figures"]:
         assert (out / f).stat().st_size > 10_000

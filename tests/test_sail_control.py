@@ -130,7 +130,8 @@ def test_linear_mpc_repoints_the_rigid_equivalent(sail):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="measured: the linear MPC on the 12-shape reduced model "
+@pytest.mark.xfail(strict=True, raises=AssertionError,
+                   reason="measured: the linear MPC on the 12-shape reduced model "
                    "does not re-point even its own design model (pointing error 6-10 deg for "
                    "160 s, 95 N m s): with the tip bound active it holds the tips on the bound "
                    "instead of slewing the craft; see README, 'MPC on the sail'")

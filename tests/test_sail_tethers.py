@@ -6,8 +6,10 @@ only to second order, so their damping hardly acts on that mode.  With
 and a twist stretches every tether to first order, ``dl/dtheta = g``.  Hand solution for the
 small-amplitude twist mode (tethers taut, sail rigid in its plane, relative coordinate
 theta = hub - sail rotation): ``I_eff theta'' + c_t theta' + k_t theta = 0`` with
-``I_eff = I_hub I_sail / (I_hub + I_sail)``, ``k_t = sum EA/L0 g^2 + sum T/l (|dA|^2 - g^2)``
-(axial plus geometric stiffness), ``c_t = sum c g^2``; so ``omega = sqrt(k_t / I_eff)`` and
+``I_eff = I_hub I_sail / (I_hub + I_sail)``,
+``k_t = sum EA/L0 g^2 + sum T ((|dA|^2 - g^2)/l + d.(A - h)_xy)`` (axial plus geometric
+stiffness: ``d^2 l/dtheta^2``, the last term from the anchor's circular path; ``d`` the unit
+vector from anchor to sail node, ``h`` the hub centre), ``c_t = sum c g^2``; so ``omega = sqrt(k_t / I_eff)`` and
 the amplitude decays at ``sigma = c_t / (2 I_eff)``.
 
 A tilt of the hub against the sail moves in-plane anchors out of the tethers' plane: second
@@ -50,10 +52,22 @@ def test_anchor_angle_turns_anchors_in_mirror_pairs():
         assert np.allclose(np.array(turns[0::2]) + np.array(turns[1::2]), 0.0, atol=1e-9)
         za = X[cab.conn[idx, 1], 2]
         assert np.allclose(za[0::2] + za[1::2], 0.0, atol=1e-12)
-    # the V leaves the equilibrium torque-free about the spin axis: same spin and tilt
+    # the V pulls the hub without a net twist at equilibrium: the tethers' torque about the
+    # spin axis cancels pair by pair, and the hub tilt is that of the radial layout
     p0 = sailctrl.load_model("ikaros", **{"mesh.n": 2})
     p1 = sailctrl.load_model("ikaros", **{"mesh.n": 2, "tethers.center_anchor_angle": 20.0})
-    assert p1.omega == p0.omega
+    X1 = p1.x_eq[:p1.ndof].reshape(-1, 3)
+    hc = X1[p1.structure.node_labels.index("hub_c")]
+    cab, idx = _center_tethers(p1)
+    EA = np.broadcast_to(cab.EA, (cab.nel,))
+    tz, scale = 0.0, 0.0
+    for i in idx:
+        P, A = X1[cab.conn[i, 0]], X1[cab.conn[i, 1]]
+        lng = np.linalg.norm(P - A)
+        f = EA[i] * (lng - cab.L0[i]) / cab.L0[i] * (P - A) / lng     # pull on the anchor
+        tz += np.cross(A - hc, f)[2]
+        scale += np.linalg.norm(A - hc) * np.linalg.norm(f)
+    assert scale > 0 and abs(tz) < 1e-6 * scale
     assert p1.meta["equilibrium"]["hub_tilt_rad"] == pytest.approx(
         p0.meta["equilibrium"]["hub_tilt_rad"], rel=0.05)
 
@@ -74,7 +88,8 @@ def twist_hand_solution(p, c):
         g = -(d / lng) @ dA
         T = EA[i] * (lng - cab.L0[i]) / cab.L0[i]
         assert T > 0                                        # taut at equilibrium
-        k += EA[i] / cab.L0[i] * g * g + T / lng * (dA @ dA - g * g)
+        r = A - hc
+        k += EA[i] / cab.L0[i] * g * g + T * ((dA @ dA - g * g) / lng + (d / lng)[:2] @ r[:2])
         ct += c * g * g
     Ih = np.asarray(p.config["hub"]["inertia"])[2, 2]
     Is = p.inertia_tensor(p.x_eq)[2, 2] - Ih
@@ -125,6 +140,7 @@ def _swing(res, a, b):
     return float(np.ptp(res.output("wz")[m]))
 
 
+@pytest.mark.slow
 def test_in_plane_oscillation_decays_over_about_1000_s_with_v_tethers():
     """The seed: after deployment "the in-plane oscillation continues for a while [and] gets
     small around one thousand seconds after the second stage starts because of the damping
@@ -132,7 +148,7 @@ def test_in_plane_oscillation_decays_over_about_1000_s_with_v_tethers():
     faster than the sail, 1000 s.  Anchors turned 20 deg, 0.5 N s/m: the hub's spin-rate swing
     falls to below a quarter by 900-1000 s (measured 8.5e-3 -> 1.2e-3 rad/s), energy falls
     monotonically, angular momentum is conserved.  Radial tethers (5 N s/m, ten times the
-    damping) do not do it: the swing still exceeds 40 % of its start (measured 4.1e-3; the
+    damping) do not do it: the swing still exceeds 40 % of its start (measured 4.8e-3; the
     twist energy goes into nutation, which grows to 1.8 deg)."""
     runs = {}
     for ang, c in ((20.0, 0.5), (0.0, 5.0)):
@@ -158,6 +174,7 @@ def _amplitude(res, label, a, b):
     return 0.5 * float(np.ptp(res.output(label)[m]))
 
 
+@pytest.mark.slow
 def test_nutation_decays_by_the_energy_sink_with_two_row_anchors():
     """Truth (physics.md section 9, the energy sink): at constant |H| the nutation energy is
     ``E_nut = H^2/2 sin^2(theta) (1/I_t - 1/I_s)``; internal dissipation Delta E shrinks it, so
@@ -196,6 +213,7 @@ def test_nutation_decays_by_the_energy_sink_with_two_row_anchors():
     assert ratios[0.0][0] > 0.85
 
 
+@pytest.mark.slow
 def test_v_and_two_row_layout_shows_both_seed_behaviours():
     """One layout with both seed behaviours (coarse sail, 1000 s each): anchors turned 20 deg
     and 0.1 m off the plane, 0.5 N s/m.  The 0.005 rad/s twist's spin-rate swing falls below a

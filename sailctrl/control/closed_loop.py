@@ -21,7 +21,7 @@ from ..simulation import simulate
 from ..systems import operating_point
 
 __all__ = ["Sensors", "Actuators", "ClosedLoopResult", "run_closed_loop", "spin_axis_of",
-           "settling_time", "quat_rotate"]
+           "settling_time", "quat_rotate", "quat_rotate_inverse", "nutation_deviation_deg"]
 
 _Q = ("q0", "q1", "q2", "q3")
 _W = ("wx", "wy", "wz")
@@ -96,10 +96,8 @@ def nutation_deviation_deg(plant, x, y, output_labels, spin_axis):
     X = np.asarray(x, dtype=float)
     ok = np.all(np.isfinite(X), axis=1)
     H = np.full((len(X), 3), np.nan)
-    try:
-        H[ok] = np.asarray(fun(X[ok]), dtype=float).reshape(-1, 3)
-    except (ValueError, TypeError, IndexError):
-        H[ok] = np.array([np.asarray(fun(r), dtype=float).reshape(3) for r in X[ok]])
+    # one state at a time: every plant's angular_momentum takes one (a reduced model's only one)
+    H[ok] = [np.asarray(fun(r), dtype=float).reshape(3) for r in X[ok]]
     Q = np.asarray(y, dtype=float)[:, [list(output_labels).index(q) for q in _Q]]
     out = np.full(len(X), np.nan)
     hb = quat_rotate_inverse(Q[ok], H[ok])
@@ -316,6 +314,11 @@ def run_closed_loop(plant, controller, t_final, *, x0=None, sensors=None, actuat
                                   nutation_deviation=nutation_deviation_deg(
                                       plant, getattr(res, "x", None), res.y, out_labels, s_axis))
     metrics["status"] = int(res.status)
+    if res.status != 0:
+        # a run cut short has not settled, however its last samples look
+        for key in ("nutation_decay_time_s", "pointing_settling_time_s"):
+            if key in metrics:
+                metrics[key] = None
     return ClosedLoopResult(res.t, res.y, res.u, out_labels, in_labels, metrics,
                             controller.info(), res.status, res.message)
 
@@ -372,6 +375,10 @@ def closed_loop_metrics(t, y, u, output_labels, input_labels, *, target_axis=Non
         m["nutation_tail_max_deg"] = float(np.max(tail))
         m["nutation_decay_time_s"] = settling_time(t, nut, nutation_tol_deg, hold)
         m["nutation_tol_deg"] = float(nutation_tol_deg)
+    tips = [i for i, lab in enumerate(output_labels) if lab.startswith("tip") and lab.endswith("_w")]
+    if tips:
+        # the largest out-of-plane tip deflection of the run (hub frame), against MPC bounds
+        m["tip_deflection_peak_m"] = float(np.nanmax(np.abs(y[:, tips])))
     if target_axis is not None and all(q in output_labels for q in _Q):
         a_star = np.asarray(target_axis, float) / np.linalg.norm(target_axis)
         Q = y[:, [output_labels.index(q) for q in _Q]]

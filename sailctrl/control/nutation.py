@@ -129,6 +129,8 @@ class LQRNutation(Controller):
         """
         if estimator not in ("auto", "kalman", "none"):
             raise ParameterError(f"estimator must be 'auto', 'kalman' or 'none', got {estimator!r}")
+        if not (np.isfinite(q_nutation) and q_nutation >= 0):
+            raise ParameterError(f"q_nutation must be >= 0, got {q_nutation!r}")
         lin = spin_linearization(model)
         tcols = [lin.input_labels.index(lab) for lab in HUB_TORQUES]
         Ad, Bd = lin.discretize(dt, part="rates")

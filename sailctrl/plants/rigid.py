@@ -29,7 +29,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ..errors import ParameterError
+from ..errors import ParameterError, ShapeError
 from ..modelfile import Field
 from ..systems import SymbolicSystem
 
@@ -171,7 +171,10 @@ class RigidSpacecraft(SymbolicSystem):
 
     def body_angular_momentum(self, x):
         """Angular momentum in body axes ``J w`` (N m s) of one state."""
-        return self.inertia @ np.asarray(x, dtype=float)[4:7]
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self.nstates,):
+            raise ShapeError(f"x must be one state of shape ({self.nstates},), got {x.shape}")
+        return self.inertia @ x[4:7]
 
     def spin_axis_inertial(self, x):
         """The spin axis ``R(q) s`` in inertial axes, per state row."""

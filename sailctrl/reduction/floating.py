@@ -416,7 +416,10 @@ class FloatingFrameModel(SymbolicSystem):
 
     def body_angular_momentum(self, z):
         """Angular momentum about the mass centre in hub axes, ``dT/domega`` (N m s)."""
-        return np.asarray(self._p_om(np.asarray(z, dtype=float))).ravel()
+        z = np.asarray(z, dtype=float)
+        if z.shape != (self.nstates,):
+            raise ShapeError(f"z must be one state of shape ({self.nstates},), got {z.shape}")
+        return np.asarray(self._p_om(z)).ravel()
 
     def kinetic_energy(self, z):
         return float(self._T(np.asarray(z, dtype=float)))

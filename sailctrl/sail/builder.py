@@ -23,13 +23,16 @@ plane ``z = 0``, spin axis ``+z``:
   a **tip mass** ``tip.mass`` (tips 1..4 counter-clockwise from ``(+x, +y)``);
 * **center tethers** (cables, with strain-rate damping): ``tethers.center_per_petal``
   per petal, from inner-edge nodes of the petal inward to anchor nodes on
-  the hub's rim (radius ``hub.radius``, ``z = 0``): radially, or with
-  ``tethers.center_anchor_angle`` the anchors turned about the spin axis by
-  that angle, alternately + and - along a petal's tethers (a V pattern,
-  mirror-symmetric on each petal).  Radial tethers meet a hub-sail twist
-  or tilt at right angles, so they stretch only to second order and their
-  damping hardly acts on those modes; turned anchors stretch them to first
-  order;
+  the hub's rim (radius ``hub.radius``): radially in the sail plane by
+  default.  ``tethers.center_anchor_angle`` turns the anchors about the spin
+  axis by that angle, alternately + and - along a petal's tethers (a V,
+  mirror-symmetric on each petal for an even ``center_per_petal``; with an
+  odd count the last one is turned +); ``tethers.center_anchor_z`` puts
+  them alternately that far above and below the sail plane (two rows).
+  In-plane tethers meet a hub-sail *tilt* at right angles, and radial ones
+  also a *twist*: they stretch only to second order there, and their
+  damping hardly acts on those modes.  The V couples the twist (the
+  in-plane oscillation) to first order, the two rows the tilt (nutation);
 * the **hub**: a rigid cluster (:func:`sailctrl.fem.rigid_cluster`) of
   ``hub.mass`` and inertia tensor ``hub.inertia`` about its centre (at the
   origin), the anchor nodes bound to it by stiff penalty links.  The anchor
