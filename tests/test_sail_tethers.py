@@ -236,3 +236,26 @@ def test_v_and_two_row_layout_shows_both_seed_behaviours():
     assert a1 < 0.7 * a0
     E = p.energy(res.x[::10])
     assert np.all(np.diff(E) <= 1e-9 * E[0]) and E[-1] < E[0]
+
+
+def test_radial_twist_mode_hand_solution_matches_the_modal_analysis():
+    """Truth: with radial tethers the twist stiffness is geometric only (g = 0: T times the
+    anchor-path and transverse terms of the module doc), so the hand frequency is that of the
+    hub-twist mode of the gyroscopic eigenproblem about the spinning state
+    (:func:`sailctrl.sail.spinning_modes`, an independent code path: the FE tangent).
+    Coarse sail: 0.0463 vs 0.0463 rad/s; that mode is 95 % hub twist."""
+    from sailctrl.sail.modes import spinning_modes
+    p = sailctrl.load_model("ikaros", **{"mesh.n": 2})
+    w, sigma, hc = twist_hand_solution(p, 5.0)
+    assert sigma < 1e-6          # radial: no first-order damping (0.055 1/s with the 20 deg V)
+    md = spinning_modes(p, n_modes=4)
+    X = p.x_eq[:p.ndof].reshape(-1, 3)
+    t = np.zeros(p.ndof)
+    for i, lab in enumerate(p.structure.node_labels):
+        if lab.startswith(("hub", "anchor")):
+            t[3 * i:3 * i + 3] = np.cross(EZ, X[i] - hc)
+    M = np.asarray(p.structure.mass)
+    content = np.abs((t * M) @ md.shapes) / np.sqrt(np.sum(M * t * t))
+    k = int(np.argmax(content))
+    assert content[k] > 0.9
+    assert md.frequencies[k] == pytest.approx(w, rel=0.01)
