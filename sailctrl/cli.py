@@ -164,6 +164,8 @@ def _cmd_design(args):
     if "nutation_tail_max_deg" in met and "pointing_final_error_deg" not in met:
         print(f"  nutation over the second half: max {met['nutation_tail_max_deg']:.3g} deg, "
               f"RMS {met['nutation_tail_rms_deg']:.3g} deg")
+    if "pointing_final_error_deg" in met and "tip_deflection_peak_m" in met:
+        print(f"  peak tip deflection {met['tip_deflection_peak_m']:.3g} m")
     if "solve_time_ms_median" in s:
         print(f"  solve time median {s['solve_time_ms_median']:.3g} ms, "
               f"max {s['solve_time_ms_max']:.3g} ms")
