@@ -28,9 +28,9 @@ def sail():
 
 def test_vector_nutation_measure_is_zero_at_equilibrium_and_the_initial_nutation(sail):
     """Truth: at the spinning relative equilibrium H lies along the spin axis (the hub rates'
-    direction), so the vector measure reads 0 there while the ``nutation`` output (hub body z
-    vs H) reads the 1.04 deg tilt; from ``initial_state(nutation_deg=2)`` it reads 2 deg to the
-    tilt's second order (the initial state sets the cone-angle difference)."""
+    direction, 1.04 deg off body z), so the vector measure and the ``nutation`` output (hub
+    spin axis vs H) read 0 there; from ``initial_state(nutation_deg=2)`` both read 2 deg to
+    the tilt's second order (the initial state sets the cone-angle difference)."""
     from sailctrl.control.closed_loop import nutation_deviation_deg, spin_axis_of
     s = spin_axis_of(sail)
     lab = sail.output_labels
@@ -38,8 +38,10 @@ def test_vector_nutation_measure_is_zero_at_equilibrium_and_the_initial_nutation
     Y = np.vstack([sail.outputs(x) for x in X])
     dev = nutation_deviation_deg(sail, X, Y, lab, s)
     assert dev[0] < 1e-5
-    assert np.degrees(Y[0, lab.index("nutation")]) == pytest.approx(1.04, abs=0.01)
+    assert np.degrees(sail.meta["equilibrium"]["hub_tilt_rad"]) == pytest.approx(1.04, abs=0.01)
+    assert np.degrees(Y[0, lab.index("nutation")]) < 1e-5
     assert dev[1] == pytest.approx(2.0, abs=0.02)
+    assert np.degrees(Y[1, lab.index("nutation")]) == pytest.approx(dev[1], abs=1e-6)
 
 
 def test_rigid_equivalent_has_the_sail_inertia_and_spin(sail):

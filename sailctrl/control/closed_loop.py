@@ -326,8 +326,9 @@ def run_closed_loop(plant, controller, t_final, *, x0=None, sensors=None, actuat
 def _equilibrium_nutation_deg(plant):
     """The ``nutation`` output at the plant's spinning equilibrium, deg (0 if none).
 
-    A hub with a product of inertia spins about a principal axis tilted from its body z
-    axis (the sail: 1.0 deg), so the body-z-to-H angle of the unperturbed spin is that tilt.
+    Zero for plants that measure the nutation about their spin axis (the shipped rigid, FE
+    and reduced sail models); a plant measuring it about a body axis that is tilted from the
+    spin axis reads that tilt at rest, and the fallback measure subtracts it.
     """
     labels = list(getattr(plant, "output_labels", []))
     if "nutation" not in labels or getattr(plant, "x_eq", None) is None:

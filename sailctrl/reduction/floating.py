@@ -279,7 +279,9 @@ class FloatingFrameModel(SymbolicSystem):
         zdot = ca.vertcat(qdot, acc[:3], etad, acc[3:])
         # outputs
         qn = qa / ca.norm_2(qa)
-        e_s = ca.DM([0.0, 0.0, 1.0])
+        # nutation: hub spin axis (the equilibrium rates' direction, as the FE plant) vs H
+        w_eq = np.asarray(omega_eq, dtype=float)
+        e_s = ca.DM(w_eq / np.linalg.norm(w_eq))
         nut = ca.atan2(ca.norm_2(ca.cross(e_s, p_om)), ca.dot(e_s, p_om))
         ys = [qn, om, nut]
         labels = ["q0", "q1", "q2", "q3", "wx", "wy", "wz", "nutation"]

@@ -18,8 +18,11 @@ symbolic plant agree; :meth:`SailPlant.outputs` evaluates them on rows):
   inputs use; the body axes are the reference x, y, z axes;
 * ``wx, wy, wz``: hub body rates (rad/s), ``w = R^T 1/2 sum_i a_i x da_i/dt``
   over the unit pair directions ``a_i`` (exact for a rigid cluster);
-* ``nutation``: angle (rad) between the hub's body z axis and the total
-  angular momentum about the mass centre;
+* ``nutation``: angle (rad) between the hub's spin axis and the total
+  angular momentum about the mass centre; the spin axis is the direction of
+  the hub rates at the spinning equilibrium (body frame; with the hub's
+  product of inertia tilted ``meta["equilibrium"]["hub_tilt_rad"]`` from
+  body z), so the output is zero at equilibrium;
 * ``tip1_w..tip4_w``: z coordinate (m) of each tip mass relative to the hub
   centre, in the hub body frame (out-of-plane deflection, positive along the
   spin axis);
@@ -29,8 +32,8 @@ symbolic plant agree; :meth:`SailPlant.outputs` evaluates them on rows):
 ``x_eq`` is the spinning relative equilibrium at ``spin.rate_rpm`` at
 ``t = 0`` (positions of the rotating-frame equilibrium, velocities
 ``Omega e_z x r``); ``u_eq = 0``.  With a product of inertia the hub spins
-slightly tilted at equilibrium, so the ``nutation`` output is not exactly
-zero there (``plant.meta["equilibrium"]["hub_tilt_rad"]``).
+slightly tilted at equilibrium: its spin axis is tilted from body z by
+``plant.meta["equilibrium"]["hub_tilt_rad"]`` (1.04 deg for the default sail).
 """
 
 from __future__ import annotations
@@ -307,7 +310,10 @@ class SailPlant(FEPlant):
         if self.srp is not None:
             fext = fext + self.srp.casadi_force(q, u[nt:] if sets else None)
         xdot = ca.vertcat(v, ca.DM(1.0 / s.mass) * (fext - f))
-        y = self._output_expr(x)
+        # the hub's spin axis in body axes: the direction of the equilibrium's hub rates
+        w_eq = np.asarray(ca.Function("w_b", [x], [self._output_expr(x)[4:7]])(x_eq)).ravel()
+        self.spin_axis_body = w_eq / np.linalg.norm(w_eq)
+        y = self._output_expr(x, self.spin_axis_body)
         lab = s.node_labels
         states = [f"{lab[i]}_{a}" for i in range(s.nnodes) for a in "xyz"] + \
                  [f"{lab[i]}_v{a}" for i in range(s.nnodes) for a in "xyz"]
@@ -323,7 +329,8 @@ class SailPlant(FEPlant):
         self.meta["nodes"] = s.nnodes
         self.meta["elements"] = {g.name: g.nel for g in s.groups}
         yeq = self.outputs(self.x_eq)
-        self.meta["equilibrium"]["hub_tilt_rad"] = float(yeq[OUTPUTS.index("nutation")])
+        sb = self.spin_axis_body
+        self.meta["equilibrium"]["hub_tilt_rad"] = float(np.arctan2(np.hypot(sb[0], sb[1]), sb[2]))
         self.meta["equilibrium"]["tip_w_m"] = yeq[8:12].tolist()
         self.meta["equilibrium"]["strain_energy_J"] = float(yeq[12])
 
@@ -374,7 +381,7 @@ class SailPlant(FEPlant):
         return (X @ Rz.T).reshape(-1)
 
     # -- outputs --------------------------------------------------------------------------------
-    def _output_expr(self, x):
+    def _output_expr(self, x, spin_axis=(0.0, 0.0, 1.0)):
         s = self.structure
         N = s.nnodes
         q, v = x[:s.ndof], x[s.ndof:]
@@ -398,8 +405,9 @@ class SailPlant(FEPlant):
         Hy = ca.mtimes(r[2, :] * V[0, :] - r[0, :] * V[2, :], m.T)
         Hz = ca.mtimes(r[0, :] * V[1, :] - r[1, :] * V[0, :], m.T)
         H = ca.vertcat(Hx, Hy, Hz)
-        ez = R[:, 2] / ca.norm_2(R[:, 2])
-        nut = ca.atan2(ca.norm_2(ca.cross(ez, H)), ca.dot(ez, H))
+        es = ca.mtimes(R, ca.DM(np.asarray(spin_axis, dtype=float)))
+        es = es / ca.norm_2(es)
+        nut = ca.atan2(ca.norm_2(ca.cross(es, H)), ca.dot(es, H))
         hc = Q[:, hub.centre_node]
         tips = [ca.dot(R[:, 2], Q[:, int(k)] - hc) / ca.dot(R[:, 2], R[:, 2])
                 for k in self.geometry.tip]
@@ -477,8 +485,9 @@ class SailPlant(FEPlant):
             transverse angular velocity ``w_t`` about the inertial x axis to
             the equilibrium's velocities, ``w_t`` solved from the deformed
             craft's inertia tensor ``I``: angle(``I (Omega e_z + w_t e_x)``, e_z).
-            The hub's own axis starts within the equilibrium tilt
-            (``meta["equilibrium"]["hub_tilt_rad"]``) of that value.
+            The ``nutation`` output (hub spin axis vs H) starts at that value
+            to second order in the equilibrium tilt
+            (``meta["equilibrium"]["hub_tilt_rad"]``).
         transverse_rate : float, optional
             Give ``w_t`` (rad/s) directly instead.
         """
