@@ -68,6 +68,7 @@ from ..errors import ModelFileError
 from ..fem.files import IMPULSE, REDUCTION, structure_from_spec
 from ..fem.files import SCHEMA as STRUCTURE_SCHEMA
 from ..modelfile import Field, validate
+from .equilibrium import _rotate
 
 __all__ = ["SCHEMA", "sail_spec", "build_sail", "SailGeometry"]
 
@@ -297,11 +298,10 @@ class SailGeometry:
         for k in range(4):
             for j, i in enumerate(cols):
                 node = self.petal_index[k][0, i]
-                a = off if j % 2 == 0 else -off
-                c, s_ = np.cos(a), np.sin(a)
-                p = P[node] @ np.array([[c, s_, 0.0], [-s_, c, 0.0], [0.0, 0.0, 1.0]])
+                sign = 1.0 if j % 2 == 0 else -1.0
+                p = _rotate(P[node][None, :], np.array([0.0, 0.0, sign * off]))[0]
                 p = hub["radius"] * p / np.linalg.norm(p)
-                p[2] = te["center_anchor_z"] * (1.0 if j % 2 == 0 else -1.0)
+                p[2] = sign * te["center_anchor_z"]
                 anchors.append(p)
                 ct.append([node, nxt])
                 labels.append(f"anchor{len(anchors)}")
