@@ -21,9 +21,9 @@ from pathlib import Path
 import numpy as np
 
 import sailctrl
+from _results import write_result
 from sailctrl.control import Actuators, run_closed_loop
-from sailctrl.control.design import load_controller, resolve_design_model
-from sailctrl.control.mpc_linear import LinearMPC
+from sailctrl.control.design import build_controller, load_controller, resolve_design_model
 
 VARIANTS = {
     "shipped (eps 1e-6, polish)": {},
@@ -36,17 +36,10 @@ def run(t_final=60.0, out=None):
     cfg = load_controller("attitude_mpc_sail")
     plant = sailctrl.load_model(cfg["plant"]["model"], **cfg["plant"]["overrides"])
     design = resolve_design_model(cfg, plant)
-    b, m = cfg["bounds"], cfg["mpc"]
+    b = cfg["bounds"]
     rows, ref = {}, None
     for name, settings in VARIANTS.items():
-        ctrl = LinearMPC.design(
-            design, cfg["run"]["dt"], horizon=m["horizon"], target_axis=b["target_axis"],
-            torque_max=b["torque_max"], q_pointing=m["q_pointing"], q_rate=m["q_rate"],
-            q_states=m["q_states"], r=m["r"], terminal_weight=m["terminal_weight"],
-            tip_deflection_max=b["tip_deflection_max"], soft=m["soft"],
-            slack_weight=m["slack_weight"], estimator=m["estimator"],
-            rate_noise=m["rate_noise"], process_noise=m["process_noise"],
-            osqp_settings=settings)
+        ctrl = build_controller(cfg, design, osqp_settings=settings)
         res = run_closed_loop(plant, ctrl, t_final, x0=plant.x_eq,
                               actuators=Actuators(torque_max=b["torque_max"]),
                               target_axis=b["target_axis"])
@@ -63,13 +56,10 @@ def run(t_final=60.0, out=None):
         r["median_ratio_to_shipped"] = r["solve_time_ms_median"] / base
         print(json.dumps({k: v for k, v in r.items() if k != "settings"}))
     report = {"problem": "controllers/attitude_mpc_sail.toml", "t_final": t_final,
-              "design_states": int(design.nstates), "horizon": m["horizon"],
+              "design_states": int(design.nstates), "horizon": cfg["mpc"]["horizon"],
               "target": "linear MPC < 1 ms median", "variants": rows}
     if out:
-        out = Path(out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(report, indent=2, default=str))
-        print(f"wrote {out}")
+        write_result(report, out)
     return report
 
 

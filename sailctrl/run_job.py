@@ -21,12 +21,6 @@ from .errors import ParameterError
 __all__ = ["run_job", "rhs_microseconds"]
 
 
-def _bound(summary):
-    """The tip bound of a design summary's controller file (None if it has none)."""
-    from .control.design import load_controller
-    return load_controller(summary["controller_file"])["bounds"]["tip_deflection_max"]
-
-
 def rhs_microseconds(c_dir, rom, prefix="rom", batch=2000, repeats=5):
     """Median time (us) of one right-hand-side evaluation of the compiled C model.
 
@@ -129,7 +123,7 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
                     "final_error_deg": s["metrics"]["pointing_final_error_deg"],
                     "settling_time_s": s["metrics"]["pointing_settling_time_s"],
                     "tip_deflection_peak_m": s["metrics"].get("tip_deflection_peak_m"),
-                    "tip_deflection_bound_m": _bound(s),
+                    "tip_deflection_bound_m": s["tip_deflection_max"],
                     "torque_impulse_Nms": s["torque_impulse_Nms"],
                     "solve_time_ms_median": s["solve_time_ms_median"],
                     "solve_time_ms_max": s["solve_time_ms_max"]}

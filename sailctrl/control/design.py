@@ -254,8 +254,11 @@ def resolve_design_model(cfg, plant):
     return load_model(spec, **cfg["design"]["overrides"])
 
 
-def build_controller(cfg, design_model):
-    """The controller a validated controller file describes, designed on ``design_model``."""
+def build_controller(cfg, design_model, osqp_settings=None):
+    """The controller a validated controller file describes, designed on ``design_model``.
+
+    ``osqp_settings`` (linear MPC only): OSQP settings over the shipped ones (benchmarks).
+    """
     from .mpc_linear import LinearMPC
     from .nmpc import NonlinearMPC
     from .nutation import LQRNutation, RateFeedback
@@ -277,7 +280,8 @@ def build_controller(cfg, design_model):
     if kind == "attitude_mpc":
         return LinearMPC.design(design_model, dt, q_states=m["q_states"], soft=m["soft"],
                                 estimator=m["estimator"], rate_noise=m["rate_noise"],
-                                process_noise=m["process_noise"], **common)
+                                process_noise=m["process_noise"], osqp_settings=osqp_settings,
+                                **common)
     return NonlinearMPC.design(design_model, dt, solver=m["solver"], qpsol=m["qpsol"],
                                compiled=m["compiled"], hessian=m["hessian"],
                                sqp_iterations=m["sqp_iterations"],
@@ -377,6 +381,7 @@ def design_job(controller_file, out, *, overrides=None, progress=False):
         "sensors": dict(s),
         "settling_time_s": settling, "final_error_deg": final,
         "torque_max": b["torque_max"], "torque_max_used": met.get("torque_max_used"),
+        "tip_deflection_max": b["tip_deflection_max"],
         "torque_impulse_Nms": met.get("torque_impulse_Nms"),
         "design_time_s": t_design, "run_time_s": t_run,
         "status": res.status, "message": res.message,
