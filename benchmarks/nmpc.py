@@ -39,6 +39,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _results import write_result
 
 ROOT = Path(__file__).resolve().parent.parent
 BASE = ROOT / "controllers" / "attitude_mpc_rigid_nmpc.toml"
@@ -203,10 +204,7 @@ def run(repeats=3, out=None, fresh_cache=True):
               f"{cl['final_error_deg']:10.2e}")
     print(json.dumps(result["targets"], indent=1))
     if out:
-        out = Path(out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(result, indent=2))
-        print(f"wrote {out}")
+        write_result(result, out)
     return result
 
 

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 import sailctrl
+from _results import write_result
 
 
 def run(t_final, n=None, nutation=1.0, profile=False, out=None):
@@ -68,10 +69,7 @@ def run(t_final, n=None, nutation=1.0, profile=False, out=None):
         print(text)
         row["profile_top"] = text.splitlines()[:40]
     if out:
-        out = Path(out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(row, indent=2, default=str))
-        print(f"wrote {out}")
+        write_result(row, out)
     return row
 
 
