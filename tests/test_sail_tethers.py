@@ -249,11 +249,7 @@ def test_radial_twist_mode_hand_solution_matches_the_modal_analysis():
     w, sigma, hc = twist_hand_solution(p, 5.0)
     assert sigma < 1e-6          # radial: no first-order damping (0.055 1/s with the 20 deg V)
     md = spinning_modes(p, n_modes=4)
-    X = p.x_eq[:p.ndof].reshape(-1, 3)
-    t = np.zeros(p.ndof)
-    for i, lab in enumerate(p.structure.node_labels):
-        if lab.startswith(("hub", "anchor")):
-            t[3 * i:3 * i + 3] = np.cross(EZ, X[i] - hc)
+    t = (twisted_state(p, 1.0, hc) - p.x_eq)[p.ndof:]      # the hub's unit twist velocity
     M = np.asarray(p.structure.mass)
     content = np.abs((t * M) @ md.shapes) / np.sqrt(np.sum(M * t * t))
     k = int(np.argmax(content))
