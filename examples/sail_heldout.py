@@ -1,12 +1,13 @@
-"""Held-out comparison of hub-frame reduced sail models against the full FE sail (issue 5).
+"""Held-out comparison of reduced sail models against the full FE sail (issue 5).
 
 Run:  python examples/sail_heldout.py [--mesh 2] [--t-final 2000] [--balanced 6 12]
-      [--pod 6 12 24] [--ecsw 12]
+      [--pod 6 12 24] [--frame film|hub] [--ecsw 12 (hub frame only)]
 
 Builds the sail (``mesh.n`` = --mesh; solar pressure on, Sun 17 deg off the spin axis,
 reflectivity-control strips 1.5 m wide so the models carry refl1..refl4), reduces it
 (:func:`sailctrl.reduction.hub_pipeline.hub_frame_reduction`: balanced and POD models at
-the given orders, no hyper-reduction, plus one with ECSW), and compares
+the given orders: film-frame models by default, hub-frame ones with ``--frame hub``,
+plus one with ECSW there), and compares
 each model with the full plant on the held-out scenarios of
 :func:`~sailctrl.reduction.hub_pipeline.default_scenarios` (torque pulses about x, y, z,
 a 5 deg nutation, petal 1's devices diffuse), --t-final s each.  Writes
@@ -32,19 +33,28 @@ ap.add_argument("--t-final", type=float, default=2000.0)
 ap.add_argument("--t-train", type=float, default=120.0)
 ap.add_argument("--balanced", type=int, nargs="*", default=[6, 12])
 ap.add_argument("--pod", type=int, nargs="*", default=[6, 12, 24])
-ap.add_argument("--ecsw", type=int, default=12, help="order of the ECSW model (0: none)")
+ap.add_argument("--ecsw", type=int, default=0,
+                help="order of an ECSW model (hub frame only; 0: none)")
+ap.add_argument("--frame", choices=("film", "hub"), default="film",
+                help="film: exact film rotation + linearized membrane (default); hub: the "
+                     "hub-frame linear basis of earlier releases")
 ap.add_argument("--cache", default=None)
 ap.add_argument("--serial", action="store_true", help="one process (default: a local pool)")
 ap.add_argument("--json", default=str(ROOT / "docs/results/sail_heldout.json"))
 ap.add_argument("--figure", default=str(ROOT / "docs/figures/sail_heldout.png"))
 args = ap.parse_args()
+if args.cache is None:                   # the documented default: $SAILCTRL_CACHE/runs
+    from sailctrl.compile import cache_dir
+    args.cache = str(cache_dir() / "runs")
 
 plant = sailctrl.load_model("ikaros", **{"mesh.n": args.mesh, "srp.enabled": True,
                                          "srp.rcd_width": 1.5,
                                          "srp.sun_direction": [0.3, 0.0, 0.954]})
 executor = "serial" if args.serial else None
 kw = dict(t_train=args.t_train, magnitude=0.05, cache=args.cache, executor=executor,
-          progress=True)
+          progress=True, frame=args.frame)
+if args.ecsw and args.frame == "film":
+    ap.error("--ecsw needs --frame hub (film-frame models project the linearized membrane once)")
 roms, builds = {}, {}
 for method, orders in (("balanced", args.balanced), ("pod", args.pod)):
     for order in orders:
@@ -66,7 +76,7 @@ if mid:
 scen = default_scenarios(plant, args.t_final)
 out = held_out_comparison(plant, roms, scen, t_final=args.t_final, dt=1.0, cache=args.cache,
                           executor=executor)
-report = {"mesh_n": args.mesh, "dof": plant.ndof, "t_final": args.t_final,
+report = {"mesh_n": args.mesh, "frame": args.frame, "dof": plant.ndof, "t_final": args.t_final,
           "t_train": args.t_train, "builds": builds, "scenarios": out["scenarios"],
           "outputs": COMPARED}
 Path(args.json).parent.mkdir(parents=True, exist_ok=True)
@@ -92,7 +102,7 @@ try:
     for ax, name in zip(axes[:, 0], names):
         s = out["series"][name]
         ax.plot(s["t"], s["full"][:, 1], "k", lw=1.5, label="full FE")
-        for lab in (f"bal{mid}", f"pod{mid}", f"bal{mid}_ecsw", f"pod{mid}_ecsw"):
+        for lab in [lb for lb in roms if lb in ("bal12", "pod12") or lb.endswith("_ecsw")]:
             if lab in s:
                 n = min(len(s[lab]), len(s["t"]))
                 ax.plot(s["t"][:n], s[lab][:n, 1], lw=0.9, label=lab)

@@ -23,6 +23,7 @@ inputs held over each sample interval.  Runners return states
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -96,9 +97,11 @@ class _CasadiRunner:
     """Picklable: a serialized trajectory function or the path of its compiled library."""
 
     def __init__(self, fun, so_path, n, m, nsteps, u_eq, h):
-        self.serialized = None if so_path else fun.serialize()
-        self.fname = fun.name()
-        self.h_serialized = h.serialize()
+        # fun: the nsteps-long trajectory (virtual machine) or None (compiled: so_path holds
+        # one sample, mapped here); serialized only when the runner is pickled
+        self.serialized = None
+        self.fname = "traj"
+        self.h_serialized = None
         self._h = h
         self.so_path = so_path
         self.n, self.m, self.nsteps = n, m, nsteps
@@ -107,6 +110,10 @@ class _CasadiRunner:
 
     def __getstate__(self):
         s = dict(self.__dict__)
+        if not self.so_path and s["serialized"] is None:
+            s["serialized"] = self._fun.serialize()
+        if s["h_serialized"] is None and self._h is not None:
+            s["h_serialized"] = self._h.serialize()
         s["_fun"] = None
         s["_h"] = None
         return s
@@ -114,7 +121,8 @@ class _CasadiRunner:
     def _function(self):
         if self._fun is None:
             if self.so_path:
-                self._fun = ca.external(self.fname, self.so_path)
+                self._fun = ca.external("step_y", self.so_path).mapaccum(self.fname,
+                                                                         self.nsteps)
             else:
                 self._fun = ca.Function.deserialize(self.serialized)
         return self._fun
@@ -159,19 +167,26 @@ class CasadiRK:
         Generate C and compile it with gcc (``$CC``) once per system (cached
         on disk in ``$SAILCTRL_CACHE``); CasADi's virtual machine without a
         compiler.
+    target : float, optional
+        The bound on ``h * rho(A)`` of automatic substeps (default 0.3 for
+        dop853, 0.25 for rk4: accuracy of fast modes; RK4 is stable up to
+        2.8 on the imaginary axis).
     """
 
-    def __init__(self, method="dop853", substeps=None, compile=True):
+    def __init__(self, method="dop853", substeps=None, compile=True, target=None):
         if substeps is not None and (int(substeps) != substeps or substeps < 1):
             raise ParameterError(f"substeps must be a positive integer, got {substeps!r}")
         _tableau(method)
+        if target is not None and not (np.isfinite(target) and target > 0):
+            raise ParameterError(f"target must be > 0, got {target!r}")
         self.method = method
         self.substeps = substeps
         self.compile = compile
+        self.target = _TARGET[method] if target is None else float(target)
 
     def step_function(self, sys, dt, x_eq, u_eq):
         """casadi.Function ``(x, u) -> x(t + dt)``: one sample of the scheme."""
-        substeps = self.substeps or auto_substeps(sys, x_eq, u_eq, dt, _TARGET[self.method])
+        substeps = self.substeps or auto_substeps(sys, x_eq, u_eq, dt, self.target)
         self.used_substeps = substeps
         n, m = sys.nstates, sys.ninputs
         # small right-hand sides are inlined (SX: fastest code); large ones stay one
@@ -192,13 +207,22 @@ class CasadiRK:
         xn = step(x, u)
         # one sample: the next state and its output (output at the held input)
         step_y = ca.Function("step_y", [x, u], [xn, sys.h(xn, u)])
-        traj = step_y.mapaccum("traj", nsteps)
-        so_path = self._compile(traj) if self.compile else None
+        # the compiled library holds one sample (not the nsteps-long trajectory), so runs of
+        # any length reuse it; its path is kept on the system per (scheme, dt, substeps), so
+        # a second run skips hashing the serialized step for the disk cache
+        so_path = None
+        if self.compile:
+            key = (self.method, float(dt), self.used_substeps)
+            known = sys.__dict__.setdefault("_compiled_steps", {})
+            so_path = known.get(key)
+            if so_path is None or not Path(so_path).is_file():
+                so_path = known[key] = self._compile(step_y)
+        traj = None if so_path else step_y.mapaccum("traj", nsteps)
         return _CasadiRunner(traj, so_path, n, m, nsteps, u_eq, sys.h)
 
     @staticmethod
-    def _compile(traj):
-        return compile_library([traj], "traj")
+    def _compile(step_y):
+        return compile_library([step_y], "step")
 
 
 class CasadiRK4(CasadiRK):

@@ -85,10 +85,12 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
     x0 : array_like (n,), optional
         Initial state (default: the system's ``x_eq``, or ``initial_state()``
         for plants that have one, else zero).
-    u : None, array_like (m,) or callable ``u(t, y) -> (m,)``
-        ``None`` holds ``u_eq``; an array is a constant input; a callable is
-        evaluated at every sample from the current output (feedback) and
-        held until the next.
+    u : None, array_like (m,) or (N, m), or callable ``u(t, y) -> (m,)``
+        ``None`` holds ``u_eq``; an ``(m,)`` array is a constant input, an
+        ``(N, m)`` array (``N = t_final / dt``) the input held over each sample
+        interval (open loop: symbolic systems then run in one compiled batch);
+        a callable is evaluated at every sample from the current output
+        (feedback) and held until the next.
     substeps : int, optional
         Runge-Kutta steps per sample (default from the spectral radius at ``x0``).
     integrator : strategy, optional
@@ -130,7 +132,22 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
     if x0 is None:
         x0 = sys.initial_state() if hasattr(sys, "initial_state") else x_op
     x0 = check_vector(x0, n, "x0")
-    ufun, uconst = _input_fn(u, m, u_eq)
+    useq = None
+    if u is not None and not callable(u) and np.ndim(u) == 2 and np.shape(u) == (1, m) \
+            and nsteps != 1:
+        u = np.asarray(u, dtype=float).reshape(-1)        # a constant input as a row
+    if u is not None and not callable(u) and np.ndim(u) == 2:
+        useq = np.asarray(u, dtype=float)
+        if useq.shape != (nsteps, m):
+            raise ShapeError(f"u: an input sequence must have shape ({nsteps}, {m}) (t_final / dt "
+                             f"samples x inputs), got {useq.shape}")
+        if not np.all(np.isfinite(useq)):
+            raise ParameterError("u: the input sequence has non-finite entries")
+        if not (is_symbolic(sys) and not hasattr(sys, "_simulate")):
+            seq = useq
+            u = lambda t, y: seq[min(int(round(t / dt)), nsteps - 1)]  # noqa: E731
+            useq = None
+    ufun, uconst = _input_fn(u if useq is None else None, m, u_eq)
     if hasattr(sys, "_simulate"):
         return sys._simulate(t_final, dt, x0, u, progress=progress)
     t = np.arange(nsteps + 1) * dt
@@ -145,9 +162,10 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
         method = getattr(integ, "method", method)
         if ufun is None:
             runner = integ.prepare(sys, dt, nsteps, x0, uconst)
-            X, Y = runner(x0[None, :], np.tile(uconst, (1, nsteps, 1)), outputs=True)
+            Useq = np.tile(uconst, (nsteps, 1)) if useq is None else useq
+            X, Y = runner(x0[None, :], Useq[None], outputs=True)
             X, Y = X[0], Y[0]
-            U = np.tile(uconst, (nsteps + 1, 1))
+            U = np.vstack([Useq, Useq[-1:]])
         else:
             step = integ.step_function(sys, dt, x0, u_eq)
             X, U = _loop(sys, x0, ufun, uconst, dt, nsteps, 1, progress, step)
@@ -161,7 +179,9 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
         last = int(np.argmin(finite))
         status, message = -1, f"state became non-finite at t = {t[last]:g} s; arrays end there"
         X, U, t = X[:last], U[:last], t[:last]
-    if Y is None or Y.shape[0] != X.shape[0]:
+    if Y is None or Y.shape[0] != X.shape[0] or useq is not None:
+        # (a sequence: the batch runner's outputs use the input held before each sample; the
+        # outputs here use each sample's own input, as the feedback path does)
         Y = _outputs(sys, X, U)
     return SimulationResult(t, X, Y, U, list(sys.state_labels), list(sys.input_labels),
                             list(sys.output_labels), status, message,

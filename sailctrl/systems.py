@@ -149,9 +149,13 @@ class SymbolicSystem(ct.NonlinearIOSystem):
         """Return ``(A, B, C, D)`` at ``(x0, u0)`` (default the equilibrium)."""
         x0 = self.x_eq if x0 is None else check_vector(x0, self.nstates, "x0")
         u0 = self.u_eq if u0 is None else check_vector(u0, self.ninputs, "u0")
-        x, u, xdot, y = self.symbols()
-        jac = ca.Function("linearization", [x, u], [ca.jacobian(xdot, x), ca.jacobian(xdot, u),
-                                         ca.jacobian(y, x), ca.jacobian(y, u)])
+        jac = self.__dict__.get("_linearization")
+        if jac is None:                         # built once per system (large models: 0.3 s)
+            x, u, xdot, y = self.symbols()
+            jac = ca.Function("linearization", [x, u],
+                              [ca.jacobian(xdot, x), ca.jacobian(xdot, u),
+                               ca.jacobian(y, x), ca.jacobian(y, u)])
+            self.__dict__["_linearization"] = jac
         return tuple(np.asarray(M, dtype=float) for M in jac(x0, u0))
 
     # -- pickling (process pools) ---------------------------------------------------

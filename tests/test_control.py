@@ -206,6 +206,27 @@ def test_linear_mpc_repoints_within_bounds(plant):
     assert any("tip_deflection_max" in n for n in info["notes"])   # no tips on the rigid model
 
 
+def test_linear_mpc_points_the_angular_momentum(plant):
+    """``mpc.point = "momentum"``: the cost is on the direction of the craft's angular
+    momentum (from the design model's body_angular_momentum) instead of the hub axis.  On the
+    rigid spinner both end at the target (truth: a rigid body at rest in its spin has H along
+    the spin axis); the momentum measure of the closed loop (angle of the inertial H to the
+    target) settles within 60 s (measured 36 s) and ends below 0.01 deg."""
+    cfg, ctrl = _shipped("attitude_mpc", plant, **{"mpc.point": "momentum"})
+    assert ctrl.pointing == "angular momentum" and ctrl.info()["pointing"] == "angular momentum"
+    res = run_closed_loop(plant, ctrl, cfg["run"]["t_final"], x0=plant.initial_state(),
+                          target_axis=TARGET)
+    m = res.metrics
+    assert m["pointing_momentum_initial_deg"] > 9.5
+    assert m["pointing_momentum_final_error_deg"] < 0.01
+    assert m["pointing_momentum_settling_time_s"] is not None
+    assert m["pointing_momentum_settling_time_s"] < 60.0
+    assert m["pointing_final_error_deg"] < 0.1                # the hub follows its momentum
+    with pytest.raises(ParameterError, match="point must be 'hub' or 'momentum'"):
+        LinearMPC.design(plant, 2.0, horizon=5, target_axis=TARGET, torque_max=0.5,
+                         point="sail")
+
+
 def test_infeasible_hard_bound_is_relaxed(plant):
     """A hard output bound that cannot hold (|wx| <= 1e-5 rad/s with a 5 deg nutation) is
     reported infeasible and relaxed for that sample; the loop goes on and bounds stay exact."""

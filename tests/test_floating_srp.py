@@ -83,3 +83,63 @@ def test_srp_torque_and_generalized_forces_match_the_kernel(model, angle):
         np.testing.assert_allclose(dp1 - dp0, q1 - q0, rtol=1e-8,
                                    atol=1e-7 * np.abs(q1 - q0).max())
         assert np.linalg.norm(t1 - t0) > 1e-5          # the devices do act (~1e-4 N m)
+
+
+def test_film_frame_srp_torque_and_generalized_forces_match_the_kernel(model):
+    """The film-frame model (film turned against the hub, four shapes, hub at 0.5 rad):
+    switching reflectivity inputs changes the model's dH_b/dt by the numpy kernel's torque
+    ``sum rho x (f - m F / M)`` on the reconstructed film and its generalized forces on
+    (g, eta) by ``J^T (f - m F / M)`` (``J`` by finite differences of ``reconstruct``)."""
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).parent))
+    from test_film_frame import _shapes, flexible_jacobian
+    from sailctrl.reduction.film_frame import FilmFrameModel
+    plant, _, rho_eq, m_node, _ = model
+    s = plant.structure
+    hub = hub_nodes(s)
+    rom = FilmFrameModel(plant, _shapes(plant, 4), rho_eq, _equilibrium_frame(plant, hub)[1])
+    k, nd = rom.k, s.ndof
+    z = rom.z_eq.copy()
+    z[:4] = [np.cos(0.25), np.sin(0.25), 0, 0]
+    z[7:10] = [0.03, -0.02, 0.01]
+    z[10:10 + k] = [0.01, -0.02, 0.005, 0.01]
+    Rb = quat_to_matrix(z[:4])
+    zs = ca.SX.sym("z", rom.nstates)
+    Jh = ca.Function("Jh", [zs], [ca.jacobian(rom._p_om(zs), zs)])
+    Jp = ca.Function("Jp", [zs], [ca.jacobian(ca.gradient(rom._T(zs), zs[10 + k:]), zs)])
+
+    def rates(u):
+        zd = np.asarray(rom.f(z, u)).ravel()
+        return np.asarray(Jh(z)) @ zd, np.asarray(Jp(z)) @ zd
+
+    def hub_frame_positions(zz):
+        zz = zz.copy()
+        zz[:4] = [1.0, 0, 0, 0]
+        P = rom.reconstruct(zz)[:nd].reshape(-1, 3)
+        return P - P[hub].mean(axis=0) + rho_eq[hub].mean(axis=0)
+
+    rho = hub_frame_positions(z)
+    J = flexible_jacobian(rom, z, lambda zz: hub_frame_positions(zz).reshape(-1))
+
+    def hand(u_rcd):
+        srp = plant.srp
+        sun0 = srp.sun.copy()
+        try:
+            srp.sun = Rb.T @ sun0
+            f = srp.force(rho.reshape(-1), np.asarray(u_rcd, float)).reshape(-1, 3)
+        finally:
+            srp.sun = sun0
+        f = f - np.outer(m_node, f.sum(axis=0)) / m_node.sum()
+        return np.cross(rho, f).sum(axis=0), J.T @ f.reshape(-1)
+
+    u0 = np.zeros(rom.ninputs)
+    t0, q0 = hand([0.0, 0.0, 0.0, 0.0])
+    dh0, dp0 = rates(u0)
+    for u_rcd in ([1.0, 0, 0, 0], [0, 0.5, 0, 1.0]):
+        dh1, dp1 = rates(np.concatenate([[0.0, 0.0, 0.0], u_rcd]))
+        t1, q1 = hand(u_rcd)
+        assert np.linalg.norm(t1 - t0) > 0
+        np.testing.assert_allclose(dh1 - dh0, t1 - t0, rtol=0,
+                                   atol=1e-8 * np.linalg.norm(t1 - t0))
+        assert np.max(np.abs((dp1 - dp0) - (q1 - q0))) <= 1e-6 * np.max(np.abs(q1 - q0))

@@ -162,13 +162,14 @@ def test_sailctrl_reduce_command_on_the_sail(tmp_path):
     for f in ["hankel_values.png", "held_out_pulse_x.png"]:
         assert (out / f).stat().st_size > 10_000
     rom = sailctrl.load_rom(out)
-    assert rom.nstates == 7 + 2 * 4 and rom.k == 4
+    assert rom.nstates == 7 + 2 * (3 + 4) and rom.k == 4      # film rotation + 4 shapes
 
 
 @pytest.mark.slow
 def test_sailctrl_run_writes_one_report(tmp_path):
-    """``sailctrl run``: reduce the coarse sail, export its C, run the LQG designed on the
-    reduced model and the rate-feedback baseline against the FE sail, and the 10 deg MPC
+    """``sailctrl run``: reduce the coarse sail (held-out hub rates within 2 % of the full
+    plant), export its C, run the LQG designed on the reduced model and the rate-feedback
+    baseline against the FE sail, and the 10 deg MPC
     re-pointing designed on the reduced model and on the rigid equivalent; one report.
     The rigid design's weakness is measured, not assumed: it cannot see the film, and its
     tips swing past the 0.5 m bound (2.2 m measured within 20 s), while the design on the
@@ -179,7 +180,12 @@ def test_sailctrl_run_writes_one_report(tmp_path):
                          capture_output=True, text=True, timeout=1200)
     assert res.returncode == 0, res.stderr[-2000:]
     rep = json.loads((out / "report.json").read_text())
-    assert rep["plant"]["dof"] == 249 and rep["reduced_model"]["states"] == 7 + 2 * 12
+    # film frame: attitude, rates, film rotation and 12 shapes, with their rates
+    assert rep["plant"]["dof"] == 249 and rep["reduced_model"]["states"] == 7 + 2 * (3 + 12)
+    # truth: the full plant on the held-out pulse and nutation (measured 0.4 / 0.8 % at 200 s)
+    rates = [e["nrmse_rates"] for sc in rep["reduced_model"]["held_out"].values()
+             for e in sc.values() if isinstance(e, dict) and "nrmse_rates" in e]
+    assert len(rates) == 4 and max(rates) <= 0.02
     for label in ("lqr", "rate"):
         n = rep["nutation"][label]
         assert abs(n["initial_deg"] - 2.0) <= 1e-6          # the requested initial nutation

@@ -99,3 +99,23 @@ def test_closed_form_equations_equal_the_lagrangian_derivation():
         x, u = rng.standard_normal(10), rng.standard_normal()
         for a, b in zip(fa(x, u), fb(x, u)):
             np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0, atol=1e-12)
+
+
+def test_an_input_sequence_equals_the_same_inputs_as_feedback(rods5):
+    """``simulate(u=(N, m) array)``: the input held over each sample, in one batch run; the
+    same trajectory as the callable that returns those inputs (exact: the same steps), and a
+    sequence of the wrong length is refused with both shapes named."""
+    n = 40
+    rng = np.random.default_rng(1)
+    seq = 0.1 * rng.standard_normal((n, rods5.ninputs))
+    a = sailctrl.simulate(rods5, n * 0.05, dt=0.05, u=seq)
+    b = sailctrl.simulate(rods5, n * 0.05, dt=0.05,
+                          u=lambda t, y: seq[min(int(round(t / 0.05)), n - 1)])
+    np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(a.u[:-1], seq)
+    with pytest.raises(sailctrl.errors.ShapeError, match=r"\(40, 1\).*\(39, 1\)"):
+        sailctrl.simulate(rods5, n * 0.05, dt=0.05, u=seq[:-1])
+    # a constant input given as one row is still a constant input
+    c1 = sailctrl.simulate(rods5, n * 0.05, dt=0.05, u=[[0.1]])
+    c0 = sailctrl.simulate(rods5, n * 0.05, dt=0.05, u=[0.1])
+    np.testing.assert_array_equal(c1.x, c0.x)

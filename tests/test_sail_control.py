@@ -166,3 +166,20 @@ def test_reduced_lqg_with_hub_inertia_10_percent_off_and_noise(tmp_path):
     assert abs(dev[0] - 2.0) < 0.05
     assert np.min(dev[:31]) < 0.5
     assert np.max(dev[100:]) < 1.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["nutation_lqr_sail_vz", "nutation_rate_sail_vz"])
+def test_five_degrees_to_below_a_tenth_on_the_v_anchored_sail(tmp_path, name):
+    """On the sail with V-anchored two-row center tethers (20 deg, 0.1 m, 0.5 N s/m), 5 deg of
+    nutation falls below 0.1 deg and stays there (the vector measure, hold window 150 s) within
+    the 1500 s run, inside the 0.2 N m bound, against the FE sail.  Measured: LQG designed on the
+    film-frame reduced model 931 s / 25.4 N m s, rate feedback (gain 5) 802 s / 21.6 N m s (the
+    baseline is the faster one).  On the default radial tethers neither gets there (README)."""
+    s = design_job(name, tmp_path / name)
+    m = s["metrics"]
+    assert s["status"] == 0
+    assert m["nutation_initial_deg"] == pytest.approx(5.0, abs=0.01)
+    assert m["nutation_decay_time_s"] is not None and m["nutation_decay_time_s"] <= 1100.0
+    assert m["nutation_tail_rms_deg"] < 0.1
+    assert max(m["torque_max_used"]) <= 0.2 + 1e-12

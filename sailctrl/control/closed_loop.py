@@ -21,7 +21,8 @@ from ..simulation import simulate
 from ..systems import operating_point
 
 __all__ = ["Sensors", "Actuators", "ClosedLoopResult", "run_closed_loop", "spin_axis_of",
-           "settling_time", "quat_rotate", "quat_rotate_inverse", "nutation_deviation_deg"]
+           "settling_time", "quat_rotate", "quat_rotate_inverse", "nutation_deviation_deg",
+           "momentum_pointing_error_deg"]
 
 _Q = ("q0", "q1", "q2", "q3")
 _W = ("wx", "wy", "wz")
@@ -78,6 +79,23 @@ def quat_rotate_inverse(q, v):
     q = np.atleast_2d(np.asarray(q, dtype=float)).copy()
     q[:, 1:] *= -1.0
     return quat_rotate(q, v)
+
+
+def momentum_pointing_error_deg(plant, x, target_axis):
+    """Angle between the craft's inertial angular momentum and ``target_axis``, deg, per
+    sample (None when the plant has no ``angular_momentum(x)``).  A flexible sail's spin axis
+    is where its angular momentum points once the nutation is gone, whatever the hub does."""
+    fun = getattr(plant, "angular_momentum", None)
+    if fun is None or x is None or target_axis is None:
+        return None
+    X = np.asarray(x, dtype=float)
+    a = np.asarray(target_axis, dtype=float) / np.linalg.norm(target_axis)
+    out = np.full(len(X), np.nan)
+    for i, r in enumerate(X):
+        if np.all(np.isfinite(r)):
+            h = np.asarray(fun(r), dtype=float).reshape(3)
+            out[i] = np.degrees(np.arctan2(np.linalg.norm(np.cross(h, a)), h @ a))
+    return out
 
 
 def nutation_deviation_deg(plant, x, y, output_labels, spin_axis):
@@ -313,10 +331,18 @@ def run_closed_loop(plant, controller, t_final, *, x0=None, sensors=None, actuat
                                   nutation_offset_deg=_equilibrium_nutation_deg(plant),
                                   nutation_deviation=nutation_deviation_deg(
                                       plant, getattr(res, "x", None), res.y, out_labels, s_axis))
+    hp = momentum_pointing_error_deg(plant, getattr(res, "x", None), target_axis)
+    if hp is not None and "pointing_initial_deg" in metrics:
+        hold = max(5.0 * controller.dt, 0.1 * (float(res.t[-1]) - float(res.t[0])))
+        metrics["pointing_momentum_initial_deg"] = float(hp[0])
+        metrics["pointing_momentum_final_error_deg"] = float(hp[-1])
+        metrics["pointing_momentum_settling_time_s"] = settling_time(
+            res.t, hp, pointing_tol_deg, hold)
     metrics["status"] = int(res.status)
     if res.status != 0:
         # a run cut short has not settled, however its last samples look
-        for key in ("nutation_decay_time_s", "pointing_settling_time_s"):
+        for key in ("nutation_decay_time_s", "pointing_settling_time_s",
+                    "pointing_momentum_settling_time_s"):
             if key in metrics:
                 metrics[key] = None
     return ClosedLoopResult(res.t, res.y, res.u, out_labels, in_labels, metrics,

@@ -26,7 +26,7 @@ A controller file (TOML, validated on load; errors name the dotted key)::
     [lqr]      q_transverse, q_spin, q_states, q_nutation, r, estimator, rate_noise,
                process_noise
     [mpc]      horizon, q_pointing, q_rate, r, terminal_weight, soft, slack_weight,
-               output_max, estimator, solver, qpsol, compiled, hessian, sqp_iterations,
+               output_max, point ("hub" | "momentum", linear MPC), estimator, solver, qpsol, compiled, hessian, sqp_iterations,
                substeps, max_iter
                                    # NMPC: solver = "ipopt" | "sqpmethod" (qpsol "qrqp" |
                                    # "osqp"); hessian = "auto" | "exact" | "gauss-newton"
@@ -150,6 +150,8 @@ CONTROLLER_SCHEMA = {
         "soft": Field(bool, default=True, doc="output bounds soft (slack) or hard"),
         "slack_weight": Field(float, default=1e4, positive=True, doc="slack weight"),
         "output_max": Field(dict, default={}, doc="output label -> bound (linear outputs)"),
+        "point": Field(str, default="hub", choices=("hub", "momentum"),
+                       doc="linear MPC: point the hub's spin axis or the angular momentum"),
         "estimator": Field(str, default="auto", check=_estimator, doc="Kalman filter use"),
         "rate_noise": Field(float, default=1e-4, positive=True, doc="KF gyro noise, rad/s"),
         "process_noise": Field(float, default=1e-5, positive=True,
@@ -281,7 +283,7 @@ def build_controller(cfg, design_model, osqp_settings=None):
         return LinearMPC.design(design_model, dt, q_states=m["q_states"], soft=m["soft"],
                                 estimator=m["estimator"], rate_noise=m["rate_noise"],
                                 process_noise=m["process_noise"], osqp_settings=osqp_settings,
-                                **common)
+                                point=m["point"], **common)
     return NonlinearMPC.design(design_model, dt, solver=m["solver"], qpsol=m["qpsol"],
                                compiled=m["compiled"], hessian=m["hessian"],
                                sqp_iterations=m["sqp_iterations"],

@@ -73,7 +73,8 @@ class LinearMPC(Controller):
     def design(cls, model, dt, *, horizon, target_axis, torque_max, q_pointing=1e3,
                q_rate=1e3, q_states=1e-6, r=1.0, terminal_weight=10.0,
                output_max=None, tip_deflection_max=None, soft=True, slack_weight=1e4,
-               estimator="auto", rate_noise=1e-4, process_noise=1e-5, osqp_settings=None):
+               estimator="auto", rate_noise=1e-4, process_noise=1e-5, osqp_settings=None,
+               point="hub"):
         """Design on ``model`` (any plant with hub attitude/rate outputs and torque inputs).
 
         Parameters
@@ -109,9 +110,21 @@ class LinearMPC(Controller):
         estimator : {"auto", "kalman", "none"}
             Kalman filter of the rate/flexible states from the gyro; ``"auto"``
             uses one only when the gyro does not determine them.
+        point : {"hub", "momentum"}
+            What is pointed at ``target_axis``: the hub's spin axis (``phi x s``) or
+            the craft's angular momentum (its hub-axes direction
+            ``s_H + phi x s_H + P_t C_H dx_r / |H|``, from the model's
+            ``body_angular_momentum``): a flexible sail follows its angular
+            momentum, not the hub, which can swing against the film.
         """
         lin = spin_linearization(model)
-        return cls(lin, dt, horizon=horizon, target_axis=target_axis, torque_max=torque_max,
+        momentum = None
+        if point == "momentum":
+            from .linear import body_momentum, body_momentum_rows
+            momentum = (body_momentum(model, lin.x_eq), body_momentum_rows(model, lin))
+        elif point != "hub":
+            raise ParameterError(f"point must be 'hub' or 'momentum', got {point!r}")
+        return cls(lin, dt, momentum=momentum, horizon=horizon, target_axis=target_axis, torque_max=torque_max,
                    q_pointing=q_pointing, q_rate=q_rate, q_states=q_states, r=r,
                    terminal_weight=terminal_weight, output_max=output_max,
                    tip_deflection_max=tip_deflection_max, soft=soft, slack_weight=slack_weight,
@@ -121,7 +134,7 @@ class LinearMPC(Controller):
     def __init__(self, lin, dt, *, horizon, target_axis, torque_max, q_pointing=1e3,
                  q_rate=1e3, q_states=1e-6, r=1.0, terminal_weight=10.0, output_max=None,
                  tip_deflection_max=None, soft=True, slack_weight=1e4, estimator="auto",
-                 rate_noise=1e-4, process_noise=1e-5, osqp_settings=None):
+                 rate_noise=1e-4, process_noise=1e-5, osqp_settings=None, momentum=None):
         super().__init__(dt)
         N = int(horizon)
         if N < 1:
@@ -141,10 +154,23 @@ class LinearMPC(Controller):
         Bd = Bd[:, tcols]
         self.Ad, self.Bd = Ad, Bd
         nx, m = Ad.shape[0], 3
-        s = lin.spin_axis
-        Pt = np.eye(3) - np.outer(s, s)
+        if momentum is None:
+            s = lin.spin_axis
+            Pt = np.eye(3) - np.outer(s, s)
+            G = np.hstack([Pt @ -skew(s), np.zeros((3, nx - 3))])  # phi x s = -[s x] phi
+            self.pointing = "hub spin axis"
+        else:
+            # the angular momentum's direction in the (measured) reference frame
+            h_eq, C_H = np.asarray(momentum[0], float), np.asarray(momentum[1], float)
+            if C_H.shape != (3, nx - 3):
+                raise ParameterError(f"momentum rows must have shape (3, {nx - 3}), got "
+                                     f"{C_H.shape}")
+            hn = float(np.linalg.norm(h_eq))
+            s = h_eq / hn
+            Pt = np.eye(3) - np.outer(s, s)
+            G = np.hstack([Pt @ -skew(s), Pt @ C_H / hn])
+            self.pointing = "angular momentum"
         self._Pt = Pt
-        G = np.hstack([Pt @ -skew(s), np.zeros((3, nx - 3))])  # phi x s = -[s x] phi
         Cw = np.hstack([np.zeros((3, 3)), lin.C_w])
         Qst = (q_pointing * G.T @ G + q_rate * Cw.T @ Cw
                + q_states * np.diag([0.0] * 3 + [1.0] * (nx - 3)))
@@ -312,4 +338,4 @@ class LinearMPC(Controller):
                 "relaxed_hard_bounds": self.relaxed, "fallbacks": self.fallbacks,
                 "bounded_outputs": self.bounded_outputs, "max_slack": self.max_slack,
                 "estimator": "kalman" if self.kalman is not None else "none",
-                "notes": self.notes}
+                "pointing": self.pointing, "notes": self.notes}

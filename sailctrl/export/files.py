@@ -263,10 +263,12 @@ def load_rom(path):
     if fun.n_in() != 2 or fun.n_out() != 2:
         raise RomFileError(f"{str(d / FUNCTION_FILE)!r}: expected a function (x, u) -> "
                            f"(xdot, y), got {fun.n_in()} inputs and {fun.n_out()} outputs")
-    if info.get("class") == "hub_frame":
+    if info.get("class") in ("hub_frame", "film_frame"):
+        from ..reduction.film_frame import FilmFrameModel
         from ..reduction.floating import FloatingFrameModel
+        cls = FilmFrameModel if info["class"] == "film_frame" else FloatingFrameModel
         try:
-            return FloatingFrameModel.from_saved(fun, info, arrays)
+            return cls.from_saved(fun, info, arrays)
         except Exception as exc:  # noqa: BLE001
             raise RomFileError(f"{str(d)!r}: inconsistent saved hub-frame model ({exc})") from None
     if arrays["V"].ndim != 2 or arrays["V"].shape[1] != fun.size1_in(0):

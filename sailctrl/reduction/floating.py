@@ -124,12 +124,157 @@ def _generalized_force(structure, Phi, rho_eq_flat, eta, etad, selection):
     return Q
 
 
+def _check_groups(structure, names):
+    names = tuple(names)
+    known = [g.name for g in structure.groups]
+    for n in names:
+        if n not in known:
+            raise ParameterError(f"linear_groups: no element group {n!r} (the structure has "
+                                 f"{known})")
+    return names
+
+
+def _linearized_forces(structure, Phi, rho_eq_flat, names):
+    """``(Phi^T f0, Phi^T K Phi, Phi^T C Phi)`` of the named groups' forces, tangent
+    stiffness and damping matrix at the equilibrium ``rho_eq`` (body frame)."""
+    k = Phi.shape[1]
+    f0, Kq, Cq = np.zeros(k), np.zeros((k, k)), np.zeros((k, k))
+    for g in structure.groups:
+        if g.name not in names or g.nel == 0:
+            continue
+        Phi_e = Phi[g.dofs]                                    # nel x ndofe x k
+        f0 += np.einsum("eik,ei->k", Phi_e, g.element_forces(rho_eq_flat))
+        Kq += np.einsum("eik,eij,ejl->kl", Phi_e, g.element_tangents(rho_eq_flat), Phi_e)
+        Xe = g.gather(rho_eq_flat)
+        E = g.strain(Xe)
+        c = g.damping(E)
+        if c is not None:
+            Bm = g.strain_grad(Xe)
+            BP = np.einsum("eki,eil->ekl", Bm, Phi_e)          # nel x ns x k
+            Cq += np.einsum("ekl,ek,ekm->lm", BP, c, BP)
+    return f0, 0.5 * (Kq + Kq.T), Cq
+
+
 def _rows(base, Phi, dofs, coeff):
     """``base[dofs] + Phi[dofs] coeff`` as an (ndofe x nsel) column-major SX block."""
     flat = dofs.reshape(-1)                                    # element-major
     M = sp.csc_matrix(Phi[flat])
     col = ca.DM(base[flat]) + ca.mtimes(ca.DM(M), coeff)
     return ca.reshape(col, dofs.shape[1], dofs.shape[0])
+
+
+def _hub_torques(structure, body, model):
+    """Axes of the structure's inputs, which must all be torques on rigid body ``body``."""
+    axes = []
+    for inp in structure.inputs:
+        if inp.kind != "torque" or inp.body != body:
+            raise ParameterError(f"input {inp.name!r}: only torques on the hub are supported "
+                                 f"by the {model} model")
+        axes.append(np.asarray(inp.axis, dtype=float))
+    return axes
+
+
+def _mass_moments(m, r, Phin):
+    """Numeric moments of nodes ``m_i`` at ``r_i + Phi_i eta`` about the frame origin:
+    ``(S0, S1, I0, I1, I2, A0, A1)`` (first and second moments, and the coupling
+    ``sum m_i r_i x Phi_i`` in its constant and linear parts)."""
+    S0 = m @ r
+    S1 = np.einsum("i,idk->dk", m, Phin)
+    I0 = np.einsum("i,id,ie->de", m, r, r)
+    I1 = np.einsum("i,id,iek->kde", m, r, Phin)
+    I2 = np.einsum("i,idk,iel->klde", m, Phin, Phin)
+    skew_r = np.stack([_skew(v) for v in r])
+    A0 = np.einsum("i,ide,iek->dk", m, skew_r, Phin)
+    eps = np.zeros((3, 3, 3))
+    eps[0, 1, 2] = eps[1, 2, 0] = eps[2, 0, 1] = 1
+    eps[0, 2, 1] = eps[2, 1, 0] = eps[1, 0, 2] = -1
+    A1 = np.einsum("i,dfe,ifj,iek->jdk", m, eps, Phin, Phin)   # (a x b)_d = eps_dfe a_f b_e
+    return S0, S1, I0, I1, I2, A0, A1
+
+
+def _moment_terms(moments, eta, etad):
+    """Symbolic ``(J, h_rel, S, S_dot)`` of :func:`_mass_moments`: inertia about the origin,
+    relative angular momentum ``sum m_i rho_i x rho_dot_i``, first moment and its rate."""
+    S0, S1, I0, I1, I2, A0, A1 = moments
+    k = S1.shape[1]
+    Srr = ca.DM(I0)
+    for j in range(k):
+        Srr = Srr + eta[j] * ca.DM(I1[j] + I1[j].T)
+        for l in range(k):
+            if np.any(I2[j, l]):
+                Srr = Srr + eta[j] * eta[l] * ca.DM(I2[j, l])
+    J = ca.trace(Srr) * ca.DM.eye(3) - Srr
+    A = ca.DM(A0)
+    for j in range(k):
+        A = A + eta[j] * ca.DM(A1[j])
+    return J, ca.mtimes(A, etad), ca.DM(S0) + ca.mtimes(ca.DM(S1), eta), ca.mtimes(ca.DM(S1), etad)
+
+
+def _srp_terms(srp, qa, rho, u_rcd, m_node):
+    """Solar pressure (and reflectivity control) on body-frame nodal positions ``rho`` (SX,
+    3 nnodes), the sunlight turned into the body frame: ``(torque about the origin, forces
+    (3 x nnodes))``, the uniform part (the mass centre's acceleration) removed, as the frame
+    origin's motion is eliminated."""
+    nn = len(m_node)
+    Rb = quat_to_matrix(qa / ca.norm_2(qa))
+    fb = ca.reshape(srp.casadi_force(rho, u_rcd, sun=ca.mtimes(Rb.T, ca.DM(srp.sun))), 3, nn)
+    fb = fb - ca.mtimes(ca.sum2(fb), ca.DM(m_node / m_node.sum()).T)
+    rh = ca.reshape(rho, 3, nn)
+    tau = ca.sum2(ca.vertcat(rh[1, :] * fb[2, :] - rh[2, :] * fb[1, :],
+                             rh[2, :] * fb[0, :] - rh[0, :] * fb[2, :],
+                             rh[0, :] * fb[1, :] - rh[1, :] * fb[0, :]))
+    return tau, fb
+
+
+def _hub_outputs(qa, om, p_om, omega_eq):
+    """Outputs shared by the reduced sail models: unit quaternion, body rates and the
+    nutation (hub spin axis, the equilibrium rates' direction as in the FE plant, vs H)."""
+    w_eq = np.asarray(omega_eq, dtype=float)
+    e_s = ca.DM(w_eq / np.linalg.norm(w_eq))
+    nut = ca.atan2(ca.norm_2(ca.cross(e_s, p_om)), ca.dot(e_s, p_om))
+    return ([qa / ca.norm_2(qa), om, nut],
+            ["q0", "q1", "q2", "q3", "wx", "wy", "wz", "nutation"])
+
+
+def _lagrange_rhs(T, om, q, qd, p_om, p_q, tau, Q):
+    """Right-hand sides of the Euler-Poincare (rotation) and Lagrange (flexible) equations,
+    ``d p_om/dt + om x p_om = tau`` and ``d p_q/dt - dT/dq = Q``, less the acceleration terms:
+    ``(tau - om x p_om - (dp_om/dq) qd, Q + dT/dq - (dp_q/dq) qd)``; the products with ``qd``
+    by forward-mode directional derivatives (no Jacobian is formed)."""
+    rhs_om = tau - ca.cross(om, p_om) - ca.jtimes(p_om, q, qd)
+    rhs_q = Q + ca.gradient(T, q) - ca.jtimes(p_q, q, qd)
+    return rhs_om, rhs_q
+
+
+def spd_solve(A, b):
+    """``A^-1 b`` for a symmetric positive definite symbolic ``A`` (SX) by an unrolled
+    Cholesky factorization (n^3/6 operations; CasADi's generic SX solve is a QR, about 5x
+    more code)."""
+    n = A.size1()
+    L = [[None] * n for _ in range(n)]
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s = s - L[j][k] * L[j][k]
+        L[j][j] = ca.sqrt(s)
+        for i in range(j + 1, n):
+            s = A[i, j]
+            for k in range(j):
+                s = s - L[i][k] * L[j][k]
+            L[i][j] = s / L[j][j]
+    y = [None] * n
+    for i in range(n):
+        s = b[i]
+        for k in range(i):
+            s = s - L[i][k] * y[k]
+        y[i] = s / L[i][i]
+    x = [None] * n
+    for i in reversed(range(n)):
+        s = y[i]
+        for k in range(i + 1, n):
+            s = s - L[k][i] * x[k]
+        x[i] = s / L[i][i]
+    return ca.vertcat(*x)
 
 
 def _stiff_scheme():
@@ -178,7 +323,7 @@ class FloatingFrameModel(SymbolicSystem):
     """
 
     def __init__(self, plant, basis, rho_eq, omega_eq, *, hyper=None, node_outputs=(),
-                 body=0, equilibrium_correction=True, name=None):
+                 body=0, equilibrium_correction=True, linear_groups=(), name=None):
         s = plant.structure
         if s.dim != 3:
             raise ShapeError(f"FloatingFrameModel needs a 3-D structure, got dim = {s.dim}")
@@ -194,27 +339,11 @@ class FloatingFrameModel(SymbolicSystem):
         rho_eq = np.asarray(rho_eq, dtype=float)
         if rho_eq.shape != (nn, 3):
             raise ShapeError(f"rho_eq must have shape ({nn}, 3), got {rho_eq.shape}")
-        torques = []
-        for inp in s.inputs:
-            if inp.kind != "torque" or inp.body != body:
-                raise ParameterError(f"input {inp.name!r}: only torques on the hub are supported "
-                                     "by the hub-frame model")
-            torques.append(np.asarray(inp.axis, dtype=float))
+        torques = _hub_torques(s, body, "hub-frame")
         m_node = np.asarray(s.mass, dtype=float).reshape(nn, 3)[:, 0]
         Phin = Phi.reshape(nn, 3, k)
         Mt = m_node.sum()
-        # mass moments
-        S0 = m_node @ rho_eq
-        S1 = np.einsum("i,idk->dk", m_node, Phin)
-        I0 = np.einsum("i,id,ie->de", m_node, rho_eq, rho_eq)
-        I1 = np.einsum("i,id,iek->kde", m_node, rho_eq, Phin)
-        I2 = np.einsum("i,idk,iel->klde", m_node, Phin, Phin)
-        skew_rho = np.stack([_skew(r) for r in rho_eq])
-        A0 = np.einsum("i,ide,iek->dk", m_node, skew_rho, Phin)
-        eps = np.zeros((3, 3, 3))
-        eps[0, 1, 2] = eps[1, 2, 0] = eps[2, 0, 1] = 1
-        eps[0, 2, 1] = eps[2, 1, 0] = eps[1, 0, 2] = -1
-        A1 = np.einsum("i,dfe,ifj,iek->jdk", m_node, eps, Phin, Phin)   # (a x b)_d = eps_dfe a_f b_e
+        moments = _mass_moments(m_node, rho_eq, Phin)
         Mee = Phi.T @ (np.asarray(s.mass)[:, None] * Phi)
 
         qa = ca.SX.sym("quat", 4)
@@ -225,31 +354,23 @@ class FloatingFrameModel(SymbolicSystem):
         nt = len(torques)
         n_rcd = len(srp.sets) if srp is not None else 0
         u = ca.SX.sym("u", nt + n_rcd)
-        Srr = ca.DM(I0)
-        for j in range(k):
-            Srr = Srr + eta[j] * ca.DM(I1[j] + I1[j].T)
-            for l in range(k):
-                if np.any(I2[j, l]):
-                    Srr = Srr + eta[j] * eta[l] * ca.DM(I2[j, l])
-        J = ca.trace(Srr) * ca.DM.eye(3) - Srr
-        A = ca.DM(A0)
-        for j in range(k):
-            A = A + eta[j] * ca.DM(A1[j])
-        hrel = ca.mtimes(A, etad)
-        S = ca.DM(S0) + ca.mtimes(ca.DM(S1), eta)
-        Sd = ca.mtimes(ca.DM(S1), etad)
+        J, hrel, S, Sd = _moment_terms(moments, eta, etad)
         corr = ca.cross(om, S) + Sd
         T = 0.5 * ca.dot(om, ca.mtimes(J, om)) + ca.dot(om, hrel) \
             + 0.5 * ca.dot(etad, ca.mtimes(ca.DM(Mee), etad)) - ca.dot(corr, corr) / (2 * Mt)
         p_om = ca.gradient(T, om)
         p_eta = ca.gradient(T, etad)
-        selection = _selection(s, hyper)
+        linear_groups = _check_groups(s, linear_groups)
+        selection = [(g, idx, w) for g, idx, w in _selection(s, hyper)
+                     if g.name not in linear_groups]
         Qg = _generalized_force(s, Phi, rho_eq.reshape(-1), eta, etad, selection)
+        if linear_groups:
+            f0, Kq, Cq = _linearized_forces(s, Phi, rho_eq.reshape(-1), linear_groups)
+            Qg = Qg - ca.DM(f0) - ca.mtimes(ca.DM(Kq), eta) - ca.mtimes(ca.DM(Cq), etad)
         tau = 0
         for a, uj in zip(torques, ca.vertsplit(u)[:nt]):
             tau = tau + ca.DM(a) * uj
-        rhs_om = tau - ca.cross(om, p_om) - ca.mtimes(ca.jacobian(p_om, eta), etad)
-        rhs_eta = Qg + ca.gradient(T, eta) - ca.mtimes(ca.jacobian(p_eta, eta), etad)
+        rhs_om, rhs_eta = _lagrange_rhs(T, om, eta, etad, p_om, p_eta, tau, Qg)
         self.residual_eq = 0.0
         if equilibrium_correction:
             res = ca.Function("res", [om, eta, etad], [rhs_eta])
@@ -257,34 +378,18 @@ class FloatingFrameModel(SymbolicSystem):
             self.residual_eq = float(np.linalg.norm(r0))
             rhs_eta = rhs_eta - ca.DM(r0)
         if srp is not None:
-            # solar pressure (and reflectivity control) on the reconstructed film, in the body
-            # frame with the sunlight turned into it; the uniform part (the mass centre's
-            # acceleration) is removed, as the frame origin's motion is eliminated
-            Rb = quat_to_matrix(qa / ca.norm_2(qa))
+            # solar pressure (and reflectivity control) on the reconstructed film
             rho = ca.DM(rho_eq.reshape(-1)) + ca.mtimes(ca.DM(Phi), eta)
-            fb = ca.reshape(srp.casadi_force(rho, u[nt:] if n_rcd else None,
-                                             sun=ca.mtimes(Rb.T, ca.DM(srp.sun))), 3, nn)
-            fb = fb - ca.mtimes(ca.sum2(fb), ca.DM(m_node / Mt).T)
-            rh = ca.reshape(rho, 3, nn)
-            tau_srp = ca.sum2(ca.vertcat(rh[1, :] * fb[2, :] - rh[2, :] * fb[1, :],
-                                         rh[2, :] * fb[0, :] - rh[0, :] * fb[2, :],
-                                         rh[0, :] * fb[1, :] - rh[1, :] * fb[0, :]))
+            tau_srp, fb = _srp_terms(srp, qa, rho, u[nt:] if n_rcd else None, m_node)
             rhs_om = rhs_om + tau_srp
             rhs_eta = rhs_eta + ca.mtimes(ca.DM(Phi.T), ca.vec(fb))
         Amat = ca.jacobian(ca.vertcat(p_om, p_eta), ca.vertcat(om, etad))
-        acc = ca.solve(Amat, ca.vertcat(rhs_om, rhs_eta))
+        acc = spd_solve(Amat, ca.vertcat(rhs_om, rhs_eta))
         w0, v = qa[0], qa[1:]
         qdot = 0.5 * ca.vertcat(-ca.dot(v, om), w0 * om + ca.cross(v, om))
         z = ca.vertcat(qa, om, eta, etad)
         zdot = ca.vertcat(qdot, acc[:3], etad, acc[3:])
-        # outputs
-        qn = qa / ca.norm_2(qa)
-        # nutation: hub spin axis (the equilibrium rates' direction, as the FE plant) vs H
-        w_eq = np.asarray(omega_eq, dtype=float)
-        e_s = ca.DM(w_eq / np.linalg.norm(w_eq))
-        nut = ca.atan2(ca.norm_2(ca.cross(e_s, p_om)), ca.dot(e_s, p_om))
-        ys = [qn, om, nut]
-        labels = ["q0", "q1", "q2", "q3", "wx", "wy", "wz", "nutation"]
+        ys, labels = _hub_outputs(qa, om, p_om, omega_eq)
         for label, node, axis, offset in node_outputs:
             a = np.asarray(axis, dtype=float)
             row = a @ Phin[node]
@@ -298,40 +403,37 @@ class FloatingFrameModel(SymbolicSystem):
         super().__init__(z, u, zdot, y, states=states, inputs=inputs, outputs=labels,
                          name=name or f"{plant.name}_hubframe", x_eq=z_eq,
                          u_eq=np.zeros(nt + n_rcd), dt_hint=plant.dt_hint)
+        self._set_common(plant, z, z_eq, p_om, T, Phi, Mee, rho_eq, omega_eq, hub, m_node,
+                         hyper, "hub_frame", _stiff_scheme())
+
+    def _set_common(self, plant, z, z_eq, p_om, T, Phi, Mee, rho_eq, omega_eq, hub, m_node,
+                    hyper, method, integrator_hint):
+        """The attributes every reduced sail model carries (after SymbolicSystem.__init__)."""
         self.z_eq = z_eq
-        self.integrator_hint = _stiff_scheme()
+        self.integrator_hint = integrator_hint
         self._p_om = ca.Function("h_body", [z], [p_om])
         self._T = ca.Function("kinetic", [z], [T])
         self.plant = plant
-        self.ndof = nd
+        self.ndof = Phi.shape[0]
         self.hsv = None
         self.error_bound = None
-        self.method = "hub_frame"
+        self.method = method
         self.notes = []
         self.model_file = getattr(plant, "model_file", None)
         self.full_state_labels = list(plant.state_labels)
         self.V = Phi
-        self.W = (np.asarray(s.mass)[:, None] * Phi) @ np.linalg.inv(Mee)
+        self.W = (np.asarray(plant.structure.mass)[:, None] * Phi) @ np.linalg.inv(Mee)
         self.rho_eq = rho_eq
         self.omega_eq = np.asarray(omega_eq, dtype=float)
         self.hub = hub
         self.m_node = m_node
         self.hyper = hyper
-        self.k = k
+        self.k = Phi.shape[1]
 
     # -- state maps -----------------------------------------------------------------------------
     def reduce_state(self, x):
         """Hub-frame reduced state of a full plant state (zero total linear momentum assumed)."""
-        x = np.asarray(x, dtype=float)
-        nd = self.ndof
-        if x.shape != (2 * nd,):
-            raise ShapeError(f"x must have shape ({2 * nd},) (a full plant state), got {x.shape}")
-        P = x[:nd].reshape(-1, 3)
-        Vn = x[nd:].reshape(-1, 3)
-        R, x_o, v_o, om = hub_frame(P[self.hub], Vn[self.hub], self.rho_eq[self.hub],
-                                    self.m_node[self.hub])
-        rho = (P - x_o) @ R
-        rhod = (Vn - v_o) @ R - np.cross(om, rho)
+        R, om, rho, rhod = self._hub_frame_of(x)
         eta = self.W.T @ (rho - self.rho_eq).reshape(-1)
         etad = self.W.T @ rhod.reshape(-1)
         return np.concatenate([matrix_to_quat(R), om, eta, etad])
@@ -342,9 +444,27 @@ class FloatingFrameModel(SymbolicSystem):
         k = self.k
         q = z[:4] / np.linalg.norm(z[:4])
         om, eta, etad = z[4:7], z[7:7 + k], z[7 + k:]
-        R = quat_to_matrix(q)
         rho = self.rho_eq + (self.V @ eta).reshape(-1, 3)
         rhod = (self.V @ etad).reshape(-1, 3)
+        return self._inertial_state(quat_to_matrix(q), om, rho, rhod)
+
+    def _hub_frame_of(self, x):
+        """``(R, omega, rho, rho_dot)``: hub attitude and rates, and the body-frame nodal
+        positions and velocities (relative to the frame) of a full plant state."""
+        x = np.asarray(x, dtype=float)
+        nd = self.ndof
+        if x.shape != (2 * nd,):
+            raise ShapeError(f"x must have shape ({2 * nd},) (a full plant state), got {x.shape}")
+        P = x[:nd].reshape(-1, 3)
+        Vn = x[nd:].reshape(-1, 3)
+        R, x_o, v_o, om = hub_frame(P[self.hub], Vn[self.hub], self.rho_eq[self.hub],
+                                    self.m_node[self.hub])
+        rho = (P - x_o) @ R
+        return R, om, rho, (Vn - v_o) @ R - np.cross(om, rho)
+
+    def _inertial_state(self, R, om, rho, rhod):
+        """Full plant state of body-frame positions and relative velocities (mass centre at
+        the origin, at rest)."""
         Mt = self.m_node.sum()
         S = self.m_node @ rho
         Sd = self.m_node @ rhod
@@ -381,6 +501,19 @@ class FloatingFrameModel(SymbolicSystem):
         from ..export.files import save_rom
         return save_rom(self, path)
 
+    def __getstate__(self):
+        """Pickled as :meth:`save` writes it (function, description, arrays), so a worker
+        process gets the whole reduced model back (state maps, integrator; no plant)."""
+        arrays = {"V": self.V, "W": self.W, "x_eq": self.x_eq,
+                  "u_eq": np.asarray(self.u_eq, dtype=float), "hsv": self.hsv}
+        arrays.update(self.extra_arrays())
+        return {"fun": self.to_casadi().serialize(), "info": self.describe(), "arrays": arrays}
+
+    def __setstate__(self, state):
+        obj = type(self).from_saved(ca.Function.deserialize(state["fun"]), state["info"],
+                                    state["arrays"])
+        self.__dict__.update(obj.__dict__)
+
     @classmethod
     def from_saved(cls, fun, info, arrays):
         """Rebuild from :func:`sailctrl.load_rom`'s pieces (no plant needed)."""
@@ -401,7 +534,8 @@ class FloatingFrameModel(SymbolicSystem):
         obj.rho_eq, obj.omega_eq = arrays["rho_eq"], arrays["omega_eq"]
         obj.m_node, obj.z_eq = arrays["m_node"], arrays["z_eq"]
         obj.hub = [int(h) for h in arrays["hub"]]
-        obj.hsv, obj.error_bound, obj.method = None, None, "hub_frame"
+        obj.hsv, obj.error_bound = arrays.get("hsv"), None
+        obj.method = info.get("method") or "hub_frame"
         obj.notes, obj.model_file = list(info.get("notes", [])), info.get("model_file")
         obj.full_state_labels = info.get("full_state_labels")
         obj.residual_eq = info.get("meta", {}).get("residual_eq", 0.0)

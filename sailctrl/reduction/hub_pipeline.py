@@ -47,7 +47,7 @@ from ..runcache import RunCache, array_digest, run_cached
 from .floating import FloatingFrameModel, hub_frame, hub_nodes
 
 __all__ = ["HubFrameReduction", "hub_frame_reduction", "held_out_comparison", "full_run",
-           "body_frame_displacements", "plant_digest", "scenario_initial_state"]
+           "body_frame_displacements", "film_frame_displacements", "plant_digest", "scenario_initial_state"]
 
 #: outputs compared between the full plant and the hub-frame model
 COMPARED = ["wx", "wy", "wz", "nutation", "tip1_w", "tip2_w", "tip3_w", "tip4_w"]
@@ -123,6 +123,31 @@ def body_frame_displacements(X, rho_eq, hub, m_node):
         d[hub] = 0.0
         D[s] = d.reshape(-1)
     return D, Rh
+
+
+def film_frame_displacements(X, rho_eq, hub, m_node):
+    """Film-frame nodal displacements of full states (rows of ``X``): each sample taken to
+    the hub frame, then the film's rigid rotation about its mass centre removed
+    (:func:`~sailctrl.reduction.film_frame.film_frame_fit`).
+
+    Returns ``(D, rho, angles)``: ``D`` (S x ndof, hub rows zero), the hub-frame
+    configurations ``rho`` (S x ndof) and the film's tilt against the hub (rad, S).
+    """
+    from .film_frame import film_frame_fit
+    Dh, Rh = body_frame_displacements(X, rho_eq, hub, m_node)
+    film = np.setdiff1d(np.arange(len(m_node)), hub)
+    c = m_node[film] @ rho_eq[film] / m_node[film].sum()
+    r = rho_eq - c
+    r[hub] = 0.0
+    D = np.empty_like(Dh)
+    ang = np.empty(len(Dh))
+    for i, rho in enumerate(Rh):
+        R, s = film_frame_fit(rho.reshape(-1, 3), r, film, m_node, c)
+        d = s - r
+        d[hub] = 0.0
+        D[i] = d.reshape(-1)
+        ang[i] = np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))
+    return D, Rh, ang
 
 
 def scenario_initial_state(plant, scenario):
@@ -231,7 +256,8 @@ def _mass_orthonormal(B, mq):
 def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, dt=None,
                         magnitude=None, n_obs=None, obs_scale=0.02, t_obs=None,
                         hyper_tol=2e-3, hyper=True, n_snapshots=80, cache=None,
-                        executor=None, progress=True, run_budget_s=None):
+                        executor=None, progress=True, run_budget_s=None, frame="film",
+                        linear_groups=None):
     """Reduce a spinning finite-element plant in its hub frame (see module docstring).
 
     Parameters
@@ -279,6 +305,21 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         the reduction fails with a message naming the run (instead of hanging
         on one hard run; such a run is not cached, so a rerun with more time
         redoes it).
+    frame : {"film", "hub"}
+        ``"film"`` (default): the film's rigid rotation against the hub is an
+        exact coordinate and the shapes are film-frame displacements
+        (:class:`~sailctrl.reduction.film_frame.FilmFrameModel`; the membrane is
+        taken as its tangent about the equilibrium, ``linear_groups``).
+        ``"hub"``: hub-frame shapes only
+        (:class:`~sailctrl.reduction.floating.FloatingFrameModel`, the model of
+        earlier releases: on the sail it is right only for tiny motions, since
+        a linear basis stretches the tilting film).
+    linear_groups : sequence of str, optional
+        Film element groups taken as their tangent about the equilibrium
+        (film frame only; default the membrane).  With the film frame the
+        remaining nonlinear elements (the tethers) are all kept and ``hyper``
+        is not used: the linearized membrane is projected once, so the model's
+        cost does not grow with the mesh.
 
     Returns
     -------
@@ -287,6 +328,10 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     from .hyper import ecsw
     if method not in ("balanced", "pod"):
         raise ParameterError(f"method must be 'balanced' or 'pod', got {method!r}")
+    if frame not in ("film", "hub"):
+        raise ParameterError(f"frame must be 'film' or 'hub', got {frame!r}")
+    if frame == "hub" and linear_groups:
+        raise ParameterError("linear_groups: only the film frame (frame='film') linearizes groups")
     s = plant.structure
     if s.dim != 3 or not s.rigid_bodies:
         raise ParameterError("plant must be a 3-D finite-element plant with a rigid hub")
@@ -319,9 +364,13 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     bad = [sc for sc, r in zip(scen, runs) if int(r["status"]) != 0]
     if bad:
         raise ParameterError(f"training run {bad[0]} failed: {runs[scen.index(bad[0])]['message']}")
-    Ds, Rhos = [], []
+    Ds, Rhos, tilt = [], [], []
     for r in runs:
-        D, Rh = body_frame_displacements(r["x"], rho_eq, hub, m_node)
+        if frame == "film":
+            D, Rh, ang = film_frame_displacements(r["x"], rho_eq, hub, m_node)
+            tilt.append(ang.max())
+        else:
+            D, Rh = body_frame_displacements(r["x"], rho_eq, hub, m_node)
         Ds.append(D)
         Rhos.append(Rh)
     D = np.vstack(Ds)
@@ -340,7 +389,10 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
 
     hsv = None
     info = {"dof": s.ndof, "training_runs": len(scen), "t_train": t_train, "dt": dt,
-            "magnitude": magnitude, "pod_rank": rank, "omega_eq": omega_eq.tolist()}
+            "magnitude": magnitude, "pod_rank": rank, "omega_eq": omega_eq.tolist(),
+            "frame": frame}
+    if tilt:
+        info["training_film_tilt_max_deg"] = float(np.degrees(max(tilt)))
     if method == "pod":
         basis = Phi_all[:, :order]
     else:
@@ -410,7 +462,7 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     # 4. hyper-reduction --------------------------------------------------------------------
     hy = None
     t0 = time.perf_counter()
-    if hyper:
+    if hyper and frame == "hub":
         Rh = np.vstack(Rhos)
         pick = np.linspace(0, len(Rh) - 1, min(n_snapshots, len(Rh))).round().astype(int)
         hy = ecsw(s, basis, Rh[pick].T, tol=hyper_tol)
@@ -420,12 +472,20 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
 
     # 5. the model --------------------------------------------------------------------------
     t0 = time.perf_counter()
-    rom = FloatingFrameModel(plant, basis, rho_eq, omega_eq, hyper=hy,
+    if frame == "film":
+        from .film_frame import FilmFrameModel
+        rom = FilmFrameModel(plant, basis, rho_eq, omega_eq, linear_groups=linear_groups,
                              node_outputs=_tip_outputs(plant, rho_eq, hub),
-                             name=f"{plant.name}_hub{method[:3]}{order}")
-    rom.method = f"hub_frame_{method}"
+                             name=f"{plant.name}_film{method[:3]}{order}")
+        rom.method = f"film_frame_{method}"
+        info["linear_groups"] = list(rom.linear_groups)
+    else:
+        rom = FloatingFrameModel(plant, basis, rho_eq, omega_eq, hyper=hy,
+                                 node_outputs=_tip_outputs(plant, rho_eq, hub),
+                                 name=f"{plant.name}_hub{method[:3]}{order}")
+        rom.method = f"hub_frame_{method}"
     rom.hsv = hsv
-    rom.notes.append(f"hub-frame {method} reduction, {order} flexible coordinates, "
+    rom.notes.append(f"{frame}-frame {method} reduction, {order} flexible shapes, "
                      f"{len(scen)} training runs of {t_train:g} s"
                      + (f", ECSW {hy.n_selected}/{hy.n_elements} elements" if hy else ""))
     timings["model_s"] = time.perf_counter() - t0
@@ -486,7 +546,8 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
         per ROM, NRMSE of hub rates (max over wx, wy, wz), nutation and tip
         deflections (max over the four) over the samples both runs reached
         (``compared_until_s``; ``complete`` is False when either ended early,
-        and the NRMSE is None below 10 samples), the ROM's wall time, status
+        and the NRMSE is None below 10 samples), the ROM's wall time (its first,
+        compiling run is done before and reported as ``prepare_s``), status
         and the cost ratio (None unless both ran the whole horizon);
         ``series``: time series for plots.
     """
@@ -499,6 +560,13 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
     tasks = [_task(plant, digest, sc, t_final, dt, 10 ** 9) for sc in scenarios]
     fulls = run_cached(full_run, tasks, cache, executor, progress, "held-out full runs")
     yi = [plant.output_labels.index(c) for c in COMPARED]
+    # a reduced model's first run compiles its step (gcc, once per model, cached on disk):
+    # done here, so the wall times compared are those of the runs
+    prepare = {}
+    for label, rom in roms.items():
+        t0 = time.perf_counter()
+        simulate(rom, dt, dt=dt, x0=rom.z_eq if hasattr(rom, "z_eq") else None)
+        prepare[label] = time.perf_counter() - t0
     report, series = {}, {}
     for sc, (spec, args), fr in zip(scenarios, tasks, fulls):
         name = sc.get("name", RunCache.key(spec)[:8])
@@ -511,8 +579,11 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
         for label, rom in roms.items():
             ri = [rom.output_labels.index(c) for c in COMPARED]
             t0 = time.perf_counter()
-            res = simulate(rom, t_final, dt=dt, x0=rom.reduce_state(x0),
-                           u=_input(rom, pulse, rom.ninputs))
+            ufn = _input(rom, pulse, rom.ninputs)
+            # the pulse depends on time only: one input sequence, one batch run
+            useq = None if ufn is None else np.array([ufn(i * dt, None)
+                                                      for i in range(full_len - 1)])
+            res = simulate(rom, t_final, dt=dt, x0=rom.reduce_state(x0), u=useq)
             wall = time.perf_counter() - t0
             yr = res.y[:, ri]
             n = min(len(yr), len(yf))
@@ -523,6 +594,7 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
                             "nrmse_tips": val(np.max(e[4:])), "wall_s": wall,
                             "compared_until_s": float((n - 1) * dt),
                             "complete": bool(n == full_len and len(yr) == full_len),
+                            "prepare_s": prepare[label],
                             "cost_ratio": (float(fr["wall_s"]) / wall
                                            if wall > 0 and len(yr) == full_len
                                            and len(yf) == full_len else None),

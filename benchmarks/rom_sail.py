@@ -1,0 +1,80 @@
+"""Benchmark: the reduced sail model against the full plant, wall time and accuracy.
+
+Builds the default sail (``models/ikaros.toml``, ``mesh.n`` = ``--n``, default the model
+file's), reduces it (film frame, POD, ``--order`` shapes, 0.05 N m s training impulses of
+``--t-train`` s; full-order runs cached in ``$SAILCTRL_CACHE/runs``), and runs one held-out
+scenario for ``--t-final`` s on both (default a 0.02 N m x 10 s torque pulse about x, the
+``sailctrl run`` scenario; ``--nutation DEG`` instead starts from that nutation).  Reports
+(``benchmarks/results/rom_sail.json``): DOF, reduced states, the wall times of both runs and
+their ratio (both measured in this process, one after the other; the reduced run's includes
+its preparation, the gcc compile of its step is done before and reported separately), hub-rate / nutation / tip NRMSE, the build time, and the
+microseconds per right-hand-side evaluation of the reduced model in CasADi's virtual machine.
+
+Target (issue 5): >= 1000x on the default mesh, hub-rate NRMSE <= 2 % at the default order.
+
+Run: ``OMP_NUM_THREADS=1 python benchmarks/rom_sail.py [--n 7] [--order 12] [--t-final 2000]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+import sailctrl
+from _results import write_result
+from sailctrl.compile import cache_dir
+from sailctrl.reduction.hub_pipeline import held_out_comparison, hub_frame_reduction
+
+ap = argparse.ArgumentParser()
+ap.add_argument("--n", type=int, default=None, help="mesh.n (default: the model file's)")
+ap.add_argument("--order", type=int, default=12)
+ap.add_argument("--t-train", type=float, default=120.0)
+ap.add_argument("--t-final", type=float, default=2000.0)
+ap.add_argument("--torque", type=float, default=0.02, help="pulse torque, N m (10-20 s)")
+ap.add_argument("--nutation", type=float, default=None, help="initial nutation (deg) instead")
+ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "rom_sail.json"))
+args = ap.parse_args()
+
+over = {} if args.n is None else {"mesh.n": args.n}
+plant = sailctrl.load_model("ikaros", **over)
+cache = str(cache_dir() / "runs")
+t0 = time.perf_counter()
+red = hub_frame_reduction(plant, args.order, method="pod", t_train=args.t_train,
+                          magnitude=0.05, cache=cache, progress=True)
+build = time.perf_counter() - t0
+rom = red.rom
+if args.nutation is None:
+    sc = {"name": "pulse_x", "type": "pulse", "axis": 0, "torque": args.torque, "t_on": 10.0,
+          "t_off": 20.0}
+else:
+    sc = {"name": "nutation", "type": "nutation", "deg": args.nutation}
+# a first reduced run compiles its step (gcc, cached on disk): time it apart
+t0 = time.perf_counter()
+sailctrl.simulate(rom, 10.0, dt=1.0, x0=rom.z_eq)
+first = time.perf_counter() - t0
+# both runs in this process, one after the other (no run cache: the ratio is of runs
+# measured under the same load)
+cmp = held_out_comparison(plant, {"rom": rom}, [sc], t_final=args.t_final, dt=1.0, cache=None)
+e = cmp["scenarios"][sc["name"]]
+r = e["rom"]
+z = rom.z_eq.copy()
+u = np.zeros(rom.ninputs)
+n_eval = 2000
+t0 = time.perf_counter()
+for _ in range(n_eval):
+    rom.f(z, u)
+us = 1e6 * (time.perf_counter() - t0) / n_eval
+result = {"dof": plant.ndof, "mesh_n": plant.config["mesh"]["n"], "order": args.order,
+          "reduced_states": rom.nstates, "scenario": sc, "t_final": args.t_final,
+          "full_wall_s": e["full_wall_s"], "reduced_wall_s": r["wall_s"],
+          "ratio_full_over_reduced": r["cost_ratio"], "first_reduced_run_s": first,
+          "nrmse": r["nrmse"], "nrmse_rates": r["nrmse_rates"], "complete": r["complete"],
+          "build_s": build, "build_timings": red.timings, "cache": red.cache,
+          "rhs_us_vm": us, "rhs_instructions": rom.f.n_instructions(),
+          "reduced_substeps": getattr(rom.integrator_hint, "used_substeps", None)}
+print(f"{plant.ndof} DOF -> {rom.nstates} states; full {e['full_wall_s']:.1f} s, reduced "
+      f"{r['wall_s']:.3f} s: {r['cost_ratio']:.0f}x; hub-rate NRMSE {100 * r['nrmse_rates']:.2f} %")
+write_result(result, args.out)

@@ -1,0 +1,390 @@
+"""Film-frame reduced models: the hub frame plus an exact rigid rotation of the film.
+
+Why (issue 5's diagnosis, measured on the coarse sail): a linear basis in the
+hub frame writes the film's tilt relative to the hub (up to 4 deg after a
+1 N m s torque pulse) as ``u = theta x r``, which stretches the film by
+``theta^2 / 2``: the reconstructed membrane then stores 100-1000x the true
+strain energy, the stiff film's Kelvin-Voigt damping eats the hub-nutation
+mode, and the second-order in-plane shortening that the center tethers feel
+is lost.  The reduced model is right to 1.5 % at a 0.001 N m pulse and 35 %
+off at 0.01 N m, where the full plant is still linear to 4 %.
+
+Here the film nodes (every node not bound to the hub) are written::
+
+    rho_i = c + R_f(g) (r_i + Phi_i eta),      r_i = rho_eq,i - c,
+
+with ``c`` the film's mass centre at equilibrium (hub frame), ``R_f`` a
+rotation parametrized by its Cayley-Gibbs-Rodrigues vector ``g`` (smooth at
+zero, singular only at a half turn), and ``Phi`` film-frame shapes from which
+the film's rigid rotations about ``c`` are removed (mass-orthogonal), so the
+frame is a mean-axis (Tisserand-like) frame to first order.  The state is::
+
+    z = [quaternion (4), omega (3), g (3), eta (k), g_dot (3), eta_dot (k)]
+
+(``k`` shapes, ``3 + k`` flexible coordinates).  The kinetic energy is the
+hub-frame model's (:mod:`sailctrl.reduction.floating`) with the film's mass
+moments taken in the film frame, whose angular velocity is
+``Omega = R_f^T omega + omega_f``: its cost does not grow with the mesh.
+Element forces:
+
+- elements inside the film are evaluated in the film frame on
+  ``r + Phi eta`` (objective elements: no moment on the frame);
+- elements between hub and film (the center tethers) on the exact
+  hub-frame positions, their generalized forces ``-J^T f`` by reverse mode;
+- ``linear_groups`` (default the membrane, see
+  :class:`~sailctrl.reduction.floating.FloatingFrameModel`): force, tangent and
+  damping matrix about the equilibrium, projected once.  The tangent is that of
+  each element's regime at the equilibrium (taut, wrinkled or slack): the
+  linearized film does not wrinkle or slacken further, and can carry compression
+  where the nonlinear one would wrinkle.  That is the price of not stretching
+  the film through a linear basis (issue 5's diagnosis above).
+
+Angular momentum ``R dT/domega`` is conserved without input (the potential
+depends on hub-frame positions only); energy without damping.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from ..errors import ParameterError, ShapeError
+from .floating import (FloatingFrameModel, _check_groups, _generalized_force, _hub_outputs,
+                       _hub_torques, _lagrange_rhs, _linearized_forces, _mass_moments,
+                       _moment_terms, _selection, _srp_terms, hub_nodes, matrix_to_quat,
+                       quat_to_matrix, spd_solve)
+
+__all__ = ["FilmFrameModel", "cayley", "cayley_rate_matrix", "film_frame_fit",
+           "film_rotation_fields"]
+
+
+def film_scheme():
+    """Default time integration of film-frame models (``sailctrl.simulate``): classical RK4,
+    compiled, substeps with ``h rho(A) <= 1.5`` at the equilibrium.  Unlike hub-frame models
+    they keep no stiff film modes (the coarse sail's 12-shape model: rho(A) = 3.8 rad/s, the
+    membrane's in-plane modes are not in its film-frame shapes), so an explicit step is
+    cheaper than the implicit midpoint rule: 600 s in 0.07 s compiled (0.53 s in CasADi's
+    virtual machine) vs 1.25 s, and 14x closer to a fine reference.  At ``h rho = 1.5`` RK4
+    damps the fastest mode itself (a 12-shape model's 5.1 rad/s mode loses ~9 % of its
+    amplitude per second, about its physical damping); the hub rates' NRMSE against the full
+    plant did not change between ``h rho`` 0.5 and 2.5 on the held-out scenarios."""
+    from ..integrate_batch import CasadiRK
+    return CasadiRK("rk4", target=1.5)
+
+
+def _skew_any(v):
+    """``[v]x`` for numpy or CasADi."""
+    if isinstance(v, (ca.SX, ca.MX)):
+        return ca.vertcat(ca.horzcat(0, -v[2], v[1]), ca.horzcat(v[2], 0, -v[0]),
+                          ca.horzcat(-v[1], v[0], 0))
+    v = np.asarray(v, dtype=float)
+    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+
+
+def cayley(g):
+    """Rotation (film axes -> hub axes) of a Cayley-Gibbs-Rodrigues vector ``g`` (numpy or
+    CasADi): ``((1 - g.g) I + 2 g g^T + 2 [g]x) / (1 + g.g)``; ``g = tan(angle / 2) axis``."""
+    if isinstance(g, (ca.SX, ca.MX)):
+        n = ca.dot(g, g)
+        return ((1 - n) * ca.DM.eye(3) + 2 * ca.mtimes(g, g.T) + 2 * _skew_any(g)) / (1 + n)
+    g = np.asarray(g, dtype=float)
+    n = g @ g
+    return ((1 - n) * np.eye(3) + 2 * np.outer(g, g) + 2 * _skew_any(g)) / (1 + n)
+
+
+def cayley_rate_matrix(g):
+    """``B(g)`` with ``omega_f = B(g) g_dot`` (film-axes angular velocity of ``cayley(g)``):
+    ``2 (I - [g]x) / (1 + g.g)``."""
+    if isinstance(g, (ca.SX, ca.MX)):
+        return 2 * (ca.DM.eye(3) - _skew_any(g)) / (1 + ca.dot(g, g))
+    g = np.asarray(g, dtype=float)
+    return 2 * (np.eye(3) - _skew_any(g)) / (1 + g @ g)
+
+
+def _cayley_vector(R):
+    """Inverse of :func:`cayley`: ``vee(R - R^T) / (1 + tr R)``."""
+    return np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / (1 + np.trace(R))
+
+
+def film_rotation_fields(r, film, nnodes):
+    """``(3 nnodes, 3)`` infinitesimal rotations ``e_a x r_i`` of the film nodes (0 elsewhere)."""
+    F = np.zeros((nnodes, 3, 3))
+    for a in range(3):
+        e = np.zeros(3)
+        e[a] = 1.0
+        F[film, :, a] = np.cross(e, r[film])
+    return F.reshape(-1, 3)
+
+
+def film_frame_fit(rho, r, film, m_node, c):
+    """Film rotation ``R_f`` and film-frame positions ``s = R_f^T (rho - c)`` of hub-frame
+    positions ``rho`` (nnodes x 3): the mass-weighted Kabsch fit of the film nodes about
+    their centroids to the equilibrium film ``r``."""
+    w = m_node[film]
+    P, Q = rho[film], r[film]
+    cp, cq = w @ P / w.sum(), w @ Q / w.sum()
+    H = ((P - cp) * w[:, None]).T @ (Q - cq)
+    U, _, Vt = np.linalg.svd(H)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+    R = U @ D @ Vt
+    return R, (rho - c) @ R
+
+
+class FilmFrameModel(FloatingFrameModel):
+    """Hub-frame reduced model with an exact film rotation (see module docstring).
+
+    Parameters
+    ----------
+    plant, rho_eq, omega_eq, hyper, node_outputs, body, equilibrium_correction, name :
+        as for :class:`~sailctrl.reduction.floating.FloatingFrameModel`.
+    basis : array_like (ndof, k)
+        Film-frame displacement shapes (hub rows zero); the film's rigid
+        rotations about its mass centre are projected out (mass inner
+        product) and the result mass-orthonormalized: ``V``.
+    linear_groups : sequence of str
+        Element groups (inside the film) taken as their tangent about the
+        equilibrium; default ``("membrane",)`` when the structure has one.
+
+    Attributes (besides those below): ``linear_terms`` -- ``{"f0", "K", "C"}``, the
+    linearized groups' projected force, stiffness and damping (their energy is
+    ``f0 . eta + eta K eta / 2``), or None.
+
+    Attributes
+    ----------
+    V, W : ndarray (ndof, k)
+        Film-frame shapes and their mass-weighted left inverse.
+    c : ndarray (3,)
+        Film mass centre at equilibrium, hub frame.
+    film : ndarray of int
+        Film nodes.
+    k : int
+        Shapes (columns of ``V``); the model has ``3 + k`` flexible coordinates.
+    """
+
+    def __init__(self, plant, basis, rho_eq, omega_eq, *, hyper=None, node_outputs=(),
+                 body=0, equilibrium_correction=True, linear_groups=None, name=None):
+        s = plant.structure
+        if s.dim != 3:
+            raise ShapeError(f"FilmFrameModel needs a 3-D structure, got dim = {s.dim}")
+        nd, nn = s.ndof, s.nnodes
+        Phi = np.asarray(basis, dtype=float)
+        if Phi.ndim != 2 or Phi.shape[0] != nd:
+            raise ShapeError(f"basis must have shape ({nd}, k), got {Phi.shape}")
+        rho_eq = np.asarray(rho_eq, dtype=float)
+        if rho_eq.shape != (nn, 3):
+            raise ShapeError(f"rho_eq must have shape ({nn}, 3), got {rho_eq.shape}")
+        hub = hub_nodes(s, body)
+        hub_dofs = (np.array(hub)[:, None] * 3 + np.arange(3)).ravel()
+        if np.any(Phi[hub_dofs]):
+            raise ShapeError("basis rows of hub nodes must be zero (the hub is the frame)")
+        film = np.setdiff1d(np.arange(nn), hub)
+        if linear_groups is None:
+            linear_groups = tuple(g.name for g in s.groups if g.name == "membrane")
+        linear_groups = _check_groups(s, linear_groups)
+        torques = _hub_torques(s, body, "film-frame")
+        m_node = np.asarray(s.mass, dtype=float).reshape(nn, 3)[:, 0]
+        mq = np.repeat(m_node, 3)
+        Mt, Mf = m_node.sum(), m_node[film].sum()
+        c = m_node[film] @ rho_eq[film] / Mf
+        r = rho_eq - c
+        r[hub] = 0.0
+        # film-frame shapes: rigid film rotations removed, mass-orthonormal
+        F = film_rotation_fields(r, film, nn)
+        Phi = Phi - F @ np.linalg.solve(F.T @ (mq[:, None] * F), F.T @ (mq[:, None] * Phi))
+        sq = np.sqrt(mq)
+        Q, rr = np.linalg.qr(sq[:, None] * Phi)
+        d = np.abs(np.diag(rr))
+        if d.size == 0 or np.any(d <= 1e-9 * max(d.max(), 1e-300)):
+            raise ShapeError("basis: after removing the film's rigid rotations its columns are "
+                             "linearly dependent (a column was a rigid rotation of the film?)")
+        Phi = np.where(sq[:, None] > 0, Q / np.where(sq > 0, sq, 1.0)[:, None], 0.0)
+        k = Phi.shape[1]
+        Phin = Phi.reshape(nn, 3, k)
+        mf = np.where(np.isin(np.arange(nn), film), m_node, 0.0)
+        moments = _mass_moments(mf, r, Phin)          # the film's, in the film frame (about c)
+        Mee = Phi.T @ (mq[:, None] * Phi)
+        rh = rho_eq[hub]
+        mh = m_node[hub]
+        J_hub = np.eye(3) * np.einsum("i,id,id->", mh, rh, rh) - np.einsum("i,id,ie->de", mh, rh, rh)
+        S_hub = mh @ rh
+
+        qa = ca.SX.sym("quat", 4)
+        om = ca.SX.sym("omega", 3)
+        g = ca.SX.sym("g", 3)
+        eta = ca.SX.sym("eta", k)
+        gd = ca.SX.sym("g_dot", 3)
+        etad = ca.SX.sym("eta_dot", k)
+        srp = getattr(plant, "srp", None)
+        nt = len(torques)
+        n_rcd = len(srp.sets) if srp is not None else 0
+        u = ca.SX.sym("u", nt + n_rcd)
+        Rf = cayley(g)
+        om_f = ca.mtimes(cayley_rate_matrix(g), gd)
+        Om = ca.mtimes(Rf.T, om) + om_f
+        Jf, hrel, Sf, Sfd = _moment_terms(moments, eta, etad)
+        a = ca.mtimes(Rf.T, ca.cross(om, ca.DM(c)))
+        T_film = 0.5 * ca.dot(Om, ca.mtimes(Jf, Om)) + ca.dot(Om, hrel) \
+            + 0.5 * ca.dot(etad, ca.mtimes(ca.DM(Mee), etad)) + 0.5 * Mf * ca.dot(a, a) \
+            + ca.dot(a, ca.cross(Om, Sf) + Sfd)
+        S_tot = ca.DM(S_hub) + Mf * ca.DM(c) + ca.mtimes(Rf, Sf)
+        corr = ca.cross(om, S_tot) + ca.mtimes(Rf, ca.cross(om_f, Sf) + Sfd)
+        T = 0.5 * ca.dot(om, ca.mtimes(ca.DM(J_hub), om)) + T_film - ca.dot(corr, corr) / (2 * Mt)
+        xi, xid = ca.vertcat(g, eta), ca.vertcat(gd, etad)
+        p_om = ca.gradient(T, om)
+        p_xi = ca.gradient(T, xid)
+
+        # forces ------------------------------------------------------------------------------
+        in_film = np.isin(np.arange(nn), film)
+        internal, mixed = [], []
+        for grp, idx, w in _selection(s, hyper):
+            if grp.name in linear_groups:
+                continue
+            nodes_in = in_film[grp.conn[idx]]
+            allf = nodes_in.all(axis=1)
+            anyf = nodes_in.any(axis=1)
+            if np.any(allf):
+                internal.append((grp, idx[allf], w[allf]))
+            if np.any(anyf & ~allf):
+                mixed.append((grp, idx[anyf & ~allf], w[anyf & ~allf]))
+        for grp in s.groups:
+            if grp.name in linear_groups and not in_film[grp.conn].all():
+                raise ParameterError(f"linear_groups: group {grp.name!r} has elements that touch "
+                                     "the hub; only groups inside the film can be linearized")
+        r_flat = r.reshape(-1)
+        Q_eta = _generalized_force(s, Phi, r_flat, eta, etad, internal)
+        self.linear_terms = None
+        if linear_groups:
+            f0, Kq, Cq = _linearized_forces(s, Phi, r_flat, linear_groups)
+            self.linear_terms = {"f0": f0, "K": Kq, "C": Cq}
+            Q_eta = Q_eta - ca.DM(f0) - ca.mtimes(ca.DM(Kq), eta) - ca.mtimes(ca.DM(Cq), etad)
+        Q = ca.vertcat(ca.DM.zeros(3), Q_eta) if k else ca.DM.zeros(3)
+
+        def node_pos(i):
+            if not in_film[i]:
+                return ca.DM(rho_eq[i]), ca.DM.zeros(3)
+            si = ca.DM(r[i]) + ca.mtimes(ca.DM(Phin[i]), eta)
+            return (ca.DM(c) + ca.mtimes(Rf, si),
+                    ca.mtimes(Rf, ca.cross(om_f, si) + ca.mtimes(ca.DM(Phin[i]), etad)))
+        for grp, idx, w in mixed:
+            Xs, Vs = [], []
+            for e in idx:
+                pv = [node_pos(int(n)) for n in grp.conn[e]]
+                Xs.append(ca.vertcat(*[p for p, _ in pv]))
+                Vs.append(ca.vertcat(*[v for _, v in pv]))
+            X, Vv = ca.horzcat(*Xs), ca.horzcat(*Vs)
+            fe = grp.casadi_function().map(len(idx))(X, Vv, ca.DM(grp.parameters()[:, idx]))
+            fe = fe * ca.repmat(ca.DM(w).T, fe.size1(), 1)
+            Q = Q - ca.jtimes(ca.vec(X), xi, ca.vec(fe), True)
+        tau = 0
+        for ax, uj in zip(torques, ca.vertsplit(u)[:nt]):
+            tau = tau + ca.DM(ax) * uj
+        rhs_om, rhs_xi = _lagrange_rhs(T, om, xi, xid, p_om, p_xi, tau, Q)
+        self.residual_eq = 0.0
+        if equilibrium_correction:
+            res = ca.Function("res", [om, xi, xid], [rhs_xi])
+            r0 = np.asarray(res(np.asarray(omega_eq, float), np.zeros(3 + k),
+                                np.zeros(3 + k))).ravel()
+            self.residual_eq = float(np.linalg.norm(r0))
+            rhs_xi = rhs_xi - ca.DM(r0)
+        if srp is not None:
+            rho = ca.vertcat(*[node_pos(i)[0] for i in range(nn)])
+            tau_srp, fb = _srp_terms(srp, qa, rho, u[nt:] if n_rcd else None, m_node)
+            rhs_om = rhs_om + tau_srp
+            rhs_xi = rhs_xi + ca.jtimes(rho, xi, ca.vec(fb), True)
+        Amat = ca.jacobian(ca.vertcat(p_om, p_xi), ca.vertcat(om, xid))
+        acc = spd_solve(Amat, ca.vertcat(rhs_om, rhs_xi))
+        w0, v = qa[0], qa[1:]
+        qdot = 0.5 * ca.vertcat(-ca.dot(v, om), w0 * om + ca.cross(v, om))
+        z = ca.vertcat(qa, om, xi, xid)
+        zdot = ca.vertcat(qdot, acc[:3], xid, acc[3:])
+        ys, labels = _hub_outputs(qa, om, p_om, omega_eq)
+        for label, node, axis, offset in node_outputs:
+            ax = ca.DM(np.asarray(axis, dtype=float))
+            ys.append(ca.dot(ax, node_pos(int(node))[0]) - float(offset))
+            labels.append(label)
+        y = ca.vertcat(*ys)
+        gl = ["film_g1", "film_g2", "film_g3"]
+        el = [f"eta{i + 1}" for i in range(k)]
+        states = ["q0", "q1", "q2", "q3", "wx", "wy", "wz"] + gl + el + \
+            [f"{lab}_dot" for lab in gl + el]
+        inputs = [i.name for i in s.inputs] + list(plant.input_labels[nt:nt + n_rcd])
+        z_eq = np.concatenate([[1.0, 0, 0, 0], np.asarray(omega_eq, float), np.zeros(2 * (3 + k))])
+        from ..systems import SymbolicSystem
+        SymbolicSystem.__init__(self, z, u, zdot, y, states=states, inputs=inputs,
+                                outputs=labels, name=name or f"{plant.name}_filmframe", x_eq=z_eq,
+                                u_eq=np.zeros(nt + n_rcd), dt_hint=plant.dt_hint)
+        self._set_common(plant, z, z_eq, p_om, T, Phi, Mee, rho_eq, omega_eq, hub, m_node,
+                         hyper, "film_frame", film_scheme())
+        self.film = film
+        self.c = c
+        self.linear_groups = linear_groups
+
+    # -- state maps -----------------------------------------------------------------------------
+    def _r(self):
+        r = self.rho_eq - self.c
+        r[self.hub] = 0.0
+        return r
+
+    def reduce_state(self, x):
+        """Film-frame reduced state of a full plant state (zero total linear momentum assumed)."""
+        k = self.k
+        R, om, rho, rhod = self._hub_frame_of(x)
+        r = self._r()
+        Rf, sf = film_frame_fit(rho, r, self.film, self.m_node, self.c)
+        d = sf - r
+        d[self.hub] = 0.0
+        eta = self.W.T @ d.reshape(-1)
+        # R_f^T rho_dot_i = omega_f x s_i + Phi_i eta_dot: weighted least squares
+        f = self.film
+        Vf = (rhod @ Rf)[f]
+        Phin = self.V.reshape(-1, 3, k)[f]
+        w = np.sqrt(np.repeat(self.m_node[f], 3))
+        Am = np.concatenate([-np.stack([_skew_any(v) for v in sf[f]]), Phin], axis=2)
+        sol = np.linalg.lstsq(Am.reshape(-1, 3 + k) * w[:, None], Vf.reshape(-1) * w,
+                              rcond=None)[0]
+        gv = _cayley_vector(Rf)
+        gd = np.linalg.solve(cayley_rate_matrix(gv), sol[:3])
+        return np.concatenate([matrix_to_quat(R), om, gv, eta, gd, sol[3:]])
+
+    def reconstruct(self, z):
+        """Full plant state (mass centre at the origin, at rest) of a reduced state."""
+        z = np.asarray(z, dtype=float)
+        k = self.k
+        if z.shape != (self.nstates,):
+            raise ShapeError(f"z must have shape ({self.nstates},), got {z.shape}")
+        q = z[:4] / np.linalg.norm(z[:4])
+        om = z[4:7]
+        gv, eta = z[7:10], z[10:10 + k]
+        gd, etad = z[10 + k:13 + k], z[13 + k:]
+        Rf = cayley(gv)
+        om_f = cayley_rate_matrix(gv) @ gd
+        sf = self._r() + (self.V @ eta).reshape(-1, 3)
+        rho = self.rho_eq.copy()
+        rho[self.film] = self.c + sf[self.film] @ Rf.T
+        rhod = np.zeros_like(rho)
+        rhod[self.film] = (np.cross(om_f, sf[self.film])
+                           + (self.V @ etad).reshape(-1, 3)[self.film]) @ Rf.T
+        return self._inertial_state(quat_to_matrix(q), om, rho, rhod)
+
+    # -- persistence ------------------------------------------------------------------------
+    def describe(self):
+        info = super().describe()
+        info["class"] = "film_frame"
+        info["meta"] = {"residual_eq": self.residual_eq, "k": self.k,
+                        "linear_groups": list(self.linear_groups)}
+        return info
+
+    def extra_arrays(self):
+        out = super().extra_arrays()
+        out.update(c=self.c, film=np.asarray(self.film, dtype=float))
+        return out
+
+    @classmethod
+    def from_saved(cls, fun, info, arrays):
+        obj = super().from_saved(fun, info, arrays)
+        obj.integrator_hint = film_scheme()
+        obj.method = info.get("method") or "film_frame"
+        obj.c = np.asarray(arrays["c"], dtype=float)
+        obj.film = np.asarray(arrays["film"]).astype(int)
+        obj.linear_groups = tuple(info.get("meta", {}).get("linear_groups", ()))
+        return obj

@@ -1,0 +1,366 @@
+"""Film-frame reduced sail models (issue 5): the hub frame plus an exact film rotation.
+
+Truths: the full finite-element structure's kinetic energy and angular momentum on
+reconstructed states, exact state maps, the conservation of angular momentum and (undamped)
+energy, and the full plant's time responses.  Coarse mesh (``mesh.n = 2``, 249 DOF).
+"""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import sailctrl
+from sailctrl.errors import ParameterError, ShapeError
+from sailctrl.reduction.film_frame import FilmFrameModel, cayley, cayley_rate_matrix
+from sailctrl.reduction.hub_pipeline import (held_out_comparison,
+                                              hub_frame_reduction)
+
+UNDAMPED = {"mesh.n": 2, "membrane.damping": 0.0, "tethers.center_damping": 0.0}
+
+
+@pytest.fixture(scope="module")
+def sail_plant():
+    return sailctrl.load_model("ikaros", **{"mesh.n": 2})
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    cache = tmp_path_factory.mktemp("runs")
+    plant = sailctrl.load_model("ikaros", **{"mesh.n": 2})
+    kw = dict(t_train=120.0, magnitude=0.05, cache=cache, executor="serial", progress=False)
+    film = hub_frame_reduction(plant, 12, method="pod", **kw)
+    hub = hub_frame_reduction(plant, 12, method="pod", frame="hub", hyper=False, **kw)
+    return plant, film, hub, cache
+
+
+def test_cayley_vector_rotation_and_rate():
+    """``cayley(g)`` is a rotation, ``omega_f = B(g) g_dot`` is vee(R^T dR/dt) (CasADi
+    derivative), and ``g`` is recovered from ``R``."""
+    from sailctrl.reduction.film_frame import _cayley_vector
+    g = ca.SX.sym("g", 3)
+    gd = ca.SX.sym("gd", 3)
+    R = cayley(g)
+    W = ca.mtimes(R.T, ca.reshape(ca.jtimes(ca.vec(R), g, gd), 3, 3))
+    f = ca.Function("f", [g, gd], [ca.vertcat(W[2, 1], W[0, 2], W[1, 0]), W + W.T])
+    gv, gdv = np.array([0.3, -0.2, 0.5]), np.array([0.1, 0.7, -0.3])
+    w, sym = f(gv, gdv)
+    np.testing.assert_allclose(np.asarray(w).ravel(), cayley_rate_matrix(gv) @ gdv, atol=1e-14)
+    assert np.abs(np.asarray(sym)).max() <= 1e-14
+    Rn = cayley(gv)
+    np.testing.assert_allclose(Rn.T @ Rn, np.eye(3), atol=1e-14)
+    assert np.linalg.det(Rn) == pytest.approx(1.0, abs=1e-14)
+    np.testing.assert_allclose(_cayley_vector(Rn), gv, atol=1e-14)
+    # tan(angle / 2) = |g|
+    ang = np.arccos((np.trace(Rn) - 1) / 2)
+    assert np.tan(ang / 2) == pytest.approx(np.linalg.norm(gv), rel=1e-12)
+
+
+def test_state_maps_and_the_kinetic_energy_are_the_structures(setup):
+    """On any reduced state (film turned 6 deg, shapes, rates): reconstruct then reduce is
+    the identity, and the model's kinetic energy and angular momentum equal the finite-element
+    structure's on the reconstructed nodes (one-half m v^2 summed, r x m v summed)."""
+    plant, film, _, _ = setup
+    rom = film.rom
+    s = plant.structure
+    rng = np.random.default_rng(3)
+    k = rom.k
+    z = rom.z_eq.copy()
+    q = np.array([0.9, 0.1, -0.3, 0.2])
+    z[:4] = q / np.linalg.norm(q)
+    z[4:7] += [0.01, -0.02, 0.005]
+    z[7:10] = [0.04, -0.03, 0.02]                       # |g| = 0.054: 6.2 deg
+    z[10:10 + k] = 0.02 * rng.standard_normal(k)
+    z[10 + k:13 + k] = [0.003, 0.001, -0.002]
+    z[13 + k:] = 0.01 * rng.standard_normal(k)
+    x = rom.reconstruct(z)
+    np.testing.assert_allclose(rom.reduce_state(x), z, atol=1e-10)
+    nd = s.ndof
+    np.testing.assert_allclose(s.linear_momentum(x), 0.0, atol=1e-12)
+    T_full = s.kinetic_energy(x[nd:])
+    assert rom.kinetic_energy(z) == pytest.approx(T_full, rel=1e-11)
+    np.testing.assert_allclose(rom.angular_momentum(z), s.angular_momentum(x), rtol=1e-11,
+                               atol=1e-11 * np.linalg.norm(s.angular_momentum(x)))
+    # the equilibrium maps to the equilibrium
+    ze = rom.reduce_state(plant.x_eq)
+    np.testing.assert_allclose(ze[4:], rom.z_eq[4:], atol=1e-8)
+
+
+@pytest.mark.parametrize("linear", [(), ("membrane",)])
+def test_undamped_model_keeps_energy_and_angular_momentum(linear):
+    """Undamped film and tethers, 2 deg nutation, 20 s.  Energy ``T + V`` (``V``: the
+    structure's strain energy on the reconstructed nodes; for a linearized membrane its
+    projected ``f0 . eta + eta K eta / 2``) is kept to 1e-6 of the kinetic energy.  Angular
+    momentum is conserved by the equations; what is lost is the midpoint rule's second-order
+    error: it falls >= 15x when the step falls 5x (measured 2.3e-6 -> 8.8e-8 relative)."""
+    from sailctrl.integrate_batch import ImplicitMidpoint
+    plant = sailctrl.load_model("ikaros", **UNDAMPED)
+    s = plant.structure
+    rom = FilmFrameModel(plant, _shapes(plant, 6), *_eq(plant), linear_groups=linear)
+    assert (rom.linear_terms is None) == (not linear)
+    z0 = rom.reduce_state(plant.initial_state(nutation_deg=2.0))
+    k = rom.k
+
+    def energy(z):
+        q = rom.reconstruct(z)[:s.ndof]
+        V = sum(g.strain_energy(q) for g in s.groups if g.name not in linear)
+        if linear:
+            eta = z[10:10 + k]
+            lt = rom.linear_terms
+            V += lt["f0"] @ eta + 0.5 * eta @ lt["K"] @ eta
+        return rom.kinetic_energy(z) + V
+
+    drift = []
+    for dt in (0.25, 0.05):
+        r = sailctrl.simulate(rom, 20.0, dt=dt, x0=z0, integrator=ImplicitMidpoint(2))
+        assert r.status == 0
+        H = np.array([rom.angular_momentum(z) for z in r.x])
+        drift.append(np.max(np.abs(H - H[0])) / np.linalg.norm(H[0]))
+        E = np.array([energy(z) for z in r.x])
+        assert np.max(np.abs(E - E[0])) <= 1e-6 * rom.kinetic_energy(z0)
+    assert drift[0] / drift[1] >= 15.0
+    assert drift[1] <= 2e-7
+
+
+def _eq(plant):
+    from sailctrl.reduction.floating import hub_nodes
+    from sailctrl.reduction.hub_pipeline import _equilibrium_frame
+    rho_eq, omega_eq, _, _ = _equilibrium_frame(plant, hub_nodes(plant.structure))
+    return rho_eq, omega_eq
+
+
+def _shapes(plant, k):
+    """The lowest ``k`` out-of-plane shapes of the film (smooth, from the node coordinates)."""
+    from sailctrl.reduction.floating import hub_nodes
+    s = plant.structure
+    X = np.asarray(s.X, dtype=float).reshape(-1, 3)
+    film = np.setdiff1d(np.arange(s.nnodes), hub_nodes(s))
+    B = np.zeros((s.ndof, k))
+    x, y = X[film, 0] / 10, X[film, 1] / 10
+    polys = [x * x + y * y, x * x - y * y, x * y, (x * x + y * y) ** 2, x ** 3, y ** 3,
+             x * x * y, x * y * y][:k]
+    for j, p in enumerate(polys):
+        B[film * 3 + 2, j] = p
+    return B
+
+
+def test_film_frame_tracks_the_full_plant_where_the_hub_frame_locks(setup):
+    """Held-out 0.01 N m x 10 s pulse about x (not a training scenario: those are 0.05 N m s
+    impulses), 300 s, 12 POD shapes each.  The full plant is still linear at this amplitude
+    (its response is 10x the 0.001 N m one to 4 %).  Film frame (exact film rotation,
+    linearized membrane): hub-rate NRMSE measured 0.9 %, tips 0.5 % (bound 3 %); the hub-frame
+    model on the same runs: 35 % (its linear basis stretches the tilting film; bound >= 15 %
+    keeps the diagnosis honest)."""
+    plant, film, hub, cache = setup
+    sc = [{"name": "p", "type": "pulse", "axis": 0, "torque": 0.01, "t_on": 10.0,
+           "t_off": 20.0}]
+    cmp = held_out_comparison(plant, {"film": film.rom, "hub": hub.rom}, sc, t_final=300.0,
+                              cache=cache, executor="serial", progress=False)
+    e = cmp["scenarios"]["p"]
+    assert e["film"]["complete"] and e["hub"]["complete"]
+    assert e["film"]["nrmse_rates"] <= 0.03 and e["film"]["nrmse_tips"] <= 0.03
+    assert e["hub"]["nrmse_rates"] >= 0.15
+    assert film.info["frame"] == "film" and film.info["linear_groups"] == ["membrane"]
+    assert 0 < film.info["training_film_tilt_max_deg"] < 1.0
+
+
+def test_bad_arguments_are_named(setup):
+    plant, film, _, _ = setup
+    rho_eq, omega_eq = _eq(plant)
+    with pytest.raises(ParameterError, match="linear_groups.*'membrain'"):
+        FilmFrameModel(plant, film.rom.V, rho_eq, omega_eq, linear_groups=("membrain",))
+    with pytest.raises(ParameterError, match="'cable' has elements that touch the hub"):
+        FilmFrameModel(plant, film.rom.V, rho_eq, omega_eq, linear_groups=("cable",))
+    with pytest.raises(ShapeError, match="basis must have shape"):
+        FilmFrameModel(plant, film.rom.V[:-3], rho_eq, omega_eq)
+    # a column that is a rigid rotation of the film is no shape of it
+    from sailctrl.reduction.film_frame import film_rotation_fields
+    from sailctrl.reduction.floating import hub_nodes
+    s = plant.structure
+    m = np.asarray(s.mass).reshape(-1, 3)[:, 0]
+    fl = np.setdiff1d(np.arange(s.nnodes), hub_nodes(s))
+    c = m[fl] @ rho_eq[fl] / m[fl].sum()
+    F = film_rotation_fields(rho_eq - c, fl, s.nnodes)
+    with pytest.raises(ShapeError, match="rigid rotation of the film"):
+        FilmFrameModel(plant, np.column_stack([film.rom.V[:, :2], F[:, 0]]), rho_eq, omega_eq)
+    with pytest.raises(ParameterError, match="frame must be 'film' or 'hub'"):
+        hub_frame_reduction(plant, 4, frame="sail", progress=False)
+    with pytest.raises(ParameterError, match="only the film frame"):
+        hub_frame_reduction(plant, 4, frame="hub", linear_groups=("membrane",), progress=False)
+
+
+def _mixed_basis(plant):
+    """Six out-of-plane and three in-plane film shapes (smooth, from the node coordinates)."""
+    from sailctrl.reduction.floating import hub_nodes
+    s = plant.structure
+    X = np.asarray(s.X, dtype=float).reshape(-1, 3)
+    film = np.setdiff1d(np.arange(s.nnodes), hub_nodes(s))
+    B = np.zeros((s.ndof, 3))
+    B[film * 3, 0] = X[film, 0] / 10
+    B[film * 3 + 1, 1] = X[film, 1] * X[film, 0] / 100
+    B[film * 3, 2] = 1.0
+    return np.hstack([_shapes(plant, 6), B])
+
+
+def _generalized_force(rom, z):
+    """The model's generalized forces on (g, eta), recovered from its accelerations and the
+    Lagrangian of its own kinetic energy (and the rows of the rotation, which must vanish)."""
+    k = rom.k
+    zs = ca.SX.sym("z", rom.nstates)
+    T = rom._T(zs)
+    om, xi, xid = zs[4:7], zs[7:10 + k], zs[10 + k:]
+    p_om, p_xi = ca.gradient(T, om), ca.gradient(T, xid)
+    M = ca.jacobian(ca.vertcat(p_om, p_xi), ca.vertcat(om, xid))
+    r_om = -ca.cross(om, p_om) - ca.jtimes(p_om, xi, xid)
+    r_xi = ca.gradient(T, xi) - ca.jtimes(p_xi, xi, xid)
+    Mv, ro, rx = (np.asarray(a) for a in ca.Function("F", [zs], [M, r_om, r_xi])(z))
+    zd = np.asarray(rom.f(z, np.zeros(rom.ninputs))).ravel()
+    res = Mv @ np.concatenate([zd[4:7], zd[10 + k:]]) - np.concatenate([ro.ravel(), rx.ravel()])
+    return res[:3], res[3:]
+
+
+def flexible_jacobian(rom, z, positions, h=1e-6):
+    """Central-difference Jacobian of ``positions(z)`` (flat nodal positions) in the flexible
+    coordinates ``(g, eta)`` of a film-frame state ``z``."""
+    cols = []
+    for j in range(3 + rom.k):
+        zp, zm = z.copy(), z.copy()
+        zp[7 + j] += h
+        zm[7 + j] -= h
+        cols.append((positions(zp) - positions(zm)) / (2 * h))
+    return np.column_stack(cols)
+
+
+def _state(rom, scale=1.0):
+    rng = np.random.default_rng(1)
+    k = rom.k
+    z = rom.z_eq.copy()
+    z[4:7] += [0.01, -0.02, 0.005]
+    z[7:10] = np.array([0.04, -0.03, 0.02]) * scale
+    z[10:10 + k] = 0.02 * scale * rng.standard_normal(k)
+    z[10 + k:13 + k] = np.array([0.003, 0.001, -0.002]) * scale
+    z[13 + k:] = 0.01 * scale * rng.standard_normal(k)
+    return z
+
+
+def test_generalized_forces_are_the_virtual_work_of_the_element_forces(sail_plant):
+    """Truth: the finite-element structure's internal forces, elastic and damping, on the
+    reconstructed state (film turned 6 deg, in- and out-of-plane shapes, all rates nonzero):
+    the model's generalized forces on (g, eta) equal ``-J^T f_int(q, v)`` with ``J`` the
+    finite-difference Jacobian of ``reconstruct`` (every element nonlinear; measured 3.5e-9
+    relative), the rotation rows carry none; the damping part alone (f_int(q, v) - f_int(q))
+    is matched as well, which checks the hub-film tethers' relative velocities."""
+    plant = sail_plant
+    s = plant.structure
+    rom = FilmFrameModel(plant, _mixed_basis(plant), *_eq(plant), equilibrium_correction=False,
+                         linear_groups=())
+    k, nd = rom.k, s.ndof
+    z = _state(rom)
+    q_om, Qm = _generalized_force(rom, z)
+    assert np.max(np.abs(q_om)) <= 1e-12
+    x = rom.reconstruct(z)
+    q, v = x[:nd], x[nd:]
+    J = flexible_jacobian(rom, z, lambda zz: rom.reconstruct(zz)[:nd])
+    f_qv, f_q = s.internal_force(q, v), s.internal_force(q)
+    Qt = -J.T @ f_qv
+    assert np.max(np.abs(Qm - Qt)) <= 1e-6 * np.max(np.abs(Qt))
+    # the damping's share (with the rates set to zero the model loses exactly it)
+    zq = z.copy()
+    zq[4:7] = rom.z_eq[4:7]
+    zq[10 + k:] = 0.0
+    _, Qm0 = _generalized_force(rom, zq)
+    Qd_true = -J.T @ (f_qv - f_q)
+    assert np.max(np.abs(Qd_true)) > 1e-3 * np.max(np.abs(Qt))      # damping is exercised
+    assert np.max(np.abs((Qm - Qm0) - Qd_true)) <= 1e-5 * np.max(np.abs(Qd_true))
+
+
+def test_linearized_membrane_is_the_tangent_of_the_nonlinear_one(sail_plant):
+    """The projected membrane (force, stiffness, Kelvin-Voigt damping about the equilibrium)
+    against the same model with the nonlinear membrane, at a state 1e-6 times the one above:
+    the change of the generalized forces from the equilibrium agrees to first order (relative
+    difference below 1e-3), the damping part included (it is what remains when the shapes'
+    rates are the only difference)."""
+    plant = sail_plant
+    args = (plant, _mixed_basis(plant), *_eq(plant))
+    lin = FilmFrameModel(*args, equilibrium_correction=False)
+    nl = FilmFrameModel(*args, equilibrium_correction=False, linear_groups=())
+    assert lin.linear_groups == ("membrane",) and lin.linear_terms is not None
+    k = lin.k
+    z0 = lin.z_eq.copy()
+    z = lin.z_eq.copy()
+    z[10:10 + k] = _state(lin, 1e-6)[10:10 + k]
+    z[13 + k:] = _state(lin, 1e-6)[13 + k:]
+    dl = _generalized_force(lin, z)[1] - _generalized_force(lin, z0)[1]
+    dn = _generalized_force(nl, z)[1] - _generalized_force(nl, z0)[1]
+    assert np.max(np.abs(dl - dn)) <= 1e-3 * np.max(np.abs(dn))
+    zr = z0.copy()
+    zr[13 + k:] = z[13 + k:]                                  # rates only: the damping
+    cl = _generalized_force(lin, zr)[1] - _generalized_force(lin, z0)[1]
+    cn = _generalized_force(nl, zr)[1] - _generalized_force(nl, z0)[1]
+    assert np.max(np.abs(cn)) > 0
+    assert np.max(np.abs(cl - cn)) <= 1e-3 * np.max(np.abs(cn))
+
+
+def test_momentum_pointing_cost_is_the_direction_of_the_angular_momentum(setup):
+    """Linear MPC, ``point = "momentum"``, on the film-frame model: the cost rows ``G`` map a
+    small reference-frame rotation ``phi`` and rest-state deviation to the transverse part of
+    the angular momentum's direction, ``P_t (R(phi) H_b(x_eq + dx) / |H_b| - s_H)``, to second
+    order (truth: the model's own body_angular_momentum, a rotation, finite differences)."""
+    from sailctrl.control import LinearMPC
+    from sailctrl.control.linear import skew
+    import scipy.linalg as sla
+    _, film, _, _ = setup
+    rom = film.rom
+    mpc = LinearMPC.design(rom, 2.0, horizon=3, target_axis=[0.17, 0.0, 0.985], torque_max=0.5,
+                           point="momentum")
+    lin = mpc.lin
+    h_eq = rom.body_angular_momentum(lin.x_eq)
+    s_h = h_eq / np.linalg.norm(h_eq)
+    Pt = np.eye(3) - np.outer(s_h, s_h)
+    rng = np.random.default_rng(5)
+    phi0, dx0 = rng.standard_normal(3), rng.standard_normal(lin.nrest)
+    errs = []
+    for eps in (1e-4, 1e-5):
+        phi, dx = eps * phi0, eps * dx0
+        x = np.asarray(lin.x_eq, dtype=float).copy()
+        x[list(lin.rest_states)] += dx
+        hb = rom.body_angular_momentum(x)
+        d = sla.expm(skew(phi)) @ hb / np.linalg.norm(hb)
+        truth = Pt @ (d - s_h)
+        pred = mpc._G @ np.concatenate([phi, dx])
+        assert np.linalg.norm(truth) > 0.1 * eps
+        errs.append(np.linalg.norm(pred - truth) / np.linalg.norm(truth))
+    # relative error proportional to the step (second-order remainder): measured 5e-4, 5e-5
+    assert errs[1] <= 2e-4 and errs[0] / errs[1] >= 5.0
+
+
+def test_saved_film_model_reloads_and_maps_full_states(setup, tmp_path):
+    """``save`` / ``sailctrl.load_rom``: the same dynamics, state map, method and integrator."""
+    plant, film, _, _ = setup
+    film.rom.save(tmp_path / "rom")
+    back = sailctrl.load_rom(tmp_path / "rom")
+    assert type(back) is FilmFrameModel and back.method == film.rom.method == "film_frame_pod"
+    x = plant.initial_state(nutation_deg=0.5)
+    np.testing.assert_array_equal(back.reduce_state(x), film.rom.reduce_state(x))
+    z = back.reduce_state(x)
+    np.testing.assert_array_equal(back.dynamics(0.0, z, np.zeros(3)),
+                                  film.rom.dynamics(0.0, z, np.zeros(3)))
+    np.testing.assert_allclose(back.reconstruct(z), film.rom.reconstruct(z), rtol=0, atol=1e-14)
+    assert type(back.integrator_hint).__name__ == "CasadiRK"
+
+
+def test_reduced_models_pickle_whole(setup):
+    """A pickled reduced model (process pools, dask workers) comes back with its state maps,
+    method and integrator: film frame and hub frame alike."""
+    import pickle
+    plant, film, hub, _ = setup
+    x = plant.initial_state(nutation_deg=0.5)
+    for rom in (film.rom, hub.rom):
+        back = pickle.loads(pickle.dumps(rom))
+        assert type(back) is type(rom) and back.method == rom.method
+        assert type(back.integrator_hint) is type(rom.integrator_hint)
+        z = rom.reduce_state(x)
+        np.testing.assert_array_equal(back.reduce_state(x), z)
+        np.testing.assert_array_equal(back.dynamics(0.0, z, np.zeros(3)),
+                                      rom.dynamics(0.0, z, np.zeros(3)))
+        np.testing.assert_allclose(back.angular_momentum(z), rom.angular_momentum(z),
+                                   rtol=1e-14)
