@@ -364,3 +364,36 @@ def test_reduced_models_pickle_whole(setup):
                                       rom.dynamics(0.0, z, np.zeros(3)))
         np.testing.assert_allclose(back.angular_momentum(z), rom.angular_momentum(z),
                                    rtol=1e-14)
+
+
+def test_nonlinear_membrane_with_ecsw_tracks_the_all_element_model(setup):
+    """``linear_groups=()`` with ``hyper``: the pipeline samples the membrane alone (the
+    tethers stay whole) on film-frame snapshots, and the hyper-reduced model follows the model
+    with every triangle (same shapes) after a held-out 0.02 N m s impulse about x: hub-rate
+    and nutation NRMSE over 300 s below 0.2 % (truth: the all-element model; measured 0.02 %
+    with 29 of 84 triangles, ECSW training tolerance 2e-3) with fewer instructions (40k vs
+    75k)."""
+    from sailctrl.integrate_batch import CasadiRK
+    from sailctrl.pipeline import nrmse
+    plant, _, _, cache = setup
+    kw = dict(t_train=120.0, magnitude=0.05, cache=cache, executor="serial", progress=False)
+    red = hub_frame_reduction(plant, 8, method="pod", linear_groups=(), hyper=True,
+                              hyper_tol=2e-3, **kw)
+    e = red.info["ecsw"]
+    assert e["groups"] == ["membrane"] and 0 < e["selected"] < e["elements"]
+    assert e["residual"] <= 2e-3
+    assert red.info["linear_groups"] == []
+    full = FilmFrameModel(plant, red.rom.V, *_eq(plant), linear_groups=())
+    assert red.rom.f.n_instructions() < full.f.n_instructions()
+    du = np.zeros(plant.ninputs)
+    du[0] = 0.02
+    x0 = plant.impulse_state(plant.x_eq, du)
+    vm = CasadiRK("rk4", target=1.5, compile=False)
+    labels = ["wx", "wy", "wz", "nutation"]
+    ys = []
+    for rom in (red.rom, full):
+        res = sailctrl.simulate(rom, 300.0, dt=1.0, x0=rom.reduce_state(x0), integrator=vm)
+        assert res.status == 0
+        ys.append(res.y[:, [rom.output_labels.index(c) for c in labels]])
+    err = nrmse(ys[0], ys[1])
+    assert np.max(err) <= 2e-3, err

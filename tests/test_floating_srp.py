@@ -143,3 +143,28 @@ def test_film_frame_srp_torque_and_generalized_forces_match_the_kernel(model):
         np.testing.assert_allclose(dh1 - dh0, t1 - t0, rtol=0,
                                    atol=1e-8 * np.linalg.norm(t1 - t0))
         assert np.max(np.abs((dp1 - dp0) - (q1 - q0))) <= 1e-6 * np.max(np.abs(q1 - q0))
+
+
+@pytest.mark.slow
+def test_solar_pressure_needs_the_nonlinear_membrane(tmp_path):
+    """Truth: the full plant (coarse sail, solar pressure on, Sun 17 deg off the spin axis,
+    0.25 s steps), a held-out 0.01 N m x 10 s pulse about x, 600 s.  The pressure billows the
+    film by millimetres, a strain of ~1e-5 against the film's ~1e-6 working strain, so the
+    membrane linearized about the unloaded equilibrium misses the change of tension: 24 POD
+    shapes, hub-rate NRMSE measured 8.6 % (bound >= 4 %, the diagnosis) where the nonlinear
+    membrane hyper-reduced by ECSW is at 0.85 % (bound 1.5 %)."""
+    from sailctrl.reduction.hub_pipeline import held_out_comparison, hub_frame_reduction
+    plant = sailctrl.load_model("ikaros", **{"mesh.n": 2, "srp.enabled": True,
+                                             "srp.rcd_width": 1.5, "simulation.dt": 0.25,
+                                             "srp.sun_direction": [0.3, 0.0, 0.954]})
+    kw = dict(t_train=120.0, magnitude=0.05, cache=tmp_path, executor="serial",
+              progress=False)
+    lin = hub_frame_reduction(plant, 24, method="pod", **kw)
+    nl = hub_frame_reduction(plant, 24, method="pod", linear_groups=(), hyper=True, **kw)
+    sc = [{"name": "p", "type": "pulse", "axis": 0, "torque": 0.01, "t_on": 10.0,
+           "t_off": 20.0}]
+    e = held_out_comparison(plant, {"lin": lin.rom, "nl": nl.rom}, sc, t_final=600.0,
+                            cache=tmp_path, executor="serial", progress=False)["scenarios"]["p"]
+    assert e["lin"]["complete"] and e["nl"]["complete"]
+    assert e["nl"]["nrmse_rates"] <= 0.015
+    assert e["lin"]["nrmse_rates"] >= 0.04

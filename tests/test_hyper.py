@@ -74,3 +74,34 @@ def test_hyper_model_with_every_element_is_the_galerkin_model(gossamer_run):
         a, b = rom_h.dynamics(0.0, z, u), rom.dynamics(0.0, z, u)
         assert np.max(np.abs(a - b)) <= 1e-9 * max(1.0, np.max(np.abs(b)))
         np.testing.assert_allclose(rom_h.output(0.0, z, u), rom.output(0.0, z, u), atol=1e-12)
+
+
+def test_ecsw_on_chosen_groups_keeps_the_others_whole():
+    """``groups=["membrane"]`` on the coarse sail: the cables and hub links are kept whole
+    (every element at weight 1), the membrane is sampled, and the projected force of all
+    groups on the training snapshots is within the tolerance of the unreduced one (the kept
+    groups are exact).  An unknown group name is an error naming it."""
+    from sailctrl.errors import ParameterError
+    p = sailctrl.load_model("ikaros", **{"mesh.n": 2})
+    s = p.structure
+    r = sailctrl.simulate(p, 20.0, x0=p.initial_state(nutation_deg=1.0))
+    Q = r.x[:, :s.ndof].T
+    basis, _ = sailctrl.pod(Q - p.x_eq[:s.ndof, None], order=6, center=False)
+    tol = 1e-2
+    h = ecsw(s, basis, Q[:, ::4], tol=tol, groups=["membrane"])
+    names = [g.name for g in s.groups]
+    for gi, g in enumerate(s.groups):
+        idx, w = h.selection[gi]
+        if g.name == "membrane":
+            assert 0 < len(idx) < g.nel and np.all(w > 0)
+        else:
+            np.testing.assert_array_equal(idx, np.arange(g.nel))
+            np.testing.assert_array_equal(w, np.ones(g.nel))
+    assert h.n_elements == s.groups[names.index("membrane")].nel
+    assert h.residual <= tol
+    for q in Q[:, ::4].T:
+        full = _projected(s, basis, q)
+        hyp = _projected(s, basis, q, h.selection)
+        assert np.linalg.norm(hyp - full) <= 3 * tol * np.linalg.norm(full)
+    with pytest.raises(ParameterError, match="membrame"):
+        ecsw(s, basis, Q[:, ::4], groups=["membrame"])

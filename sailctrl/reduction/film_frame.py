@@ -38,6 +38,20 @@ Element forces:
   linearized film does not wrinkle or slacken further, and can carry compression
   where the nonlinear one would wrinkle.  That is the price of not stretching
   the film through a linear basis (issue 5's diagnosis above).
+  ``linear_groups=()`` keeps the membrane nonlinear on ``r + Phi eta``,
+  over the elements and weights of an ECSW (``hyper``) so that its cost does
+  not grow with the mesh.
+
+When the membrane must stay nonlinear (measured on the coarse sail, 2000 s,
+against the full plant at a 0.25 s step): with solar pressure on (Sun 17 deg
+off the spin axis) the pressure billows the film by millimetres, which
+strains it by ~1e-5 against its ~1e-6 working strain, so the film's tension
+and the pressure's torque follow the billow to second order.  The linearized
+membrane misses that: hub-rate NRMSE 10 % after a 0.01 N m pulse and 10 %
+after a 0.25 deg nutation (0.1 % without solar pressure), where the nonlinear
+membrane (24 shapes, ECSW 44 of 84 triangles) is at 2.3 % and 3.7 %, and
+1 % instead of 4 % for a reflectivity switch.  The price: a 200k-instruction
+right-hand side (the linear model: 55k) and ~10x the wall time.
 
 Angular momentum ``R dT/domega`` is conserved without input (the potential
 depends on hub-frame positions only); energy without damping.
@@ -54,8 +68,8 @@ from .floating import (FloatingFrameModel, _check_groups, _generalized_force, _h
                        _moment_terms, _selection, _srp_terms, hub_nodes, matrix_to_quat,
                        quat_to_matrix, spd_solve)
 
-__all__ = ["FilmFrameModel", "cayley", "cayley_rate_matrix", "film_frame_fit",
-           "film_rotation_fields"]
+__all__ = ["FilmFrameModel", "cayley", "cayley_rate_matrix", "film_frame_basis",
+           "film_frame_fit", "film_reference", "film_rotation_fields"]
 
 
 def film_scheme():
@@ -130,6 +144,34 @@ def film_frame_fit(rho, r, film, m_node, c):
     return R, (rho - c) @ R
 
 
+def film_reference(rho_eq, hub, m_node):
+    """``(film, c, r)``: the film's nodes (all but the hub's), their mass centre ``c`` at the
+    equilibrium and the equilibrium film about it, ``r = rho_eq - c`` (zero on the hub)."""
+    nn = len(m_node)
+    film = np.setdiff1d(np.arange(nn), hub)
+    c = m_node[film] @ rho_eq[film] / m_node[film].sum()
+    r = rho_eq - c
+    r[hub] = 0.0
+    return film, c, r
+
+
+def film_frame_basis(basis, r, film, m_node):
+    """Film-frame shapes of a displacement basis: the film's rigid rotations (about ``c``)
+    projected out, then mass-orthonormal (``Phi^T M Phi = I``); ShapeError when the columns
+    are dependent after that (a column was a rigid rotation of the film)."""
+    nn = len(m_node)
+    mq = np.repeat(m_node, 3)
+    F = film_rotation_fields(r, film, nn)
+    Phi = basis - F @ np.linalg.solve(F.T @ (mq[:, None] * F), F.T @ (mq[:, None] * basis))
+    sq = np.sqrt(mq)
+    Q, rr = np.linalg.qr(sq[:, None] * Phi)
+    d = np.abs(np.diag(rr))
+    if d.size == 0 or np.any(d <= 1e-9 * max(d.max(), 1e-300)):
+        raise ShapeError("basis: after removing the film's rigid rotations its columns are "
+                         "linearly dependent (a column was a rigid rotation of the film?)")
+    return np.where(sq[:, None] > 0, Q / np.where(sq > 0, sq, 1.0)[:, None], 0.0)
+
+
 class FilmFrameModel(FloatingFrameModel):
     """Hub-frame reduced model with an exact film rotation (see module docstring).
 
@@ -143,7 +185,9 @@ class FilmFrameModel(FloatingFrameModel):
         product) and the result mass-orthonormalized: ``V``.
     linear_groups : sequence of str
         Element groups (inside the film) taken as their tangent about the
-        equilibrium; default ``("membrane",)`` when the structure has one.
+        equilibrium; default ``("membrane",)`` when the structure has one;
+        ``()``: none (the film's groups on ``r + Phi eta``, over ``hyper``'s
+        elements and weights when given).
 
     Attributes (besides those below): ``linear_terms`` -- ``{"f0", "K", "C"}``, the
     linearized groups' projected force, stiffness and damping (their energy is
@@ -177,7 +221,7 @@ class FilmFrameModel(FloatingFrameModel):
         hub_dofs = (np.array(hub)[:, None] * 3 + np.arange(3)).ravel()
         if np.any(Phi[hub_dofs]):
             raise ShapeError("basis rows of hub nodes must be zero (the hub is the frame)")
-        film = np.setdiff1d(np.arange(nn), hub)
+        film, c, r = film_reference(rho_eq, hub, np.asarray(s.mass, float).reshape(nn, 3)[:, 0])
         if linear_groups is None:
             linear_groups = tuple(g.name for g in s.groups if g.name == "membrane")
         linear_groups = _check_groups(s, linear_groups)
@@ -185,19 +229,8 @@ class FilmFrameModel(FloatingFrameModel):
         m_node = np.asarray(s.mass, dtype=float).reshape(nn, 3)[:, 0]
         mq = np.repeat(m_node, 3)
         Mt, Mf = m_node.sum(), m_node[film].sum()
-        c = m_node[film] @ rho_eq[film] / Mf
-        r = rho_eq - c
-        r[hub] = 0.0
         # film-frame shapes: rigid film rotations removed, mass-orthonormal
-        F = film_rotation_fields(r, film, nn)
-        Phi = Phi - F @ np.linalg.solve(F.T @ (mq[:, None] * F), F.T @ (mq[:, None] * Phi))
-        sq = np.sqrt(mq)
-        Q, rr = np.linalg.qr(sq[:, None] * Phi)
-        d = np.abs(np.diag(rr))
-        if d.size == 0 or np.any(d <= 1e-9 * max(d.max(), 1e-300)):
-            raise ShapeError("basis: after removing the film's rigid rotations its columns are "
-                             "linearly dependent (a column was a rigid rotation of the film?)")
-        Phi = np.where(sq[:, None] > 0, Q / np.where(sq > 0, sq, 1.0)[:, None], 0.0)
+        Phi = film_frame_basis(Phi, r, film, m_node)
         k = Phi.shape[1]
         Phin = Phi.reshape(nn, 3, k)
         mf = np.where(np.isin(np.arange(nn), film), m_node, 0.0)

@@ -133,12 +133,9 @@ def film_frame_displacements(X, rho_eq, hub, m_node):
     Returns ``(D, rho, angles)``: ``D`` (S x ndof, hub rows zero), the hub-frame
     configurations ``rho`` (S x ndof) and the film's tilt against the hub (rad, S).
     """
-    from .film_frame import film_frame_fit
+    from .film_frame import film_frame_fit, film_reference
     Dh, Rh = body_frame_displacements(X, rho_eq, hub, m_node)
-    film = np.setdiff1d(np.arange(len(m_node)), hub)
-    c = m_node[film] @ rho_eq[film] / m_node[film].sum()
-    r = rho_eq - c
-    r[hub] = 0.0
+    film, c, r = film_reference(rho_eq, hub, m_node)
     D = np.empty_like(Dh)
     ang = np.empty(len(Dh))
     for i, rho in enumerate(Rh):
@@ -291,9 +288,12 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     hyper_tol : float
         ECSW training tolerance (relative residual of the reduced force).
     hyper : bool
-        Hyper-reduce the elastic forces (default True); False keeps every element.
+        Hyper-reduce the elastic forces (default True) by ECSW; False keeps every
+        element.  Film frame: only the film-internal groups left nonlinear are
+        sampled (the membrane with ``linear_groups=()``); the tethers stay whole.
     n_snapshots : int
-        Body-frame configurations the ECSW is trained on.
+        Configurations (body frame; film frame for film-frame models) the ECSW
+        is trained on.
     cache : str, path or RunCache, optional
         Directory of finished runs (resumes an interrupted reduction).
     executor : concurrent.futures.Executor or "serial", optional
@@ -317,9 +317,11 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     linear_groups : sequence of str, optional
         Film element groups taken as their tangent about the equilibrium
         (film frame only; default the membrane).  With the film frame the
-        remaining nonlinear elements (the tethers) are all kept and ``hyper``
-        is not used: the linearized membrane is projected once, so the model's
-        cost does not grow with the mesh.
+        remaining nonlinear elements (the tethers) are all kept: the linearized
+        membrane is projected once, so the model's cost does not grow with the
+        mesh.  ``()`` keeps the membrane nonlinear (tension field, finite
+        strain; needed with solar pressure, whose millimetre billow strains the
+        film beyond its ~1e-6 working strain), hyper-reduced by ECSW.
 
     Returns
     -------
@@ -468,13 +470,29 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         hy = ecsw(s, basis, Rh[pick].T, tol=hyper_tol)
         info["ecsw"] = {"selected": hy.n_selected, "elements": hy.n_elements,
                         "residual": hy.residual, "tol": hyper_tol}
+    elif hyper and frame == "film":
+        # the film-internal groups left nonlinear (the membrane, with linear_groups=()) are
+        # sampled on film-frame configurations with the film-frame shapes; the tethers stay whole
+        from .film_frame import film_frame_basis, film_reference
+        lin = (tuple(g.name for g in s.groups if g.name == "membrane") if linear_groups is None
+               else tuple(linear_groups))
+        film, _, r = film_reference(rho_eq, hub, m_node)
+        in_film = np.isin(np.arange(s.nnodes), film)
+        sampled = [g.name for g in s.groups if g.name not in lin and in_film[g.conn].all()]
+        if sampled:
+            Phi_f = film_frame_basis(basis, r, film, m_node)
+            pick = np.linspace(0, len(D) - 1, min(n_snapshots, len(D))).round().astype(int)
+            hy = ecsw(s, Phi_f, r.reshape(-1)[:, None] + D[pick].T, tol=hyper_tol,
+                      groups=sampled)
+            info["ecsw"] = {"selected": hy.n_selected, "elements": hy.n_elements,
+                            "residual": hy.residual, "tol": hyper_tol, "groups": sampled}
     timings["ecsw_s"] = time.perf_counter() - t0
 
     # 5. the model --------------------------------------------------------------------------
     t0 = time.perf_counter()
     if frame == "film":
         from .film_frame import FilmFrameModel
-        rom = FilmFrameModel(plant, basis, rho_eq, omega_eq, linear_groups=linear_groups,
+        rom = FilmFrameModel(plant, basis, rho_eq, omega_eq, linear_groups=linear_groups, hyper=hy,
                              node_outputs=_tip_outputs(plant, rho_eq, hub),
                              name=f"{plant.name}_film{method[:3]}{order}")
         rom.method = f"film_frame_{method}"

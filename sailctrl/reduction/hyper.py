@@ -118,7 +118,7 @@ class ECSW:
         return f
 
 
-def ecsw(structure, basis, snapshots, tol=1e-3, q_eq=None, max_elements=None):
+def ecsw(structure, basis, snapshots, tol=1e-3, q_eq=None, max_elements=None, groups=None):
     """Train ECSW weights on configuration snapshots.
 
     Parameters
@@ -132,6 +132,9 @@ def ecsw(structure, basis, snapshots, tol=1e-3, q_eq=None, max_elements=None):
         Relative residual of the reduced-force fit on the snapshots.
     max_elements : int, optional
         Cap on the number of selected elements.
+    groups : sequence of str, optional
+        Names of the element groups to sample (default all); the others are
+        kept whole, every element at weight 1.
 
     Returns
     -------
@@ -146,8 +149,16 @@ def ecsw(structure, basis, snapshots, tol=1e-3, q_eq=None, max_elements=None):
         raise ShapeError(f"snapshots must have shape ({nd}, S) (configurations as columns), "
                          f"got {Qs.shape}")
     k, S = Phi.shape[1], Qs.shape[1]
+    names = [g.name for g in structure.groups]
+    if groups is not None:
+        unknown = sorted(set(groups) - set(names))
+        if unknown:
+            raise ParameterError(f"groups: no element group named {unknown[0]!r} (groups: "
+                                 f"{', '.join(names)})")
+    sampled = [gi for gi, g in enumerate(structure.groups) if groups is None or g.name in groups]
     blocks, owners = [], []
-    for gi, g in enumerate(structure.groups):
+    for gi in sampled:
+        g = structure.groups[gi]
         Phi_e = Phi[g.dofs]                                   # nel x ndofe x k
         cols = np.empty((S * k, g.nel))
         for s in range(S):
@@ -167,7 +178,10 @@ def ecsw(structure, basis, snapshots, tol=1e-3, q_eq=None, max_elements=None):
     w_scaled, res = sparse_nnls(G / scale, b, tol=tol, max_terms=max_elements)
     w = w_scaled / scale
     selection = {}
-    for gi in range(len(structure.groups)):
+    for gi, g in enumerate(structure.groups):
+        if gi not in sampled:
+            selection[gi] = (np.arange(g.nel), np.ones(g.nel))
+            continue
         sel = [e for (g_, e), wj in zip(owners, w) if g_ == gi and wj > 0]
         ws = np.array([wj for (g_, e), wj in zip(owners, w) if g_ == gi and wj > 0])
         selection[gi] = (np.array(sel, dtype=int), ws)
