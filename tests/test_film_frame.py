@@ -397,3 +397,17 @@ def test_nonlinear_membrane_with_ecsw_tracks_the_all_element_model(setup):
         ys.append(res.y[:, [rom.output_labels.index(c) for c in labels]])
     err = nrmse(ys[0], ys[1])
     assert np.max(err) <= 2e-3, err
+
+
+def test_model_file_chooses_the_membrane_and_names_a_typo():
+    """``reduction.membrane = "nonlinear"`` in the model file makes the film-frame reduction
+    keep the membrane nonlinear with ECSW (short training runs: the choice is the point); a
+    misspelt value fails on load naming the key."""
+    from sailctrl.errors import ModelFileError
+    plant = sailctrl.load_model("ikaros", **{"mesh.n": 2, "reduction.membrane": "nonlinear"})
+    red = hub_frame_reduction(plant, 4, method="pod", t_train=20.0, magnitude=0.05,
+                              executor="serial", progress=False)
+    assert red.info["linear_groups"] == [] and red.rom.linear_terms is None
+    assert red.info["ecsw"]["groups"] == ["membrane"]
+    with pytest.raises(ModelFileError, match="reduction.membrane"):
+        sailctrl.load_model("ikaros", **{"mesh.n": 2, "reduction.membrane": "nonlinaer"})

@@ -21,6 +21,10 @@ REDUCTION = {
     "magnitudes": Field(list, default=[1e-3], positive=True, doc="perturbation magnitudes"),
     "rotations": Field(str, default="pm", choices=("pm", "p"), doc="rotation set"),
     "order": Field(int, default=4, minimum=1, doc="default reduced order"),
+    "membrane": Field(str, default="linear", choices=("linear", "nonlinear"),
+                      doc="film-frame reduced models of hub plants: the membrane linearized "
+                          "about the equilibrium, or nonlinear and hyper-reduced by ECSW (with "
+                          "solar pressure on)"),
 }
 IMPULSE = {
     "time": Field(float, default=0.0, nonnegative=True, doc="impulse time, s"),

@@ -316,7 +316,8 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         a linear basis stretches the tilting film).
     linear_groups : sequence of str, optional
         Film element groups taken as their tangent about the equilibrium
-        (film frame only; default the membrane).  With the film frame the
+        (film frame only; default the membrane, or none when the model file
+        says ``reduction.membrane = "nonlinear"``).  With the film frame the
         remaining nonlinear elements (the tethers) are all kept: the linearized
         membrane is projected once, so the model's cost does not grow with the
         mesh.  ``()`` keeps the membrane nonlinear (tension field, finite
@@ -342,6 +343,8 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     t_train = float(red.get("t_final", 400.0) if t_train is None else t_train)
     dt = float(red.get("dt", 1.0) if dt is None else dt)
     magnitude = float((red.get("magnitudes") or [1.0])[0] if magnitude is None else magnitude)
+    if linear_groups is None and frame == "film" and red.get("membrane") == "nonlinear":
+        linear_groups = ()                   # the model file's choice (reduction.membrane)
     if not (t_train > 0 and dt > 0 and magnitude > 0 and obs_scale > 0):
         raise ParameterError(f"t_train, dt, magnitude and obs_scale must be > 0, got "
                              f"{t_train!r}, {dt!r}, {magnitude!r}, {obs_scale!r}")
