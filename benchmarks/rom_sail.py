@@ -12,7 +12,8 @@ microseconds per right-hand-side evaluation of the reduced model in CasADi's vir
 
 Target (issue 5): >= 1000x on the default mesh, hub-rate NRMSE <= 2 % at the default order.
 
-Run: ``OMP_NUM_THREADS=1 python benchmarks/rom_sail.py [--n 7] [--order 12] [--t-final 2000]``.
+Run: ``OMP_NUM_THREADS=1 python benchmarks/rom_sail.py [--n 7] [--order 12] [--t-final 2000]
+[--rk4-target 2.5] [--membrane nonlinear] [--out FILE]``.
 """
 
 from __future__ import annotations
@@ -35,10 +36,17 @@ ap.add_argument("--t-train", type=float, default=120.0)
 ap.add_argument("--t-final", type=float, default=2000.0)
 ap.add_argument("--torque", type=float, default=0.02, help="pulse torque, N m (10-20 s)")
 ap.add_argument("--nutation", type=float, default=None, help="initial nutation (deg) instead")
+ap.add_argument("--rk4-target", type=float, default=None,
+                help="RK4 bound on h rho(A) per substep (default the model's, 1.5; 2.5 takes 2 "
+                     "substeps instead of 3 on the default sail: 88 %% of RK4's stability limit)")
+ap.add_argument("--membrane", choices=("linear", "nonlinear"), default=None,
+                help="the model file's reduction.membrane (default: the file's)")
 ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "rom_sail.json"))
 args = ap.parse_args()
 
 over = {} if args.n is None else {"mesh.n": args.n}
+if args.membrane:
+    over["reduction.membrane"] = args.membrane
 plant = sailctrl.load_model("ikaros", **over)
 cache = str(cache_dir() / "runs")
 t0 = time.perf_counter()
@@ -46,6 +54,9 @@ red = hub_frame_reduction(plant, args.order, method="pod", t_train=args.t_train,
                           magnitude=0.05, cache=cache, progress=True)
 build = time.perf_counter() - t0
 rom = red.rom
+if args.rk4_target is not None:
+    from sailctrl.integrate_batch import CasadiRK
+    rom.integrator_hint = CasadiRK("rk4", target=args.rk4_target)
 if args.nutation is None:
     sc = {"name": "pulse_x", "type": "pulse", "axis": 0, "torque": args.torque, "t_on": 10.0,
           "t_off": 20.0}
@@ -74,7 +85,10 @@ result = {"dof": plant.ndof, "mesh_n": plant.config["mesh"]["n"], "order": args.
           "nrmse": r["nrmse"], "nrmse_rates": r["nrmse_rates"], "complete": r["complete"],
           "build_s": build, "build_timings": red.timings, "cache": red.cache,
           "rhs_us_vm": us, "rhs_instructions": rom.f.n_instructions(),
-          "reduced_substeps": getattr(rom.integrator_hint, "used_substeps", None)}
+          "reduced_substeps": getattr(rom.integrator_hint, "used_substeps", None),
+          "rk4_target": getattr(rom.integrator_hint, "target", None),
+          "membrane": plant.config["reduction"].get("membrane", "linear"),
+          "ecsw": red.info.get("ecsw")}
 print(f"{plant.ndof} DOF -> {rom.nstates} states; full {e['full_wall_s']:.1f} s, reduced "
       f"{r['wall_s']:.3f} s: {r['cost_ratio']:.0f}x; hub-rate NRMSE {100 * r['nrmse_rates']:.2f} %")
 write_result(result, args.out)
