@@ -2,6 +2,7 @@
 
 Run:  python examples/sail_heldout.py [--mesh 2] [--t-final 2000] [--balanced 6 12]
       [--pod 6 12 24] [--frame film|hub] [--ecsw 12 (hub frame only)]
+      [--membrane linear|nonlinear] [--json FILE] [--figure FILE]
 
 Builds the sail (``mesh.n`` = --mesh; solar pressure on, Sun 17 deg off the spin axis,
 reflectivity-control strips 1.5 m wide so the models carry refl1..refl4), reduces it
@@ -38,6 +39,9 @@ ap.add_argument("--ecsw", type=int, default=0,
 ap.add_argument("--frame", choices=("film", "hub"), default="film",
                 help="film: exact film rotation + linearized membrane (default); hub: the "
                      "hub-frame linear basis of earlier releases")
+ap.add_argument("--membrane", choices=("linear", "nonlinear"), default="linear",
+                help="film frame: the membrane linearized about the equilibrium (default) or "
+                     "nonlinear, hyper-reduced by ECSW (what solar pressure needs)")
 ap.add_argument("--cache", default=None)
 ap.add_argument("--serial", action="store_true", help="one process (default: a local pool)")
 ap.add_argument("--json", default=str(ROOT / "docs/results/sail_heldout.json"))
@@ -53,17 +57,23 @@ plant = sailctrl.load_model("ikaros", **{"mesh.n": args.mesh, "srp.enabled": Tru
 executor = "serial" if args.serial else None
 kw = dict(t_train=args.t_train, magnitude=0.05, cache=args.cache, executor=executor,
           progress=True, frame=args.frame)
+if args.membrane == "nonlinear":
+    if args.frame != "film":
+        ap.error("--membrane nonlinear needs --frame film")
+    kw["linear_groups"] = ()
 if args.ecsw and args.frame == "film":
     ap.error("--ecsw needs --frame hub (film-frame models project the linearized membrane once)")
 roms, builds = {}, {}
 for method, orders in (("balanced", args.balanced), ("pod", args.pod)):
     for order in orders:
         t0 = time.perf_counter()
-        red = hub_frame_reduction(plant, order, method=method, hyper=False, **kw)
+        red = hub_frame_reduction(plant, order, method=method,
+                                  hyper=args.membrane == "nonlinear", **kw)
         label = f"{method[:3]}{order}"
         roms[label] = red.rom
         builds[label] = {"wall_s": time.perf_counter() - t0, "timings": red.timings,
-                         "cache": red.cache, "hsv": None if red.hsv is None else
+                         "cache": red.cache, "ecsw": red.info.get("ecsw"),
+                         "hsv": None if red.hsv is None else
                          [float(v) for v in red.hsv[:order + 4]]}
 mid = args.ecsw
 if mid:
@@ -76,7 +86,7 @@ if mid:
 scen = default_scenarios(plant, args.t_final)
 out = held_out_comparison(plant, roms, scen, t_final=args.t_final, dt=1.0, cache=args.cache,
                           executor=executor)
-report = {"mesh_n": args.mesh, "frame": args.frame, "dof": plant.ndof, "t_final": args.t_final,
+report = {"mesh_n": args.mesh, "frame": args.frame, "membrane": args.membrane, "dof": plant.ndof, "t_final": args.t_final,
           "t_train": args.t_train, "builds": builds, "scenarios": out["scenarios"],
           "outputs": COMPARED}
 Path(args.json).parent.mkdir(parents=True, exist_ok=True)

@@ -397,6 +397,17 @@ def test_nonlinear_membrane_with_ecsw_tracks_the_all_element_model(setup):
         ys.append(res.y[:, [rom.output_labels.index(c) for c in labels]])
     err = nrmse(ys[0], ys[1])
     assert np.max(err) <= 2e-3, err
+    # the nonlinear membrane stiffens as wrinkled film goes taut: its default RK4 bound is
+    # h rho(A) <= 0.2 at the equilibrium (linear models: 1.5), and a 5 deg nutation stays
+    # bounded, angular momentum kept (no input, no solar pressure) to 1e-6 (measured 3e-9;
+    # at the linear models' bound this run diverged at 9 s)
+    assert red.rom.integrator_hint.target == 0.2 and full.integrator_hint.target == 0.2
+    assert setup[1].rom.integrator_hint.target == 1.5
+    z0 = red.rom.reduce_state(plant.initial_state(nutation_deg=5.0))
+    res = sailctrl.simulate(red.rom, 200.0, dt=1.0, x0=z0)
+    assert res.status == 0 and np.all(np.isfinite(res.x))
+    H = np.array([red.rom.angular_momentum(z) for z in res.x[::20]])
+    assert np.max(np.linalg.norm(H - H[0], axis=1)) <= 1e-6 * np.linalg.norm(H[0])
 
 
 def test_model_file_chooses_the_membrane_and_names_a_typo():

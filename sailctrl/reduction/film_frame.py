@@ -72,7 +72,7 @@ __all__ = ["FilmFrameModel", "cayley", "cayley_rate_matrix", "film_frame_basis",
            "film_frame_fit", "film_reference", "film_rotation_fields"]
 
 
-def film_scheme():
+def film_scheme(nonlinear_membrane=False):
     """Default time integration of film-frame models (``sailctrl.simulate``): classical RK4,
     compiled, substeps with ``h rho(A) <= 1.5`` at the equilibrium.  Unlike hub-frame models
     they keep no stiff film modes (the coarse sail's 12-shape model: rho(A) = 3.8 rad/s, the
@@ -81,9 +81,14 @@ def film_scheme():
     virtual machine) vs 1.25 s, and 14x closer to a fine reference.  At ``h rho = 1.5`` RK4
     damps the fastest mode itself (a 12-shape model's 5.1 rad/s mode loses ~9 % of its
     amplitude per second, about its physical damping); the hub rates' NRMSE against the full
-    plant did not change between ``h rho`` 0.5 and 2.5 on the held-out scenarios."""
+    plant did not change between ``h rho`` 0.5 and 2.5 on the held-out scenarios.
+
+    ``nonlinear_membrane``: ``h rho(A) <= 0.2`` at the equilibrium instead.  A nonlinear
+    membrane stiffens as wrinkled film goes taut: along a 5 deg nutation of the coarse sail
+    (12 shapes, ECSW) rho(A) went from 1.3 rad/s at the equilibrium to 9.2, and RK4 at the
+    linear models' bound diverged within 30 s on the 0.1 N m pulses and the 5 deg nutation."""
     from ..integrate_batch import CasadiRK
-    return CasadiRK("rk4", target=1.5)
+    return CasadiRK("rk4", target=0.2 if nonlinear_membrane else 1.5)
 
 
 def _skew_any(v):
@@ -142,6 +147,11 @@ def film_frame_fit(rho, r, film, m_node, c):
     D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
     R = U @ D @ Vt
     return R, (rho - c) @ R
+
+
+def _nonlinear_membrane(groups, linear_groups):
+    """True when a membrane group of the structure is not among the linearized ones."""
+    return any(g.name == "membrane" and g.name not in linear_groups for g in groups)
 
 
 def film_reference(rho_eq, hub, m_node):
@@ -347,7 +357,8 @@ class FilmFrameModel(FloatingFrameModel):
                                 outputs=labels, name=name or f"{plant.name}_filmframe", x_eq=z_eq,
                                 u_eq=np.zeros(nt + n_rcd), dt_hint=plant.dt_hint)
         self._set_common(plant, z, z_eq, p_om, T, Phi, Mee, rho_eq, omega_eq, hub, m_node,
-                         hyper, "film_frame", film_scheme())
+                         hyper, "film_frame",
+                         film_scheme(_nonlinear_membrane(s.groups, linear_groups)))
         self.film = film
         self.c = c
         self.linear_groups = linear_groups
@@ -415,9 +426,9 @@ class FilmFrameModel(FloatingFrameModel):
     @classmethod
     def from_saved(cls, fun, info, arrays):
         obj = super().from_saved(fun, info, arrays)
-        obj.integrator_hint = film_scheme()
         obj.method = info.get("method") or "film_frame"
         obj.c = np.asarray(arrays["c"], dtype=float)
         obj.film = np.asarray(arrays["film"]).astype(int)
         obj.linear_groups = tuple(info.get("meta", {}).get("linear_groups", ()))
+        obj.integrator_hint = film_scheme("membrane" not in obj.linear_groups)
         return obj
