@@ -105,3 +105,7 @@ def test_ecsw_on_chosen_groups_keeps_the_others_whole():
         assert np.linalg.norm(hyp - full) <= 3 * tol * np.linalg.norm(full)
     with pytest.raises(ParameterError, match="membrame"):
         ecsw(s, basis, Q[:, ::4], groups=["membrame"])
+    with pytest.raises(ParameterError, match="groups: empty"):
+        ecsw(s, basis, Q[:, ::4], groups=[])
+    h1 = ecsw(s, basis, Q[:, ::4], tol=tol, groups="membrane")     # one name as a string
+    assert h1.n_elements == h.n_elements

@@ -151,10 +151,14 @@ def ecsw(structure, basis, snapshots, tol=1e-3, q_eq=None, max_elements=None, gr
     k, S = Phi.shape[1], Qs.shape[1]
     names = [g.name for g in structure.groups]
     if groups is not None:
+        groups = [groups] if isinstance(groups, str) else list(groups)
         unknown = sorted(set(groups) - set(names))
         if unknown:
             raise ParameterError(f"groups: no element group named {unknown[0]!r} (groups: "
                                  f"{', '.join(names)})")
+        if not groups:
+            raise ParameterError("groups: empty (give the names of the groups to sample, or "
+                                 "None for all)")
     sampled = [gi for gi, g in enumerate(structure.groups) if groups is None or g.name in groups]
     blocks, owners = [], []
     for gi in sampled:
