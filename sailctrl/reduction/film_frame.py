@@ -65,11 +65,11 @@ import numpy as np
 from ..errors import ParameterError, ShapeError
 from .floating import (FloatingFrameModel, _check_groups, _generalized_force, _hub_outputs,
                        _hub_torques, _lagrange_rhs, _linearized_forces, _mass_moments,
-                       _moment_terms, _selection, _srp_terms, hub_nodes, matrix_to_quat,
-                       quat_to_matrix, spd_solve)
+                       _moment_terms, _selection, _srp_terms, _state_equations, hub_nodes,
+                       matrix_to_quat, quat_to_matrix)
 
-__all__ = ["FilmFrameModel", "cayley", "cayley_rate_matrix", "film_frame_basis",
-           "film_frame_fit", "film_reference", "film_rotation_fields"]
+__all__ = ["FilmFrameModel", "cayley", "cayley_rate_matrix", "default_linear_groups",
+           "film_frame_basis", "film_frame_fit", "film_reference", "film_rotation_fields"]
 
 
 def film_scheme(nonlinear_membrane=False):
@@ -147,6 +147,11 @@ def film_frame_fit(rho, r, film, m_node, c):
     D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
     R = U @ D @ Vt
     return R, (rho - c) @ R
+
+
+def default_linear_groups(structure):
+    """The groups a film-frame model linearizes by default: the membrane, when there is one."""
+    return tuple(g.name for g in structure.groups if g.name == "membrane")
 
 
 def _nonlinear_membrane(groups, linear_groups):
@@ -233,7 +238,7 @@ class FilmFrameModel(FloatingFrameModel):
             raise ShapeError("basis rows of hub nodes must be zero (the hub is the frame)")
         film, c, r = film_reference(rho_eq, hub, np.asarray(s.mass, float).reshape(nn, 3)[:, 0])
         if linear_groups is None:
-            linear_groups = tuple(g.name for g in s.groups if g.name == "membrane")
+            linear_groups = default_linear_groups(s)
         linear_groups = _check_groups(s, linear_groups)
         torques = _hub_torques(s, body, "film-frame")
         m_node = np.asarray(s.mass, dtype=float).reshape(nn, 3)[:, 0]
@@ -334,12 +339,7 @@ class FilmFrameModel(FloatingFrameModel):
             tau_srp, fb = _srp_terms(srp, qa, rho, u[nt:] if n_rcd else None, m_node)
             rhs_om = rhs_om + tau_srp
             rhs_xi = rhs_xi + ca.jtimes(rho, xi, ca.vec(fb), True)
-        Amat = ca.jacobian(ca.vertcat(p_om, p_xi), ca.vertcat(om, xid))
-        acc = spd_solve(Amat, ca.vertcat(rhs_om, rhs_xi))
-        w0, v = qa[0], qa[1:]
-        qdot = 0.5 * ca.vertcat(-ca.dot(v, om), w0 * om + ca.cross(v, om))
-        z = ca.vertcat(qa, om, xi, xid)
-        zdot = ca.vertcat(qdot, acc[:3], xid, acc[3:])
+        z, zdot = _state_equations(qa, om, xi, xid, p_om, p_xi, rhs_om, rhs_xi)
         ys, labels = _hub_outputs(qa, om, p_om, omega_eq)
         for label, node, axis, offset in node_outputs:
             ax = ca.DM(np.asarray(axis, dtype=float))

@@ -246,6 +246,17 @@ def _lagrange_rhs(T, om, q, qd, p_om, p_q, tau, Q):
     return rhs_om, rhs_q
 
 
+def _state_equations(qa, om, q, qd, p_om, p_q, rhs_om, rhs_q):
+    """``(z, z_dot)`` of the reduced sail models, ``z = [quaternion, omega, q, q_dot]``: the
+    accelerations from the mass matrix ``d(p_om, p_q)/d(omega, q_dot)`` (Cholesky) and the
+    right-hand sides of :func:`_lagrange_rhs`, the quaternion's kinematics from ``omega``."""
+    Amat = ca.jacobian(ca.vertcat(p_om, p_q), ca.vertcat(om, qd))
+    acc = spd_solve(Amat, ca.vertcat(rhs_om, rhs_q))
+    w0, v = qa[0], qa[1:]
+    qdot = 0.5 * ca.vertcat(-ca.dot(v, om), w0 * om + ca.cross(v, om))
+    return ca.vertcat(qa, om, q, qd), ca.vertcat(qdot, acc[:3], qd, acc[3:])
+
+
 def spd_solve(A, b):
     """``A^-1 b`` for a symmetric positive definite symbolic ``A`` (SX) by an unrolled
     Cholesky factorization (n^3/6 operations; CasADi's generic SX solve is a QR, about 5x
@@ -383,12 +394,7 @@ class FloatingFrameModel(SymbolicSystem):
             tau_srp, fb = _srp_terms(srp, qa, rho, u[nt:] if n_rcd else None, m_node)
             rhs_om = rhs_om + tau_srp
             rhs_eta = rhs_eta + ca.mtimes(ca.DM(Phi.T), ca.vec(fb))
-        Amat = ca.jacobian(ca.vertcat(p_om, p_eta), ca.vertcat(om, etad))
-        acc = spd_solve(Amat, ca.vertcat(rhs_om, rhs_eta))
-        w0, v = qa[0], qa[1:]
-        qdot = 0.5 * ca.vertcat(-ca.dot(v, om), w0 * om + ca.cross(v, om))
-        z = ca.vertcat(qa, om, eta, etad)
-        zdot = ca.vertcat(qdot, acc[:3], etad, acc[3:])
+        z, zdot = _state_equations(qa, om, eta, etad, p_om, p_eta, rhs_om, rhs_eta)
         ys, labels = _hub_outputs(qa, om, p_om, omega_eq)
         for label, node, axis, offset in node_outputs:
             a = np.asarray(axis, dtype=float)

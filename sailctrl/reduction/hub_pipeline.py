@@ -467,24 +467,22 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     # 4. hyper-reduction --------------------------------------------------------------------
     hy = None
     t0 = time.perf_counter()
+    # the ECSW's training configurations: n_snapshots evenly over all training samples
+    pick = np.linspace(0, len(D) - 1, min(n_snapshots, len(D))).round().astype(int)
     if hyper and frame == "hub":
-        Rh = np.vstack(Rhos)
-        pick = np.linspace(0, len(Rh) - 1, min(n_snapshots, len(Rh))).round().astype(int)
-        hy = ecsw(s, basis, Rh[pick].T, tol=hyper_tol)
+        hy = ecsw(s, basis, np.vstack(Rhos)[pick].T, tol=hyper_tol)
         info["ecsw"] = {"selected": hy.n_selected, "elements": hy.n_elements,
                         "residual": hy.residual, "tol": hyper_tol}
     elif hyper and frame == "film":
         # the film-internal groups left nonlinear (the membrane, with linear_groups=()) are
         # sampled on film-frame configurations with the film-frame shapes; the tethers stay whole
-        from .film_frame import film_frame_basis, film_reference
-        lin = (tuple(g.name for g in s.groups if g.name == "membrane") if linear_groups is None
-               else tuple(linear_groups))
+        from .film_frame import default_linear_groups, film_frame_basis, film_reference
+        lin = default_linear_groups(s) if linear_groups is None else tuple(linear_groups)
         film, _, r = film_reference(rho_eq, hub, m_node)
         in_film = np.isin(np.arange(s.nnodes), film)
         sampled = [g.name for g in s.groups if g.name not in lin and in_film[g.conn].all()]
         if sampled:
             Phi_f = film_frame_basis(basis, r, film, m_node)
-            pick = np.linspace(0, len(D) - 1, min(n_snapshots, len(D))).round().astype(int)
             hy = ecsw(s, Phi_f, r.reshape(-1)[:, None] + D[pick].T, tol=hyper_tol,
                       groups=sampled)
             info["ecsw"] = {"selected": hy.n_selected, "elements": hy.n_elements,
