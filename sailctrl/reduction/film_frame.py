@@ -63,10 +63,10 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ParameterError, ShapeError
-from .floating import (FloatingFrameModel, _check_groups, _generalized_force, _hub_outputs,
-                       _hub_torques, _lagrange_rhs, _linearized_forces, _mass_moments,
-                       _moment_terms, _selection, _srp_terms, _state_equations, hub_nodes,
-                       matrix_to_quat, quat_to_matrix)
+from .floating import (FloatingFrameModel, _check_groups, _checked_frame_inputs,
+                       _generalized_force, _hub_outputs, _hub_torques, _lagrange_rhs,
+                       _linearized_forces, _mass_moments, _moment_terms, _selection, _srp_terms,
+                       _state_equations, matrix_to_quat, quat_to_matrix)
 
 __all__ = ["FilmFrameModel", "cayley", "cayley_rate_matrix", "default_linear_groups",
            "film_frame_basis", "film_frame_fit", "film_reference", "film_rotation_fields"]
@@ -223,19 +223,8 @@ class FilmFrameModel(FloatingFrameModel):
     def __init__(self, plant, basis, rho_eq, omega_eq, *, hyper=None, node_outputs=(),
                  body=0, equilibrium_correction=True, linear_groups=None, name=None):
         s = plant.structure
-        if s.dim != 3:
-            raise ShapeError(f"FilmFrameModel needs a 3-D structure, got dim = {s.dim}")
-        nd, nn = s.ndof, s.nnodes
-        Phi = np.asarray(basis, dtype=float)
-        if Phi.ndim != 2 or Phi.shape[0] != nd:
-            raise ShapeError(f"basis must have shape ({nd}, k), got {Phi.shape}")
-        rho_eq = np.asarray(rho_eq, dtype=float)
-        if rho_eq.shape != (nn, 3):
-            raise ShapeError(f"rho_eq must have shape ({nn}, 3), got {rho_eq.shape}")
-        hub = hub_nodes(s, body)
-        hub_dofs = (np.array(hub)[:, None] * 3 + np.arange(3)).ravel()
-        if np.any(Phi[hub_dofs]):
-            raise ShapeError("basis rows of hub nodes must be zero (the hub is the frame)")
+        Phi, rho_eq, hub = _checked_frame_inputs(s, basis, rho_eq, body, "FilmFrameModel")
+        nn = s.nnodes
         film, c, r = film_reference(rho_eq, hub, np.asarray(s.mass, float).reshape(nn, 3)[:, 0])
         if linear_groups is None:
             linear_groups = default_linear_groups(s)

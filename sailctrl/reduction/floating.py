@@ -246,6 +246,26 @@ def _lagrange_rhs(T, om, q, qd, p_om, p_q, tau, Q):
     return rhs_om, rhs_q
 
 
+def _checked_frame_inputs(structure, basis, rho_eq, body, model):
+    """``(Phi, rho_eq, hub)`` of a reduced sail model's arguments, checked: a 3-D structure,
+    ``basis`` (ndof, k) with zero hub rows, ``rho_eq`` (nnodes, 3); ShapeError naming them."""
+    s = structure
+    if s.dim != 3:
+        raise ShapeError(f"{model} needs a 3-D structure, got dim = {s.dim}")
+    nd, nn = s.ndof, s.nnodes
+    Phi = np.asarray(basis, dtype=float)
+    if Phi.ndim != 2 or Phi.shape[0] != nd:
+        raise ShapeError(f"basis must have shape ({nd}, k), got {Phi.shape}")
+    hub = hub_nodes(s, body)
+    hub_dofs = (np.array(hub)[:, None] * 3 + np.arange(3)).ravel()
+    if np.any(Phi[hub_dofs]):
+        raise ShapeError("basis rows of hub nodes must be zero (the hub is the frame)")
+    rho_eq = np.asarray(rho_eq, dtype=float)
+    if rho_eq.shape != (nn, 3):
+        raise ShapeError(f"rho_eq must have shape ({nn}, 3), got {rho_eq.shape}")
+    return Phi, rho_eq, hub
+
+
 def _state_equations(qa, om, q, qd, p_om, p_q, rhs_om, rhs_q):
     """``(z, z_dot)`` of the reduced sail models, ``z = [quaternion, omega, q, q_dot]``: the
     accelerations from the mass matrix ``d(p_om, p_q)/d(omega, q_dot)`` (Cholesky) and the
@@ -336,20 +356,9 @@ class FloatingFrameModel(SymbolicSystem):
     def __init__(self, plant, basis, rho_eq, omega_eq, *, hyper=None, node_outputs=(),
                  body=0, equilibrium_correction=True, linear_groups=(), name=None):
         s = plant.structure
-        if s.dim != 3:
-            raise ShapeError(f"FloatingFrameModel needs a 3-D structure, got dim = {s.dim}")
-        nd, nn = s.ndof, s.nnodes
-        Phi = np.asarray(basis, dtype=float)
-        if Phi.ndim != 2 or Phi.shape[0] != nd:
-            raise ShapeError(f"basis must have shape ({nd}, k), got {Phi.shape}")
+        Phi, rho_eq, hub = _checked_frame_inputs(s, basis, rho_eq, body, "FloatingFrameModel")
+        nn = s.nnodes
         k = Phi.shape[1]
-        hub = hub_nodes(s, body)
-        hub_dofs = (np.array(hub)[:, None] * 3 + np.arange(3)).ravel()
-        if np.any(Phi[hub_dofs]):
-            raise ShapeError("basis rows of hub nodes must be zero (the hub is the frame)")
-        rho_eq = np.asarray(rho_eq, dtype=float)
-        if rho_eq.shape != (nn, 3):
-            raise ShapeError(f"rho_eq must have shape ({nn}, 3), got {rho_eq.shape}")
         torques = _hub_torques(s, body, "hub-frame")
         m_node = np.asarray(s.mass, dtype=float).reshape(nn, 3)[:, 0]
         Phin = Phi.reshape(nn, 3, k)
