@@ -188,9 +188,12 @@ def test_kalman_filter_converges(plant):
     assert np.sqrt(np.mean(err[50:] ** 2)) < 0.6 * raw
 
 
-def test_linear_mpc_repoints_within_bounds(plant):
-    """Linear MPC (shipped attitude_mpc.toml): |u| <= torque_max exactly, re-points 10 deg."""
-    cfg, ctrl = _shipped("attitude_mpc", plant)
+@pytest.mark.parametrize("qp_solver", ["osqp", "daqp"])
+def test_linear_mpc_repoints_within_bounds(plant, qp_solver):
+    """Linear MPC (shipped attitude_mpc.toml): |u| <= torque_max exactly, re-points 10 deg,
+    with either QP backend."""
+    cfg, ctrl = _shipped("attitude_mpc", plant, **{"mpc.qp_solver": qp_solver})
+    assert ctrl.info()["solver"] == qp_solver
     tm = cfg["bounds"]["torque_max"]
     res = run_closed_loop(plant, ctrl, cfg["run"]["t_final"], x0=plant.initial_state(),
                           actuators=Actuators(torque_max=None), target_axis=TARGET)
@@ -227,11 +230,12 @@ def test_linear_mpc_points_the_angular_momentum(plant):
                          point="sail")
 
 
-def test_infeasible_hard_bound_is_relaxed(plant):
+@pytest.mark.parametrize("qp_solver", ["osqp", "daqp"])
+def test_infeasible_hard_bound_is_relaxed(plant, qp_solver):
     """A hard output bound that cannot hold (|wx| <= 1e-5 rad/s with a 5 deg nutation) is
     reported infeasible and relaxed for that sample; the loop goes on and bounds stay exact."""
     ctrl = LinearMPC.design(plant, 2.0, horizon=20, target_axis=TARGET, torque_max=0.5,
-                            output_max={"wx": 1e-5}, soft=False)
+                            output_max={"wx": 1e-5}, soft=False, qp_solver=qp_solver)
     res = run_closed_loop(plant, ctrl, 100.0, x0=plant.initial_state(nutation_deg=5.0),
                           target_axis=TARGET)
     info = res.controller_info
@@ -242,7 +246,7 @@ def test_infeasible_hard_bound_is_relaxed(plant):
     assert np.abs(res.u).max() <= 0.5
     # the soft version reports its slack and needs no relaxation
     soft = LinearMPC.design(plant, 2.0, horizon=20, target_axis=TARGET, torque_max=0.5,
-                            output_max={"wx": 1e-5}, soft=True)
+                            output_max={"wx": 1e-5}, soft=True, qp_solver=qp_solver)
     r2 = run_closed_loop(plant, soft, 40.0, x0=plant.initial_state(nutation_deg=5.0))
     assert r2.controller_info["relaxed_hard_bounds"] == 0 and r2.controller_info["max_slack"] > 0
     with pytest.raises(ParameterError, match="nutation"):   # not linear at the equilibrium
@@ -297,6 +301,8 @@ def test_controller_file_errors_name_the_key(tmp_path):
         load_controller(CONTROLLERS / "attitude_mpc.toml", **{"bounds.target_axis": [0, 0]})
     with pytest.raises(ModelFileError, match="design.model"):
         load_controller(CONTROLLERS / "attitude_mpc.toml", **{"design.model": "reduced:x"})
+    with pytest.raises(ModelFileError, match="mpc.qp_solver.*'qpoases'"):
+        load_controller(CONTROLLERS / "attitude_mpc.toml", **{"mpc.qp_solver": "qpoases"})
     for f in CONTROLLERS.glob("*.toml"):
         load_controller(f)
 
@@ -323,7 +329,8 @@ def test_cli_design_writes_the_files(tmp_path, capsys):
                  "--set", "bounds.torque_max=-1"]) == 2
 
 
-def test_flexible_plant_lqg_and_mpc_tip_bound(flex):
+@pytest.mark.parametrize("qp_solver", ["osqp", "daqp"])
+def test_flexible_plant_lqg_and_mpc_tip_bound(flex, qp_solver):
     """On a plant with the sail's labels and unmeasured flexible states: the LQR becomes LQG
     (Kalman filter chosen automatically) and damps 5 deg; the linear MPC's soft tip bound
     (0.05 m) holds during a 10 deg re-pointing that deflects the tips 0.12 m without it."""
@@ -335,7 +342,7 @@ def test_flexible_plant_lqg_and_mpc_tip_bound(flex):
     tips = {}
     for tip in (None, 0.05):
         mpc = LinearMPC.design(flex, 2.0, horizon=30, target_axis=TARGET, torque_max=0.5,
-                               tip_deflection_max=tip)
+                               tip_deflection_max=tip, qp_solver=qp_solver)
         assert mpc.kalman is not None
         r = run_closed_loop(flex, mpc, 150.0, x0=flex.initial_state(0.0),
                             actuators=Actuators(torque_max=0.5), target_axis=TARGET)

@@ -26,7 +26,8 @@ A controller file (TOML, validated on load; errors name the dotted key)::
     [lqr]      q_transverse, q_spin, q_states, q_nutation, r, estimator, rate_noise,
                process_noise
     [mpc]      horizon, q_pointing, q_rate, r, terminal_weight, soft, slack_weight,
-               output_max, point ("hub" | "momentum", linear MPC), estimator, solver, qpsol, compiled, hessian, sqp_iterations,
+               output_max, point ("hub" | "momentum", linear MPC), qp_solver
+               ("osqp" | "daqp", linear MPC), estimator, solver, qpsol, compiled, hessian, sqp_iterations,
                substeps, max_iter
                                    # NMPC: solver = "ipopt" | "sqpmethod" (qpsol "qrqp" |
                                    # "osqp"); hessian = "auto" | "exact" | "gauss-newton"
@@ -152,6 +153,8 @@ CONTROLLER_SCHEMA = {
         "output_max": Field(dict, default={}, doc="output label -> bound (linear outputs)"),
         "point": Field(str, default="hub", choices=("hub", "momentum"),
                        doc="linear MPC: point the hub's spin axis or the angular momentum"),
+        "qp_solver": Field(str, default="osqp", choices=("osqp", "daqp"),
+                           doc="linear MPC: sparse QP by OSQP or condensed QP by DAQP"),
         "estimator": Field(str, default="auto", check=_estimator, doc="Kalman filter use"),
         "rate_noise": Field(float, default=1e-4, positive=True, doc="KF gyro noise, rad/s"),
         "process_noise": Field(float, default=1e-5, positive=True,
@@ -256,10 +259,11 @@ def resolve_design_model(cfg, plant):
     return load_model(spec, **cfg["design"]["overrides"])
 
 
-def build_controller(cfg, design_model, osqp_settings=None):
+def build_controller(cfg, design_model, qp_settings=None):
     """The controller a validated controller file describes, designed on ``design_model``.
 
-    ``osqp_settings`` (linear MPC only): OSQP settings over the shipped ones (benchmarks).
+    ``qp_settings`` (linear MPC only): the QP solver's settings over the shipped ones
+    (benchmarks).
     """
     from .mpc_linear import LinearMPC
     from .nmpc import NonlinearMPC
@@ -282,7 +286,8 @@ def build_controller(cfg, design_model, osqp_settings=None):
     if kind == "attitude_mpc":
         return LinearMPC.design(design_model, dt, q_states=m["q_states"], soft=m["soft"],
                                 estimator=m["estimator"], rate_noise=m["rate_noise"],
-                                process_noise=m["process_noise"], osqp_settings=osqp_settings,
+                                process_noise=m["process_noise"], qp_solver=m["qp_solver"],
+                                qp_settings=qp_settings,
                                 point=m["point"], **common)
     return NonlinearMPC.design(design_model, dt, solver=m["solver"], qpsol=m["qpsol"],
                                compiled=m["compiled"], hessian=m["hessian"],

@@ -1,4 +1,4 @@
-"""Linear MPC for spin-axis re-pointing: a sparse QP solved by OSQP every sample.
+"""Linear MPC for spin-axis re-pointing: a QP solved by OSQP (sparse) or DAQP (condensed).
 
 Prediction model: the LTI model ``[phi, dx_r]`` of
 :func:`~sailctrl.control.linear.spin_linearization` discretized with a
@@ -19,6 +19,8 @@ Sparse formulation (states and inputs are both decision variables)::
 
 Only the bounds and the linear cost change from sample to sample, so the OSQP
 workspace is set up once and warm-started with the shifted previous solution.
+``qp_solver = "daqp"`` solves the same problem condensed (the states eliminated)
+with DAQP's dual active-set method (:mod:`~sailctrl.control.qp_backends`).
 A hard output bound that cannot be met (OSQP: primal infeasible) is relaxed
 for that sample (``sigma_max = inf``), reported in :meth:`LinearMPC.info`, and
 never stops the loop; a failed solve falls back on the previous plan, shifted.
@@ -29,15 +31,14 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import osqp
 import scipy.linalg as sla
-import scipy.sparse as sp
 
 from ..errors import ParameterError
 from ..plants.rigid import quat_to_matrix
 from .base import HUB_SENSORS, HUB_TORQUES, Controller
 from .estimation import design_kalman
 from .linear import skew, spin_linearization
+from .qp_backends import MPCProblem, make_qp
 
 __all__ = ["LinearMPC", "quat_to_matrix_np", "tip_labels"]
 
@@ -73,8 +74,8 @@ class LinearMPC(Controller):
     def design(cls, model, dt, *, horizon, target_axis, torque_max, q_pointing=1e3,
                q_rate=1e3, q_states=1e-6, r=1.0, terminal_weight=10.0,
                output_max=None, tip_deflection_max=None, soft=True, slack_weight=1e4,
-               estimator="auto", rate_noise=1e-4, process_noise=1e-5, osqp_settings=None,
-               point="hub"):
+               estimator="auto", rate_noise=1e-4, process_noise=1e-5, qp_solver="osqp",
+               qp_settings=None, point="hub"):
         """Design on ``model`` (any plant with hub attitude/rate outputs and torque inputs).
 
         Parameters
@@ -110,6 +111,13 @@ class LinearMPC(Controller):
         estimator : {"auto", "kalman", "none"}
             Kalman filter of the rate/flexible states from the gyro; ``"auto"``
             uses one only when the gyro does not determine them.
+        qp_solver : {"osqp", "daqp"}
+            ``"osqp"``: the sparse QP by OSQP (the default); ``"daqp"``: the condensed
+            QP (states eliminated) by DAQP's dual active-set method, the fast choice
+            for a reduced model with lightly damped modes (see
+            :mod:`~sailctrl.control.qp_backends`).  Both solve the same problem.
+        qp_settings : dict, optional
+            The chosen solver's own settings over the shipped ones.
         point : {"hub", "momentum"}
             What is pointed at ``target_axis``: the hub's spin axis (``phi x s``) or
             the craft's angular momentum (its hub-axes direction
@@ -129,12 +137,13 @@ class LinearMPC(Controller):
                    terminal_weight=terminal_weight, output_max=output_max,
                    tip_deflection_max=tip_deflection_max, soft=soft, slack_weight=slack_weight,
                    estimator=estimator, rate_noise=rate_noise, process_noise=process_noise,
-                   osqp_settings=osqp_settings)
+                   qp_solver=qp_solver, qp_settings=qp_settings)
 
     def __init__(self, lin, dt, *, horizon, target_axis, torque_max, q_pointing=1e3,
                  q_rate=1e3, q_states=1e-6, r=1.0, terminal_weight=10.0, output_max=None,
                  tip_deflection_max=None, soft=True, slack_weight=1e4, estimator="auto",
-                 rate_noise=1e-4, process_noise=1e-5, osqp_settings=None, momentum=None):
+                 rate_noise=1e-4, process_noise=1e-5, qp_solver="osqp", qp_settings=None,
+                 momentum=None):
         super().__init__(dt)
         N = int(horizon)
         if N < 1:
@@ -197,46 +206,13 @@ class LinearMPC(Controller):
         ns = len(rows)
         yeq = lin.y_eq[rows] if rows else np.zeros(0)
         self._ns = ns
-        # -- QP matrices ------------------------------------------------------------
         wts = np.ones(N)
         wts[-1] = terminal_weight
         self._wts = wts
-        Px = sp.block_diag([w * Qst for w in wts])
-        Pu = sp.kron(sp.eye(N), r * np.eye(m))
-        Ps = sp.kron(sp.eye(N), slack_weight * np.eye(ns)) if ns else sp.csc_matrix((0, 0))
-        P = 2.0 * sp.block_diag([Px, Pu, Ps]).tocsc()
-        nxv, nuv, nsv = N * nx, N * m, N * ns
-        self._nxv, self._nuv, self._nsv = nxv, nuv, nsv
-        nz = nxv + nuv + nsv
-        # dynamics: xi_{k+1} - Ad xi_k - Bd u_k = 0 (k = 0: = Ad xi_0)
-        Ax = sp.eye(nxv) - sp.kron(sp.eye(N, k=-1), Ad)
-        Au = -sp.kron(sp.eye(N), Bd)
-        Aeq = sp.hstack([Ax, Au, sp.csc_matrix((nxv, nsv))])
-        Ain_u = sp.hstack([sp.csc_matrix((nuv, nxv)), sp.eye(nuv), sp.csc_matrix((nuv, nsv))])
-        blocks = [Aeq, Ain_u]
-        lo = [np.zeros(nxv), -np.tile(tm, N)]
-        hi = [np.zeros(nxv), np.tile(tm, N)]
-        if ns:
-            Cyk = sp.kron(sp.eye(N), Cy)
-            S = sp.eye(nsv)
-            blocks += [sp.hstack([Cyk, sp.csc_matrix((nsv, nuv)), -S]),
-                       sp.hstack([Cyk, sp.csc_matrix((nsv, nuv)), S]),
-                       sp.hstack([sp.csc_matrix((nsv, nxv + nuv)), S])]
-            lo += [np.full(nsv, -np.inf), np.tile(-ymax - yeq, N), np.zeros(nsv)]
-            hi += [np.tile(ymax - yeq, N), np.full(nsv, np.inf),
-                   np.full(nsv, np.inf if self.soft else 0.0)]
-        self._A = sp.vstack(blocks).tocsc()
-        self._l, self._u = np.concatenate(lo), np.concatenate(hi)
-        self._q = np.zeros(nz)
-        if ns:
-            self._q[nxv + nuv:] = slack_weight
-        self._slack_rows = slice(len(self._l) - nsv, len(self._l)) if ns else None
-        settings = dict(verbose=False, eps_abs=1e-6, eps_rel=1e-6, max_iter=10000, polishing=True,
-                        warm_starting=True)
-        settings.update(osqp_settings or {})
-        self._solver = osqp.OSQP()
-        self._solver.setup(P=sp.triu(P).tocsc(), q=self._q, A=self._A, l=self._l, u=self._u,
-                           **settings)
+        prob = MPCProblem(Ad, Bd, Qst, wts, float(r), Cy, -ymax - yeq, ymax - yeq, tm,
+                          float(slack_weight), self.soft)
+        self.qp = make_qp(prob, qp_solver, qp_settings)
+        self.qp_solver = qp_solver
         self._nx, self._m, self._N = nx, m, N
         # rotation of the target into the spinning reference frame, one per stage
         self._E = [sla.expm(-skew(lin.w_eq) * dt * (j + 1)) for j in range(N)]
@@ -253,7 +229,9 @@ class LinearMPC(Controller):
 
     # -- the loop -------------------------------------------------------------------------
     def reset(self, t0, y0):
-        self._z = None
+        self._plan = None
+        self.qp.reset()
+        self.iterations = []
         self._u_prev = np.zeros(3)
         self.solve_times_ms = []
         self.statuses = {}
@@ -279,59 +257,33 @@ class LinearMPC(Controller):
         xi0 = np.concatenate([np.zeros(3), dxr])
         nx, m = self._nx, self._m
         # linear cost of the pointing error: -2 w_j qp G^T d_j
-        qv = self._q.copy()
+        qx = np.empty((self._N, nx))
         for j, d in enumerate(self._stage_targets(q)):
-            qv[j * nx:(j + 1) * nx] = -2.0 * self._wts[j] * self._qp * (self._G.T @ d)
-        lo, hi = self._l.copy(), self._u.copy()
-        lo[:nx] = hi[:nx] = self.Ad @ xi0
+            qx[j] = -2.0 * self._wts[j] * self._qp * (self._G.T @ d)
         t_start = time.perf_counter()
-        self._solver.update(q=qv, l=lo, u=hi)
-        if self._z is not None:
-            self._solver.warm_start(x=self._shifted(self._z))
-        res = self._solver.solve(raise_error=False)
-        status = res.info.status
-        if status not in ("solved", "solved inaccurate") and self._ns and not self.soft:
-            # hard output bound infeasible: relax it for this sample
-            self.relaxed += 1
-            hi2 = hi.copy()
-            hi2[self._slack_rows] = np.inf
-            self._solver.update(u=hi2)
-            res = self._solver.solve(raise_error=False)
-            self._solver.update(u=hi)
-            status = "relaxed: " + res.info.status
+        sol = self.qp.solve(self.Ad @ xi0, qx)
         self.solve_times_ms.append(1e3 * (time.perf_counter() - t_start))
-        self.statuses[status] = self.statuses.get(status, 0) + 1
-        if res.info.status in ("solved", "solved inaccurate") and np.all(np.isfinite(res.x)):
-            self._z = res.x.copy()
-            if self._ns:
-                self.max_slack = max(self.max_slack, float(np.max(res.x[-self._nsv:])))
+        self.iterations.append(sol.iterations)
+        self.statuses[sol.status] = self.statuses.get(sol.status, 0) + 1
+        self.relaxed += int(sol.relaxed)
+        if sol.u is not None:
+            self._plan = sol.u
+            self.max_slack = max(self.max_slack, sol.max_slack)
         else:
             self.fallbacks += 1
-            self._z = None if self._z is None else self._shifted(self._z)
-        u = (np.zeros(m) if self._z is None
-             else self._z[self._nxv:self._nxv + m].copy())
+            self._plan = None if self._plan is None else np.vstack([self._plan[1:],
+                                                                   self._plan[-1:]])
+        u = np.zeros(m) if self._plan is None else self._plan[0].copy()
         u = np.clip(u, -self.torque_max, self.torque_max)
         if self.kalman is not None:
             self.kalman.predict(u)
         self._u_prev = u
         return u
 
-    def _shifted(self, z):
-        nx, m, ns = self._nx, self._m, self._ns
-        N = self._N
-        X = z[:self._nxv].reshape(N, nx)
-        U = z[self._nxv:self._nxv + self._nuv].reshape(N, m)
-        X = np.vstack([X[1:], X[-1:]])
-        U = np.vstack([U[1:], U[-1:]])
-        parts = [X.ravel(), U.ravel()]
-        if ns:
-            S = z[self._nxv + self._nuv:].reshape(N, ns)
-            parts.append(np.vstack([S[1:], S[-1:]]).ravel())
-        return np.concatenate(parts)
-
     def info(self):
         st = np.asarray(self.solve_times_ms or [np.nan])
-        return {"controller": "linear_mpc", "solver": "osqp", "horizon": self.horizon,
+        return {"controller": "linear_mpc", "solver": self.qp_solver, "horizon": self.horizon,
+                "qp_iterations_median": float(np.median(self.iterations or [np.nan])),
                 "solve_time_ms_median": float(np.median(st)),
                 "solve_time_ms_max": float(np.max(st)),
                 "solves": len(self.solve_times_ms), "statuses": dict(self.statuses),
