@@ -110,7 +110,7 @@ def test_reduced_design_mpc_on_the_fe_sail_keeps_the_tips_near_the_bound(tmp_pat
     assert s["status"] == 0
     info = s["controller"]
     assert info["bounded_outputs"] == ["tip1_w", "tip2_w", "tip3_w", "tip4_w"]
-    assert set(info["statuses"]) == {"solved"}
+    assert all(st.startswith("solved") for st in info["statuses"])   # daqp: "solved, soft bound active"
     z, lab, tips = _series(tmp_path / "red")
     assert np.all(np.abs(z["u"]) <= 0.5 + 1e-12)
     assert np.max(np.abs(tips)) <= 2 * (0.5 + info["max_slack"])
