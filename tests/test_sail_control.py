@@ -183,3 +183,35 @@ def test_five_degrees_to_below_a_tenth_on_the_v_anchored_sail(tmp_path, name):
     assert m["nutation_decay_time_s"] is not None and m["nutation_decay_time_s"] <= 1100.0
     assert m["nutation_tail_rms_deg"] < 0.1
     assert max(m["torque_max_used"]) <= 0.2 + 1e-12
+
+
+@pytest.mark.slow
+def test_reduced_mpc_repoints_the_angular_momentum_of_the_v_anchored_sail(tmp_path):
+    """The 10 deg re-pointing the default radial sail cannot do: on the sail with V two-row
+    center tethers, linear MPC on the film-frame reduced model pointing the craft's angular
+    momentum (controllers/attitude_mpc_sail_vz.toml) against the FE sail: H comes within 0.5 deg
+    and stays (measured 418 s, 0.14 deg at 800 s) with the tips near their 0.5 m soft bound
+    (measured 0.538 m) and about twice the 31 N m s that turning |H| = 179 N m s by 10 deg takes
+    at the least (measured 65.6 N m s)."""
+    s = design_job("attitude_mpc_sail_vz", tmp_path / "vz")
+    m = s["metrics"]
+    assert s["status"] == 0 and s["controller"]["pointing"] == "angular momentum"
+    assert m["pointing_momentum_initial_deg"] == pytest.approx(10.0, abs=0.05)
+    assert m["pointing_momentum_settling_time_s"] is not None
+    assert m["pointing_momentum_settling_time_s"] < 600.0
+    assert m["pointing_momentum_final_error_deg"] < 0.5
+    assert m["tip_deflection_peak_m"] < 1.2 * 0.5
+    assert 31.0 < m["torque_impulse_Nms"] < 120.0
+    assert max(m["torque_max_used"]) <= 0.5 + 1e-12
+
+
+@pytest.mark.slow
+def test_rigid_design_mpc_breaks_the_tip_bound_on_the_v_anchored_sail(tmp_path):
+    """The same MPC designed on the rigid equivalent (attitude_mpc_sail_vz_rigid.toml): it
+    re-points H as well (measured 452 s) but, blind to the film, swings the tips to more than
+    twice the bound the reduced design keeps (measured 1.31 m vs 0.538 m)."""
+    s = design_job("attitude_mpc_sail_vz_rigid", tmp_path / "vzr")
+    m = s["metrics"]
+    assert s["status"] == 0
+    assert m["pointing_momentum_settling_time_s"] is not None
+    assert m["tip_deflection_peak_m"] > 2.0 * 0.5
