@@ -174,8 +174,9 @@ def test_five_degrees_to_below_a_tenth_on_the_v_anchored_sail(tmp_path, name):
     """On the sail with V-anchored two-row center tethers (20 deg, 0.1 m, 0.5 N s/m), 5 deg of
     nutation falls below 0.1 deg and stays there (the vector measure, hold window 150 s) within
     the 1500 s run, inside the 0.2 N m bound, against the FE sail.  Measured: LQG designed on the
-    film-frame reduced model 931 s / 25.4 N m s, rate feedback (gain 5) 802 s / 21.6 N m s (the
-    baseline is the faster one).  On the default radial tethers neither gets there (README)."""
+    film-frame reduced model (q_spin 300) 749 s / 26.4 N m s, rate feedback (gain 6) 708 s /
+    24.3 N m s (the baseline is the faster one).  On the default radial tethers neither gets
+    there (README)."""
     s = design_job(name, tmp_path / name)
     m = s["metrics"]
     assert s["status"] == 0
