@@ -271,6 +271,26 @@ def test_nmpc_solves_and_reports_times(plant, opts):
         assert info["hessian"] == "exact"          # 7 states: second derivatives compiled too
 
 
+@pytest.mark.parametrize("solver", ["ipopt", "sqpmethod"])
+def test_nmpc_call_graph_solves_the_same_problem_as_the_expanded_one(plant, solver, monkeypatch):
+    """Large design models get the stage map as an MX graph of calls to the right-hand side
+    (``EXPANDED_MAX_STATES``); forced on the 7-state rigid model it is the same NLP, so the
+    first plan's torques equal the expanded SX graph's to the solver tolerance."""
+    import sailctrl.control.nmpc as nmpc_mod
+    kw = dict(horizon=10, target_axis=TARGET, torque_max=0.5, solver=solver,
+              hessian="exact" if solver == "ipopt" else "gauss-newton")
+    y0 = np.asarray(plant.output(0.0, plant.initial_state(), np.zeros(plant.ninputs))).ravel()
+    plans = []
+    for limit in (nmpc_mod.EXPANDED_MAX_STATES, 0):
+        monkeypatch.setattr(nmpc_mod, "EXPANDED_MAX_STATES", limit)
+        ctrl = NonlinearMPC.design(plant, 2.0, **kw)
+        ctrl.reset(0.0, y0)
+        plans.append(ctrl.step(0.0, y0))
+        assert ctrl.fallbacks == 0
+    assert np.abs(plans[0]).max() > 0.1
+    assert np.allclose(plans[0], plans[1], atol=1e-6)
+
+
 def test_controller_runs_on_any_plant_with_the_labels(plant):
     """The harness maps labels: a controller needing outputs the plant lacks is refused."""
     class NeedsTips(Controller):

@@ -88,9 +88,15 @@ from ..systems import is_symbolic, operating_point
 from .base import HUB_SENSORS, HUB_TORQUES, Controller
 from .mpc_linear import tip_labels
 
-__all__ = ["NonlinearMPC", "rk4_stage", "EXACT_HESSIAN_MAX_STATES", "HESSIANS"]
+__all__ = ["NonlinearMPC", "rk4_stage", "EXACT_HESSIAN_MAX_STATES", "EXPANDED_MAX_STATES",
+           "HESSIANS"]
 
 EXACT_HESSIAN_MAX_STATES = 10
+EXPANDED_MAX_STATES = 16
+"""Above this many states the stage map is an MX graph of calls to the design model's SX
+right-hand side (its derivatives by CasADi's AD through the calls) instead of one expanded SX
+expression: the expanded RK4 stages of the 37-state reduced sail and their Jacobian do not fit
+in 16 GB (``std::bad_alloc``); as calls, each derivative of the right-hand side exists once."""
 
 
 def _rot(q):
@@ -101,10 +107,12 @@ def _rot(q):
         ca.horzcat(2 * (q1 * q3 - q0 * q2), 2 * (q2 * q3 + q0 * q1), 1 - 2 * (q1 * q1 + q2 * q2)))
 
 
-def rk4_stage(f, nx, nu, dt, substeps=1, name="F"):
-    """SX function ``F(x, u)``: ``substeps`` RK4 steps of ``f(x, u)`` over ``dt``."""
-    x = ca.SX.sym("x", nx)
-    u = ca.SX.sym("u", nu)
+def rk4_stage(f, nx, nu, dt, substeps=1, name="F", sym=ca.SX):
+    """Function ``F(x, u)``: ``substeps`` RK4 steps of ``f(x, u)`` over ``dt``.
+
+    ``sym=ca.SX`` (default) expands ``f`` into one expression; ``ca.MX`` keeps the calls."""
+    x = sym.sym("x", nx)
+    u = sym.sym("u", nu)
     xk = _rk_expr(f, x, u, dt / substeps, substeps, "rk4")
     return ca.Function(name, [x, u], [xk], ["x", "u"], ["xn"])
 
@@ -218,7 +226,9 @@ class NonlinearMPC(Controller):
         ufull = ca.vertcat(*[us[tcols.index(i)] if i in tcols else ufull[i]
                              for i in range(len(in_labels))])
         f3 = ca.Function("f3", [xs, us], [model.f(xs, ufull)])
-        F = rk4_stage(f3, nx, 3, float(dt), int(substeps), name="nmpc_stage")
+        large = nx > EXPANDED_MAX_STATES
+        F = rk4_stage(f3, nx, 3, float(dt), int(substeps), name="nmpc_stage",
+                      sym=ca.MX if large else ca.SX)
         self.compile_time_s = 0.0
         self.library = None
         if hessian == "auto":
@@ -259,7 +269,7 @@ class NonlinearMPC(Controller):
         resf = ca.Function("nmpc_res", [xs, us, ast, wk], [res])
         yb = ca.Function("nmpc_yb", [xs, us], [yexp[bi] if ns else ca.SX.zeros(0)])
         # -- the NLP ------------------------------------------------------------------------
-        Sym = ca.MX if self.compiled else ca.SX
+        Sym = ca.MX if (self.compiled or large) else ca.SX
         X = Sym.sym("X", nx, N + 1)
         U = Sym.sym("U", 3, N)
         Sg = Sym.sym("S", ns, N)
