@@ -216,3 +216,18 @@ def test_rigid_design_mpc_breaks_the_tip_bound_on_the_v_anchored_sail(tmp_path):
     assert s["status"] == 0
     assert m["pointing_momentum_settling_time_s"] is not None
     assert m["tip_deflection_peak_m"] > 2.0 * 0.5
+
+
+@pytest.mark.slow
+def test_v_anchored_lqg_with_hub_inertia_10_percent_off_and_noise(tmp_path):
+    """Robustness on the V-tether sail: the LQG designed on the nominal reduced model, run against
+    an FE sail with the hub inertia 10 % above the design and gyro/star-tracker noise (1e-4 rad/s,
+    1e-4 rad), still brings 5 deg below 0.1 deg to stay within the 1500 s run (measured 1018 s,
+    tail RMS 0.061 deg; nominal 749-875 s), inside the 0.2 N m bound."""
+    s = design_job("nutation_lqr_sail_vz_robust", tmp_path / "vzrob")
+    m = s["metrics"]
+    assert s["status"] == 0 and s["sensors"]["rate_noise"] > 0
+    assert m["nutation_initial_deg"] == pytest.approx(5.0, abs=0.05)
+    assert m["nutation_decay_time_s"] is not None and m["nutation_decay_time_s"] <= 1350.0
+    assert m["nutation_tail_rms_deg"] < 0.1
+    assert max(m["torque_max_used"]) <= 0.2 + 1e-12
