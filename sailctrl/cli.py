@@ -145,7 +145,7 @@ def _cmd_run(args):
     from .run_job import run_job
     rep = run_job(args.out, mesh_n=args.mesh_n, order=args.order, t_held_out=args.t_held_out,
                   check_c_code=args.check_c, progress=not args.quiet, executor=_executor(args),
-                  mpc_t_final=args.mpc_t_final)
+                  mpc_t_final=args.mpc_t_final, repoint_t_final=args.repoint_t_final)
     print((Path(args.out) / "report.md").read_text())
     print(f"wrote {Path(args.out) / 'report.json'} in {rep['wall_s']:.0f} s")
 
@@ -239,6 +239,9 @@ def build_parser():
                     help="compile the exported C, check it against Python and time it (slow)")
     rn.add_argument("--mpc-t-final", type=float, default=120.0,
                     help="horizon of the 10 deg MPC re-pointing runs, s (0: leave them out)")
+    rn.add_argument("--repoint-t-final", type=float, default=600.0,
+                    help="horizon of the re-pointing of the angular momentum on the sail with "
+                         "V-anchored tethers, s (0: leave it out)")
     rn.add_argument("--dask", metavar="ADDRESS", help="full-order runs on a dask scheduler")
     rn.add_argument("--quiet", action="store_true")
     rn.set_defaults(func=_cmd_run)

@@ -5,7 +5,11 @@ hub-frame reduced model (:func:`~sailctrl.reduction.hub_job.hub_reduce_job`, hel
 comparisons) -> exported C (compiled, checked against Python, timed per right-hand side) ->
 nutation damping closed loops against the finite-element sail: the LQG designed on the
 reduced model vs the rate-feedback baseline (``controllers/nutation_lqr_sail.toml``,
-``nutation_rate_sail.toml``) -> ``report.json`` and ``report.md`` listing every figure.
+``nutation_rate_sail.toml``) -> the 10 deg re-pointing with linear MPC designed on the reduced
+model and on the rigid equivalent, on the default sail (``attitude_mpc_sail*.toml``: it does not
+re-point) and on the sail with V-anchored tethers pointing the angular momentum
+(``attitude_mpc_sail_vz*.toml``: it does) -> ``report.json`` and ``report.md`` listing every
+figure.
 """
 
 from __future__ import annotations
@@ -43,8 +47,14 @@ def rhs_microseconds(c_dir, rom, prefix="rom", batch=2000, repeats=5):
     return 1e6 * best / batch
 
 
+def _mpc_dir(label):
+    """Output directory of a re-pointing run of the report (``mpc_reduced``, ``mpc_sail_vz``)."""
+    return {"reduced, V tethers": "mpc_sail_vz", "rigid, V tethers": "mpc_sail_vz_rigid"}.get(
+        label, f"mpc_{label}")
+
+
 def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, progress=True,
-            executor=None, mpc_t_final=120.0):
+            executor=None, mpc_t_final=120.0, repoint_t_final=600.0):
     """Run the chain and write ``out/report.json`` and ``out/report.md``; return the report.
 
     Parameters
@@ -65,10 +75,17 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
         Horizon (s) of the two 10 deg re-pointing closed loops against the FE sail, linear
         MPC designed on the reduced model (``controllers/attitude_mpc_sail.toml``) and on the
         rigid equivalent (``attitude_mpc_sail_rigid.toml``); 0 leaves them out.
+    repoint_t_final : float
+        Horizon (s) of the re-pointing of the angular momentum on the sail with V-anchored
+        two-row center tethers (``controllers/attitude_mpc_sail_vz.toml`` and
+        ``attitude_mpc_sail_vz_rigid.toml``, their reduced model built from cached runs, about
+        20 s the first time); 0 leaves them out.
     """
-    from .control.design import design_job
+    from .control.design import design_job, load_controller
     if not mpc_t_final >= 0:
         raise ParameterError(f"mpc_t_final must be >= 0 s, got {mpc_t_final!r}")
+    if not repoint_t_final >= 0:
+        raise ParameterError(f"repoint_t_final must be >= 0 s, got {repoint_t_final!r}")
     from .export.codegen import check_c, export_c
     from .models import load_model
     from .reduction.hub_pipeline import held_out_text
@@ -102,6 +119,14 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
             mpc[label] = design_job(name, out / f"mpc_{label}",
                                     overrides={**over, **extra, "run.t_final": mpc_t_final},
                                     progress=progress)
+    if repoint_t_final > 0:
+        for label, name in (("reduced, V tethers", "attitude_mpc_sail_vz"),
+                            ("rigid, V tethers", "attitude_mpc_sail_vz_rigid")):
+            vz = {**load_controller(name)["plant"]["overrides"], "mesh.n": mesh_n}
+            mpc[label] = design_job(name, out / _mpc_dir(label),
+                                    overrides={"plant.overrides": vz,
+                                               "run.t_final": repoint_t_final},
+                                    progress=progress)
 
     report = {
         "plant": {"model": "ikaros", "mesh.n": mesh_n, "dof": plant.ndof},
@@ -119,9 +144,13 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
             for label, s in (("lqr", lqr), ("rate", rate))},
         "repointing": {
             label: {"design_model": s["design_model"], "t_final": s["metrics"]["t_final"],
+                    "plant_overrides": s["plant_overrides"],
+                    "pointing": s["controller"]["pointing"],
                     "initial_deg": s["metrics"]["pointing_initial_deg"],
                     "final_error_deg": s["metrics"]["pointing_final_error_deg"],
                     "settling_time_s": s["metrics"]["pointing_settling_time_s"],
+                    "momentum_final_error_deg": s["metrics"]["pointing_momentum_final_error_deg"],
+                    "momentum_settling_time_s": s["metrics"]["pointing_momentum_settling_time_s"],
                     "tip_deflection_peak_m": s["metrics"].get("tip_deflection_peak_m"),
                     "tip_deflection_bound_m": s["tip_deflection_max"],
                     "torque_impulse_Nms": s["torque_impulse_Nms"],
@@ -132,7 +161,7 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
         "figures": ["rom/hankel_values.png"] + [f"rom/{f}" for f in
                                                 red["files"]["held_out_plots"].values()]
                    + ["lqr/closed_loop.png", "rate/closed_loop.png"]
-                   + [f"mpc_{label}/closed_loop.png" for label in mpc],
+                   + [f"{_mpc_dir(label)}/closed_loop.png" for label in mpc],
     }
     (out / "report.json").write_text(json.dumps(report, indent=2, default=float))
     lines = [f"# sailctrl run: IKAROS-class sail, mesh.n = {mesh_n} ({plant.ndof} DOF)", "",
@@ -157,18 +186,21 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
         lines.append(f"| {label} | {n['initial_deg']:.2f} deg | {n['final_deg']:.3f} deg | {dt} "
                      f"| {n['tail_rms_deg']:.3f} deg | {n['torque_impulse_Nms']:.2f} N m s |")
     if mpc:
-        lines += ["", f"| 10 deg re-pointing, linear MPC, {mpc_t_final:g} s (FE sail) | final error "
-                      "| settled | peak tip (bound) | impulse | solve median / max |",
-                  "|---|---|---|---|---|---|"]
+        lines += ["", "| 10 deg re-pointing, linear MPC (FE sail) | run | hub error at the end "
+                      "| hub settled | H error at the end | H settled | peak tip (bound) | "
+                      "impulse | solve median / max |",
+                  "|---|---|---|---|---|---|---|---|---|"]
         for label, r in report["repointing"].items():
-            st = ("not settled" if r["settling_time_s"] is None
-                  else f"{r['settling_time_s']:.0f} s")
+            st, sth = (("not settled" if v is None else f"{v:.0f} s")
+                       for v in (r["settling_time_s"], r["momentum_settling_time_s"]))
             bound = r["tip_deflection_bound_m"]
             tip = ("-" if r["tip_deflection_peak_m"] is None else
                    f"{r['tip_deflection_peak_m']:.2f} m"
                    + (f" ({bound:g} m)" if bound else ""))
-            lines.append(f"| designed on {label} ({r['design_model']}) | "
-                         f"{r['final_error_deg']:.2f} deg | {st} | {tip} | "
+            lines.append(f"| designed on {label} ({r['design_model']}; points the "
+                         f"{r['pointing']}) | {r['t_final']:g} s | "
+                         f"{r['final_error_deg']:.2f} deg | {st} | "
+                         f"{r['momentum_final_error_deg']:.2f} deg | {sth} | {tip} | "
                          f"{r['torque_impulse_Nms']:.1f} N m s | {r['solve_time_ms_median']:.2f} / "
                          f"{r['solve_time_ms_max']:.2f} ms |")
     lines += ["", "Figures: " + ", ".join(report["figures"]), ""]

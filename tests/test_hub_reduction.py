@@ -170,7 +170,8 @@ def test_sailctrl_run_writes_one_report(tmp_path):
     """``sailctrl run``: reduce the coarse sail (held-out hub rates within 2 % of the full
     plant), export its C, run the LQG designed on the reduced model and the rate-feedback
     baseline against the FE sail, and the 10 deg MPC
-    re-pointing designed on the reduced model and on the rigid equivalent; one report.
+    re-pointing designed on the reduced model and on the rigid equivalent (default sail and
+    V-tether sail); one report.
     The rigid design's weakness is measured, not assumed: it cannot see the film, and its
     tips swing past the 0.5 m bound (2.2 m measured within 20 s), while the design on the
     reduced model keeps them near it (0.54 m)."""
@@ -196,6 +197,14 @@ def test_sailctrl_run_writes_one_report(tmp_path):
     assert rp["reduced"]["tip_deflection_peak_m"] < 1.25 * rp["reduced"]["tip_deflection_bound_m"]
     for r in rp.values():
         assert abs(r["initial_deg"] - 10.0) < 0.1
+    # the V-tether sail (default --repoint-t-final 600 s): the reduced design re-points the
+    # angular momentum (measured: within 0.5 deg from 418 s) with the tips near the bound; the
+    # rigid one swings them past twice the bound (1.31 m)
+    vz, vzr = rp["reduced, V tethers"], rp["rigid, V tethers"]
+    assert vz["pointing"] == "angular momentum"
+    assert vz["momentum_settling_time_s"] is not None and vz["momentum_final_error_deg"] < 0.5
+    assert vz["tip_deflection_peak_m"] < 1.25 * vz["tip_deflection_bound_m"]
+    assert vzr["tip_deflection_peak_m"] > 2.0 * vzr["tip_deflection_bound_m"]
     assert (out / "c" / "rom.c").stat().st_size > 1000
     for f in rep["figures"]:
         assert (out / f).stat().st_size > 10_000
