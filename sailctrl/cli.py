@@ -239,7 +239,7 @@ def build_parser():
                     help="compile the exported C, check it against Python and time it (slow)")
     rn.add_argument("--mpc-t-final", type=float, default=120.0,
                     help="horizon of the 10 deg MPC re-pointing runs, s (0: leave them out)")
-    rn.add_argument("--repoint-t-final", type=float, default=600.0,
+    rn.add_argument("--repoint-t-final", type=float, default=800.0,
                     help="horizon of the re-pointing of the angular momentum on the sail with "
                          "V-anchored tethers, s (0: leave it out)")
     rn.add_argument("--dask", metavar="ADDRESS", help="full-order runs on a dask scheduler")

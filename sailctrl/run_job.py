@@ -54,7 +54,7 @@ def _mpc_dir(label):
 
 
 def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, progress=True,
-            executor=None, mpc_t_final=120.0, repoint_t_final=600.0):
+            executor=None, mpc_t_final=120.0, repoint_t_final=800.0):
     """Run the chain and write ``out/report.json`` and ``out/report.md``; return the report.
 
     Parameters

@@ -228,6 +228,31 @@ def test_linear_mpc_points_the_angular_momentum(plant):
     with pytest.raises(ParameterError, match="point must be 'hub' or 'momentum'"):
         LinearMPC.design(plant, 2.0, horizon=5, target_axis=TARGET, torque_max=0.5,
                          point="sail")
+    with pytest.raises(ParameterError, match="q_alignment needs point = 'momentum'"):
+        LinearMPC.design(plant, 2.0, horizon=5, target_axis=TARGET, torque_max=0.5,
+                         q_alignment=10.0)
+    with pytest.raises(ParameterError, match="q_alignment must be >= 0, got -1"):
+        LinearMPC.design(plant, 2.0, horizon=5, target_axis=TARGET, torque_max=0.5,
+                         point="momentum", q_alignment=-1.0)
+
+
+def test_alignment_weight_is_the_nutation_of_the_rigid_spinner(plant):
+    """``q_alignment`` weighs ``P_t C_H dx / |H|``: for a rigid spinner (C_H = J on the rates)
+    that is the linearized nutation angle vector, so at the equilibrium plus a transverse rate
+    dw the added stage cost is q_alignment |P_t J dw|^2 / |H|^2 (a hand value)."""
+    kw = dict(horizon=5, target_axis=TARGET, torque_max=0.5, point="momentum")
+    base = LinearMPC.design(plant, 2.0, **kw)
+    al = LinearMPC.design(plant, 2.0, q_alignment=250.0, **kw)
+    Q0, Q1 = base.qp.prob.Q, al.qp.prob.Q
+    lin = al.lin
+    J = plant.inertia
+    H = J @ lin.w_eq
+    s = H / np.linalg.norm(H)
+    Pt = np.eye(3) - np.outer(s, s)
+    dw = np.array([1e-3, -2e-3, 5e-4])
+    xi = np.concatenate([np.zeros(3), np.linalg.solve(lin.C_w, dw)])
+    added = xi @ (Q1 - Q0) @ xi
+    assert added == pytest.approx(250.0 * np.sum((Pt @ J @ dw) ** 2) / (H @ H), rel=1e-6)
 
 
 @pytest.mark.parametrize("qp_solver", ["osqp", "daqp"])

@@ -197,9 +197,9 @@ def test_sailctrl_run_writes_one_report(tmp_path):
     assert rp["reduced"]["tip_deflection_peak_m"] < 1.25 * rp["reduced"]["tip_deflection_bound_m"]
     for r in rp.values():
         assert abs(r["initial_deg"] - 10.0) < 0.1
-    # the V-tether sail (default --repoint-t-final 600 s): the reduced design re-points the
-    # angular momentum (measured: within 0.5 deg from 418 s) with the tips near the bound; the
-    # rigid one swings them past twice the bound (1.31 m)
+    # the V-tether sail (default --repoint-t-final 800 s): the reduced design re-points the
+    # angular momentum (measured: within 0.5 deg from 570 s) with the tips near the bound; the
+    # rigid one swings them past twice the bound (1.22 m)
     vz, vzr = rp["reduced, V tethers"], rp["rigid, V tethers"]
     assert vz["pointing"] == "angular momentum"
     assert vz["momentum_settling_time_s"] is not None and vz["momentum_final_error_deg"] < 0.5

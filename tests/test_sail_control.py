@@ -174,7 +174,8 @@ def test_five_degrees_to_below_a_tenth_on_the_v_anchored_sail(tmp_path, name):
     """On the sail with V-anchored two-row center tethers (20 deg, 0.1 m, 0.5 N s/m), 5 deg of
     nutation falls below 0.1 deg and stays there (the vector measure, hold window 150 s) within
     the 1500 s run, inside the 0.2 N m bound, against the FE sail.  Measured: LQG designed on the
-    film-frame reduced model (q_spin 300) 749 s / 26.4 N m s, rate feedback (gain 6) 708 s /
+    film-frame reduced model (q_spin 300) 749 s / 26.4 N m s (875 s with the default BLAS
+    threads), rate feedback (gain 6) 708 s /
     24.3 N m s (the baseline is the faster one).  On the default radial tethers neither gets
     there (README)."""
     s = design_job(name, tmp_path / name)
@@ -190,17 +191,19 @@ def test_five_degrees_to_below_a_tenth_on_the_v_anchored_sail(tmp_path, name):
 def test_reduced_mpc_repoints_the_angular_momentum_of_the_v_anchored_sail(tmp_path):
     """The 10 deg re-pointing the default radial sail cannot do: on the sail with V two-row
     center tethers, linear MPC on the film-frame reduced model pointing the craft's angular
-    momentum (controllers/attitude_mpc_sail_vz.toml) against the FE sail: H comes within 0.5 deg
-    and stays (measured 418 s, 0.14 deg at 800 s) with the tips near their 0.5 m soft bound
-    (measured 0.538 m) and about twice the 31 N m s that turning |H| = 179 N m s by 10 deg takes
-    at the least (measured 65.6 N m s)."""
+    momentum with the hub axis weighted onto it (controllers/attitude_mpc_sail_vz.toml) against
+    the FE sail: H comes within 0.5 deg and stays (measured 570 s, 0.11 deg at 800 s), the hub
+    follows (620 s), the tips stay near their 0.5 m soft bound (measured 0.543 m), and the torque
+    impulse is below four times the 31 N m s that turning |H| = 179 N m s by 10 deg takes at the
+    least (measured 53.2 N m s)."""
     s = design_job("attitude_mpc_sail_vz", tmp_path / "vz")
     m = s["metrics"]
     assert s["status"] == 0 and s["controller"]["pointing"] == "angular momentum"
     assert m["pointing_momentum_initial_deg"] == pytest.approx(10.0, abs=0.05)
     assert m["pointing_momentum_settling_time_s"] is not None
-    assert m["pointing_momentum_settling_time_s"] < 600.0
+    assert m["pointing_momentum_settling_time_s"] < 700.0
     assert m["pointing_momentum_final_error_deg"] < 0.5
+    assert m["pointing_settling_time_s"] is not None          # the hub settles on H too
     assert m["tip_deflection_peak_m"] < 1.2 * 0.5
     assert 31.0 < m["torque_impulse_Nms"] < 120.0
     assert max(m["torque_max_used"]) <= 0.5 + 1e-12
@@ -209,8 +212,8 @@ def test_reduced_mpc_repoints_the_angular_momentum_of_the_v_anchored_sail(tmp_pa
 @pytest.mark.slow
 def test_rigid_design_mpc_breaks_the_tip_bound_on_the_v_anchored_sail(tmp_path):
     """The same MPC designed on the rigid equivalent (attitude_mpc_sail_vz_rigid.toml): it
-    re-points H as well (measured 452 s) but, blind to the film, swings the tips to more than
-    twice the bound the reduced design keeps (measured 1.31 m vs 0.538 m)."""
+    re-points H as well (measured 468 s) but, blind to the film, swings the tips to more than
+    twice the bound the reduced design keeps (measured 1.22 m vs 0.543 m)."""
     s = design_job("attitude_mpc_sail_vz_rigid", tmp_path / "vzr")
     m = s["metrics"]
     assert s["status"] == 0

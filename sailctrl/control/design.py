@@ -26,7 +26,7 @@ A controller file (TOML, validated on load; errors name the dotted key)::
     [lqr]      q_transverse, q_spin, q_states, q_nutation, r, estimator, rate_noise,
                process_noise
     [mpc]      horizon, q_pointing, q_rate, r, terminal_weight, soft, slack_weight,
-               output_max, point ("hub" | "momentum", linear MPC), qp_solver
+               output_max, point ("hub" | "momentum", linear MPC), q_alignment, qp_solver
                ("osqp" | "daqp", linear MPC), estimator, solver, qpsol, compiled, hessian, sqp_iterations,
                substeps, max_iter
                                    # NMPC: solver = "ipopt" | "sqpmethod" (qpsol "qrqp" |
@@ -153,6 +153,9 @@ CONTROLLER_SCHEMA = {
         "output_max": Field(dict, default={}, doc="output label -> bound (linear outputs)"),
         "point": Field(str, default="hub", choices=("hub", "momentum"),
                        doc="linear MPC: point the hub's spin axis or the angular momentum"),
+        "q_alignment": Field(float, default=0.0, nonnegative=True,
+                             doc="linear MPC, point = 'momentum': weight on the hub axis being "
+                                 "off the angular momentum, 1/rad^2"),
         "qp_solver": Field(str, default="osqp", choices=("osqp", "daqp"),
                            doc="linear MPC: sparse QP by OSQP or condensed QP by DAQP"),
         "estimator": Field(str, default="auto", check=_estimator, doc="Kalman filter use"),
@@ -287,7 +290,7 @@ def build_controller(cfg, design_model, qp_settings=None):
         return LinearMPC.design(design_model, dt, q_states=m["q_states"], soft=m["soft"],
                                 estimator=m["estimator"], rate_noise=m["rate_noise"],
                                 process_noise=m["process_noise"], qp_solver=m["qp_solver"],
-                                qp_settings=qp_settings,
+                                qp_settings=qp_settings, q_alignment=m["q_alignment"],
                                 point=m["point"], **common)
     return NonlinearMPC.design(design_model, dt, solver=m["solver"], qpsol=m["qpsol"],
                                compiled=m["compiled"], hessian=m["hessian"],

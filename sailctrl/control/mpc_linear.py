@@ -75,7 +75,7 @@ class LinearMPC(Controller):
                q_rate=1e3, q_states=1e-6, r=1.0, terminal_weight=10.0,
                output_max=None, tip_deflection_max=None, soft=True, slack_weight=1e4,
                estimator="auto", rate_noise=1e-4, process_noise=1e-5, qp_solver="osqp",
-               qp_settings=None, point="hub"):
+               qp_settings=None, point="hub", q_alignment=0.0):
         """Design on ``model`` (any plant with hub attitude/rate outputs and torque inputs).
 
         Parameters
@@ -124,6 +124,10 @@ class LinearMPC(Controller):
             ``s_H + phi x s_H + P_t C_H dx_r / |H|``, from the model's
             ``body_angular_momentum``): a flexible sail follows its angular
             momentum, not the hub, which can swing against the film.
+        q_alignment : float
+            With ``point = "momentum"``: weight (1/rad^2) on the hub's spin axis being off
+            the angular momentum, ``P_t C_H dx_r / |H|`` (the linearized nutation vector),
+            so that the hub settles on the re-pointed momentum too.
         """
         lin = spin_linearization(model)
         momentum = None
@@ -137,13 +141,13 @@ class LinearMPC(Controller):
                    terminal_weight=terminal_weight, output_max=output_max,
                    tip_deflection_max=tip_deflection_max, soft=soft, slack_weight=slack_weight,
                    estimator=estimator, rate_noise=rate_noise, process_noise=process_noise,
-                   qp_solver=qp_solver, qp_settings=qp_settings)
+                   qp_solver=qp_solver, qp_settings=qp_settings, q_alignment=q_alignment)
 
     def __init__(self, lin, dt, *, horizon, target_axis, torque_max, q_pointing=1e3,
                  q_rate=1e3, q_states=1e-6, r=1.0, terminal_weight=10.0, output_max=None,
                  tip_deflection_max=None, soft=True, slack_weight=1e4, estimator="auto",
                  rate_noise=1e-4, process_noise=1e-5, qp_solver="osqp", qp_settings=None,
-                 momentum=None):
+                 momentum=None, q_alignment=0.0):
         super().__init__(dt)
         N = int(horizon)
         if N < 1:
@@ -168,6 +172,10 @@ class LinearMPC(Controller):
             Pt = np.eye(3) - np.outer(s, s)
             G = np.hstack([Pt @ -skew(s), np.zeros((3, nx - 3))])  # phi x s = -[s x] phi
             self.pointing = "hub spin axis"
+            if q_alignment:
+                raise ParameterError("q_alignment needs point = 'momentum' (it weighs the hub "
+                                     f"axis against the angular momentum), got {q_alignment!r}")
+            Gal = np.zeros((3, nx))
         else:
             # the angular momentum's direction in the (measured) reference frame
             h_eq, C_H = np.asarray(momentum[0], float), np.asarray(momentum[1], float)
@@ -178,10 +186,13 @@ class LinearMPC(Controller):
             s = h_eq / hn
             Pt = np.eye(3) - np.outer(s, s)
             G = np.hstack([Pt @ -skew(s), Pt @ C_H / hn])
+            Gal = np.hstack([np.zeros((3, 3)), Pt @ C_H / hn])   # hub axis vs H direction
             self.pointing = "angular momentum"
+        if not (np.isfinite(q_alignment) and q_alignment >= 0):
+            raise ParameterError(f"q_alignment must be >= 0, got {q_alignment!r}")
         self._Pt = Pt
         Cw = np.hstack([np.zeros((3, 3)), lin.C_w])
-        Qst = (q_pointing * G.T @ G + q_rate * Cw.T @ Cw
+        Qst = (q_pointing * G.T @ G + q_rate * Cw.T @ Cw + q_alignment * Gal.T @ Gal
                + q_states * np.diag([0.0] * 3 + [1.0] * (nx - 3)))
         self._G, self._qp = G, float(q_pointing)
         # bounded outputs
