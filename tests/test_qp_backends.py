@@ -118,3 +118,26 @@ def test_backends_agree_with_active_torque_and_output_bounds():
 def test_unknown_solver_is_named():
     with pytest.raises(ParameterError, match="qp_solver must be one of .*'qpoases'"):
         make_qp(_scalar(), "qpoases")
+
+
+def test_hard_bounds_relaxed_sample_after_sample_agree_with_osqp():
+    """Hard output bounds, states that make some samples infeasible: each backend relaxes the
+    same samples, the plans agree, and a sample reported solved (not relaxed) meets its bound
+    (regression: a DAQP model set up hard and made soft to relax returned NaN, then reported
+    broken bounds as solved)."""
+    import dataclasses
+    prob, rng = _random_problem(0, tm=1.0, ymax=0.5)
+    prob = dataclasses.replace(prob, soft=False)
+    qps = {name: make_qp(prob, name, {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iter": 400000}
+                         if name == "osqp" else None) for name in SOLVERS}
+    relaxed = 0
+    for k in range(8):
+        x1 = [0.1, 5.0][k % 2] * rng.normal(size=prob.nx)
+        qx = rng.normal(size=(prob.N, prob.nx))
+        sols = {name: qp.solve(x1, qx) for name, qp in qps.items()}
+        assert sols["osqp"].relaxed == sols["daqp"].relaxed
+        assert np.allclose(sols["osqp"].u, sols["daqp"].u, atol=1e-4)
+        relaxed += sols["daqp"].relaxed
+        if not sols["daqp"].relaxed:
+            assert sols["daqp"].max_slack < 1e-6
+    assert 0 < relaxed < 8

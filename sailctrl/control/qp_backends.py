@@ -232,13 +232,18 @@ class CondensedDAQP:
         tm = np.tile(prob.torque_max, N)
         self._tm = tm
         sense = np.zeros(3 * N + N * ns, dtype=c_int)
-        if ns and prob.soft:
-            sense[3 * N:] = 8                                       # soft
-        self._sense = sense
+        soft = sense.copy()
+        soft[3 * N:] = 8                                            # output rows soft
+        self._sense = soft if prob.soft else sense
         self._model = daqp.Model()
         bu, bl = self._bounds(np.zeros(nx))
-        self._model.setup(H, np.zeros(3 * N), self._M, bu, bl, sense)
+        # set up with the output rows soft (DAQP 0.11 allocates its soft-constraint memory at
+        # setup only: a model set up hard and made soft later to relax an infeasible sample
+        # returned NaN and then crashed), then make them hard when they are
+        self._model.setup(H, np.zeros(3 * N), self._M, bu, bl, soft)
         self._soft_weights()
+        if not prob.soft:
+            self._model.update(sense=self._sense)
         if settings:
             self._model.settings = dict(settings)
         self._c_int = c_int
