@@ -164,6 +164,13 @@ def _cmd_design(args):
     if "nutation_tail_max_deg" in met and "pointing_final_error_deg" not in met:
         print(f"  nutation over the second half: max {met['nutation_tail_max_deg']:.3g} deg, "
               f"RMS {met['nutation_tail_rms_deg']:.3g} deg")
+    if "pointing_momentum_final_error_deg" in met:
+        hs = met.get("pointing_momentum_settling_time_s")
+        aim = s.get("controller", {}).get("pointing", "hub spin axis")
+        if aim != "hub spin axis":
+            print(f"  (settling and error above: the hub's spin axis; the MPC points the {aim})")
+        print(f"  angular momentum: settling time {'not reached' if hs is None else f'{hs:g} s'}"
+              f", final error {met['pointing_momentum_final_error_deg']:.3g} deg")
     if "pointing_final_error_deg" in met and "tip_deflection_peak_m" in met:
         print(f"  peak tip deflection {met['tip_deflection_peak_m']:.3g} m")
     if "solve_time_ms_median" in s:

@@ -352,6 +352,19 @@ def test_controller_file_errors_name_the_key(tmp_path):
         load_controller(f)
 
 
+def test_cli_design_reports_the_angular_momentum_it_points(tmp_path, capsys):
+    """`sailctrl design` of a momentum-pointing MPC says that the settling time it prints first
+    is the hub's and prints the angular momentum's (rigid spinner: H settles, measured 36 s)."""
+    from sailctrl.cli import main
+    assert main(["design", str(CONTROLLERS / "attitude_mpc.toml"), "--out", str(tmp_path / "m"),
+                 "--set", "mpc.point=momentum", "--set", "run.t_final=60", "--quiet"]) == 0
+    text = capsys.readouterr().out
+    assert "the MPC points the angular momentum" in text
+    s = json.loads((tmp_path / "m" / "summary.json").read_text())
+    hs = s["metrics"]["pointing_momentum_settling_time_s"]
+    assert hs is not None and f"angular momentum: settling time {hs:g} s" in text
+
+
 def test_cli_design_writes_the_files(tmp_path, capsys):
     """`sailctrl design controllers/nutation_rate.toml --out DIR` writes npz, summary, plot."""
     from sailctrl.cli import main
