@@ -47,12 +47,6 @@ def rhs_microseconds(c_dir, rom, prefix="rom", batch=2000, repeats=5):
     return 1e6 * best / batch
 
 
-def _mpc_dir(label):
-    """Output directory of a re-pointing run of the report (``mpc_reduced``, ``mpc_sail_vz``)."""
-    return {"reduced, V tethers": "mpc_sail_vz", "rigid, V tethers": "mpc_sail_vz_rigid"}.get(
-        label, f"mpc_{label}")
-
-
 def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, progress=True,
             executor=None, mpc_t_final=120.0, repoint_t_final=800.0):
     """Run the chain and write ``out/report.json`` and ``out/report.md``; return the report.
@@ -111,19 +105,21 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
     lqr = design_job("nutation_lqr_sail", out / "lqr",
                      overrides={**over, "design.model": f"rom:{out / 'rom'}"}, progress=progress)
     rate = design_job("nutation_rate_sail", out / "rate", overrides=over, progress=progress)
-    mpc = {}
+    mpc, mpc_dirs = {}, {}     # label -> summary, label -> its output directory
     if mpc_t_final > 0:
         for label, name, extra in (("reduced", "attitude_mpc_sail", {"design.model":
                                                                    f"rom:{out / 'rom'}"}),
                                    ("rigid", "attitude_mpc_sail_rigid", {})):
-            mpc[label] = design_job(name, out / f"mpc_{label}",
+            mpc_dirs[label] = f"mpc_{label}"
+            mpc[label] = design_job(name, out / mpc_dirs[label],
                                     overrides={**over, **extra, "run.t_final": mpc_t_final},
                                     progress=progress)
     if repoint_t_final > 0:
         for label, name in (("reduced, V tethers", "attitude_mpc_sail_vz"),
                             ("rigid, V tethers", "attitude_mpc_sail_vz_rigid")):
             vz = {**load_controller(name)["plant"]["overrides"], "mesh.n": mesh_n}
-            mpc[label] = design_job(name, out / _mpc_dir(label),
+            mpc_dirs[label] = name.replace("attitude_", "")
+            mpc[label] = design_job(name, out / mpc_dirs[label],
                                     overrides={"plant.overrides": vz,
                                                "run.t_final": repoint_t_final},
                                     progress=progress)
@@ -161,7 +157,7 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
         "figures": ["rom/hankel_values.png"] + [f"rom/{f}" for f in
                                                 red["files"]["held_out_plots"].values()]
                    + ["lqr/closed_loop.png", "rate/closed_loop.png"]
-                   + [f"{_mpc_dir(label)}/closed_loop.png" for label in mpc],
+                   + [f"{mpc_dirs[label]}/closed_loop.png" for label in mpc],
     }
     (out / "report.json").write_text(json.dumps(report, indent=2, default=float))
     lines = [f"# sailctrl run: IKAROS-class sail, mesh.n = {mesh_n} ({plant.ndof} DOF)", "",

@@ -214,16 +214,13 @@ class LinearMPC(Controller):
         ymax = np.array([bounds[lab] for lab in self.bounded_outputs], float)
         if np.any(ymax <= 0):
             raise ParameterError(f"output bounds must be > 0, got {bounds}")
-        ns = len(rows)
         yeq = lin.y_eq[rows] if rows else np.zeros(0)
-        self._ns = ns
         wts = np.ones(N)
         wts[-1] = terminal_weight
         self._wts = wts
         prob = MPCProblem(Ad, Bd, Qst, wts, float(r), Cy, -ymax - yeq, ymax - yeq, tm,
                           float(slack_weight), self.soft)
         self.qp = make_qp(prob, qp_solver, qp_settings)
-        self.qp_solver = qp_solver
         self._nx, self._m, self._N = nx, m, N
         # rotation of the target into the spinning reference frame, one per stage
         self._E = [sla.expm(-skew(lin.w_eq) * dt * (j + 1)) for j in range(N)]
@@ -293,7 +290,7 @@ class LinearMPC(Controller):
 
     def info(self):
         st = np.asarray(self.solve_times_ms or [np.nan])
-        return {"controller": "linear_mpc", "solver": self.qp_solver, "horizon": self.horizon,
+        return {"controller": "linear_mpc", "solver": self.qp.name, "horizon": self.horizon,
                 "qp_iterations_median": float(np.median(self.iterations or [np.nan])),
                 "solve_time_ms_median": float(np.median(st)),
                 "solve_time_ms_max": float(np.max(st)),

@@ -231,10 +231,11 @@ class CondensedDAQP:
             self._M = np.zeros((0, 3 * N))
         tm = np.tile(prob.torque_max, N)
         self._tm = tm
-        sense = np.zeros(3 * N + N * ns, dtype=c_int)
-        soft = sense.copy()
+        hard = np.zeros(3 * N + N * ns, dtype=c_int)
+        soft = hard.copy()
         soft[3 * N:] = 8                                            # output rows soft
-        self._sense = soft if prob.soft else sense
+        self._soft_sense = soft
+        self._sense = soft if prob.soft else hard
         self._model = daqp.Model()
         bu, bl = self._bounds(np.zeros(nx))
         # set up with the output rows soft (DAQP 0.11 allocates its soft-constraint memory at
@@ -246,7 +247,6 @@ class CondensedDAQP:
             self._model.update(sense=self._sense)
         if settings:
             self._model.settings = dict(settings)
-        self._c_int = c_int
 
     def _soft_weights(self):
         prob = self.prob
@@ -280,9 +280,7 @@ class CondensedDAQP:
                                              else f"daqp exitflag {flag}")
         if flag < 0 and prob.ny and not prob.soft:
             relaxed = True
-            soft = self._sense.copy()
-            soft[3 * prob.N:] = 8
-            self._model.update(sense=soft)
+            self._model.update(sense=self._soft_sense)
             x, _, flag, info = self._model.solve()
             self._model.update(sense=self._sense)
             status = "relaxed: " + ("solved" if flag > 0 else f"daqp exitflag {flag}")
