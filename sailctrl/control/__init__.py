@@ -2,7 +2,7 @@
 
 Pipeline position: plant or reduced model -> linearization about the spinning
 relative equilibrium (:mod:`.linear`) -> controllers (:mod:`.nutation`,
-:mod:`.mpc_linear`, :mod:`.nmpc`) with an estimator (:mod:`.estimation`) ->
+:mod:`.mpc_linear`, :mod:`.nmpc`, :mod:`.nmpc_rti`) with an estimator (:mod:`.estimation`) ->
 closed loop against the full plant (:mod:`.closed_loop`) -> design job
 (:mod:`.design`, ``sailctrl design CONTROLLER_FILE --out DIR``).
 
@@ -17,11 +17,12 @@ from .linear import SpinLinearization, spin_linearization
 from .mpc_linear import LinearMPC
 from .nutation import LQRNutation, RateFeedback
 from .nmpc import NonlinearMPC
+from .nmpc_rti import RealTimeIterationMPC
 
 __all__ = ["Controller", "HUB_SENSORS", "HUB_TORQUES", "Actuators", "Sensors",
            "ClosedLoopResult", "run_closed_loop", "KalmanFilter", "design_kalman",
            "SpinLinearization", "spin_linearization", "LinearMPC", "LQRNutation",
-           "RateFeedback", "NonlinearMPC", "design_job", "load_controller"]
+           "RateFeedback", "NonlinearMPC", "RealTimeIterationMPC", "design_job", "load_controller"]
 
 
 def __getattr__(name):  # the design job imports plots and model files: load it lazily

@@ -26,15 +26,19 @@ A controller file (TOML, validated on load; errors name the dotted key)::
     [lqr]      q_transverse, q_spin, q_states, q_nutation, r, estimator, rate_noise,
                process_noise
     [mpc]      horizon, q_pointing, q_rate, r, terminal_weight, soft, slack_weight,
-               output_max, point ("hub" | "momentum", linear MPC), q_alignment, qp_solver
-               ("osqp" | "daqp", linear MPC), estimator, solver, qpsol, compiled, hessian, sqp_iterations,
-               substeps, max_iter
+               output_max, point ("hub" | "momentum": linear MPC, rti), q_alignment,
+               qp_solver ("osqp" | "daqp", linear MPC), estimator, solver, qpsol, compiled,
+               hessian, sqp_iterations, substeps, max_iter, shooting, sensitivities,
+               initial_iterations
                                    # NMPC: solver = "ipopt" | "sqpmethod" (qpsol "qrqp" |
                                    # "osqp"); hessian = "auto" | "exact" | "gauss-newton"
                                    # (sqpmethod) | "limited-memory"; sqp_iterations = 0
                                    # (converge) or k >= 1 (real-time iteration: k SQP
                                    # steps per sample, sqpmethod); compiled = true: the
-                                   # NLP functions as C (gcc, cached)
+                                   # NLP functions as C (gcc, cached).  solver = "rti":
+                                   # RealTimeIterationMPC (Gauss-Newton RTI, condensed
+                                   # QP by DAQP; shooting, sensitivities,
+                                   # initial_iterations; compiled: the stage functions)
     [metrics]  nutation_tol_deg, pointing_tol_deg
 
 ``design_job`` builds the controller on the design model, runs it against
@@ -152,17 +156,29 @@ CONTROLLER_SCHEMA = {
         "slack_weight": Field(float, default=1e4, positive=True, doc="slack weight"),
         "output_max": Field(dict, default={}, doc="output label -> bound (linear outputs)"),
         "point": Field(str, default="hub", choices=("hub", "momentum"),
-                       doc="linear MPC: point the hub's spin axis or the angular momentum"),
+                       doc="linear MPC and NMPC solver = 'rti': point the hub's spin axis or "
+                           "the angular momentum"),
         "q_alignment": Field(float, default=0.0, nonnegative=True,
-                             doc="linear MPC, point = 'momentum': weight on the hub axis being "
-                                 "off the angular momentum, 1/rad^2"),
+                             doc="point = 'momentum' (linear MPC, rti): weight on the hub axis "
+                                 "being off the angular momentum, 1/rad^2"),
         "qp_solver": Field(str, default="osqp", choices=("osqp", "daqp"),
                            doc="linear MPC: sparse QP by OSQP or condensed QP by DAQP"),
         "estimator": Field(str, default="auto", check=_estimator, doc="Kalman filter use"),
         "rate_noise": Field(float, default=1e-4, positive=True, doc="KF gyro noise, rad/s"),
         "process_noise": Field(float, default=1e-5, positive=True,
                                 doc="KF process noise per state per sample"),
-        "solver": Field(str, default="ipopt", choices=("ipopt", "sqpmethod"), doc="NMPC solver"),
+        "solver": Field(str, default="ipopt", choices=("ipopt", "sqpmethod", "rti"),
+                        doc="NMPC solver: CasADi's ipopt or sqpmethod on the NLP, or 'rti' "
+                            "(RealTimeIterationMPC: Gauss-Newton real-time iteration, each "
+                            "step a condensed QP for DAQP)"),
+        "shooting": Field(str, default="multiple", choices=("multiple", "single"),
+                          doc="NMPC solver = 'rti': multiple shooting (the stages from the "
+                              "plan's states) or single (from the roll-out of the torques)"),
+        "sensitivities": Field(str, default="midpoint", choices=("midpoint", "exact"),
+                               doc="NMPC solver = 'rti': the model's Jacobian at each stage's "
+                                   "midpoint (one per stage) or AD through the RK4 substeps"),
+        "initial_iterations": Field(int, default=5, minimum=1,
+                                    doc="NMPC solver = 'rti': SQP steps at the first sample"),
         "qpsol": Field(str, default="qrqp", choices=("qrqp", "osqp"), doc="QP solver of sqpmethod"),
         "compiled": Field(bool, default=False,
                           doc="NMPC: generate the NLP functions (constraints, Jacobian, "
@@ -173,7 +189,8 @@ CONTROLLER_SCHEMA = {
                              "gauss-newton: sqpmethod only)"),
         "sqp_iterations": Field(int, default=0, minimum=0,
                                 doc="NMPC, sqpmethod: 0 iterates to convergence; k >= 1 is "
-                                    "the real-time iteration (k full SQP steps per sample)"),
+                                    "the real-time iteration (k full SQP steps per sample); "
+                                    "rti: SQP steps per sample (0 means 1)"),
         "substeps": Field(int, default=1, minimum=1, doc="NMPC: RK4 steps per sample"),
         "max_iter": Field(int, default=100, minimum=1, doc="NMPC: iteration limit per solve"),
     },
@@ -199,12 +216,13 @@ def load_controller(path, **overrides):
     for lab, v in cfg["mpc"]["output_max"].items():
         if not isinstance(v, (int, float)) or isinstance(v, bool) or not v > 0:
             raise ModelFileError(f"{path}: mpc.output_max.{lab}: must be a number > 0, got {v!r}")
-    if cfg["kind"] == "attitude_nmpc" and cfg["mpc"]["solver"] != "sqpmethod":
+    if cfg["kind"] == "attitude_nmpc" and cfg["mpc"]["solver"] == "ipopt":
         for key, bad in (("sqp_iterations", cfg["mpc"]["sqp_iterations"] > 0),
                          ("hessian", cfg["mpc"]["hessian"] == "gauss-newton")):
             if bad:
                 raise ModelFileError(f"{path}: mpc.{key}: {cfg['mpc'][key]!r} needs "
-                                     f"mpc.solver = 'sqpmethod' (got {cfg['mpc']['solver']!r})")
+                                     f"mpc.solver = 'sqpmethod' or 'rti' (got "
+                                     f"{cfg['mpc']['solver']!r})")
     cfg["_source"] = str(path)
     return cfg
 
@@ -292,6 +310,14 @@ def build_controller(cfg, design_model, qp_settings=None):
                                 process_noise=m["process_noise"], qp_solver=m["qp_solver"],
                                 qp_settings=qp_settings, q_alignment=m["q_alignment"],
                                 point=m["point"], **common)
+    if m["solver"] == "rti":
+        from .nmpc_rti import RealTimeIterationMPC
+        return RealTimeIterationMPC.design(
+            design_model, dt, compiled=m["compiled"], substeps=m["substeps"],
+            sensitivities=m["sensitivities"], shooting=m["shooting"],
+            iterations=max(1, m["sqp_iterations"]), initial_iterations=m["initial_iterations"],
+            point=m["point"], q_alignment=m["q_alignment"], rate_noise=m["rate_noise"],
+            process_noise=m["process_noise"], **common)
     return NonlinearMPC.design(design_model, dt, solver=m["solver"], qpsol=m["qpsol"],
                                compiled=m["compiled"], hessian=m["hessian"],
                                sqp_iterations=m["sqp_iterations"],

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..errors import ParameterError
 
-__all__ = ["KalmanFilter", "design_kalman"]
+__all__ = ["KalmanFilter", "design_kalman", "DesignStateObserver"]
 
 
 class KalmanFilter:
@@ -124,3 +124,74 @@ def design_kalman(lin, dt, *, measured=("wx", "wy", "wz"), rate_noise=1e-4,
     n = Ad.shape[0]
     return KalmanFilter(Ad, Bd, C, D, process_noise**2 * np.eye(n),
                         rate_noise**2 * np.eye(len(rows)))
+
+
+class DesignStateObserver:
+    """The full design-model state from hub sensors, for controllers that plan on the model.
+
+    When every state of the design model is a hub sensor channel (the rigid model) the state is
+    read from the sensors.  Otherwise (a hub-frame reduced sail model: quaternion, rates,
+    flexible coordinates) the quaternion comes from the star tracker and the rest from a
+    :class:`KalmanFilter` on the gyro rates (the linear filter of the rate subsystem of
+    :func:`~sailctrl.control.linear.spin_linearization`, torque inputs only).
+
+    Parameters
+    ----------
+    model : design model (states labelled; quaternion ``q0..q3`` when not all are sensors)
+    dt : float
+        Sample time, s.
+    sensors : sequence of str
+        The sensor channels, in the order of the readings.
+    torques : sequence of str
+        The model's torque inputs the controller commands.
+    x_eq : array_like
+        The model's equilibrium state (the filter's deviations are about it).
+    rate_noise, process_noise : float
+        See :func:`design_kalman`.
+    """
+
+    def __init__(self, model, dt, sensors, torques, x_eq, *, rate_noise=1e-4,
+                 process_noise=1e-5):
+        states = list(model.state_labels)
+        self.sensors = list(sensors)
+        self.x_eq = np.asarray(x_eq, float).reshape(-1)
+        self.kalman = None
+        if set(states) <= set(self.sensors):
+            self._sensor_idx = [self.sensors.index(s) for s in states]
+            return
+        if not all(q in states for q in ("q0", "q1", "q2", "q3")):
+            raise ParameterError(
+                f"the design model's attitude states must be labelled q0..q3 when not every "
+                f"state is measured (states: {states[:8]}{'...' if len(states) > 8 else ''})")
+        from .linear import spin_linearization
+        lin = spin_linearization(model)
+        kf = design_kalman(lin, dt, rate_noise=rate_noise, process_noise=process_noise)
+        tc = [lin.input_labels.index(lab) for lab in torques]
+        kf.B, kf.D = kf.B[:, tc], kf.D[:, tc]
+        self.kalman, self._lin = kf, lin
+        self._att_idx = [states.index(q) for q in ("q0", "q1", "q2", "q3")]
+        self._q_idx = [self.sensors.index(q) for q in ("q0", "q1", "q2", "q3")]
+        self._w_idx = [self.sensors.index(w) for w in ("wx", "wy", "wz")]
+        self._u_prev = np.zeros(len(tc))
+
+    def reset(self):
+        if self.kalman is not None:
+            self.kalman.reset()
+            self._u_prev[:] = 0.0
+
+    def state(self, y):
+        """The design-model state for the sensor reading ``y``."""
+        y = np.asarray(y, float).reshape(-1)
+        if self.kalman is None:
+            return y[self._sensor_idx]
+        dxr = self.kalman.update(y[self._w_idx] - self._lin.w_eq, self._u_prev)
+        x = self.x_eq.copy()
+        x[self._lin.rest_states] += dxr
+        x[self._att_idx] = y[self._q_idx]
+        return x
+
+    def predict(self, u):
+        """Propagate over one sample with the command ``u`` (the torques)."""
+        if self.kalman is not None:
+            self.kalman.predict(u)
+            self._u_prev = np.asarray(u, float).reshape(-1).copy()

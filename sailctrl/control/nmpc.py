@@ -84,12 +84,13 @@ import numpy as np
 from ..compile import compile_library
 from ..errors import NotSymbolicError, ParameterError
 from ..integrate_batch import _rk_expr
-from ..systems import is_symbolic, operating_point
+from ..systems import is_symbolic
 from .base import HUB_SENSORS, HUB_TORQUES, Controller
-from .mpc_linear import tip_labels
+from .estimation import DesignStateObserver
+from .nmpc_stage import StageProblem
 
-__all__ = ["NonlinearMPC", "rk4_stage", "EXACT_HESSIAN_MAX_STATES", "EXPANDED_MAX_STATES",
-           "HESSIANS"]
+__all__ = ["NonlinearMPC", "rk4_stage",
+           "EXACT_HESSIAN_MAX_STATES", "EXPANDED_MAX_STATES", "HESSIANS"]
 
 EXACT_HESSIAN_MAX_STATES = 10
 EXPANDED_MAX_STATES = 16
@@ -97,14 +98,6 @@ EXPANDED_MAX_STATES = 16
 right-hand side (its derivatives by CasADi's AD through the calls) instead of one expanded SX
 expression: the expanded RK4 stages of the 37-state reduced sail and their Jacobian do not fit
 in 16 GB (``std::bad_alloc``); as calls, each derivative of the right-hand side exists once."""
-
-
-def _rot(q):
-    q0, q1, q2, q3 = q[0], q[1], q[2], q[3]
-    return ca.vertcat(
-        ca.horzcat(1 - 2 * (q2 * q2 + q3 * q3), 2 * (q1 * q2 - q0 * q3), 2 * (q1 * q3 + q0 * q2)),
-        ca.horzcat(2 * (q1 * q2 + q0 * q3), 1 - 2 * (q1 * q1 + q3 * q3), 2 * (q2 * q3 - q0 * q1)),
-        ca.horzcat(2 * (q1 * q3 - q0 * q2), 2 * (q2 * q3 + q0 * q1), 1 - 2 * (q1 * q1 + q2 * q2)))
 
 
 def rk4_stage(f, nx, nu, dt, substeps=1, name="F", sym=ca.SX):
@@ -142,6 +135,9 @@ class NonlinearMPC(Controller):
         The problem (see the module docstring).
     output_max, tip_deflection_max, slack_weight :
         Soft output bounds (label -> bound) and their slack weight.
+    point : ``"hub"`` or ``"momentum"``, q_alignment :
+        Point the hub spin axis or the craft's angular momentum (then ``q_alignment`` weighs
+        the hub axis off it), as :class:`StageProblem`.
     solver : ``"ipopt"`` or ``"sqpmethod"``
     qpsol : ``"qrqp"`` or ``"osqp"`` (sqpmethod's QP solver)
     hessian : ``"auto"``, ``"exact"``, ``"gauss-newton"`` (sqpmethod) or ``"limited-memory"``
@@ -167,31 +163,11 @@ class NonlinearMPC(Controller):
                  q_rate=1e3, r=1.0, terminal_weight=10.0, output_max=None,
                  tip_deflection_max=None, slack_weight=1e4, solver="ipopt", qpsol="qrqp",
                  compiled=False, hessian="auto", sqp_iterations=0, substeps=1, max_iter=100,
-                 tol=1e-6, rate_noise=1e-4, process_noise=1e-5):
+                 tol=1e-6, rate_noise=1e-4, process_noise=1e-5, point="hub", q_alignment=0.0):
         super().__init__(dt)
         if not is_symbolic(model):
             raise NotSymbolicError("NonlinearMPC needs a CasADi-symbolic design model "
                                    "(a SymbolicSystem or reduced model)")
-        states = list(model.state_labels)
-        self.kalman = None
-        if set(states) <= set(HUB_SENSORS):
-            self._sensor_idx = [HUB_SENSORS.index(s) for s in states]
-        else:
-            # quaternion from the star tracker, the rest (rates, flexible states) from a
-            # Kalman filter on the gyro (the linear filter of the rate subsystem)
-            if not all(q in states for q in ("q0", "q1", "q2", "q3")):
-                raise ParameterError(
-                    f"NonlinearMPC needs the design model's attitude states labelled q0..q3 "
-                    f"(states: {states[:8]}{'...' if len(states) > 8 else ''})")
-            from .estimation import design_kalman
-            from .linear import spin_linearization
-            lin = spin_linearization(model)
-            kf = design_kalman(lin, dt, rate_noise=rate_noise, process_noise=process_noise)
-            tc = [lin.input_labels.index(lab) for lab in HUB_TORQUES]
-            kf.B, kf.D = kf.B[:, tc], kf.D[:, tc]
-            self.kalman, self._lin = kf, lin
-            self._att_idx = [states.index(q) for q in ("q0", "q1", "q2", "q3")]
-            self._sensor_idx = None
         if solver not in ("ipopt", "sqpmethod"):
             raise ParameterError(f"solver must be 'ipopt' or 'sqpmethod', got {solver!r}")
         if qpsol not in ("qrqp", "osqp"):
@@ -216,18 +192,17 @@ class NonlinearMPC(Controller):
         self.horizon, self.solver_name, self.compiled = N, solver, bool(compiled)
         self.qpsol = qpsol if solver == "sqpmethod" else None
         self.sqp_iterations = sqp_iterations
-        self.notes = []
-        nx = model.nstates
-        x_eq, u_eq = operating_point(model)
-        in_labels = list(model.input_labels)
-        tcols = [in_labels.index(lab) for lab in HUB_TORQUES]
-        xs, us = ca.SX.sym("x", nx), ca.SX.sym("u", 3)
-        ufull = [float(v) for v in u_eq]
-        ufull = ca.vertcat(*[us[tcols.index(i)] if i in tcols else ufull[i]
-                             for i in range(len(in_labels))])
-        f3 = ca.Function("f3", [xs, us], [model.f(xs, ufull)])
+        st = StageProblem(model, q_pointing=q_pointing, q_rate=q_rate, r=r,
+                          output_max=output_max, tip_deflection_max=tip_deflection_max,
+                          point=point, q_alignment=q_alignment)
+        self.notes, self.spin_axis, self.pointing = st.notes, st.spin_axis, st.pointing
+        self.bounded_outputs = st.bounded_outputs
+        nx, x_eq = st.nx, st.x_eq
+        self.observer = DesignStateObserver(model, dt, HUB_SENSORS, HUB_TORQUES, x_eq,
+                                            rate_noise=rate_noise, process_noise=process_noise)
+        self.kalman = self.observer.kalman
         large = nx > EXPANDED_MAX_STATES
-        F = rk4_stage(f3, nx, 3, float(dt), int(substeps), name="nmpc_stage",
+        F = rk4_stage(st.f, nx, 3, float(dt), int(substeps), name="nmpc_stage",
                       sym=ca.MX if large else ca.SX)
         self.compile_time_s = 0.0
         self.library = None
@@ -235,39 +210,8 @@ class NonlinearMPC(Controller):
             hessian = ("exact" if not self.compiled or nx <= EXACT_HESSIAN_MAX_STATES
                        else "limited-memory")
         self.hessian = hessian
-        out_labels = list(model.output_labels)
-        y_eq = np.asarray(model.output(0.0, x_eq, u_eq), float).reshape(-1)
-        w_eq = y_eq[[out_labels.index(w) for w in ("wx", "wy", "wz")]]
-        s = w_eq / np.linalg.norm(w_eq)
-        self.spin_axis = s
-        qi = [out_labels.index(q) for q in ("q0", "q1", "q2", "q3")]
-        wi = [out_labels.index(w) for w in ("wx", "wy", "wz")]
-        yexp = model.h(xs, ufull)
-        bounds = dict(output_max or {})
-        if tip_deflection_max is not None:
-            tips = tip_labels(out_labels)
-            if not tips:
-                self.notes.append("tip_deflection_max: the design model has no tip outputs "
-                                  "(tip*_w); the bound is not applied")
-            for lab in tips:
-                bounds[lab] = float(tip_deflection_max)
-        for lab in bounds:
-            if lab not in out_labels:
-                raise ParameterError(f"output_max.{lab}: not an output of the design model "
-                                     f"(outputs: {out_labels})")
-        bi = [out_labels.index(lab) for lab in bounds]
-        ymax = np.array([bounds[lab] for lab in bounds], float)
-        ns = len(bi)
-        self.bounded_outputs = list(bounds)
-        ast = ca.SX.sym("a", 3)
-        wk = ca.SX.sym("wk")          # the stage's weight (terminal_weight on the last)
-        axis = ca.mtimes(_rot(yexp[qi]), ca.DM(s))
-        # the stage cost wk*(q_p|axis - a|^2 + q_r|w - w_eq|^2 + r|u|^2) = 0.5 |res|^2
-        res = ca.vertcat(ca.sqrt(2 * wk * q_pointing) * (axis - ast),
-                         ca.sqrt(2 * wk * q_rate) * (yexp[wi] - ca.DM(w_eq)),
-                         ca.sqrt(2 * wk * r) * us)
-        resf = ca.Function("nmpc_res", [xs, us, ast, wk], [res])
-        yb = ca.Function("nmpc_yb", [xs, us], [yexp[bi] if ns else ca.SX.zeros(0)])
+        resf, yb, ymax = st.residual, st.bounded, st.y_max
+        ns = len(ymax)
         # -- the NLP ------------------------------------------------------------------------
         Sym = ca.MX if (self.compiled or large) else ca.SX
         X = Sym.sym("X", nx, N + 1)
@@ -340,7 +284,6 @@ class NonlinearMPC(Controller):
         self.stage_library = self.library      # the compiled library (older name)
         self._nx, self._N = nx, N
         self._F = F
-        self._x_eq = x_eq
         self.reset(0.0, None)
 
     def reset(self, t0, y0):
@@ -353,9 +296,7 @@ class NonlinearMPC(Controller):
         self.fallbacks = 0
         self.max_slack = 0.0
         self.soft_bound_violations = 0
-        self._u_prev = np.zeros(3)
-        if self.kalman is not None:
-            self.kalman.reset()
+        self.observer.reset()
 
     def _initial_guess(self, x):
         N = self._N
@@ -401,14 +342,7 @@ class NonlinearMPC(Controller):
 
     def state_from(self, y):
         """The design-model state the controller plans from, given a sensor reading ``y``."""
-        y = self._vec(y)
-        if self.kalman is None:
-            return y[self._sensor_idx]
-        dxr = self.kalman.update(y[4:7] - self._lin.w_eq, self._u_prev)
-        x = self._x_eq.copy()
-        x[self._lin.rest_states] += dxr
-        x[self._att_idx] = y[:4]
-        return x
+        return self.observer.state(self._vec(y))
 
     def solve(self, x, w0=None, lam_g0=None, lam_x0=None):
         """One solve of the NLP from state ``x``: ``(solution dict, ok, status, ms)``.
@@ -469,9 +403,7 @@ class NonlinearMPC(Controller):
                 self._lam_g, self._lam_x = self._shift_duals(self._lam_g, self._lam_x)
         u = np.zeros(3) if self._w0 is None else self._w0[self._nX:self._nX + 3]
         u = np.clip(u, -self.torque_max, self.torque_max)
-        if self.kalman is not None:
-            self.kalman.predict(u)
-        self._u_prev = u
+        self.observer.predict(u)
         return u
 
     def info(self):
@@ -480,7 +412,7 @@ class NonlinearMPC(Controller):
                 "compiled": self.compiled, "compile_time_s": self.compile_time_s,
                 "hessian": self.hessian, "sqp_iterations": self.sqp_iterations,
                 "mode": "rti" if self.sqp_iterations else "converged",
-                "horizon": self.horizon,
+                "horizon": self.horizon, "pointing": self.pointing,
                 "solve_time_ms_median": float(np.median(st)),
                 "solve_time_ms_max": float(np.max(st)), "solves": len(self.solve_times_ms),
                 "iterations_median": float(np.median(self.iterations)) if self.iterations else None,

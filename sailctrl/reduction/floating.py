@@ -565,6 +565,11 @@ class FloatingFrameModel(SymbolicSystem):
         R = quat_to_matrix(z[:4] / np.linalg.norm(z[:4]))
         return R @ self.body_angular_momentum(z)
 
+    @property
+    def body_momentum_function(self):
+        """CasADi function ``h(z)``: the angular momentum about the mass centre in hub axes."""
+        return self._p_om
+
     def body_angular_momentum(self, z):
         """Angular momentum about the mass centre in hub axes, ``dT/domega`` (N m s)."""
         z = np.asarray(z, dtype=float)

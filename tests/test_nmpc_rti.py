@@ -1,0 +1,195 @@
+"""Nonlinear MPC by the real-time iteration with condensed QPs (RealTimeIterationMPC).
+
+Truths:
+- the RK4 polynomial of a Jacobian is RK4 itself on a linear system (the midpoint
+  sensitivities are exact there);
+- the condensed linearization predicts the roll-out of a small torque change to second order;
+- with exact sensitivities the iteration repeated at a fixed state reaches IPOPT's solution of
+  NonlinearMPC's NLP (the same problem: the Gauss-Newton fixed point is its KKT point), for
+  multiple and single shooting; midpoint sensitivities land within 3 % of the torque bound;
+- compiled stage functions give the uncompiled closed loop to round-off;
+- the 10 deg re-pointing settles like the IPOPT controller file;
+- a bound that cannot be met is reported as slack, a non-finite roll-out falls back; neither
+  crashes; bad parameters and controller-file keys are refused by name.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import sailctrl
+from sailctrl.control import NonlinearMPC, RealTimeIterationMPC, run_closed_loop
+from sailctrl.control.design import build_controller, load_controller
+from sailctrl.control.nmpc_rti import _rk4_polynomial
+from sailctrl.errors import ModelFileError, ParameterError
+
+CONTROLLERS = Path(__file__).resolve().parent.parent / "controllers"
+BASE = CONTROLLERS / "attitude_mpc_rigid_nmpc.toml"
+TH = np.radians(10.0)
+TARGET = np.array([np.sin(TH), 0.0, np.cos(TH)])
+N = 20
+
+
+@pytest.fixture(scope="module")
+def plant():
+    return sailctrl.load_model("rigid_sail")
+
+
+def _rti(plant, **kw):
+    return RealTimeIterationMPC.design(plant, 2.0, horizon=N, target_axis=TARGET,
+                                       torque_max=0.5, **kw)
+
+
+@pytest.fixture(scope="module")
+def ipopt_plan(plant):
+    """IPOPT's plan for NonlinearMPC's NLP at a state mid-manoeuvre (t = 32 s), solved tightly."""
+    ctrl = NonlinearMPC.design(plant, 2.0, horizon=N, target_axis=TARGET, torque_max=0.5,
+                               solver="ipopt", tol=1e-10, max_iter=200)
+    res = run_closed_loop(plant, ctrl, 32.0, x0=plant.initial_state(), target_axis=TARGET)
+    x = res.y[np.searchsorted(res.t, 32.0), [res.output_labels.index(lab)
+                                               for lab in plant.state_labels]]
+    sol, ok, status, _ = ctrl.solve(x)
+    assert ok, status
+    X, U, _ = ctrl._split(np.asarray(sol["x"]).reshape(-1))
+    assert 0.05 < np.abs(U[0]).max() < 0.45          # a real manoeuvre, no torque at its bound
+    return x, X, U
+
+
+def test_rk4_polynomial_is_rk4_on_a_linear_system():
+    rng = np.random.default_rng(1)
+    J = rng.standard_normal((2, 5, 5))
+    h, ns = 0.1, 3
+    z0 = rng.standard_normal(5)
+    for b in range(2):
+        z = z0.copy()
+        for _ in range(ns):                  # classical RK4 on z' = J z
+            k1 = J[b] @ z
+            k2 = J[b] @ (z + h / 2 * k1)
+            k3 = J[b] @ (z + h / 2 * k2)
+            k4 = J[b] @ (z + h * k3)
+            z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        np.testing.assert_allclose(_rk4_polynomial(J, h, ns)[b] @ z0, z, rtol=1e-13, atol=1e-13)
+
+
+@pytest.mark.parametrize("sens", ["exact", "midpoint"])
+def test_condensed_linearization_predicts_the_rollout(plant, sens):
+    """x_k(U + e dU) - x_k(U) = e G_k dU + O(e^2) (exact), + O(e h^2) (midpoint)."""
+    ctrl = _rti(plant, substeps=2, sensitivities=sens, shooting="single")
+    x0 = plant.initial_state()
+    rng = np.random.default_rng(0)
+    U = 0.2 * rng.uniform(-1, 1, (N, 3))
+    ctrl._U, ctrl._X = U.copy(), ctrl._rollout(x0, U)
+    d, A, B, *_ = ctrl._linearize()
+    assert np.abs(d).max() == 0.0
+    G, g = ctrl._condense(d, A, B)
+    dU = rng.uniform(-1, 1, 3 * N)
+    errs = []
+    for e in (1e-3, 1e-4):
+        Xe = ctrl._rollout(x0, U + e * dU.reshape(N, 3))
+        errs.append(np.abs(Xe[1:] - ctrl._X[1:] - e * (G @ dU)).max() / e)
+    if sens == "exact":
+        assert errs[1] < 0.2 * errs[0] and errs[1] < 1e-5
+    else:
+        resp = np.abs(G @ dU).max()
+        assert errs[1] < 0.05 * resp
+
+
+@pytest.mark.parametrize("shooting", ["multiple", "single"])
+def test_exact_iteration_converges_to_ipopt(plant, ipopt_plan, shooting):
+    x, X_ref, U_ref = ipopt_plan
+    ctrl = _rti(plant, sensitivities="exact", shooting=shooting, initial_iterations=60)
+    ctrl.step(0.0, x)
+    np.testing.assert_allclose(ctrl._U, U_ref, atol=1e-6)
+    np.testing.assert_allclose(ctrl._X, X_ref, atol=1e-6)
+    assert ctrl.statuses == {"solved": 60}
+
+
+def test_midpoint_iteration_is_near_ipopt(plant, ipopt_plan):
+    x, _, U_ref = ipopt_plan
+    ctrl = _rti(plant, initial_iterations=60)
+    ctrl.step(0.0, x)
+    err = np.abs(ctrl._U - U_ref).max()
+    assert 1e-6 < err < 0.03 * 0.5        # inexact, but within 3 % of the torque bound
+
+
+def test_compiled_equals_uncompiled(plant):
+    x0 = plant.initial_state()
+    runs = []
+    for compiled in (False, True):
+        ctrl = _rti(plant, compiled=compiled)
+        runs.append(run_closed_loop(plant, ctrl, 40.0, x0=x0, target_axis=TARGET))
+    assert runs[1].controller_info["compiled"] and Path(ctrl.library).is_file()
+    np.testing.assert_allclose(runs[1].u, runs[0].u, atol=1e-9)
+    assert np.abs(runs[0].u).max() > 0.1
+
+
+def test_rti_file_settles_like_ipopt(plant):
+    """The IPOPT file's problem with solver = 'rti': settles within its settling time + 2
+    samples, reaches 0.05 deg, keeps the torque bound, no fallbacks."""
+    res = {}
+    for solver in ("ipopt", "rti"):
+        cfg = load_controller(BASE, **{"mpc.solver": solver})
+        ctrl = build_controller(cfg, sailctrl.load_model(cfg["design"]["model"]))
+        res[solver] = run_closed_loop(plant, ctrl, cfg["run"]["t_final"],
+                                      x0=plant.initial_state(), target_axis=TARGET,
+                                      pointing_tol_deg=cfg["metrics"]["pointing_tol_deg"])
+    info = res["rti"].controller_info
+    assert info["solver"] == "rti-daqp" and info["fallbacks"] == 0
+    assert np.abs(res["rti"].u).max() <= 0.5 + 1e-12
+    t_ref = res["ipopt"].metrics["pointing_settling_time_s"]
+    t_rti = res["rti"].metrics["pointing_settling_time_s"]
+    assert t_ref is not None and t_rti is not None and t_rti <= t_ref + 2 * 2.0
+    assert res["rti"].metrics["pointing_final_error_deg"] < 0.05
+
+
+def test_momentum_pointing_repoints_the_angular_momentum(plant):
+    """point = 'momentum' on the rigid spinner: H (and, with q_alignment, the hub axis) ends
+    within 0.1 deg of the target; the torque bound holds."""
+    ctrl = _rti(plant, point="momentum", q_alignment=1e3)
+    res = run_closed_loop(plant, ctrl, 200.0, x0=plant.initial_state(), target_axis=TARGET)
+    m = res.metrics
+    assert res.controller_info["pointing"] == "angular momentum"
+    assert m["pointing_momentum_final_error_deg"] < 0.1 and m["pointing_final_error_deg"] < 0.1
+    assert m["pointing_momentum_settling_time_s"] is not None
+    assert np.abs(res.u).max() <= 0.5 + 1e-12 and res.controller_info["fallbacks"] == 0
+
+
+def test_bound_that_cannot_be_met_is_reported(plant):
+    ctrl = _rti(plant, output_max={"wz": 0.01})
+    res = run_closed_loop(plant, ctrl, 20.0, x0=plant.initial_state(), target_axis=TARGET)
+    info = res.controller_info
+    assert res.status == 0, res.message
+    assert info["bounded_outputs"] == ["wz"] and info["max_slack"] > 0.1
+    assert info["fallbacks"] == 0 and info["soft_bound_violations"] > 0
+    assert np.all(np.isfinite(res.u)) and np.abs(res.u).max() <= 0.5 + 1e-12
+
+
+def test_non_finite_rollout_falls_back(plant):
+    ctrl = _rti(plant)
+    y = plant.initial_state()[:7]
+    assert np.all(np.isfinite(ctrl.step(0.0, y)))
+    bad = y.copy()
+    bad[4] = np.nan
+    u = ctrl.step(2.0, bad)
+    assert np.all(np.isfinite(u)) and np.abs(u).max() <= 0.5
+    assert ctrl.info()["fallbacks"] == 1 and "non-finite roll-out" in ctrl.info()["statuses"]
+
+
+def test_parameters_and_file_keys_are_checked(plant):
+    for kw, msg in ((dict(sensitivities="fd"), "sensitivities"),
+                    (dict(shooting="double"), "shooting"), (dict(r=0.0), "r must be > 0"),
+                    (dict(q_alignment=1.0), "q_alignment"), (dict(horizon=0), "horizon"),
+                    (dict(point="sun"), "point"), (dict(target_axis=[0, 0, 0]), "target_axis")):
+        args = dict(horizon=N, target_axis=TARGET, torque_max=0.5)
+        args.update(kw)
+        with pytest.raises(ParameterError, match=msg):
+            RealTimeIterationMPC.design(plant, 2.0, **args)
+    with pytest.raises(ModelFileError, match="mpc.shooting"):
+        load_controller(BASE, **{"mpc.solver": "rti", "mpc.shooting": "triple"})
+    with pytest.raises(ModelFileError, match="mpc.solver"):
+        load_controller(BASE, **{"mpc.solver": "acados"})
+    cfg = load_controller(BASE, **{"mpc.solver": "rti", "mpc.sqp_iterations": 2,
+                                   "mpc.sensitivities": "exact", "mpc.shooting": "single"})
+    ctrl = build_controller(cfg, plant)
+    assert (ctrl.iterations, ctrl.sensitivities, ctrl.shooting) == (2, "exact", "single")
