@@ -12,6 +12,12 @@ rigid plant.  Only the solver keys differ:
 3. ``rti_compiled``   the same, with the NLP functions generated as C and compiled
                       (gcc -O2; ``controllers/attitude_mpc_rigid_nmpc_rti.toml``)
 
+4. ``rti_daqp``, ``rti_daqp_compiled``  the real-time iteration of
+                      :class:`~sailctrl.control.nmpc_rti.RealTimeIterationMPC` (``solver =
+                      "rti"``: Gauss-Newton step, condensed QP by DAQP, midpoint
+                      sensitivities, multiple shooting), on the virtual machine and compiled
+                      (``benchmarks/nmpc_sail.py`` runs it on the reduced sail)
+
 and, for context, ``ipopt_compiled`` (IPOPT on the compiled functions),
 ``sqp_compiled`` (sqpmethod iterated to convergence, compiled),
 ``rti_exact_compiled`` (RTI with the exact Hessian) and the linear MPC
@@ -54,9 +60,12 @@ VARIANTS = {
     "ipopt_compiled": {"mpc.compiled": True},
     "sqp_compiled": {**RTI, "mpc.sqp_iterations": 0, "mpc.compiled": True},
     "rti_exact_compiled": {**RTI, "mpc.hessian": "exact", "mpc.compiled": True},
+    "rti_daqp": {"mpc.solver": "rti", "mpc.compiled": False},
+    "rti_daqp_compiled": {"mpc.solver": "rti", "mpc.compiled": True},
 }
 REQUIRED = ("ipopt", "rti", "rti_compiled")
-SOLVER_KEYS = ("solver", "qpsol", "compiled", "hessian", "sqp_iterations", "max_iter")
+SOLVER_KEYS = ("solver", "qpsol", "compiled", "hessian", "sqp_iterations", "max_iter",
+               "shooting", "sensitivities", "initial_iterations")
 
 
 def _problem(cfg):

@@ -210,6 +210,27 @@ def test_reduced_mpc_repoints_the_angular_momentum_of_the_v_anchored_sail(tmp_pa
 
 
 @pytest.mark.slow
+def test_nonlinear_mpc_repoints_the_angular_momentum_of_the_v_anchored_sail(tmp_path):
+    """The same manoeuvre by nonlinear MPC on the reduced model (attitude_mpc_sail_vz_nmpc.toml:
+    real-time iteration on the 37-state CasADi ODE, compiled, condensed QP by DAQP) against the
+    FE sail: H within 0.5 deg to stay (measured 586 s, 0.18 deg at 800 s), the hub follows (650
+    s), tips near the 0.5 m soft bound (0.567 m), impulse 57.7 N m s (least possible 31), every
+    sample solved (no fallback).  Its speed (12.9 ms median per step) is measured in
+    benchmarks/nmpc_sail.py, not here."""
+    s = design_job("attitude_mpc_sail_vz_nmpc", tmp_path / "vzn")
+    m, c = s["metrics"], s["controller"]
+    assert s["status"] == 0 and c["pointing"] == "angular momentum" and c["compiled"]
+    assert c["solver"] == "rti-daqp" and c["fallbacks"] == 0
+    assert m["pointing_momentum_settling_time_s"] is not None
+    assert m["pointing_momentum_settling_time_s"] < 700.0
+    assert m["pointing_momentum_final_error_deg"] < 0.5
+    assert m["pointing_settling_time_s"] is not None
+    assert m["tip_deflection_peak_m"] < 1.2 * 0.5
+    assert 31.0 < m["torque_impulse_Nms"] < 120.0
+    assert max(m["torque_max_used"]) <= 0.5 + 1e-12
+
+
+@pytest.mark.slow
 def test_rigid_design_mpc_breaks_the_tip_bound_on_the_v_anchored_sail(tmp_path):
     """The same MPC designed on the rigid equivalent (attitude_mpc_sail_vz_rigid.toml): it
     re-points H as well (measured 468 s) but, blind to the film, swings the tips to more than

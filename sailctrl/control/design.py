@@ -26,7 +26,7 @@ A controller file (TOML, validated on load; errors name the dotted key)::
     [lqr]      q_transverse, q_spin, q_states, q_nutation, r, estimator, rate_noise,
                process_noise
     [mpc]      horizon, q_pointing, q_rate, r, terminal_weight, soft, slack_weight,
-               output_max, point ("hub" | "momentum": linear MPC, rti), q_alignment,
+               output_max, point ("hub" | "momentum"), q_alignment,
                qp_solver ("osqp" | "daqp", linear MPC), estimator, solver, qpsol, compiled,
                hessian, sqp_iterations, substeps, max_iter, shooting, sensitivities,
                initial_iterations
@@ -156,10 +156,9 @@ CONTROLLER_SCHEMA = {
         "slack_weight": Field(float, default=1e4, positive=True, doc="slack weight"),
         "output_max": Field(dict, default={}, doc="output label -> bound (linear outputs)"),
         "point": Field(str, default="hub", choices=("hub", "momentum"),
-                       doc="linear MPC and NMPC solver = 'rti': point the hub's spin axis or "
-                           "the angular momentum"),
+                       doc="MPC: point the hub's spin axis or the angular momentum"),
         "q_alignment": Field(float, default=0.0, nonnegative=True,
-                             doc="point = 'momentum' (linear MPC, rti): weight on the hub axis "
+                             doc="point = 'momentum': weight on the hub axis "
                                  "being off the angular momentum, 1/rad^2"),
         "qp_solver": Field(str, default="osqp", choices=("osqp", "daqp"),
                            doc="linear MPC: sparse QP by OSQP or condensed QP by DAQP"),
@@ -323,7 +322,8 @@ def build_controller(cfg, design_model, qp_settings=None):
                                sqp_iterations=m["sqp_iterations"],
                                substeps=m["substeps"],
                                max_iter=m["max_iter"], rate_noise=m["rate_noise"],
-                               process_noise=m["process_noise"], **common)
+                               process_noise=m["process_noise"], point=m["point"],
+                               q_alignment=m["q_alignment"], **common)
 
 
 def _initial_state(plant, nutation_deg):

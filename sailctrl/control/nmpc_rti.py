@@ -32,7 +32,8 @@ only the Hessian): ``tests/test_nmpc_rti.py`` checks it against IPOPT's solution
 :class:`~sailctrl.control.nmpc.NonlinearMPC`.  With midpoint sensitivities the fixed point
 meets the dynamics exactly (the defects are exact) and is optimal to the sensitivities' error.
 
-Every step is timed whole (linearization, condensing, QP: ``solve_time_ms_*``) and in parts
+Every step is timed whole (linearization, condensing, QP, estimator: ``solve_time_ms_*``; the
+first sample, with ``initial_iterations`` steps, also apart) and in parts
 (``function_time_ms_median``, ``qp_time_ms_median``).  A QP that DAQP cannot solve or a
 non-finite roll-out is a fallback (the shifted plan is kept; after a non-finite roll-out the
 plan restarts from the torque-free roll-out), counted in ``info()["fallbacks"]``, never a
@@ -211,7 +212,6 @@ class RealTimeIterationMPC(Controller):
         self._U = None
         self.solve_times_ms, self.function_times_ms, self.qp_times_ms = [], [], []
         self.qp_iterations = []
-        self.first_solve_time_ms = None
         self.statuses = {}
         self.fallbacks = 0
         self.max_slack = 0.0
@@ -359,13 +359,9 @@ class RealTimeIterationMPC(Controller):
                 break
         u = np.clip(self._U[0], -self.torque_max, self.torque_max)
         self.observer.predict(u)
-        ms = 1e3 * (time.perf_counter() - t0)
-        if first:                   # initial_iterations steps: reported apart
-            self.first_solve_time_ms = ms
-        else:
-            self.solve_times_ms.append(ms)
-            self.function_times_ms.append(ms_f)
-            self.qp_times_ms.append(ms_qp)
+        self.solve_times_ms.append(1e3 * (time.perf_counter() - t0))
+        self.function_times_ms.append(ms_f)
+        self.qp_times_ms.append(ms_qp)
         return u
 
     def info(self):
@@ -378,7 +374,8 @@ class RealTimeIterationMPC(Controller):
                 "pointing": self.pointing,
                 "solve_time_ms_median": float(np.median(st)),
                 "solve_time_ms_max": float(np.max(st)), "solves": len(self.solve_times_ms),
-                "first_solve_time_ms": self.first_solve_time_ms,
+                "solve_time_ms_first_sample": float(st[0]),
+                "solve_time_ms_max_after_first": float(np.max(st[1:])) if len(st) > 1 else None,
                 "function_time_ms_median": med(self.function_times_ms),
                 "qp_time_ms_median": med(self.qp_times_ms),
                 "qp_iterations_median": med(self.qp_iterations),
