@@ -10,8 +10,9 @@ horizon 20 at dt = 2 s, 4 RK4 substeps per stage, soft tip bound 0.5 m).  Varian
 3. ``ipopt`` -- the same NLP (:class:`~sailctrl.control.nmpc.NonlinearMPC`, multiple shooting,
    the same stage map, cost and soft bounds) through CasADi with IPOPT (L-BFGS Hessian: the
    exact one of the 37-state RK4 stages is out of reach, see nmpc.py), solved at
-   ``--ipopt-samples`` states taken from the ``rti_compiled`` run, from IPOPT's own cold guess
-   (the torque-free roll-out) and warm from the RTI plan of that sample.
+   ``--ipopt-samples`` states taken from the ``rti_compiled`` run (default 1: one solve took
+   7.5 minutes), warm-started from the RTI plan of that sample, ``--ipopt-max-iter`` iterations
+   at most (``--ipopt-cold`` also solves from IPOPT's own cold guess, the torque-free roll-out).
 
 Variants 1 and 2 run closed loop against the coarse FE sail for ``--t-final`` seconds; their
 times are whole controller steps (estimator, linearization, condensing, QP).  IPOPT's times are
@@ -19,7 +20,7 @@ the solver call only.  Reported: median / max per step, the ratio to IPOPT's med
 the same run (target: compiled < 20 ms median, >= 5x faster than IPOPT), and how far IPOPT's
 first torque lands from the RTI's at the same state.
 
-Run: ``OMP_NUM_THREADS=1 python benchmarks/nmpc_sail.py [--t-final 200] [--ipopt-samples 3]``;
+Run: ``OMP_NUM_THREADS=1 python benchmarks/nmpc_sail.py [--t-final 200] [--ipopt-samples 1]``;
 writes ``benchmarks/results/nmpc_sail.json``.
 """
 
@@ -65,7 +66,7 @@ def _closed_loop(cfg, plant, design, t_final):
     return ctrl, res, states, plans, wall
 
 
-def run(t_final=200.0, ipopt_samples=3, out=None):
+def run(t_final=200.0, ipopt_samples=1, ipopt_max_iter=200, ipopt_cold=False, out=None):
     cfg = load_controller(FILE)
     plant = sailctrl.load_model(cfg["plant"]["model"], **cfg["plant"]["overrides"])
     design = resolve_design_model(cfg, plant)
@@ -88,16 +89,16 @@ def run(t_final=200.0, ipopt_samples=3, out=None):
     # IPOPT on the same NLP at states of the compiled run
     c = load_controller(FILE, **{"mpc.solver": "ipopt", "mpc.sqp_iterations": 0,
                                  "mpc.compiled": False, "mpc.hessian": "limited-memory",
-                                 "mpc.max_iter": 500})
+                                 "mpc.max_iter": ipopt_max_iter})
     t0 = time.perf_counter()
     ipopt = build_controller(c, design)
     build_s = time.perf_counter() - t0
-    picks = np.linspace(1, len(states) - 1, ipopt_samples).astype(int)
+    picks = np.linspace(len(states) // 4, len(states) - 1, ipopt_samples).astype(int)
     samples = []
     for k in picks:
         x = states[k]
         Xr, Ur = plans[k]
-        for start in ("cold", "warm"):
+        for start in (("warm", "cold") if ipopt_cold else ("warm",)):
             w0 = None
             if start == "warm":            # the RTI's plan at this sample (slacks zero)
                 w0 = np.concatenate([Xr.ravel(), Ur.ravel(), np.zeros(ipopt._nS)])
@@ -112,7 +113,7 @@ def run(t_final=200.0, ipopt_samples=3, out=None):
     ms = [s["ms"] for s in samples]
     rows["ipopt"] = {"build_s": build_s, "solve_time_ms_median": float(np.median(ms)),
                      "solve_time_ms_max": float(np.max(ms)), "samples": samples,
-                     "hessian": "limited-memory"}
+                     "hessian": "limited-memory", "max_iter": ipopt_max_iter}
     base = rows["ipopt"]["solve_time_ms_median"]
     for r in rows.values():
         r["speedup_median_vs_ipopt"] = base / r["solve_time_ms_median"]
@@ -135,10 +136,12 @@ def run(t_final=200.0, ipopt_samples=3, out=None):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--t-final", type=float, default=200.0)
-    ap.add_argument("--ipopt-samples", type=int, default=3)
+    ap.add_argument("--ipopt-samples", type=int, default=1)
+    ap.add_argument("--ipopt-max-iter", type=int, default=200)
+    ap.add_argument("--ipopt-cold", action="store_true")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "nmpc_sail.json"))
     a = ap.parse_args(argv)
-    run(a.t_final, a.ipopt_samples, a.out)
+    run(a.t_final, a.ipopt_samples, a.ipopt_max_iter, a.ipopt_cold, a.out)
 
 
 if __name__ == "__main__":

@@ -213,9 +213,9 @@ def test_reduced_mpc_repoints_the_angular_momentum_of_the_v_anchored_sail(tmp_pa
 def test_nonlinear_mpc_repoints_the_angular_momentum_of_the_v_anchored_sail(tmp_path):
     """The same manoeuvre by nonlinear MPC on the reduced model (attitude_mpc_sail_vz_nmpc.toml:
     real-time iteration on the 37-state CasADi ODE, compiled, condensed QP by DAQP) against the
-    FE sail: H within 0.5 deg to stay (measured 586 s, 0.18 deg at 800 s), the hub follows (650
-    s), tips near the 0.5 m soft bound (0.567 m), impulse 57.7 N m s (least possible 31), every
-    sample solved (no fallback).  Its speed (12.9 ms median per step) is measured in
+    FE sail: H within 0.5 deg to stay (measured 588 s, 0.19 deg at 800 s), the hub follows (648
+    s), tips near the 0.5 m soft bound (0.567 m), impulse 58.3 N m s (least possible 31), every
+    sample solved (no fallback).  Its speed (9.4 ms median per step) is measured in
     benchmarks/nmpc_sail.py, not here."""
     s = design_job("attitude_mpc_sail_vz_nmpc", tmp_path / "vzn")
     m, c = s["metrics"], s["controller"]

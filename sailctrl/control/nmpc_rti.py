@@ -62,10 +62,16 @@ from .estimation import DesignStateObserver
 from .nmpc import EXPANDED_MAX_STATES
 from .nmpc_stage import StageProblem
 
-__all__ = ["RealTimeIterationMPC", "SENSITIVITIES", "SHOOTING"]
+__all__ = ["RealTimeIterationMPC", "SENSITIVITIES", "SHOOTING", "COMPILE_FLAGS"]
 
 SENSITIVITIES = ("midpoint", "exact")
 SHOOTING = ("multiple", "single")
+COMPILE_FLAGS = ("-O3", "-march=native")
+"""gcc flags of the stage functions: on the 37-state sail model the 20-stage roll-out with
+sensitivities took 5.3 ms with these, 7.9 ms with -O2, 7.7 ms with -O1 (compile 63 / 77 / 55 s).
+The library is cached per machine (``$SAILCTRL_CACHE``); -march=native makes it specific to
+this CPU, which is what a controller built on this machine wants (export C with
+``sailctrl export`` for another target)."""
 
 
 def _rk4_polynomial(J, h, substeps):
@@ -100,6 +106,11 @@ class RealTimeIterationMPC(Controller):
     substeps : int
         RK4 steps per stage.
     sensitivities : {"midpoint", "exact"}
+    shooting : {"multiple", "single"}
+        Multiple: the stages linearized from the plan's states (defects closed by the QP's
+        linearized continuity); single: the plan's states are the roll-out of its torques from
+        the state estimate (zero defects; robust where the linearized state update leaves the
+        model's domain: the nonsmooth tethers of the sail).
     iterations, initial_iterations : int
         SQP steps per sample and at the first sample.
     compiled : bool
@@ -148,7 +159,7 @@ class RealTimeIterationMPC(Controller):
         self.horizon, self.substeps, self.sensitivities = N, ns_rk, sensitivities
         self.shooting = shooting
         self.iterations, self.initial_iterations = int(iterations), int(initial_iterations)
-        self.compiled, self.point, self.notes = bool(compiled), point, []
+        self.compiled, self.point = bool(compiled), point
         st = StageProblem(model, q_pointing=q_pointing, q_rate=q_rate, r=r,
                           output_max=output_max, tip_deflection_max=tip_deflection_max,
                           point=point, q_alignment=q_alignment)
@@ -192,7 +203,7 @@ class RealTimeIterationMPC(Controller):
         self.compile_time_s, self.library = 0.0, None
         if self.compiled:
             t0 = time.perf_counter()
-            so = compile_library(fns, "nmpc_rti", flags=("-O2",), required=True)
+            so = compile_library(fns, "nmpc_rti", flags=COMPILE_FLAGS, required=True)
             fns = [ca.external(f.name(), so) for f in fns]
             self.compile_time_s, self.library = time.perf_counter() - t0, so
         self._stageN, self._rowsN, self._roll = fns
@@ -203,7 +214,6 @@ class RealTimeIterationMPC(Controller):
         self._nx, self._N = nx, N
         self._h = h
         self.slack_weight = float(slack_weight)
-        self._qp = None
         self.reset(0.0, None)
 
     # -- state and plan ------------------------------------------------------------------------
@@ -217,8 +227,7 @@ class RealTimeIterationMPC(Controller):
         self.max_slack = 0.0
         self.soft_bound_violations = 0
         self.observer.reset()
-        if self._qp is not None:
-            self._qp = None           # a fresh DAQP workspace: forget the active set
+        self._qp = None               # a fresh DAQP workspace: forget the active set
 
     def state_from(self, y):
         """The design-model state the controller plans from, given a sensor reading ``y``."""
@@ -232,7 +241,10 @@ class RealTimeIterationMPC(Controller):
         return X
 
     def _shift(self):
-        xl = np.asarray(self._roll(self._X[-1], self._U[-1])).reshape(-1)
+        if self.shooting == "single":     # the states are rolled out anew from x_0
+            xl = self._X[-1]
+        else:
+            xl = np.asarray(self._roll(self._X[-1], self._U[-1])).reshape(-1)
         self._X = np.vstack([self._X[1:], xl[None]])
         self._U = np.vstack([self._U[1:], self._U[-1:]])
 
