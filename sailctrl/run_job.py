@@ -8,8 +8,9 @@ reduced model vs the rate-feedback baseline (``controllers/nutation_lqr_sail.tom
 ``nutation_rate_sail.toml``) -> the 10 deg re-pointing with linear MPC designed on the reduced
 model and on the rigid equivalent, on the default sail (``attitude_mpc_sail*.toml``: it does not
 re-point) and on the sail with V-anchored tethers pointing the angular momentum
-(``attitude_mpc_sail_vz*.toml``: it does) -> ``report.json`` and ``report.md`` listing every
-figure.
+(``attitude_mpc_sail_vz*.toml``: it does), there also by nonlinear MPC on the reduced model
+(``attitude_mpc_sail_vz_nmpc.toml``: compiled real-time iteration) -> ``report.json`` and
+``report.md`` listing every figure.
 """
 
 from __future__ import annotations
@@ -71,9 +72,11 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
         rigid equivalent (``attitude_mpc_sail_rigid.toml``); 0 leaves them out.
     repoint_t_final : float
         Horizon (s) of the re-pointing of the angular momentum on the sail with V-anchored
-        two-row center tethers (``controllers/attitude_mpc_sail_vz.toml`` and
-        ``attitude_mpc_sail_vz_rigid.toml``, their reduced model built from cached runs, about
-        20 s the first time); 0 leaves them out.
+        two-row center tethers (``controllers/attitude_mpc_sail_vz.toml``,
+        ``attitude_mpc_sail_vz_rigid.toml`` and the nonlinear MPC
+        ``attitude_mpc_sail_vz_nmpc.toml``, their reduced model built from cached runs, about
+        20 s the first time; the nonlinear MPC's stage functions compiled once, about 60 s);
+        0 leaves them out.
     """
     from .control.design import design_job, load_controller
     if not mpc_t_final >= 0:
@@ -116,7 +119,8 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
                                     progress=progress)
     if repoint_t_final > 0:
         for label, name in (("reduced, V tethers", "attitude_mpc_sail_vz"),
-                            ("rigid, V tethers", "attitude_mpc_sail_vz_rigid")):
+                            ("rigid, V tethers", "attitude_mpc_sail_vz_rigid"),
+                            ("reduced, V tethers, nonlinear MPC", "attitude_mpc_sail_vz_nmpc")):
             vz = {**load_controller(name)["plant"]["overrides"], "mesh.n": mesh_n}
             mpc_dirs[label] = name.replace("attitude_", "")
             mpc[label] = design_job(name, out / mpc_dirs[label],
@@ -182,7 +186,7 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
         lines.append(f"| {label} | {n['initial_deg']:.2f} deg | {n['final_deg']:.3f} deg | {dt} "
                      f"| {n['tail_rms_deg']:.3f} deg | {n['torque_impulse_Nms']:.2f} N m s |")
     if mpc:
-        lines += ["", "| 10 deg re-pointing, linear MPC (FE sail) | run | hub error at the end "
+        lines += ["", "| 10 deg re-pointing, MPC (FE sail; linear unless named) | run | hub error at the end "
                       "| hub settled | H error at the end | H settled | peak tip (bound) | "
                       "impulse | solve median / max |",
                   "|---|---|---|---|---|---|---|---|---|"]

@@ -205,6 +205,10 @@ def test_sailctrl_run_writes_one_report(tmp_path):
     assert vz["momentum_settling_time_s"] is not None and vz["momentum_final_error_deg"] < 0.5
     assert vz["tip_deflection_peak_m"] < 1.25 * vz["tip_deflection_bound_m"]
     assert vzr["tip_deflection_peak_m"] > 2.0 * vzr["tip_deflection_bound_m"]
+    # and by nonlinear MPC on the reduced model (measured 588 s, tips 0.567 m)
+    vzn = rp["reduced, V tethers, nonlinear MPC"]
+    assert vzn["momentum_settling_time_s"] is not None and vzn["momentum_final_error_deg"] < 0.5
+    assert vzn["tip_deflection_peak_m"] < 1.25 * vzn["tip_deflection_bound_m"]
     assert (out / "c" / "rom.c").stat().st_size > 1000
     for f in rep["figures"]:
         assert (out / f).stat().st_size > 10_000

@@ -231,6 +231,23 @@ def test_nonlinear_mpc_repoints_the_angular_momentum_of_the_v_anchored_sail(tmp_
 
 
 @pytest.mark.slow
+def test_nonlinear_mpc_with_hub_inertia_10_percent_off_and_noise(tmp_path):
+    """Robustness of the nonlinear MPC (attitude_mpc_sail_vz_nmpc_robust.toml: designed on the
+    nominal reduced model, FE sail with the hub inertia +10 %, gyro and star-tracker noise): H
+    still within 0.5 deg to stay (measured 620 s), tips 0.644 m (29 % over the soft bound: the
+    noisy estimate), 65.4 N m s; 17 of 400 samples fell back (their roll-out diverged: a zero
+    torque and a fresh plan), none crashed."""
+    s = design_job("attitude_mpc_sail_vz_nmpc_robust", tmp_path / "vznr")
+    m, c = s["metrics"], s["controller"]
+    assert s["status"] == 0 and s["sensors"]["rate_noise"] > 0
+    assert m["pointing_momentum_settling_time_s"] is not None
+    assert m["pointing_momentum_settling_time_s"] < 750.0
+    assert m["tip_deflection_peak_m"] < 1.5 * 0.5
+    assert c["fallbacks"] < 0.1 * c["solves"]
+    assert max(m["torque_max_used"]) <= 0.5 + 1e-12
+
+
+@pytest.mark.slow
 def test_rigid_design_mpc_breaks_the_tip_bound_on_the_v_anchored_sail(tmp_path):
     """The same MPC designed on the rigid equivalent (attitude_mpc_sail_vz_rigid.toml): it
     re-points H as well (measured 468 s) but, blind to the film, swings the tips to more than
