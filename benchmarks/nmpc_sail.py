@@ -5,7 +5,7 @@ angular momentum of the V-tether sail, nonlinear MPC on its 12-shape reduced mod
 horizon 20 at dt = 2 s, 4 RK4 substeps per stage, soft tip bound 0.5 m).  Variants:
 
 1. ``rti_compiled`` -- the file as shipped: :class:`~sailctrl.control.nmpc_rti.RealTimeIterationMPC`
-   (one Gauss-Newton step per sample, condensed QP by DAQP), stage functions compiled (gcc -O2);
+   (one Gauss-Newton step per sample, condensed QP by DAQP), stage functions compiled (gcc -O3);
 2. ``rti_casadi`` -- the same on CasADi's virtual machine (``compiled = false``);
 3. ``ipopt`` -- the same NLP (:class:`~sailctrl.control.nmpc.NonlinearMPC`, multiple shooting,
    the same stage map, cost and soft bounds) through CasADi with IPOPT (L-BFGS Hessian: the
@@ -87,7 +87,7 @@ def run(t_final=200.0, ipopt_samples=1, ipopt_max_iter=200, ipopt_cold=False, ou
               flush=True)
     res, states, plans = runs["rti_compiled"]
     # IPOPT on the same NLP at states of the compiled run
-    c = load_controller(FILE, **{"mpc.solver": "ipopt", "mpc.sqp_iterations": 0,
+    c = load_controller(FILE, **{"mpc.solver": "ipopt", "mpc.sqp_iterations": 0, "mpc.shooting": "multiple",
                                  "mpc.compiled": False, "mpc.hessian": "limited-memory",
                                  "mpc.max_iter": ipopt_max_iter})
     t0 = time.perf_counter()

@@ -29,6 +29,17 @@ def cache_dir():
     return d
 
 
+def _cpu_identity():
+    """The CPU model and feature flags (``/proc/cpuinfo``; the platform string elsewhere)."""
+    try:
+        info = Path("/proc/cpuinfo").read_text()
+        keep = [ln for ln in info.splitlines() if ln.startswith(("model name", "flags"))]
+        return "\n".join(sorted(set(keep)))
+    except OSError:
+        import platform
+        return platform.processor() + platform.machine()
+
+
 def compiler_available():
     """True if the C compiler (``$CC``, default gcc) is on the PATH."""
     return shutil.which(os.environ.get("CC", "gcc")) is not None
@@ -55,6 +66,8 @@ def compile_library(functions, prefix, flags=("-O2",), required=False):
             raise ParameterError(f"compiling needs a C compiler ({cc!r} not found; set $CC)")
         return None
     text = "".join(f.serialize() for f in functions) + " ".join(flags)
+    if any("native" in fl for fl in flags):    # code for this CPU: the CPU is part of the key
+        text += _cpu_identity()
     key = hashlib.sha256(text.encode()).hexdigest()[:24]
     so = cache_dir() / f"{prefix}_{key}.so"
     if so.exists():

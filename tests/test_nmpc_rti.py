@@ -23,6 +23,8 @@ from sailctrl.control import NonlinearMPC, RealTimeIterationMPC, run_closed_loop
 from sailctrl.control.design import build_controller, load_controller
 from sailctrl.control.nmpc_rti import _rk4_polynomial
 from sailctrl.errors import ModelFileError, ParameterError
+from sailctrl.systems import operating_point
+from test_control import flexible_spinner
 
 CONTROLLERS = Path(__file__).resolve().parent.parent / "controllers"
 BASE = CONTROLLERS / "attitude_mpc_rigid_nmpc.toml"
@@ -102,7 +104,54 @@ def test_exact_iteration_converges_to_ipopt(plant, ipopt_plan, shooting):
     ctrl.step(0.0, x)
     np.testing.assert_allclose(ctrl._U, U_ref, atol=1e-6)
     np.testing.assert_allclose(ctrl._X, X_ref, atol=1e-6)
-    assert ctrl.statuses == {"solved": 60}
+    assert ctrl.statuses == {"solved": 1} and ctrl.fallbacks == 0   # one sample
+
+
+@pytest.mark.parametrize("shooting", ["multiple", "single"])
+def test_exact_iteration_converges_to_ipopt_with_an_active_soft_bound(plant, ipopt_plan,
+                                                                      shooting):
+    """|wx| <= 1e-3 rad/s at slack weight 10 is broken by the optimal plan (IPOPT's slack
+    1.6e-4): the RTI fixed point has IPOPT's torques and slack, so DAQP's soft constraints
+    (rho = 1 / (2 w)) price the slack as the NLP's w (s + s^2)."""
+    x = ipopt_plan[0]
+    kw = dict(output_max={"wx": 1e-3}, slack_weight=10.0)
+    nm = NonlinearMPC.design(plant, 2.0, horizon=N, target_axis=TARGET, torque_max=0.5,
+                             solver="ipopt", tol=1e-10, max_iter=500, **kw)
+    sol, ok, status, _ = nm.solve(x)
+    assert ok, status
+    _, U_ref, S_ref = nm._split(np.asarray(sol["x"]).reshape(-1))
+    assert S_ref.max() > 1e-4                             # the bound is broken by the optimum
+    ctrl = _rti(plant, sensitivities="exact", shooting=shooting, initial_iterations=100, **kw)
+    ctrl.step(0.0, x)
+    np.testing.assert_allclose(ctrl._U, U_ref, atol=1e-7)
+    assert ctrl.max_slack == pytest.approx(S_ref.max(), rel=1e-3)
+    assert ctrl.statuses == {"solved, soft bound active": 1} and ctrl.soft_bound_violations == 1
+
+
+def test_midpoint_sensitivities_converge_with_the_substeps():
+    """On a stiff flexible spinner (mode at 30 x the spin rate) the midpoint sensitivities err
+    by freezing the Jacobian over the stage, not by the substeps: the same error for odd and
+    even counts (the midpoint is the state at dt/2, also inside a substep; taking one RK4 step
+    of dt/2 instead made the odd counts 10x worse)."""
+    model = flexible_spinner(f_ratio=30.0)
+    x0 = np.asarray(operating_point(model)[0], float)
+    rng = np.random.default_rng(3)
+    x0 = x0 + 1e-3 * rng.standard_normal(x0.size)
+    U = 0.1 * rng.uniform(-1, 1, (3, 3))
+    errs = []
+    for ns in (5, 6, 7, 8):
+        out = []
+        for sens in ("midpoint", "exact"):
+            c = RealTimeIterationMPC.design(model, 2.0, horizon=3, target_axis=TARGET,
+                                            torque_max=0.5, substeps=ns, sensitivities=sens,
+                                            shooting="single")
+            c._U = U.copy()
+            c._X = c._rollout(x0, U)
+            out.append(c._linearize()[1:3])
+        (Am, Bm), (Ae, Be) = out
+        errs.append(max(np.abs(Am - Ae).max() / np.abs(Ae).max(),
+                        np.abs(Bm - Be).max() / np.abs(Be).max()))
+    assert max(errs) < 0.02 and max(errs) < 1.2 * min(errs), errs
 
 
 def test_midpoint_iteration_is_near_ipopt(plant, ipopt_plan):
@@ -156,12 +205,15 @@ def test_momentum_pointing_repoints_the_angular_momentum(plant):
 
 
 def test_bound_that_cannot_be_met_is_reported(plant):
-    ctrl = _rti(plant, output_max={"wz": 0.01})
+    """|wz| <= 0.01 rad/s cannot be met by a 0.157 rad/s spinner: every sample's plan carries
+    slack (counted once per sample, however many SQP steps), the loop runs, the torque holds."""
+    ctrl = _rti(plant, output_max={"wz": 0.01}, iterations=3)
     res = run_closed_loop(plant, ctrl, 20.0, x0=plant.initial_state(), target_axis=TARGET)
     info = res.controller_info
     assert res.status == 0, res.message
     assert info["bounded_outputs"] == ["wz"] and info["max_slack"] > 0.1
-    assert info["fallbacks"] == 0 and info["soft_bound_violations"] > 0
+    assert info["fallbacks"] == 0 and info["soft_bound_violations"] == info["solves"] == 10
+    assert sum(info["statuses"].values()) == info["solves"]
     assert np.all(np.isfinite(res.u)) and np.abs(res.u).max() <= 0.5 + 1e-12
 
 
@@ -180,7 +232,11 @@ def test_parameters_and_file_keys_are_checked(plant):
     for kw, msg in ((dict(sensitivities="fd"), "sensitivities"),
                     (dict(shooting="double"), "shooting"), (dict(r=0.0), "r must be > 0"),
                     (dict(q_alignment=1.0), "q_alignment"), (dict(horizon=0), "horizon"),
-                    (dict(point="sun"), "point"), (dict(target_axis=[0, 0, 0]), "target_axis")):
+                    (dict(point="sun"), "point"), (dict(target_axis=[0, 0, 0]), "target_axis"),
+                    (dict(torque_max=-0.5), "torque_max"), (dict(slack_weight=0.0), "slack_weight"),
+                    (dict(terminal_weight=-1.0), "terminal_weight"),
+                    (dict(q_pointing=-1.0), "q_pointing"),
+                    (dict(output_max={"wx": -1e-3}), "output_max.wx")):
         args = dict(horizon=N, target_axis=TARGET, torque_max=0.5)
         args.update(kw)
         with pytest.raises(ParameterError, match=msg):
@@ -189,6 +245,12 @@ def test_parameters_and_file_keys_are_checked(plant):
         load_controller(BASE, **{"mpc.solver": "rti", "mpc.shooting": "triple"})
     with pytest.raises(ModelFileError, match="mpc.solver"):
         load_controller(BASE, **{"mpc.solver": "acados"})
+    with pytest.raises(ModelFileError, match="mpc.soft"):
+        load_controller(BASE, **{"mpc.solver": "rti", "mpc.soft": False})
+    with pytest.raises(ModelFileError, match="mpc.hessian"):
+        load_controller(BASE, **{"mpc.solver": "rti", "mpc.hessian": "exact"})
+    with pytest.raises(ModelFileError, match="mpc.sensitivities"):
+        load_controller(BASE, **{"mpc.sensitivities": "exact"})       # the file's ipopt
     cfg = load_controller(BASE, **{"mpc.solver": "rti", "mpc.sqp_iterations": 2,
                                    "mpc.sensitivities": "exact", "mpc.shooting": "single"})
     ctrl = build_controller(cfg, plant)

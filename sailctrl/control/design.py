@@ -222,6 +222,21 @@ def load_controller(path, **overrides):
                 raise ModelFileError(f"{path}: mpc.{key}: {cfg['mpc'][key]!r} needs "
                                      f"mpc.solver = 'sqpmethod' or 'rti' (got "
                                      f"{cfg['mpc']['solver']!r})")
+    if cfg["kind"] == "attitude_nmpc":
+        m = cfg["mpc"]
+        if m["solver"] == "rti":       # keys of CasADi's NLP solvers that rti would ignore
+            bad = (("hessian", m["hessian"] not in ("auto", "gauss-newton")),
+                   ("qpsol", m["qpsol"] != "qrqp"), ("soft", not m["soft"]))
+            need = "another mpc.solver ('rti' is Gauss-Newton, DAQP, soft output bounds)"
+        else:                          # keys of the real-time iteration only
+            bad = (("shooting", m["shooting"] != "multiple"),
+                   ("sensitivities", m["sensitivities"] != "midpoint"),
+                   ("initial_iterations", m["initial_iterations"] != 5))
+            need = "mpc.solver = 'rti'"
+        for key, is_bad in bad:
+            if is_bad:
+                raise ModelFileError(f"{path}: mpc.{key}: {m[key]!r} needs {need} (got "
+                                     f"mpc.solver = {m['solver']!r})")
     cfg["_source"] = str(path)
     return cfg
 

@@ -150,12 +150,18 @@ class RealTimeIterationMPC(Controller):
         if not r > 0:
             raise ParameterError(f"r must be > 0 (the QP's Hessian needs the torque weight), "
                                  f"got {r!r}")
+        for name, v in (("terminal_weight", terminal_weight), ("slack_weight", slack_weight)):
+            if not v > 0:
+                raise ParameterError(f"{name} must be > 0, got {v!r}")
+        tmax = np.broadcast_to(np.asarray(torque_max, float), (3,))
+        if not np.all(tmax > 0):
+            raise ParameterError(f"torque_max must be > 0 (per axis), got {torque_max!r}")
         N, ns_rk = int(horizon), int(substeps)
         a = np.asarray(target_axis, float).reshape(-1)
         if a.shape != (3,) or not np.linalg.norm(a) > 0:
             raise ParameterError(f"target_axis must be a non-zero 3-vector, got {target_axis!r}")
         self.target_axis = a / np.linalg.norm(a)
-        self.torque_max = np.broadcast_to(np.asarray(torque_max, float), (3,)).copy()
+        self.torque_max = tmax.copy()
         self.horizon, self.substeps, self.sensitivities = N, ns_rk, sensitivities
         self.shooting = shooting
         self.iterations, self.initial_iterations = int(iterations), int(initial_iterations)
@@ -180,12 +186,13 @@ class RealTimeIterationMPC(Controller):
         else:
             fx = f3(xs, us)
             fj = ca.Function("rti_fjac", [xs, us], [ca.jacobian(fx, xs), ca.jacobian(fx, us)])
-            if ns_rk % 2 == 0:
+            if ns_rk % 2 == 0:              # the midpoint is a substep boundary
                 xm = _rk_expr(f3, x, u, h, ns_rk // 2, "rk4")
                 xn = _rk_expr(f3, xm, u, h, ns_rk // 2, "rk4")
-            else:
-                xm = _rk_expr(f3, x, u, 0.5 * float(dt), 1, "rk4")
-                xn = _rk_expr(f3, x, u, h, ns_rk, "rk4")
+            else:                            # (ns - 1)/2 substeps, then half of the middle one
+                xa = _rk_expr(f3, x, u, h, ns_rk // 2, "rk4")
+                xm = _rk_expr(f3, xa, u, 0.5 * h, 1, "rk4")
+                xn = _rk_expr(f3, xa, u, h, ns_rk - ns_rk // 2, "rk4")
             Jx, Ju = fj(xm, u)
             stage = ca.Function("rti_stage", [x, u], [xn, Jx, Ju])
         # -- cost residuals and bounded outputs of one stage (x_{k+1}, u_k), with Jacobians --
@@ -210,7 +217,6 @@ class RealTimeIterationMPC(Controller):
         wts = np.ones(N)
         wts[-1] = terminal_weight
         self._wts = wts
-        self._a_rep = np.tile(self.target_axis[:, None], (1, N))
         self._nx, self._N = nx, N
         self._h = h
         self.slack_weight = float(slack_weight)
@@ -265,7 +271,9 @@ class RealTimeIterationMPC(Controller):
             Jaug[:, :nx, :nx], Jaug[:, :nx, nx:] = A, B
             M = _rk4_polynomial(Jaug, self._h, self.substeps)
             A, B = M[:, :nx, :nx], M[:, :nx, nx:]
-        r, Rx, Ru, y, Cy, Dy = self._rowsN(X[1:].T, U.T, self._a_rep, self._wts[None, :])
+        a = np.asarray(self.target_axis, float).reshape(3)
+        a_rep = np.tile((a / np.linalg.norm(a))[:, None], (1, N))
+        r, Rx, Ru, y, Cy, Dy = self._rowsN(X[1:].T, U.T, a_rep, self._wts[None, :])
         nr, ny = self._nr, self._ny
         r = np.asarray(r).T
         Rx = np.asarray(Rx).reshape(nr, N, nx).transpose(1, 0, 2)
@@ -295,13 +303,17 @@ class RealTimeIterationMPC(Controller):
             sense = np.zeros(len(bu), dtype=c_int)
             sense[n:] = 8                                   # output rows soft
             self._qp = daqp.Model()
-            self._qp.setup(H, f, Ay, bu, bl, sense)
-            if self._ny:
+            ret = self._qp.setup(H, f, Ay, bu, bl, sense)
+            ret = ret[0] if isinstance(ret, tuple) else ret       # (exitflag, setup time)
+            if self._ny and (ret is None or ret >= 0):
                 rho = np.full(len(bu), 1.0 / (2.0 * self.slack_weight))
                 w = np.full(len(bu), self.slack_weight)
                 self._qp.soft_weights(rho_l=rho, rho_u=rho, w_l=w, w_u=w)
         else:
-            self._qp.update(H=H, f=f, A=Ay if self._ny else None, bupper=bu, blower=bl)
+            ret = self._qp.update(H=H, f=f, A=Ay if self._ny else None, bupper=bu, blower=bl)
+        if ret is not None and ret < 0:          # a workspace DAQP refused: start anew next time
+            self._qp = None
+            return np.full(n, np.nan), int(ret), 0
         z, _, flag, info = self._qp.solve()
         return z, int(flag), int(info["iterations"])
 
@@ -341,10 +353,8 @@ class RealTimeIterationMPC(Controller):
             return False, f"daqp exitflag {flag}", 1e3 * (t1 - t0), 1e3 * (t2 - t1)
         self._U = self._U + z.reshape(N, 3)
         self._X[1:] = self._X[1:] + (G @ z) + g
-        if ny:
-            slack = float(max(0.0, np.max(np.abs(Ay @ z + y0) - self._ymax)))
-            self.max_slack = max(self.max_slack, slack)
-            self.soft_bound_violations += int(slack > 1e-6)
+        self._slack = (float(max(0.0, np.max(np.abs(Ay @ z + y0) - self._ymax))) if ny
+                       else 0.0)
         return True, "solved" if flag == 1 else "solved, soft bound active", \
             1e3 * (t1 - t0), 1e3 * (t2 - t1)
 
@@ -359,16 +369,22 @@ class RealTimeIterationMPC(Controller):
             self._shift()
             self._X[0] = x
         ms_f = ms_qp = 0.0
+        self._slack = 0.0
         for _ in range(self.initial_iterations if first else self.iterations):
             ok, status, a, b = self.sqp_step()
             ms_f, ms_qp = ms_f + a, ms_qp + b
-            self.statuses[status] = self.statuses.get(status, 0) + 1
             if not ok:
-                self.fallbacks += 1
                 if status == "non-finite roll-out":       # restart from the torque-free plan
                     self._U = np.zeros((self._N, 3))
                     self._X = self._rollout(x, self._U)
                 break
+        # per sample: the last step's status, slack of the plan it leaves
+        self.statuses[status] = self.statuses.get(status, 0) + 1
+        if not ok:
+            self.fallbacks += 1
+        else:
+            self.max_slack = max(self.max_slack, self._slack)
+            self.soft_bound_violations += int(self._slack > 1e-6)
         u = np.clip(self._U[0], -self.torque_max, self.torque_max)
         self.observer.predict(u)
         self.solve_times_ms.append(1e3 * (time.perf_counter() - t0))

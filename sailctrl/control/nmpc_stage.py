@@ -68,6 +68,11 @@ class StageProblem:
             raise ParameterError(f"point must be 'hub' or 'momentum', got {point!r}")
         if q_alignment and point != "momentum":
             raise ParameterError(f"q_alignment needs point = 'momentum', got {q_alignment!r}")
+        for name, v in (("q_pointing", q_pointing), ("q_rate", q_rate), ("q_alignment", q_alignment)):
+            if not v >= 0:
+                raise ParameterError(f"{name} must be >= 0, got {v!r}")
+        if not r > 0:
+            raise ParameterError(f"r must be > 0, got {r!r}")
         self.notes = []
         nx = self.nx = model.nstates
         x_eq, u_eq = operating_point(model)
@@ -110,10 +115,12 @@ class StageProblem:
                                   "(tip*_w); the bound is not applied")
             for lab in tips:
                 bounds[lab] = float(tip_deflection_max)
-        for lab in bounds:
+        for lab, v in bounds.items():
             if lab not in out_labels:
                 raise ParameterError(f"output_max.{lab}: not an output of the design model "
                                      f"(outputs: {out_labels})")
+            if not v > 0:
+                raise ParameterError(f"output_max.{lab}: the bound must be > 0, got {v!r}")
         self.bounded_outputs = list(bounds)
         self.y_max = np.array([bounds[lab] for lab in bounds], float)
         yb = yexp[[out_labels.index(lab) for lab in bounds]] if bounds else ca.SX.zeros(0)
