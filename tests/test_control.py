@@ -383,6 +383,14 @@ def test_cli_design_writes_the_files(tmp_path, capsys):
     s2 = design_job(CONTROLLERS / "attitude_mpc.toml", tmp_path / "mpc",
                     overrides={"run.t_final": 60.0})
     assert s2["solve_time_ms_median"] > 0 and s2["solve_time_ms_max"] >= s2["solve_time_ms_median"]
+    # the pointing errors per sample are saved; their last and first samples are the summary's
+    with np.load(tmp_path / "mpc" / "closed_loop.npz") as z:
+        assert z["pointing_error_deg"].shape == z["t"].shape
+        assert z["pointing_error_deg"][-1] == pytest.approx(s2["final_error_deg"], abs=1e-9)
+        hp = z["momentum_pointing_error_deg"]
+        assert hp[0] == pytest.approx(s2["metrics"]["pointing_momentum_initial_deg"], abs=1e-9)
+    with np.load(out / "closed_loop.npz") as z:       # a nutation run: the metrics' measure
+        assert z["nutation_deviation_deg"][-1] == pytest.approx(s["final_error_deg"], abs=1e-9)
     assert main(["design", str(CONTROLLERS / "nutation_rate.toml"), "--out", str(out),
                  "--set", "bounds.torque_max=-1"]) == 2
 

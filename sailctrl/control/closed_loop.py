@@ -237,6 +237,8 @@ class ClosedLoopResult:
     status : int
         The simulation's status (0 success).
     message : str
+    x : ndarray or None
+        The plant's states (None when the simulation does not return them).
     """
 
     t: np.ndarray
@@ -248,6 +250,7 @@ class ClosedLoopResult:
     controller_info: dict
     status: int = 0
     message: str = "ok"
+    x: np.ndarray | None = None
 
     def output(self, label):
         return self.y[:, self.output_labels.index(label)]
@@ -346,7 +349,8 @@ def run_closed_loop(plant, controller, t_final, *, x0=None, sensors=None, actuat
             if key in metrics:
                 metrics[key] = None
     return ClosedLoopResult(res.t, res.y, res.u, out_labels, in_labels, metrics,
-                            controller.info(), res.status, res.message)
+                            controller.info(), res.status, res.message,
+                            getattr(res, "x", None))
 
 
 def _equilibrium_nutation_deg(plant):
