@@ -4,7 +4,7 @@ Runs (or, with ``--reuse``, reads) the design jobs of the V-tether sail's contro
 plots them side by side:
 
 * ``sail_repointing.png`` -- the 10 deg re-pointing: linear MPC designed on the reduced model
-  (``attitude_mpc_sail_vz``), on the rigid equivalent (``..._vz_rigid``) and nonlinear MPC on the
+  (``attitude_mpc``), on the rigid equivalent (``attitude_mpc_rigid``) and nonlinear MPC on the
   reduced model (``..._vz_nmpc``): the angular momentum's and the hub axis' pointing errors, the
   largest tip deflection against its 0.5 m bound, the torque.
 * ``sail_nutation.png`` -- 5 deg nutation damping: the LQG designed on the reduced model
@@ -30,8 +30,8 @@ import numpy as np  # noqa: E402
 
 from sailctrl.control.design import design_job  # noqa: E402
 
-REPOINT = {"attitude_mpc_sail_vz": "linear MPC on the reduced model",
-           "attitude_mpc_sail_vz_rigid": "linear MPC on the rigid equivalent",
+REPOINT = {"attitude_mpc": "linear MPC on the reduced model",
+           "attitude_mpc_rigid": "linear MPC on the rigid equivalent",
            "attitude_mpc_sail_vz_nmpc": "nonlinear MPC (RTI) on the reduced model"}
 NUTATION = {"nutation_lqr_sail_vz": "LQG on the reduced model",
             "nutation_rate_sail_vz": "rate feedback (baseline)"}

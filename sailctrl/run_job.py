@@ -8,7 +8,7 @@ reduced model vs the rate-feedback baseline (``controllers/nutation_lqr_sail.tom
 ``nutation_rate_sail.toml``) -> the 10 deg re-pointing with linear MPC designed on the reduced
 model and on the rigid equivalent, on the default sail (``attitude_mpc_sail*.toml``: it does not
 re-point) and on the sail with V-anchored tethers pointing the angular momentum
-(``attitude_mpc_sail_vz*.toml``: it does), there also by nonlinear MPC on the reduced model
+(``attitude_mpc.toml``, ``attitude_mpc_rigid.toml``: it does), there also by nonlinear MPC on the reduced model
 (``attitude_mpc_sail_vz_nmpc.toml``: compiled real-time iteration) -> ``report.json`` and
 ``report.md`` listing every figure.
 """
@@ -72,8 +72,8 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
         rigid equivalent (``attitude_mpc_sail_rigid.toml``); 0 leaves them out.
     repoint_t_final : float
         Horizon (s) of the re-pointing of the angular momentum on the sail with V-anchored
-        two-row center tethers (``controllers/attitude_mpc_sail_vz.toml``,
-        ``attitude_mpc_sail_vz_rigid.toml`` and the nonlinear MPC
+        two-row center tethers (``controllers/attitude_mpc.toml``,
+        ``attitude_mpc_rigid.toml`` and the nonlinear MPC
         ``attitude_mpc_sail_vz_nmpc.toml``, their reduced model built from cached runs, about
         20 s the first time; the nonlinear MPC's stage functions compiled once, about 60 s);
         0 leaves them out.
@@ -118,11 +118,12 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
                                     overrides={**over, **extra, "run.t_final": mpc_t_final},
                                     progress=progress)
     if repoint_t_final > 0:
-        for label, name in (("reduced, V tethers", "attitude_mpc_sail_vz"),
-                            ("rigid, V tethers", "attitude_mpc_sail_vz_rigid"),
-                            ("reduced, V tethers, nonlinear MPC", "attitude_mpc_sail_vz_nmpc")):
+        for label, name, d in (("reduced, V tethers", "attitude_mpc", "mpc_vz"),
+                               ("rigid, V tethers", "attitude_mpc_rigid", "mpc_vz_rigid"),
+                               ("reduced, V tethers, nonlinear MPC", "attitude_mpc_sail_vz_nmpc",
+                                "mpc_vz_nmpc")):
             vz = {**load_controller(name)["plant"]["overrides"], "mesh.n": mesh_n}
-            mpc_dirs[label] = name.replace("attitude_", "")
+            mpc_dirs[label] = d
             mpc[label] = design_job(name, out / mpc_dirs[label],
                                     overrides={"plant.overrides": vz,
                                                "run.t_final": repoint_t_final},

@@ -190,9 +190,9 @@ def test_kalman_filter_converges(plant):
 
 @pytest.mark.parametrize("qp_solver", ["osqp", "daqp"])
 def test_linear_mpc_repoints_within_bounds(plant, qp_solver):
-    """Linear MPC (shipped attitude_mpc.toml): |u| <= torque_max exactly, re-points 10 deg,
+    """Linear MPC (shipped attitude_mpc_rigid_craft.toml): |u| <= torque_max exactly, re-points 10 deg,
     with either QP backend."""
-    cfg, ctrl = _shipped("attitude_mpc", plant, **{"mpc.qp_solver": qp_solver})
+    cfg, ctrl = _shipped("attitude_mpc_rigid_craft", plant, **{"mpc.qp_solver": qp_solver})
     assert ctrl.info()["solver"] == qp_solver
     tm = cfg["bounds"]["torque_max"]
     res = run_closed_loop(plant, ctrl, cfg["run"]["t_final"], x0=plant.initial_state(),
@@ -215,7 +215,7 @@ def test_linear_mpc_points_the_angular_momentum(plant):
     rigid spinner both end at the target (truth: a rigid body at rest in its spin has H along
     the spin axis); the momentum measure of the closed loop (angle of the inertial H to the
     target) settles within 60 s (measured 36 s) and ends below 0.01 deg."""
-    cfg, ctrl = _shipped("attitude_mpc", plant, **{"mpc.point": "momentum"})
+    cfg, ctrl = _shipped("attitude_mpc_rigid_craft", plant, **{"mpc.point": "momentum"})
     assert ctrl.pointing == "angular momentum" and ctrl.info()["pointing"] == "angular momentum"
     res = run_closed_loop(plant, ctrl, cfg["run"]["t_final"], x0=plant.initial_state(),
                           target_axis=TARGET)
@@ -341,13 +341,13 @@ def test_controller_file_errors_name_the_key(tmp_path):
     with pytest.raises(ModelFileError, match="bounds.torque_max"):
         load_controller(CONTROLLERS / "nutation_rate.toml", **{"bounds.torque_max": -1.0})
     with pytest.raises(ModelFileError, match="mpc.horizn"):
-        load_controller(CONTROLLERS / "attitude_mpc.toml", **{"mpc.horizn": 3})
+        load_controller(CONTROLLERS / "attitude_mpc_rigid_craft.toml", **{"mpc.horizn": 3})
     with pytest.raises(ModelFileError, match="bounds.target_axis"):
-        load_controller(CONTROLLERS / "attitude_mpc.toml", **{"bounds.target_axis": [0, 0]})
+        load_controller(CONTROLLERS / "attitude_mpc_rigid_craft.toml", **{"bounds.target_axis": [0, 0]})
     with pytest.raises(ModelFileError, match="design.model"):
-        load_controller(CONTROLLERS / "attitude_mpc.toml", **{"design.model": "reduced:x"})
+        load_controller(CONTROLLERS / "attitude_mpc_rigid_craft.toml", **{"design.model": "reduced:x"})
     with pytest.raises(ModelFileError, match="mpc.qp_solver.*'qpoases'"):
-        load_controller(CONTROLLERS / "attitude_mpc.toml", **{"mpc.qp_solver": "qpoases"})
+        load_controller(CONTROLLERS / "attitude_mpc_rigid_craft.toml", **{"mpc.qp_solver": "qpoases"})
     for f in CONTROLLERS.glob("*.toml"):
         load_controller(f)
 
@@ -356,7 +356,7 @@ def test_cli_design_reports_the_angular_momentum_it_points(tmp_path, capsys):
     """`sailctrl design` of a momentum-pointing MPC says that the settling time it prints first
     is the hub's and prints the angular momentum's (rigid spinner: H settles, measured 36 s)."""
     from sailctrl.cli import main
-    assert main(["design", str(CONTROLLERS / "attitude_mpc.toml"), "--out", str(tmp_path / "m"),
+    assert main(["design", str(CONTROLLERS / "attitude_mpc_rigid_craft.toml"), "--out", str(tmp_path / "m"),
                  "--set", "mpc.point=momentum", "--set", "run.t_final=60", "--quiet"]) == 0
     text = capsys.readouterr().out
     assert "the MPC points the angular momentum" in text
@@ -380,7 +380,7 @@ def test_cli_design_writes_the_files(tmp_path, capsys):
     assert s["final_error_deg"] < 0.1 and s["settling_time_s"] is not None
     assert (out / "closed_loop.png").is_file()
     # an MPC design reports its solve times
-    s2 = design_job(CONTROLLERS / "attitude_mpc.toml", tmp_path / "mpc",
+    s2 = design_job(CONTROLLERS / "attitude_mpc_rigid_craft.toml", tmp_path / "mpc",
                     overrides={"run.t_final": 60.0})
     assert s2["solve_time_ms_median"] > 0 and s2["solve_time_ms_max"] >= s2["solve_time_ms_median"]
     # the pointing errors per sample are saved; their last and first samples are the summary's

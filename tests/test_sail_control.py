@@ -191,12 +191,12 @@ def test_five_degrees_to_below_a_tenth_on_the_v_anchored_sail(tmp_path, name):
 def test_reduced_mpc_repoints_the_angular_momentum_of_the_v_anchored_sail(tmp_path):
     """The 10 deg re-pointing the default radial sail cannot do: on the sail with V two-row
     center tethers, linear MPC on the film-frame reduced model pointing the craft's angular
-    momentum with the hub axis weighted onto it (controllers/attitude_mpc_sail_vz.toml) against
+    momentum with the hub axis weighted onto it (controllers/attitude_mpc.toml) against
     the FE sail: H comes within 0.5 deg and stays (measured 570 s, 0.11 deg at 800 s), the hub
     follows (620 s), the tips stay near their 0.5 m soft bound (measured 0.543 m), and the torque
     impulse is below four times the 31 N m s that turning |H| = 179 N m s by 10 deg takes at the
     least (measured 53.2 N m s)."""
-    s = design_job("attitude_mpc_sail_vz", tmp_path / "vz")
+    s = design_job("attitude_mpc", tmp_path / "vz")
     m = s["metrics"]
     assert s["status"] == 0 and s["controller"]["pointing"] == "angular momentum"
     assert m["pointing_momentum_initial_deg"] == pytest.approx(10.0, abs=0.05)
@@ -207,6 +207,20 @@ def test_reduced_mpc_repoints_the_angular_momentum_of_the_v_anchored_sail(tmp_pa
     assert m["tip_deflection_peak_m"] < 1.2 * 0.5
     assert 31.0 < m["torque_impulse_Nms"] < 120.0
     assert max(m["torque_max_used"]) <= 0.5 + 1e-12
+
+
+@pytest.mark.slow
+def test_full_model_reference_mpc_does_what_the_reduced_design_does(tmp_path):
+    """The offline reference (attitude_mpc_full.toml: the same MPC designed on the 36-shape model,
+    85 states, the full model's stand-in) re-points as the 12-shape design does (measured: H
+    592 vs 570 s, tips 0.527 vs 0.543 m, 54.5 vs 53.2 N m s)."""
+    s = design_job("attitude_mpc_full", tmp_path / "full")
+    m = s["metrics"]
+    assert s["status"] == 0 and s["design_model"] == "reduced:36"
+    assert m["pointing_momentum_settling_time_s"] is not None
+    assert m["pointing_momentum_settling_time_s"] < 700.0
+    assert m["tip_deflection_peak_m"] < 1.2 * 0.5
+    assert 31.0 < m["torque_impulse_Nms"] < 120.0
 
 
 @pytest.mark.slow
@@ -249,10 +263,10 @@ def test_nonlinear_mpc_with_hub_inertia_10_percent_off_and_noise(tmp_path):
 
 @pytest.mark.slow
 def test_rigid_design_mpc_breaks_the_tip_bound_on_the_v_anchored_sail(tmp_path):
-    """The same MPC designed on the rigid equivalent (attitude_mpc_sail_vz_rigid.toml): it
+    """The same MPC designed on the rigid equivalent (attitude_mpc_rigid.toml): it
     re-points H as well (measured 468 s) but, blind to the film, swings the tips to more than
     twice the bound the reduced design keeps (measured 1.22 m vs 0.543 m)."""
-    s = design_job("attitude_mpc_sail_vz_rigid", tmp_path / "vzr")
+    s = design_job("attitude_mpc_rigid", tmp_path / "vzr")
     m = s["metrics"]
     assert s["status"] == 0
     assert m["pointing_momentum_settling_time_s"] is not None
