@@ -36,8 +36,10 @@ Every step is timed whole (linearization, condensing, QP, estimator: ``solve_tim
 first sample, with ``initial_iterations`` steps, also apart) and in parts
 (``function_time_ms_median``, ``qp_time_ms_median``).  A QP that DAQP cannot solve or a
 non-finite roll-out is a fallback (the shifted plan is kept; after a non-finite roll-out the
-plan restarts from the torque-free roll-out), counted in ``info()["fallbacks"]``, never a
-crash; output bounds are soft, so a bound that cannot be met shows as slack
+plan restarts from the torque-free roll-out and the sample commands zero torque: measured on
+the robust sail run, commanding the last solved plan's shifted torque instead gave H 528 vs
+620 s but tips 0.708 vs 0.644 m and 76.7 vs 65.4 N m s), counted in ``info()["fallbacks"]``,
+never a crash; output bounds are soft, so a bound that cannot be met shows as slack
 (``info()["max_slack"]``).
 
 ``point = "momentum"`` (as :class:`~sailctrl.control.mpc_linear.LinearMPC`): the pointing cost
