@@ -50,6 +50,18 @@ def _torque_norm(data):
     return np.linalg.norm(data["u"][:, :3], axis=1)
 
 
+def _finish(fig, axes, title, path, fontsize):
+    """Time axis, grid, legends and title of a stacked figure; save it."""
+    axes[-1].set_xlabel("time [s]")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=fontsize)
+    axes[0].set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def repointing_figure(runs, path, bound=0.5):
     fig, axes = plt.subplots(4, 1, figsize=(7.5, 9.0), sharex=True)
     for name, (data, summ) in runs.items():
@@ -71,14 +83,8 @@ def repointing_figure(runs, path, bound=0.5):
     axes[1].set_ylabel("hub axis error [deg]")
     axes[2].set_ylabel("largest |tip w| [m]")
     axes[3].set_ylabel("|torque| [N m]")
-    axes[3].set_xlabel("time [s]")
-    for ax in axes:
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7)
-    axes[0].set_title("10 deg re-pointing of the V-tether sail, closed loop on the FE sail")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _finish(fig, axes, "10 deg re-pointing of the V-tether sail, closed loop on the FE sail",
+            path, fontsize=7)
 
 
 def nutation_figure(runs, path, tol=0.1):
@@ -93,14 +99,8 @@ def nutation_figure(runs, path, tol=0.1):
     axes[0].axhline(tol, color="k", ls=":", lw=0.8)
     axes[0].set_ylabel("nutation [deg]")
     axes[1].set_ylabel("|torque| [N m]")
-    axes[1].set_xlabel("time [s]")
-    for ax in axes:
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8)
-    axes[0].set_title("5 deg nutation damping of the V-tether sail (0.2 N m), FE sail")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _finish(fig, axes, "5 deg nutation damping of the V-tether sail (0.2 N m), FE sail", path,
+            fontsize=8)
 
 
 def main(argv=None):

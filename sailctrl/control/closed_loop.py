@@ -22,7 +22,7 @@ from ..systems import operating_point
 
 __all__ = ["Sensors", "Actuators", "ClosedLoopResult", "run_closed_loop", "spin_axis_of",
            "settling_time", "quat_rotate", "quat_rotate_inverse", "nutation_deviation_deg",
-           "momentum_pointing_error_deg"]
+           "momentum_pointing_error_deg", "hub_pointing_error_deg"]
 
 _Q = ("q0", "q1", "q2", "q3")
 _W = ("wx", "wy", "wz")
@@ -79,6 +79,17 @@ def quat_rotate_inverse(q, v):
     q = np.atleast_2d(np.asarray(q, dtype=float)).copy()
     q[:, 1:] *= -1.0
     return quat_rotate(q, v)
+
+
+def hub_pointing_error_deg(y, output_labels, spin_axis, target_axis):
+    """Angle between the hub's spin axis ``R(q) s`` and ``target_axis``, deg, per sample (None
+    without a target or quaternion outputs)."""
+    if target_axis is None or not all(q in output_labels for q in _Q):
+        return None
+    a_star = np.asarray(target_axis, float) / np.linalg.norm(target_axis)
+    Q = np.asarray(y)[:, [list(output_labels).index(q) for q in _Q]]
+    a = quat_rotate(Q, np.asarray(spin_axis, float))
+    return np.degrees(np.arccos(np.clip(a @ a_star, -1.0, 1.0)))
 
 
 def momentum_pointing_error_deg(plant, x, target_axis):
@@ -239,6 +250,11 @@ class ClosedLoopResult:
     message : str
     x : ndarray or None
         The plant's states (None when the simulation does not return them).
+    series : dict
+        The metrics' error measures per sample, deg (those that apply to the run):
+        ``pointing_error_deg`` (hub spin axis vs target), ``momentum_pointing_error_deg``
+        (inertial angular momentum vs target), ``nutation_deviation_deg`` (H in hub axes vs
+        the spin axis).
     """
 
     t: np.ndarray
@@ -251,6 +267,7 @@ class ClosedLoopResult:
     status: int = 0
     message: str = "ok"
     x: np.ndarray | None = None
+    series: dict = field(default_factory=dict)
 
     def output(self, label):
         return self.y[:, self.output_labels.index(label)]
@@ -326,15 +343,20 @@ def run_closed_loop(plant, controller, t_final, *, x0=None, sensors=None, actuat
 
     res = simulate(plant, t_final, dt=controller.dt, x0=x0, u=feedback, progress=progress)
     s_axis = spin_axis_of(plant)
+    x_run = getattr(res, "x", None)
+    nd = nutation_deviation_deg(plant, x_run, res.y, out_labels, s_axis)
     metrics = closed_loop_metrics(res.t, res.y, res.u, out_labels, in_labels,
                                   target_axis=target_axis,
                                   spin_axis=s_axis if spin_axis is None else spin_axis,
                                   nutation_tol_deg=nutation_tol_deg,
                                   pointing_tol_deg=pointing_tol_deg,
                                   nutation_offset_deg=_equilibrium_nutation_deg(plant),
-                                  nutation_deviation=nutation_deviation_deg(
-                                      plant, getattr(res, "x", None), res.y, out_labels, s_axis))
-    hp = momentum_pointing_error_deg(plant, getattr(res, "x", None), target_axis)
+                                  nutation_deviation=nd)
+    hp = momentum_pointing_error_deg(plant, x_run, target_axis)
+    series = {"pointing_error_deg": hub_pointing_error_deg(
+                  res.y, out_labels, s_axis if spin_axis is None else spin_axis, target_axis),
+              "momentum_pointing_error_deg": hp, "nutation_deviation_deg": nd}
+    series = {k: np.asarray(v, float) for k, v in series.items() if v is not None}
     if hp is not None and "pointing_initial_deg" in metrics:
         hold = max(5.0 * controller.dt, 0.1 * (float(res.t[-1]) - float(res.t[0])))
         metrics["pointing_momentum_initial_deg"] = float(hp[0])
@@ -349,8 +371,7 @@ def run_closed_loop(plant, controller, t_final, *, x0=None, sensors=None, actuat
             if key in metrics:
                 metrics[key] = None
     return ClosedLoopResult(res.t, res.y, res.u, out_labels, in_labels, metrics,
-                            controller.info(), res.status, res.message,
-                            getattr(res, "x", None))
+                            controller.info(), res.status, res.message, x_run, series)
 
 
 def _equilibrium_nutation_deg(plant):
@@ -410,11 +431,8 @@ def closed_loop_metrics(t, y, u, output_labels, input_labels, *, target_axis=Non
     if tips:
         # the largest out-of-plane tip deflection of the run (hub frame), against MPC bounds
         m["tip_deflection_peak_m"] = float(np.nanmax(np.abs(y[:, tips])))
-    if target_axis is not None and all(q in output_labels for q in _Q):
-        a_star = np.asarray(target_axis, float) / np.linalg.norm(target_axis)
-        Q = y[:, [output_labels.index(q) for q in _Q]]
-        a = quat_rotate(Q, np.asarray(spin_axis, float))
-        err = np.degrees(np.arccos(np.clip(a @ a_star, -1.0, 1.0)))
+    err = hub_pointing_error_deg(y, output_labels, spin_axis, target_axis)
+    if err is not None:
         m["pointing_initial_deg"] = float(err[0])
         m["pointing_final_error_deg"] = float(err[-1])
         m["pointing_settling_time_s"] = settling_time(t, err, pointing_tol_deg, hold)

@@ -61,8 +61,7 @@ import numpy as np
 
 from ..errors import ModelFileError, ParameterError
 from ..modelfile import Field, apply_overrides, read_toml, validate
-from .closed_loop import (Actuators, Sensors, momentum_pointing_error_deg,
-                          nutation_deviation_deg, quat_rotate, run_closed_loop, spin_axis_of)
+from .closed_loop import Actuators, Sensors, run_closed_loop, spin_axis_of
 
 __all__ = ["CONTROLLER_SCHEMA", "load_controller", "build_controller", "design_job",
            "rigid_equivalent"]
@@ -420,24 +419,10 @@ def design_job(controller_file, out, *, overrides=None, progress=False):
         nutation_tol_deg=cfg["metrics"]["nutation_tol_deg"],
         pointing_tol_deg=cfg["metrics"]["pointing_tol_deg"], progress=progress)
     t_run = time.perf_counter() - t1
-    extra = {}                 # pointing errors per sample (deg): hub spin axis, angular momentum
-    if pointing and all(q in res.output_labels for q in ("q0", "q1", "q2", "q3")):
-        a = np.asarray(b["target_axis"], float)
-        a /= np.linalg.norm(a)
-        Q = res.y[:, [res.output_labels.index(q) for q in ("q0", "q1", "q2", "q3")]]
-        ax = quat_rotate(Q, spin_axis_of(plant))
-        extra["pointing_error_deg"] = np.degrees(np.arccos(np.clip(ax @ a, -1, 1)))
-        hp = momentum_pointing_error_deg(plant, getattr(res, "x", None), a)
-        if hp is not None:
-            extra["momentum_pointing_error_deg"] = np.asarray(hp, float)
-    if "nutation" in res.output_labels:     # the nutation metrics' measure, per sample
-        nd = nutation_deviation_deg(plant, getattr(res, "x", None), res.y, res.output_labels,
-                                    spin_axis_of(plant))
-        if nd is not None:
-            extra["nutation_deviation_deg"] = np.asarray(nd, float)
+    errors = res.series         # the metrics' error measures per sample (deg)
     np.savez(out / "closed_loop.npz", t=res.t, y=res.y, u=res.u,
              output_labels=np.array(res.output_labels), input_labels=np.array(res.input_labels),
-             **extra)
+             **errors)
     met = res.metrics
     if pointing:
         settling, final = met.get("pointing_settling_time_s"), met.get("pointing_final_error_deg")
@@ -470,11 +455,11 @@ def design_job(controller_file, out, *, overrides=None, progress=False):
     if "nutation" in res.output_labels:
         series["nutation"] = np.degrees(res.output("nutation"))
         ylabels.append("nutation [deg]")
-    if "pointing_error_deg" in extra:
-        series["pointing"] = ({"hub spin axis": extra["pointing_error_deg"],
-                               "angular momentum": extra["momentum_pointing_error_deg"]}
-                              if "momentum_pointing_error_deg" in extra
-                              else extra["pointing_error_deg"])
+    if pointing and "pointing_error_deg" in errors:
+        series["pointing"] = ({"hub spin axis": errors["pointing_error_deg"],
+                               "angular momentum": errors["momentum_pointing_error_deg"]}
+                              if "momentum_pointing_error_deg" in errors
+                              else errors["pointing_error_deg"])
         ylabels.append("pointing error [deg]")
     series["rates"] = {lab: res.output(lab) for lab in ("wx", "wy", "wz")
                        if lab in res.output_labels}
