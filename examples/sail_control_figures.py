@@ -8,11 +8,12 @@ plots them side by side:
   reduced model (``..._vz_nmpc``): the angular momentum's and the hub axis' pointing errors, the
   largest tip deflection against its 0.5 m bound, the torque.
 * ``sail_nutation.png`` -- 5 deg nutation damping: the LQG designed on the reduced model
-  (``nutation_lqr_sail_vz``) against the rate-feedback baseline (``nutation_rate_sail_vz``):
-  the nutation (angle of H in hub axes from the spin axis) and the torque.
+  (``nutation_lqr_sail_vz``) against the rate-feedback baseline (``nutation_rate_sail_vz``),
+  and both on the plant with the hub inertia +10 % and sensor noise (``..._robust``): the
+  nutation (angle of H in hub axes from the spin axis) and the torque.
 
 Run: ``python examples/sail_control_figures.py [--out out/control] [--figures docs/figures]
-[--reuse]`` (about 5 minutes on 2 cores: five closed loops of 800-1500 s against the FE sail and
+[--reuse]`` (about 7 minutes on 2 cores: seven closed loops of 800-1500 s against the FE sail and
 one compile of the nonlinear MPC's stage functions).
 """
 
@@ -34,7 +35,9 @@ REPOINT = {"attitude_mpc": "linear MPC on the reduced model",
            "attitude_mpc_rigid": "linear MPC on the rigid equivalent",
            "attitude_mpc_sail_vz_nmpc": "nonlinear MPC (RTI) on the reduced model"}
 NUTATION = {"nutation_lqr_sail_vz": "LQG on the reduced model",
-            "nutation_rate_sail_vz": "rate feedback (baseline)"}
+            "nutation_rate_sail_vz": "rate feedback (baseline)",
+            "nutation_lqr_sail_vz_robust": "LQG, hub +10 %, noise",
+            "nutation_rate_sail_vz_robust": "rate feedback, hub +10 %, noise"}
 
 
 def _run(name, out, reuse):
@@ -88,19 +91,25 @@ def repointing_figure(runs, path, bound=0.5):
 
 
 def nutation_figure(runs, path, tol=0.1):
-    fig, axes = plt.subplots(2, 1, figsize=(7.5, 5.5), sharex=True)
+    """Nominal pair (top), the pair on the hub +10 % / noisy plant (middle), torques (bottom)."""
+    fig, axes = plt.subplots(3, 1, figsize=(7.5, 7.5), sharex=True)
     for name, (data, summ) in runs.items():
         t, lab = data["t"], NUTATION[name]
         m = summ["metrics"]
-        axes[0].semilogy(t, np.maximum(data["nutation_deviation_deg"], 1e-3),
-                         label=f"{lab} (below {tol} deg from {m['nutation_decay_time_s']} s)")
-        axes[1].plot(t, _torque_norm(data), lw=0.8,
+        when = m["nutation_decay_time_s"]
+        when = f"from {when} s" if when is not None else "not within the run"
+        ax = axes[1] if name.endswith("_robust") else axes[0]
+        ax.semilogy(t, np.maximum(data["nutation_deviation_deg"], 1e-3),
+                    label=f"{lab} (below {tol} deg {when})")
+        axes[2].plot(t, _torque_norm(data), lw=0.8,
                      label=f"{lab} ({summ['torque_impulse_Nms']:.1f} N m s)")
-    axes[0].axhline(tol, color="k", ls=":", lw=0.8)
+    for ax in axes[:2]:
+        ax.axhline(tol, color="k", ls=":", lw=0.8)
     axes[0].set_ylabel("nutation [deg]")
-    axes[1].set_ylabel("|torque| [N m]")
-    _finish(fig, axes, "5 deg nutation damping of the V-tether sail (0.2 N m), FE sail", path,
-            fontsize=8)
+    axes[1].set_ylabel("nutation [deg]\n(hub +10 %, noise)")
+    axes[2].set_ylabel("|torque| [N m]")
+    _finish(fig, axes, "5 deg nutation damping of the V-tether sail (0.2 N m per axis), FE sail",
+            path, fontsize=8)
 
 
 def main(argv=None):

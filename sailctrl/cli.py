@@ -145,7 +145,8 @@ def _cmd_run(args):
     from .run_job import run_job
     rep = run_job(args.out, mesh_n=args.mesh_n, order=args.order, t_held_out=args.t_held_out,
                   check_c_code=args.check_c, progress=not args.quiet, executor=_executor(args),
-                  mpc_t_final=args.mpc_t_final, repoint_t_final=args.repoint_t_final)
+                  mpc_t_final=args.mpc_t_final, repoint_t_final=args.repoint_t_final,
+                  nutation_t_final=args.nutation_t_final)
     print((Path(args.out) / "report.md").read_text())
     print(f"wrote {Path(args.out) / 'report.json'} in {rep['wall_s']:.0f} s")
 
@@ -249,6 +250,9 @@ def build_parser():
     rn.add_argument("--repoint-t-final", type=float, default=800.0,
                     help="horizon of the re-pointing of the angular momentum on the sail with "
                          "V-anchored tethers, s (0: leave it out)")
+    rn.add_argument("--nutation-t-final", type=float, default=1000.0,
+                    help="horizon of the 5 deg nutation damping (LQG vs rate feedback) on the "
+                         "sail with V-anchored tethers, s (0: leave it out)")
     rn.add_argument("--dask", metavar="ADDRESS", help="full-order runs on a dask scheduler")
     rn.add_argument("--quiet", action="store_true")
     rn.set_defaults(func=_cmd_run)

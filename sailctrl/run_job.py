@@ -5,7 +5,7 @@ hub-frame reduced model (:func:`~sailctrl.reduction.hub_job.hub_reduce_job`, hel
 comparisons) -> exported C (compiled, checked against Python, timed per right-hand side) ->
 nutation damping closed loops against the finite-element sail: the LQG designed on the
 reduced model vs the rate-feedback baseline (``controllers/nutation_lqr_sail.toml``,
-``nutation_rate_sail.toml``) -> the 10 deg re-pointing with linear MPC designed on the reduced
+``nutation_rate_sail.toml``; on the V-tether sail ``nutation_*_sail_vz.toml``) -> the 10 deg re-pointing with linear MPC designed on the reduced
 model and on the rigid equivalent, on the default sail (``attitude_mpc_sail*.toml``: it does not
 re-point) and on the sail with V-anchored tethers pointing the angular momentum
 (``attitude_mpc.toml``, ``attitude_mpc_rigid.toml``: it does), there also by nonlinear MPC on the reduced model
@@ -49,7 +49,7 @@ def rhs_microseconds(c_dir, rom, prefix="rom", batch=2000, repeats=5):
 
 
 def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, progress=True,
-            executor=None, mpc_t_final=120.0, repoint_t_final=800.0):
+            executor=None, mpc_t_final=120.0, repoint_t_final=800.0, nutation_t_final=1000.0):
     """Run the chain and write ``out/report.json`` and ``out/report.md``; return the report.
 
     Parameters
@@ -77,12 +77,19 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
         ``attitude_mpc_sail_vz_nmpc.toml``, their reduced model built from cached runs, about
         20 s the first time; the nonlinear MPC's stage functions compiled once, about 60 s);
         0 leaves them out.
+    nutation_t_final : float
+        Horizon (s) of the 5 deg nutation damping on the V-tether sail: the LQG designed on
+        its reduced model (``controllers/nutation_lqr_sail_vz.toml``, measured below 0.1 deg
+        from 546-571 s) against the rate-feedback baseline (``nutation_rate_sail_vz.toml``,
+        708 s); 0 leaves them out.
     """
     from .control.design import design_job, load_controller
     if not mpc_t_final >= 0:
         raise ParameterError(f"mpc_t_final must be >= 0 s, got {mpc_t_final!r}")
     if not repoint_t_final >= 0:
         raise ParameterError(f"repoint_t_final must be >= 0 s, got {repoint_t_final!r}")
+    if not nutation_t_final >= 0:
+        raise ParameterError(f"nutation_t_final must be >= 0 s, got {nutation_t_final!r}")
     from .export.codegen import check_c, export_c
     from .models import load_model
     from .reduction.hub_pipeline import held_out_text
@@ -105,9 +112,20 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
         c_err = check_c(out / "c", rom)
         us = rhs_microseconds(out / "c", rom)
     over = {"plant.overrides": {"mesh.n": mesh_n}}
-    lqr = design_job("nutation_lqr_sail", out / "lqr",
-                     overrides={**over, "design.model": f"rom:{out / 'rom'}"}, progress=progress)
-    rate = design_job("nutation_rate_sail", out / "rate", overrides=over, progress=progress)
+    nut = {"lqr": design_job("nutation_lqr_sail", out / "lqr",
+                             overrides={**over, "design.model": f"rom:{out / 'rom'}"},
+                             progress=progress),
+           "rate": design_job("nutation_rate_sail", out / "rate", overrides=over,
+                              progress=progress)}
+    nut_dirs = {"lqr": "lqr", "rate": "rate"}
+    if nutation_t_final > 0:
+        for label, name, d in (("lqr, V tethers", "nutation_lqr_sail_vz", "lqr_vz"),
+                               ("rate, V tethers", "nutation_rate_sail_vz", "rate_vz")):
+            vz = {**load_controller(name)["plant"]["overrides"], "mesh.n": mesh_n}
+            nut_dirs[label] = d
+            nut[label] = design_job(name, out / d, overrides={"plant.overrides": vz,
+                                                              "run.t_final": nutation_t_final},
+                                    progress=progress)
     mpc, mpc_dirs = {}, {}     # label -> summary, label -> its output directory
     if mpc_t_final > 0:
         for label, name, extra in (("reduced", "attitude_mpc_sail", {"design.model":
@@ -142,7 +160,7 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
                     "tail_rms_deg": s["metrics"]["nutation_tail_rms_deg"],
                     "torque_impulse_Nms": s["torque_impulse_Nms"],
                     "torque_max_used": s["torque_max_used"]}
-            for label, s in (("lqr", lqr), ("rate", rate))},
+            for label, s in nut.items()},
         "repointing": {
             label: {"design_model": s["design_model"], "t_final": s["metrics"]["t_final"],
                     "plant_overrides": s["plant_overrides"],
@@ -161,7 +179,7 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
         "wall_s": time.perf_counter() - t0,
         "figures": ["rom/hankel_values.png"] + [f"rom/{f}" for f in
                                                 red["files"]["held_out_plots"].values()]
-                   + ["lqr/closed_loop.png", "rate/closed_loop.png"]
+                   + [f"{d}/closed_loop.png" for d in nut_dirs.values()]
                    + [f"{mpc_dirs[label]}/closed_loop.png" for label in mpc],
     }
     (out / "report.json").write_text(json.dumps(report, indent=2, default=float))

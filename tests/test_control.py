@@ -419,6 +419,36 @@ def test_flexible_plant_lqg_and_mpc_tip_bound(flex, qp_solver):
     assert tips[None] > 0.1 and tips[0.05] < 0.05 * 1.05
 
 
+def test_prescribed_decay_rate_moves_every_reachable_pole_and_names_the_rest():
+    """LQR with a prescribed degree of stability (decay_rate alpha, Anderson & Moore sec. 3.5) on
+    a flexible spinner with 0.2 % damped tip modes: every pole the torques can move lies inside
+    exp(-alpha dt) (the plain LQR leaves them near the unit circle); the four modes where the tips
+    move symmetrically (umbrella/saddle: no reaction on the hub) are out of reach and keep their
+    open-loop radius exp(-zeta w_f dt), w_f = 3 Omega (analytic); 5 deg of nutation then falls
+    below 0.1 deg sooner (measured 173 s -> 86 s at alpha = 0.02/s)."""
+    flex = flexible_spinner(zeta=0.002)
+    runs = {}
+    for alpha in (0.0, 0.02):
+        c = LQRNutation.design(flex, 1.0, q_transverse=1e2, q_spin=1e2, decay_rate=alpha,
+                               torque_max=1.0)
+        res = run_closed_loop(flex, c, 300.0, x0=flex.initial_state(5.0),
+                              actuators=Actuators(torque_max=1.0))
+        runs[alpha] = (c, res.metrics["nutation_decay_time_s"])
+    c0, c2 = runs[0.0][0], runs[0.02][0]
+    Om = 1.5 * 2 * np.pi / 60
+    slow = np.exp(-0.002 * 3 * Om * 1.0)
+    assert np.abs(c0.poles).max() == pytest.approx(slow, abs=1e-9)
+    assert np.abs(c2.reachable_poles).max() <= np.exp(-0.02) + 1e-12
+    assert c2.unreachable_poles.size == 4
+    assert np.allclose(np.abs(c2.unreachable_poles), slow, atol=1e-9)
+    assert c2.info()["unreachable_modes"] == 4
+    assert c2.info()["closed_loop_decay_rate_min"] >= 0.02 - 1e-12
+    assert runs[0.0][1] is not None and runs[0.02][1] is not None
+    assert runs[0.02][1] < 0.7 * runs[0.0][1]
+    with pytest.raises(ParameterError, match="decay_rate"):
+        LQRNutation.design(flex, 1.0, decay_rate=-0.01)
+
+
 def test_flexible_plant_nmpc_with_estimator(flex):
     """NMPC on a design model with unmeasured states: quaternion measured, the rest estimated."""
     ctrl = NonlinearMPC.design(flex, 2.0, horizon=8, target_axis=TARGET, torque_max=0.5,

@@ -169,7 +169,7 @@ def test_sailctrl_reduce_command_on_the_sail(tmp_path):
 def test_sailctrl_run_writes_one_report(tmp_path):
     """``sailctrl run``: reduce the coarse sail (held-out hub rates within 2 % of the full
     plant), export its C, run the LQG designed on the reduced model and the rate-feedback
-    baseline against the FE sail, and the 10 deg MPC
+    baseline against the FE sail (default sail, 2 deg; V-tether sail, 5 deg), and the 10 deg MPC
     re-pointing designed on the reduced model and on the rigid equivalent (default sail and
     V-tether sail); one report.
     The rigid design's weakness is measured, not assumed: it cannot see the film, and its
@@ -192,6 +192,13 @@ def test_sailctrl_run_writes_one_report(tmp_path):
         assert abs(n["initial_deg"] - 2.0) <= 1e-6          # the requested initial nutation
         assert max(n["torque_max_used"]) <= 0.2 + 1e-12     # inside the actuator bound
         assert n["final_deg"] < 0.5                         # damped in the FE sail
+    # the V-tether sail (default --nutation-t-final 1000 s): 5 deg below 0.1 deg, the LQG on
+    # the reduced model first (measured 546-571 s vs 708 s), same 0.2 N m bound
+    nl, nr = rep["nutation"]["lqr, V tethers"], rep["nutation"]["rate, V tethers"]
+    for n in (nl, nr):
+        assert abs(n["initial_deg"] - 5.0) <= 0.01 and n["decay_time_s"] is not None
+        assert max(n["torque_max_used"]) <= 0.2 + 1e-12
+    assert nl["decay_time_s"] < nr["decay_time_s"]
     rp = rep["repointing"]
     assert rp["rigid"]["tip_deflection_peak_m"] > 2.0 * rp["rigid"]["tip_deflection_bound_m"]
     assert rp["reduced"]["tip_deflection_peak_m"] < 1.25 * rp["reduced"]["tip_deflection_bound_m"]

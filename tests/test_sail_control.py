@@ -169,22 +169,27 @@ def test_reduced_lqg_with_hub_inertia_10_percent_off_and_noise(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["nutation_lqr_sail_vz", "nutation_rate_sail_vz"])
-def test_five_degrees_to_below_a_tenth_on_the_v_anchored_sail(tmp_path, name):
+def test_reduced_model_lqg_beats_the_rate_feedback_on_the_v_anchored_sail(tmp_path):
     """On the sail with V-anchored two-row center tethers (20 deg, 0.1 m, 0.5 N s/m), 5 deg of
     nutation falls below 0.1 deg and stays there (the vector measure, hold window 150 s) within
-    the 1500 s run, inside the 0.2 N m bound, against the FE sail.  Measured: LQG designed on the
-    film-frame reduced model (q_spin 300) 749 s / 26.4 N m s (875 s with the default BLAS
-    threads), rate feedback (gain 6) 708 s /
-    24.3 N m s (the baseline is the faster one).  On the default radial tethers neither gets
-    there (README)."""
-    s = design_job(name, tmp_path / name)
-    m = s["metrics"]
-    assert s["status"] == 0
-    assert m["nutation_initial_deg"] == pytest.approx(5.0, abs=0.01)
-    assert m["nutation_decay_time_s"] is not None and m["nutation_decay_time_s"] <= 1100.0
-    assert m["nutation_tail_rms_deg"] < 0.1
-    assert max(m["torque_max_used"]) <= 0.2 + 1e-12
+    the 1500 s run, inside the same 0.2 N m bound, against the FE sail, and the LQG designed on
+    the film-frame reduced model (decay_rate 0.003/s) gets there before the best rate feedback
+    (gain 6).  Measured: LQG 571 s / 25.1 N m s (546 s with the default BLAS threads: the last
+    crossing of 0.1 deg moves with round-off), rate feedback 708 s / 24.3 N m s.  On the default
+    radial tethers neither gets there (README)."""
+    m = {}
+    for name in ("nutation_lqr_sail_vz", "nutation_rate_sail_vz"):
+        s = design_job(name, tmp_path / name)
+        assert s["status"] == 0
+        m[name] = s["metrics"]
+        assert m[name]["nutation_initial_deg"] == pytest.approx(5.0, abs=0.01)
+        assert m[name]["nutation_decay_time_s"] is not None
+        assert m[name]["nutation_tail_rms_deg"] < 0.1
+        assert max(m[name]["torque_max_used"]) <= 0.2 + 1e-12
+    lqg, rate = m["nutation_lqr_sail_vz"], m["nutation_rate_sail_vz"]
+    assert rate["nutation_decay_time_s"] <= 1100.0
+    assert lqg["nutation_decay_time_s"] < 0.9 * rate["nutation_decay_time_s"]
+    assert lqg["torque_impulse_Nms"] < 1.25 * rate["torque_impulse_Nms"]
 
 
 @pytest.mark.slow
@@ -277,12 +282,13 @@ def test_rigid_design_mpc_breaks_the_tip_bound_on_the_v_anchored_sail(tmp_path):
 def test_v_anchored_lqg_with_hub_inertia_10_percent_off_and_noise(tmp_path):
     """Robustness on the V-tether sail: the LQG designed on the nominal reduced model, run against
     an FE sail with the hub inertia 10 % above the design and gyro/star-tracker noise (1e-4 rad/s,
-    1e-4 rad), still brings 5 deg below 0.1 deg to stay within the 1500 s run (measured 1018 s,
-    tail RMS 0.061 deg; nominal 749-875 s), inside the 0.2 N m bound."""
+    1e-4 rad), still brings 5 deg below 0.1 deg to stay within the 1500 s run (measured 623 s,
+    tail RMS 0.033 deg; nominal 546-571 s; 1018 s before decay_rate), inside the 0.2 N m
+    bound."""
     s = design_job("nutation_lqr_sail_vz_robust", tmp_path / "vzrob")
     m = s["metrics"]
     assert s["status"] == 0 and s["sensors"]["rate_noise"] > 0
     assert m["nutation_initial_deg"] == pytest.approx(5.0, abs=0.05)
-    assert m["nutation_decay_time_s"] is not None and m["nutation_decay_time_s"] <= 1350.0
+    assert m["nutation_decay_time_s"] is not None and m["nutation_decay_time_s"] <= 900.0
     assert m["nutation_tail_rms_deg"] < 0.1
     assert max(m["torque_max_used"]) <= 0.2 + 1e-12

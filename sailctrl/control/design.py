@@ -23,7 +23,7 @@ A controller file (TOML, validated on load; errors name the dotted key)::
     tip_deflection_max = 0.5       # m (MPC; ignored with a note when the model has no tips)
     [sensors]  rate_noise, attitude_noise, delay, seed
     [rate]     gain
-    [lqr]      q_transverse, q_spin, q_states, q_nutation, r, estimator, rate_noise,
+    [lqr]      q_transverse, q_spin, q_states, q_nutation, decay_rate, r, estimator, rate_noise,
                process_noise
     [mpc]      horizon, q_pointing, q_rate, r, terminal_weight, soft, slack_weight,
                output_max, point ("hub" | "momentum"), q_alignment,
@@ -142,6 +142,9 @@ CONTROLLER_SCHEMA = {
         "q_nutation": Field(float, default=0.0, nonnegative=True,
                             doc="weight on the nutation angle (transverse body angular "
                                 "momentum / |H|), 1/rad^2; needs body_angular_momentum"),
+        "decay_rate": Field(float, default=0.0, nonnegative=True,
+                            doc="prescribed degree of stability of the design model's "
+                                "closed loop, 1/s (LQR on exp(alpha dt) A)"),
         "r": Field(float, default=1.0, positive=True, doc="torque weight, 1/(N m)^2"),
         "estimator": Field(str, default="auto", check=_estimator, doc="Kalman filter use"),
         "rate_noise": Field(float, default=1e-4, positive=True, doc="KF gyro noise, rad/s"),
@@ -313,7 +316,7 @@ def build_controller(cfg, design_model, qp_settings=None):
         q = cfg["lqr"]
         return LQRNutation.design(design_model, dt, q_transverse=q["q_transverse"],
                                   q_spin=q["q_spin"], q_states=q["q_states"], r=q["r"],
-                                  q_nutation=q["q_nutation"],
+                                  q_nutation=q["q_nutation"], decay_rate=q["decay_rate"],
                                   estimator=q["estimator"], rate_noise=q["rate_noise"],
                                   process_noise=q["process_noise"], torque_max=b["torque_max"])
     m = cfg["mpc"]

@@ -75,6 +75,11 @@ class LQRNutation(Controller):
     kalman : KalmanFilter or None
     poles : ndarray
         Closed-loop discrete poles of the design model.
+    reachable_poles, unreachable_poles : ndarray
+        The poles split into those the torques move and the open-loop modes they cannot
+        reach (only found, and only factored out, with ``decay_rate > 0``).
+    decay_rate : float
+        The prescribed degree of stability, 1/s.
     """
 
     output_labels = ("wx", "wy", "wz")
@@ -92,12 +97,14 @@ class LQRNutation(Controller):
                                      "use estimator = 'kalman'")
             self._Cw_inv = np.linalg.inv(lin.C_w)
         self._u_prev = np.zeros(3)
-        self.poles = None
+        self.poles = self.reachable_poles = None
+        self.decay_rate = 0.0
+        self.unreachable_poles = np.zeros(0, complex)
 
     @classmethod
     def design(cls, model, dt, *, q_transverse=1.0, q_spin=1.0, q_states=1e-6, r=1.0,
-               q_nutation=0.0, estimator="auto", rate_noise=1e-4, process_noise=1e-5,
-               torque_max=None):
+               q_nutation=0.0, decay_rate=0.0, estimator="auto", rate_noise=1e-4,
+               process_noise=1e-5, torque_max=None):
         """Design on ``model`` (any plant with hub-rate outputs and torque inputs).
 
         Parameters
@@ -131,6 +138,8 @@ class LQRNutation(Controller):
             raise ParameterError(f"estimator must be 'auto', 'kalman' or 'none', got {estimator!r}")
         if not (np.isfinite(q_nutation) and q_nutation >= 0):
             raise ParameterError(f"q_nutation must be >= 0, got {q_nutation!r}")
+        if not (np.isfinite(decay_rate) and decay_rate >= 0):
+            raise ParameterError(f"decay_rate must be >= 0 (1/s), got {decay_rate!r}")
         lin = spin_linearization(model)
         tcols = [lin.input_labels.index(lab) for lab in HUB_TORQUES]
         Ad, Bd = lin.discretize(dt, part="rates")
@@ -144,7 +153,7 @@ class LQRNutation(Controller):
             CP = (np.eye(3) - np.outer(s, s)) @ C_H / H
             Q = Q + q_nutation * CP.T @ CP
         Q = 0.5 * (Q + Q.T)
-        K, _, E = ct.dlqr(Ad, Bd, Q, r * np.eye(3))
+        K, E, unreachable = _shifted_dlqr(Ad, Bd, Q, r * np.eye(3), np.exp(decay_rate * dt))
         determined = lin.C_w.shape == (3, 3) and np.linalg.cond(lin.C_w) < 1e8
         kf = None
         if estimator == "kalman" or (estimator == "auto" and not determined):
@@ -152,7 +161,9 @@ class LQRNutation(Controller):
             kf.B = kf.B[:, tcols]
             kf.D = kf.D[:, tcols]
         c = cls(dt, lin, K, kf, u_eq=lin.u_eq[tcols], torque_max=torque_max)
-        c.poles = np.asarray(E)
+        c.poles = np.concatenate([E, unreachable])
+        c.reachable_poles, c.unreachable_poles = E, unreachable
+        c.decay_rate = float(decay_rate)
         return c
 
     def reset(self, t0, y0):
@@ -175,7 +186,48 @@ class LQRNutation(Controller):
         return u
 
     def info(self):
+        poles = self.reachable_poles
         return {"controller": "lqr" if self.kalman is None else "lqg",
                 "gain_norm": float(np.linalg.norm(self.K, 2)),
                 "closed_loop_poles_abs_max": float(np.abs(self.poles).max())
-                if self.poles is not None else None}
+                if self.poles is not None else None,
+                "decay_rate": self.decay_rate,
+                "closed_loop_decay_rate_min": float(-np.log(np.abs(poles).max()) / self.dt)
+                if poles is not None else None,
+                "unreachable_modes": int(self.unreachable_poles.size)}
+
+
+#: PBH test: a mode whose left eigenvector sees the inputs less than this (relative) is
+#: taken as out of the torques' reach.
+UNREACHABLE_TOL = 1e-8
+
+
+def _shifted_dlqr(Ad, Bd, Q, R, a):
+    """Discrete LQR for ``(a Ad, a Bd)``: closed-loop poles within radius ``1/a``.
+
+    Modes the inputs cannot move (PBH: ``|w^T Bd| < UNREACHABLE_TOL |w| |Bd|`` for the
+    left eigenvector ``w``) and that the shift would push out of the unit circle make the
+    shifted Riccati equation unsolvable.  Those are factored out: with ``U`` an orthonormal
+    basis of their left eigenvectors (a left-invariant subspace: ``U^T x`` evolves on its own)
+    and ``C`` its orthogonal complement, the LQR is solved on ``(C^T Ad C, C^T Bd)`` and
+    ``K = K_c C^T``; the closed loop's poles are then those of the reduced loop and the
+    unreachable modes' own.  Returns ``(K, reachable_poles, unreachable_poles)``.
+    """
+    none = np.zeros(0, complex)
+    if a == 1.0:
+        K, _, E = ct.dlqr(Ad, Bd, Q, R)
+        return K, np.asarray(E), none
+    ev, W = np.linalg.eig(Ad.T)
+    seen = np.linalg.norm(W.conj().T @ Bd, axis=1) / np.linalg.norm(Bd)
+    bad = (seen < UNREACHABLE_TOL * np.linalg.norm(W, axis=0)) & (a * np.abs(ev) >= 1.0 - 1e-12)
+    if not bad.any():
+        K, _, _ = ct.dlqr(a * Ad, a * Bd, Q, R)
+        return K, np.linalg.eigvals(Ad - Bd @ K), none
+    Wu = W[:, bad]
+    U, sv, _ = np.linalg.svd(np.hstack([Wu.real, Wu.imag]), full_matrices=True)
+    k = int(np.sum(sv > 1e-10 * sv[0]))
+    C = U[:, k:]
+    Qc = C.T @ Q @ C
+    Ac, Bc = C.T @ Ad @ C, C.T @ Bd
+    Kc, _, _ = ct.dlqr(a * Ac, a * Bc, 0.5 * (Qc + Qc.T), R)
+    return Kc @ C.T, np.linalg.eigvals(Ac - Bc @ Kc), ev[bad]
