@@ -156,6 +156,8 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
         "nutation": {
             label: {"initial_deg": s["metrics"]["nutation_initial_deg"],
                     "final_deg": s["metrics"]["nutation_final_deg"],
+                    "t_final": s["metrics"]["t_final"],
+                    "plant_overrides": s["plant_overrides"],
                     "decay_time_s": s["metrics"]["nutation_decay_time_s"],
                     "tail_rms_deg": s["metrics"]["nutation_tail_rms_deg"],
                     "torque_impulse_Nms": s["torque_impulse_Nms"],

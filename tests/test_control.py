@@ -441,12 +441,55 @@ def test_prescribed_decay_rate_moves_every_reachable_pole_and_names_the_rest():
     assert np.abs(c2.reachable_poles).max() <= np.exp(-0.02) + 1e-12
     assert c2.unreachable_poles.size == 4
     assert np.allclose(np.abs(c2.unreachable_poles), slow, atol=1e-9)
-    assert c2.info()["unreachable_modes"] == 4
+    assert c2.info()["unreachable_slow_modes"] == 4
     assert c2.info()["closed_loop_decay_rate_min"] >= 0.02 - 1e-12
+    # the gain itself: eig(Ad - Bd K) is the reachable loop's poles and the unreachable ones
+    lin = spin_linearization(flex)
+    Ad, Bd = lin.discretize(1.0, part="rates")
+    E = np.linalg.eigvals(Ad - Bd @ c2.K)
+    assert np.allclose(np.sort(np.abs(E)),
+                       np.sort(np.abs(np.r_[c2.reachable_poles, c2.unreachable_poles])),
+                       atol=1e-9)
+    assert c2.info()["kalman_poles_abs_max"] < 1.0
     assert runs[0.0][1] is not None and runs[0.02][1] is not None
     assert runs[0.02][1] < 0.7 * runs[0.0][1]
-    with pytest.raises(ParameterError, match="decay_rate"):
-        LQRNutation.design(flex, 1.0, decay_rate=-0.01)
+    for bad in (-0.01, float("inf"), 6.0):          # 6/s at dt = 1 s: a radius of exp(-6)
+        with pytest.raises(ParameterError, match="decay_rate"):
+            LQRNutation.design(flex, 1.0, decay_rate=bad)
+
+
+def test_shifted_lqr_on_hidden_uncontrollable_block():
+    """_shifted_dlqr on a random 7-state system with an uncontrollable block (a pair at radius
+    0.999 and a real 0.99) hidden by a similarity transform: the block's eigenvalues come back
+    as the unreachable poles and the rest of eig(A - B K) lies inside 1/a; on the controllable
+    part alone it is python-control's dlqr on (a A, a B); a bound that cannot be met (two equal
+    oscillators, one driven: the eigenvector test cannot see it) is refused, and
+    LQRNutation.design names decay_rate."""
+    import control as ct
+    import scipy.linalg as sla
+    from sailctrl.control.nutation import _shifted_dlqr
+    rng = np.random.default_rng(3)
+    th = 0.3
+    osc = 0.999 * np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+    Ar = 0.6 * rng.standard_normal((4, 4))
+    Au = sla.block_diag(osc, [[0.99]])
+    A = np.block([[Ar, 0.3 * rng.standard_normal((4, 3))], [np.zeros((3, 4)), Au]])
+    B = np.vstack([rng.standard_normal((4, 2)), np.zeros((3, 2))])
+    T = rng.standard_normal((7, 7))
+    a = np.exp(0.05)
+    K, Er, Eu = _shifted_dlqr(T @ A @ np.linalg.inv(T), T @ B, np.eye(7), np.eye(2), a)
+    assert np.allclose(np.sort_complex(Eu), np.sort_complex(np.linalg.eigvals(Au)), atol=1e-9)
+    assert Er.size == 4 and np.abs(Er).max() <= 1.0 / a + 1e-12
+    E = np.linalg.eigvals(T @ A @ np.linalg.inv(T) - T @ B @ K)
+    assert np.allclose(np.sort(np.abs(E)), np.sort(np.abs(np.r_[Er, Eu])), atol=1e-9)
+    K1, E1, U1 = _shifted_dlqr(Ar, B[:4], np.eye(4), np.eye(2), a)
+    K0, _, _ = ct.dlqr(a * Ar, a * B[:4], np.eye(4), np.eye(2))
+    assert U1.size == 0 and np.allclose(K1, K0, atol=1e-12)
+    T2 = rng.standard_normal((4, 4))
+    A2 = T2 @ sla.block_diag(osc, osc) @ np.linalg.inv(T2)
+    B2 = T2 @ np.array([[1.0], [0.0], [0.0], [0.0]])
+    with pytest.raises(ValueError, match="cannot be met"):
+        _shifted_dlqr(A2, B2, np.eye(4), np.eye(1), a)
 
 
 def test_flexible_plant_nmpc_with_estimator(flex):

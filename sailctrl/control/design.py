@@ -143,8 +143,8 @@ CONTROLLER_SCHEMA = {
                             doc="weight on the nutation angle (transverse body angular "
                                 "momentum / |H|), 1/rad^2; needs body_angular_momentum"),
         "decay_rate": Field(float, default=0.0, nonnegative=True,
-                            doc="prescribed degree of stability of the design model's "
-                                "closed loop, 1/s (LQR on exp(alpha dt) A)"),
+                            doc="prescribed degree of stability of the state feedback on "
+                                "the design model, 1/s (LQR on exp(alpha dt) (A, B))"),
         "r": Field(float, default=1.0, positive=True, doc="torque weight, 1/(N m)^2"),
         "estimator": Field(str, default="auto", check=_estimator, doc="Kalman filter use"),
         "rate_noise": Field(float, default=1e-4, positive=True, doc="KF gyro noise, rad/s"),

@@ -74,10 +74,12 @@ class LQRNutation(Controller):
     lin : SpinLinearization
     kalman : KalmanFilter or None
     poles : ndarray
-        Closed-loop discrete poles of the design model.
+        Closed-loop discrete poles of the design model, ``eig(Ad - Bd K)``.
     reachable_poles, unreachable_poles : ndarray
-        The poles split into those the torques move and the open-loop modes they cannot
-        reach (only found, and only factored out, with ``decay_rate > 0``).
+        With ``decay_rate > 0``: the poles split into those of the loop the torques act on
+        and the open-loop modes out of their reach that are slower than the prescribed
+        decay (factored out).  With ``decay_rate = 0`` all poles are in ``reachable_poles``
+        and nothing is searched for.
     decay_rate : float
         The prescribed degree of stability, 1/s.
     """
@@ -126,6 +128,21 @@ class LQRNutation(Controller):
             Weighting the hub rates alone lets the LQR stop the hub while the film
             still carries transverse momentum: on a flexible craft the nutation then
             stays.  Needs a design model with ``body_angular_momentum(x)``.
+        decay_rate : float
+            Prescribed degree of stability ``alpha``, 1/s (Anderson & Moore, *Optimal
+            Control*, sec. 3.5): the LQR is solved for ``exp(alpha dt) (Ad, Bd)``, so every
+            pole of the state-feedback loop on the design model the torques can move lies
+            inside the circle of radius ``exp(-alpha dt)``: every such mode, the lightly
+            damped film modes included, decays at least as ``exp(-alpha t)``.  Rate weights
+            alone leave the film modes that the hub rates barely see at their open-loop
+            damping.  Modes out of the torques' reach (PBH) that are slower than that keep
+            their own decay; they are factored out of the Riccati equation (whose shifted
+            version would have no solution) and reported (``unreachable_poles``; the LQR on
+            the rest then drops their cross weights, the optimum of the shifted cost being
+            infinite).  A bound the design cannot meet (e.g. a repeated mode only partly
+            reachable) raises :class:`~sailctrl.errors.ParameterError`.  The Kalman filter
+            (LQG) is designed as without it; ``info()`` reports its slowest pole.  0
+            (default): plain LQR.
         estimator : {"auto", "kalman", "none"}
             ``"auto"``: a Kalman filter only when the gyro does not determine the state.
         rate_noise, process_noise : float
@@ -140,6 +157,9 @@ class LQRNutation(Controller):
             raise ParameterError(f"q_nutation must be >= 0, got {q_nutation!r}")
         if not (np.isfinite(decay_rate) and decay_rate >= 0):
             raise ParameterError(f"decay_rate must be >= 0 (1/s), got {decay_rate!r}")
+        if decay_rate * dt > 5.0:
+            raise ParameterError(f"decay_rate * dt must be <= 5 (a pole radius of exp(-5) per "
+                                 f"sample), got {decay_rate!r} * {dt!r}")
         lin = spin_linearization(model)
         tcols = [lin.input_labels.index(lab) for lab in HUB_TORQUES]
         Ad, Bd = lin.discretize(dt, part="rates")
@@ -153,7 +173,12 @@ class LQRNutation(Controller):
             CP = (np.eye(3) - np.outer(s, s)) @ C_H / H
             Q = Q + q_nutation * CP.T @ CP
         Q = 0.5 * (Q + Q.T)
-        K, E, unreachable = _shifted_dlqr(Ad, Bd, Q, r * np.eye(3), np.exp(decay_rate * dt))
+        a = float(np.exp(decay_rate * dt))
+        try:
+            K, E, unreachable = _shifted_dlqr(Ad, Bd, Q, r * np.eye(3), a)
+        except (np.linalg.LinAlgError, ValueError, ct.ControlArgument) as exc:
+            raise ParameterError(f"decay_rate = {decay_rate!r}: {exc}") from None
+        E_all = np.linalg.eigvals(Ad - Bd @ K)
         determined = lin.C_w.shape == (3, 3) and np.linalg.cond(lin.C_w) < 1e8
         kf = None
         if estimator == "kalman" or (estimator == "auto" and not determined):
@@ -161,7 +186,7 @@ class LQRNutation(Controller):
             kf.B = kf.B[:, tcols]
             kf.D = kf.D[:, tcols]
         c = cls(dt, lin, K, kf, u_eq=lin.u_eq[tcols], torque_max=torque_max)
-        c.poles = np.concatenate([E, unreachable])
+        c.poles = E_all
         c.reachable_poles, c.unreachable_poles = E, unreachable
         c.decay_rate = float(decay_rate)
         return c
@@ -186,15 +211,24 @@ class LQRNutation(Controller):
         return u
 
     def info(self):
-        poles = self.reachable_poles
+        """Gain norm, slowest closed-loop poles (all; those the torques act on, as a decay
+        rate in 1/s), the prescribed ``decay_rate``, the count of slower modes out of reach
+        (``unreachable_slow_modes``, searched only with ``decay_rate > 0``) and the Kalman
+        filter's slowest error pole."""
+        poles = self.reachable_poles if self.reachable_poles is not None else self.poles
+        kf = None
+        if self.kalman is not None:
+            ev = np.linalg.eigvals(self.kalman.A - self.kalman.L @ self.kalman.C)
+            kf = float(np.abs(ev).max())
         return {"controller": "lqr" if self.kalman is None else "lqg",
                 "gain_norm": float(np.linalg.norm(self.K, 2)),
                 "closed_loop_poles_abs_max": float(np.abs(self.poles).max())
                 if self.poles is not None else None,
                 "decay_rate": self.decay_rate,
                 "closed_loop_decay_rate_min": float(-np.log(np.abs(poles).max()) / self.dt)
-                if poles is not None else None,
-                "unreachable_modes": int(self.unreachable_poles.size)}
+                if poles is not None and np.size(poles) else None,
+                "unreachable_slow_modes": int(self.unreachable_poles.size),
+                "kalman_poles_abs_max": kf}
 
 
 #: PBH test: a mode whose left eigenvector sees the inputs less than this (relative) is
@@ -211,7 +245,9 @@ def _shifted_dlqr(Ad, Bd, Q, R, a):
     basis of their left eigenvectors (a left-invariant subspace: ``U^T x`` evolves on its own)
     and ``C`` its orthogonal complement, the LQR is solved on ``(C^T Ad C, C^T Bd)`` and
     ``K = K_c C^T``; the closed loop's poles are then those of the reduced loop and the
-    unreachable modes' own.  Returns ``(K, reachable_poles, unreachable_poles)``.
+    unreachable modes' own.  Returns ``(K, reachable_poles, unreachable_poles)``; raises
+    ValueError when the reachable loop misses the radius (a repeated mode reached only in part
+    escapes the eigenvector test, and the Riccati solver then returns a non-stabilizing gain).
     """
     none = np.zeros(0, complex)
     if a == 1.0:
@@ -222,7 +258,7 @@ def _shifted_dlqr(Ad, Bd, Q, R, a):
     bad = (seen < UNREACHABLE_TOL * np.linalg.norm(W, axis=0)) & (a * np.abs(ev) >= 1.0 - 1e-12)
     if not bad.any():
         K, _, _ = ct.dlqr(a * Ad, a * Bd, Q, R)
-        return K, np.linalg.eigvals(Ad - Bd @ K), none
+        return _checked(K, np.linalg.eigvals(Ad - Bd @ K), none, a)
     Wu = W[:, bad]
     U, sv, _ = np.linalg.svd(np.hstack([Wu.real, Wu.imag]), full_matrices=True)
     k = int(np.sum(sv > 1e-10 * sv[0]))
@@ -230,4 +266,14 @@ def _shifted_dlqr(Ad, Bd, Q, R, a):
     Qc = C.T @ Q @ C
     Ac, Bc = C.T @ Ad @ C, C.T @ Bd
     Kc, _, _ = ct.dlqr(a * Ac, a * Bc, 0.5 * (Qc + Qc.T), R)
-    return Kc @ C.T, np.linalg.eigvals(Ac - Bc @ Kc), ev[bad]
+    return _checked(Kc @ C.T, np.linalg.eigvals(Ac - Bc @ Kc), ev[bad], a)
+
+
+def _checked(K, E, unreachable, a):
+    """``(K, E, unreachable)`` if the loop the torques act on meets the radius ``1/a``."""
+    reach = float(np.abs(E).max()) if E.size else 0.0
+    if reach > (1.0 + 1e-9) / a or not np.all(np.isfinite(K)):
+        raise ValueError(f"the prescribed decay cannot be met: a closed-loop pole of radius "
+                         f"{reach:.6g} > {1.0 / a:.6g} (a mode the inputs reach only in part, "
+                         f"e.g. a repeated one?)")
+    return K, E, unreachable
