@@ -4,8 +4,9 @@ Runs (or, with ``--reuse``, reads) the design jobs of the V-tether sail's contro
 plots them side by side:
 
 * ``sail_repointing.png`` -- the 10 deg re-pointing: linear MPC designed on the reduced model
-  (``attitude_mpc``), on the rigid equivalent (``attitude_mpc_rigid``) and nonlinear MPC on the
-  reduced model (``..._vz_nmpc``): the angular momentum's and the hub axis' pointing errors, the
+  (``attitude_mpc``), on the rigid equivalent (``attitude_mpc_rigid``), on the full FE sail
+  linearized (``attitude_mpc_full``, the offline reference) and nonlinear MPC on the reduced
+  model (``..._vz_nmpc``): the angular momentum's and the hub axis' pointing errors, the
   largest tip deflection against its 0.5 m bound, the torque.
 * ``sail_nutation.png`` -- 5 deg nutation damping: the LQG designed on the reduced model
   (``nutation_lqr_sail_vz``) against the rate-feedback baseline (``nutation_rate_sail_vz``),
@@ -13,7 +14,7 @@ plots them side by side:
   nutation (angle of H in hub axes from the spin axis) and the torque.
 
 Run: ``python examples/sail_control_figures.py [--out out/control] [--figures docs/figures]
-[--reuse]`` (about 7 minutes on 2 cores: seven closed loops of 800-1500 s against the FE sail and
+[--reuse]`` (about 8 minutes on 2 cores: eight closed loops of 800-1500 s against the FE sail and
 one compile of the nonlinear MPC's stage functions).
 """
 
@@ -33,7 +34,8 @@ from sailctrl.control.design import design_job  # noqa: E402
 
 REPOINT = {"attitude_mpc": "linear MPC on the reduced model",
            "attitude_mpc_rigid": "linear MPC on the rigid equivalent",
-           "attitude_mpc_sail_vz_nmpc": "nonlinear MPC (RTI) on the reduced model"}
+           "attitude_mpc_sail_vz_nmpc": "nonlinear MPC (RTI) on the reduced model",
+           "attitude_mpc_full": "linear MPC on the full FE model (linearized)"}
 NUTATION = {"nutation_lqr_sail_vz": "LQG on the reduced model",
             "nutation_rate_sail_vz": "rate feedback (baseline)",
             "nutation_lqr_sail_vz_robust": "LQG, hub +10 %, noise",

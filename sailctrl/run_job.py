@@ -9,7 +9,8 @@ reduced model vs the rate-feedback baseline (``controllers/nutation_lqr_sail.tom
 model and on the rigid equivalent, on the default sail (``attitude_mpc_sail*.toml``: it does not
 re-point) and on the sail with V-anchored tethers pointing the angular momentum
 (``attitude_mpc.toml``, ``attitude_mpc_rigid.toml``: it does), there also by nonlinear MPC on the reduced model
-(``attitude_mpc_sail_vz_nmpc.toml``: compiled real-time iteration) -> ``report.json`` and
+(``attitude_mpc_sail_vz_nmpc.toml``: compiled real-time iteration) and by linear MPC on the full
+FE sail linearized (``attitude_mpc_full.toml``, the offline reference) -> ``report.json`` and
 ``report.md`` listing every figure.
 """
 
@@ -73,10 +74,10 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
     repoint_t_final : float
         Horizon (s) of the re-pointing of the angular momentum on the sail with V-anchored
         two-row center tethers (``controllers/attitude_mpc.toml``,
-        ``attitude_mpc_rigid.toml`` and the nonlinear MPC
-        ``attitude_mpc_sail_vz_nmpc.toml``, their reduced model built from cached runs, about
-        20 s the first time; the nonlinear MPC's stage functions compiled once, about 60 s);
-        0 leaves them out.
+        ``attitude_mpc_rigid.toml``, the nonlinear MPC ``attitude_mpc_sail_vz_nmpc.toml`` and
+        the offline reference on the full FE sail linearized, ``attitude_mpc_full.toml``;
+        their reduced model built from cached runs, about 20 s the first time; the nonlinear
+        MPC's stage functions compiled once, about 60 s); 0 leaves them out.
     nutation_t_final : float
         Horizon (s) of the 5 deg nutation damping on the V-tether sail: the LQG designed on
         its reduced model (``controllers/nutation_lqr_sail_vz.toml``, measured below 0.1 deg
@@ -139,7 +140,9 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
         for label, name, d in (("reduced, V tethers", "attitude_mpc", "mpc_vz"),
                                ("rigid, V tethers", "attitude_mpc_rigid", "mpc_vz_rigid"),
                                ("reduced, V tethers, nonlinear MPC", "attitude_mpc_sail_vz_nmpc",
-                                "mpc_vz_nmpc")):
+                                "mpc_vz_nmpc"),
+                               ("full model (linearized), V tethers", "attitude_mpc_full",
+                                "mpc_vz_full")):
             vz = {**load_controller(name)["plant"]["overrides"], "mesh.n": mesh_n}
             mpc_dirs[label] = d
             mpc[label] = design_job(name, out / mpc_dirs[label],

@@ -215,16 +215,18 @@ def test_reduced_mpc_repoints_the_angular_momentum_of_the_v_anchored_sail(tmp_pa
 
 
 @pytest.mark.slow
-def test_full_model_reference_mpc_does_what_the_reduced_design_does(tmp_path):
-    """The offline reference (attitude_mpc_full.toml: the same MPC designed on the 36-shape model,
-    85 states, the full model's stand-in) re-points as the 12-shape design does (measured: H
-    592 vs 570 s, tips 0.527 vs 0.543 m, 54.5 vs 53.2 N m s)."""
+def test_full_model_reference_mpc_repoints_and_keeps_the_tip_bound(tmp_path):
+    """The offline reference (attitude_mpc_full.toml: the same MPC designed on the full FE sail
+    linearized about its spinning equilibrium, every DOF kept, 414 states) re-points as the
+    12-shape design does and keeps the tips nearer their soft bound, as the full model
+    predicts them (measured: H 624 vs 570 s, tips 0.502 vs 0.543 m, 57.1 vs 53.2 N m s)."""
     s = design_job("attitude_mpc_full", tmp_path / "full")
     m = s["metrics"]
-    assert s["status"] == 0 and s["design_model"] == "reduced:36"
+    assert s["status"] == 0 and s["design_model"] == "linearized"
     assert m["pointing_momentum_settling_time_s"] is not None
     assert m["pointing_momentum_settling_time_s"] < 700.0
-    assert m["tip_deflection_peak_m"] < 1.2 * 0.5
+    assert m["pointing_momentum_final_error_deg"] < 0.5
+    assert m["tip_deflection_peak_m"] < 1.05 * 0.5
     assert 31.0 < m["torque_impulse_Nms"] < 120.0
 
 

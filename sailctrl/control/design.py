@@ -12,8 +12,10 @@ A controller file (TOML, validated on load; errors name the dotted key)::
     model = "plant"                # "plant" (the plant itself), a model name or file,
                                    # "reduced:<order>" (plant.reduced_model(order=...) if the
                                    # plant has one, else balanced truncation of the plant),
-                                   # "rom:<dir>" (a saved reduced model) or "rigid" (the
+                                   # "rom:<dir>" (a saved reduced model), "rigid" (the
                                    # plant frozen into one rigid body: rigid_equivalent)
+                                   # or "linearized" (the FE plant linearized about its
+                                   # spinning equilibrium, every DOF: linearized_plant)
     [run]
     t_final = 400.0                # s
     dt = 1.0                       # controller sample time, s
@@ -104,11 +106,12 @@ CONTROLLER_SCHEMA = {
     },
     "design": {
         "model": Field(str, default="plant", check=_design_model,
-                       doc="'plant', a model name/file, 'reduced:<order>', 'rom:<dir>' "
-                           "or 'rigid'"),
+                       doc="'plant', a model name/file, 'reduced:<order>', 'rom:<dir>', "
+                           "'rigid' or 'linearized'"),
         "overrides": Field(dict, default={}, doc="dotted overrides of a named design model"),
         "plant_overrides": Field(dict, default=None,
-                                 doc="'reduced:<order>' and 'rigid': build the design model "
+                                 doc="'reduced:<order>', 'rigid' and 'linearized': build the "
+                                     "design model "
                                      "from plant.model with these overrides instead of the "
                                      "closed-loop plant (robustness: design on the nominal "
                                      "plant, run against a perturbed one)"),
@@ -291,6 +294,11 @@ def resolve_design_model(cfg, plant):
             return plant.reduced_model(order=order)
         from ..reduction import balanced_truncation
         return balanced_truncation(plant, order=order)
+    if spec == "linearized":
+        from ..sail.linearized import linearized_plant
+        if cfg["design"].get("plant_overrides") is not None:
+            plant = load_model(cfg["plant"]["model"], **cfg["design"]["plant_overrides"])
+        return linearized_plant(plant)
     if spec.startswith("rom:"):
         from ..export.files import load_rom
         d = Path(spec.split(":", 1)[1])

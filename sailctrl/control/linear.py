@@ -181,6 +181,9 @@ def spin_linearization(sys, x_eq=None, u_eq=None, *, tol=1e-6, strict=True):
     >>> lin.A.shape, round(lin.spin_rate, 4)
     ((6, 6), 0.1571)
     """
+    own = getattr(sys, "spin_linearization", None)
+    if callable(own) and x_eq is None and u_eq is None:
+        return own()                  # a model that is its own linearization (linearized FE)
     xo, uo = operating_point(sys)
     x_eq = xo if x_eq is None else np.asarray(x_eq, dtype=float)
     u_eq = uo if u_eq is None else np.asarray(u_eq, dtype=float)
