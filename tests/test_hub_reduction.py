@@ -216,7 +216,7 @@ def test_sailctrl_run_writes_one_report(tmp_path):
     vzn = rp["reduced, V tethers, nonlinear MPC"]
     assert vzn["momentum_settling_time_s"] is not None and vzn["momentum_final_error_deg"] < 0.5
     assert vzn["tip_deflection_peak_m"] < 1.25 * vzn["tip_deflection_bound_m"]
-    # and on the full FE sail linearized, the offline reference (measured 624 s, tips 0.502 m)
+    # and on the full FE sail linearized, the offline reference (measured 624 s, tips 0.501 m)
     vzf = rp["full model (linearized), V tethers"]
     assert vzf["design_model"] == "linearized"
     assert vzf["momentum_settling_time_s"] is not None and vzf["momentum_final_error_deg"] < 0.5

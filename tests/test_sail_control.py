@@ -219,7 +219,7 @@ def test_full_model_reference_mpc_repoints_and_keeps_the_tip_bound(tmp_path):
     """The offline reference (attitude_mpc_full.toml: the same MPC designed on the full FE sail
     linearized about its spinning equilibrium, every DOF kept, 414 states) re-points as the
     12-shape design does and keeps the tips nearer their soft bound, as the full model
-    predicts them (measured: H 624 vs 570 s, tips 0.502 vs 0.543 m, 57.1 vs 53.2 N m s)."""
+    predicts them (measured: H 624 vs 570 s, tips 0.501 vs 0.543 m, 57.0 vs 53.2 N m s)."""
     s = design_job("attitude_mpc_full", tmp_path / "full")
     m = s["metrics"]
     assert s["status"] == 0 and s["design_model"] == "linearized"

@@ -57,7 +57,9 @@ class LinearizedSpinningPlant:
         Relative sizes that must be round-off: ``rigid_invariance`` (the rigid motions'
         subspace mapped out of itself by the dynamics), ``outputs_rigid`` (outputs seen
         by a rigid motion), ``attitude_kinematics`` (the quaternion output's rate against
-        ``dw - w_eq x phi``; the hub is a stiff, not a rigid, cluster).
+        ``dw - w_eq x phi``; round-off with the hub cluster rigid), ``momentum_balance``
+        (``|C_H B - I|``: a hub torque changes the body angular momentum at its own rate;
+        round-off for the whole tangent, not for its stable part).
     dof : int
         Degrees of freedom of the plant.
     """
@@ -111,7 +113,7 @@ class LinearizedSpinningPlant:
 
     def __repr__(self):
         return (f"LinearizedSpinningPlant({self.name!r}: {self.dof} DOF -> "
-                f"{self.nstates} states)")
+                f"{self.lin.nstates} states)")
 
 
 def _rigid_subspace(r, a_axes, om):
@@ -157,7 +159,7 @@ def _stable_part(A, B, C, tol):
     return T11, Bs, (C @ Q1, Q1), np.linalg.eigvals(T22)
 
 
-def linearized_plant(plant, *, fd_step=1e-7, keep_unstable=True, unstable_tol=1e-6):
+def linearized_plant(plant, *, keep_unstable=True, unstable_tol=1e-6):
     """Linearize a spinning finite-element sail about its equilibrium, every DOF kept.
 
     Parameters
@@ -165,8 +167,6 @@ def linearized_plant(plant, *, fd_step=1e-7, keep_unstable=True, unstable_tol=1e
     plant : sailctrl.sail.SailPlant
         3-D plant spinning about inertial +z at ``plant.x_eq`` (``sailctrl.load_model``),
         inputs the hub torques (solar pressure off: it depends on the attitude).
-    fd_step : float
-        Central-difference step (m, m/s) of the hub-axes angular momentum's rows.
     keep_unstable : bool
         Keep poles with a real part above ``unstable_tol`` (1/s; the default), or remove them
         (``False``: the stable part of the additive decomposition, every other pole exact).
@@ -177,8 +177,10 @@ def linearized_plant(plant, *, fd_step=1e-7, keep_unstable=True, unstable_tol=1e
         keeps the hub-film offset at micrometres over 600 s).  Measured on the 10 deg
         re-pointing: the MPC designed on the whole tangent works (H within 0.5 deg from
         624 s), the one on its stable part does not (H still 10.6 deg off at 200 s, tips at
-        0.96 m): the direction matters to the controlled motion, so it is kept.  The removed
-        poles are in ``checks`` and ``lin.notes``.
+        0.96 m): the pole sits next to the spin's zero mode with large residues, so dropping
+        it breaks the momentum balance (``checks["momentum_balance"]`` = ``|C_H B - I|``
+        about 5 instead of round-off).  So it is kept.  The removed poles are in ``checks``
+        and ``lin.notes``.
     Returns
     -------
     LinearizedSpinningPlant
@@ -190,10 +192,13 @@ def linearized_plant(plant, *, fd_step=1e-7, keep_unstable=True, unstable_tol=1e
     if getattr(plant, "srp", None) is not None:
         raise ParameterError("linearized_plant: solar pressure makes the dynamics depend on "
                              "the attitude; switch it off (srp.enabled = false)")
-    if len(plant.input_labels) != s.ninputs:
-        raise ParameterError(f"linearized_plant: inputs {list(plant.input_labels)} are not all "
-                             f"structure inputs")
+    if len(plant.input_labels) != s.ninputs or any(i.kind != "torque" for i in s.inputs):
+        raise ParameterError(f"linearized_plant: the inputs must all be hub torques (a force "
+                             f"fixed in inertial axes is not one in the spinning frame), got "
+                             f"{[(i.name, i.kind) for i in s.inputs]}")
     N, om = s.ndof, float(plant.omega)
+    if not (np.isfinite(om) and om > 0):
+        raise ParameterError(f"plant.omega must be a spin rate > 0 rad/s, got {om!r}")
     x_eq = np.asarray(plant.x_eq, float)
     q_eq, v_eq = x_eq[:N], x_eq[N:]
     ez = np.array([0.0, 0.0, 1.0])
@@ -267,8 +272,11 @@ def linearized_plant(plant, *, fd_step=1e-7, keep_unstable=True, unstable_tol=1e
     Ti = np.linalg.inv(T)
     Pi = Ti[9:]                                             # rho = Pi z, Pi S = 0
     A_r, B_r = Pi @ A @ Zc, Pi @ B
-    scaleA = np.abs(A).max()
-    inv_err = np.abs(Pi @ A @ S).max() / scaleA
+    inv_err = np.abs(Pi @ A @ S).max() / np.abs(A @ S).max()
+    if inv_err > 1e-5:
+        raise ParameterError(f"plant.x_eq is not a relative equilibrium spinning at plant.omega: "
+                             f"the rigid motions are not a motion of the linearization (relative "
+                             f"violation {inv_err:.3g})")
     keep = [i for i, lab in enumerate(labels) if lab not in QUAT]
     Cy = Crot[keep]
     out_err = np.abs(Cy @ S).max() / max(np.abs(Cy).max(), 1e-300)
@@ -315,16 +323,21 @@ def linearized_plant(plant, *, fd_step=1e-7, keep_unstable=True, unstable_tol=1e
                             [labels[i] for i in keep], list(plant.input_labels), y_eq[keep],
                             u_eq, w_eq, omega, w_eq / omega, np.arange(4, 4 + nr), q_full,
                             C_w, notes)
-    # body angular momentum rows by central differences along the complement
-    def h_body(z):
-        x = x_eq + G @ z
-        return plant.hub_rotation(x).T @ s.angular_momentum(x)
-    H_eq = h_body(np.zeros(2 * nr2))
-    C_Hz = np.zeros((3, Zc.shape[1]))
-    for j in range(Zc.shape[1]):
-        e = fd_step * Zc[:, j]
-        C_Hz[:, j] = (h_body(e) - h_body(-e)) / (2.0 * fd_step)
-    C_H = C_Hz @ Zs
+    # body angular momentum rows, exact: H_b = R^T H_in, R = R0 (I + [phi x])
+    mnode = ca.DM(s.node_mass.reshape(1, -1))
+    Qs, Vs = ca.reshape(xs[:N], 3, N // 3), ca.reshape(xs[N:], 3, N // 3)
+    cs = ca.mtimes(Qs, mnode.T) / float(np.sum(s.node_mass))
+    rs = Qs - ca.repmat(cs, 1, N // 3)
+    Hs = ca.vertcat(ca.mtimes(rs[1, :] * Vs[2, :] - rs[2, :] * Vs[1, :], mnode.T),
+                    ca.mtimes(rs[2, :] * Vs[0, :] - rs[0, :] * Vs[2, :], mnode.T),
+                    ca.mtimes(rs[0, :] * Vs[1, :] - rs[1, :] * Vs[0, :], mnode.T))
+    Hfun = ca.Function("H", [xs], [Hs, ca.jacobian(Hs, xs)])
+    H_in, Hr = (np.asarray(v) for v in Hfun(x_eq))
+    H_eq = R0.T @ H_in.ravel()
+    C_H = (R0.T @ Hr @ G + skew(H_eq) @ C_phi) @ Zc @ Zs
+    bal = float(np.abs(C_H @ B_r - np.eye(s.ninputs)).max())
     checks = {"rigid_invariance": float(inv_err), "outputs_rigid": float(out_err),
-              "attitude_kinematics": float(kin_err), "removed_unstable_poles": removed.tolist()}
+              "attitude_kinematics": float(kin_err), "momentum_balance": bal,
+              "removed_unstable_poles": [complex(p) if abs(np.imag(p)) > 0 else float(np.real(p))
+                                         for p in removed]}
     return LinearizedSpinningPlant(lin, C_H, H_eq, q0, f"{plant.name}_linearized", N, checks)
