@@ -119,14 +119,19 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
            "rate": design_job("nutation_rate_sail", out / "rate", overrides=over,
                               progress=progress)}
     nut_dirs = {"lqr": "lqr", "rate": "rate"}
-    if nutation_t_final > 0:
-        for label, name, d in (("lqr, V tethers", "nutation_lqr_sail_vz", "lqr_vz"),
-                               ("rate, V tethers", "nutation_rate_sail_vz", "rate_vz")):
+
+    def on_v_sail(runs, t_final, summaries, dirs):
+        """Design jobs on their own (V-tether) plant at this mesh, ``t_final`` seconds."""
+        for label, name, d in runs:
             vz = {**load_controller(name)["plant"]["overrides"], "mesh.n": mesh_n}
-            nut_dirs[label] = d
-            nut[label] = design_job(name, out / d, overrides={"plant.overrides": vz,
-                                                              "run.t_final": nutation_t_final},
-                                    progress=progress)
+            dirs[label] = d
+            summaries[label] = design_job(name, out / d, overrides={"plant.overrides": vz,
+                                                                   "run.t_final": t_final},
+                                          progress=progress)
+    if nutation_t_final > 0:
+        on_v_sail((("lqr, V tethers", "nutation_lqr_sail_vz", "lqr_vz"),
+                   ("rate, V tethers", "nutation_rate_sail_vz", "rate_vz")),
+                  nutation_t_final, nut, nut_dirs)
     mpc, mpc_dirs = {}, {}     # label -> summary, label -> its output directory
     if mpc_t_final > 0:
         for label, name, extra in (("reduced", "attitude_mpc_sail", {"design.model":
@@ -137,18 +142,12 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
                                     overrides={**over, **extra, "run.t_final": mpc_t_final},
                                     progress=progress)
     if repoint_t_final > 0:
-        for label, name, d in (("reduced, V tethers", "attitude_mpc", "mpc_vz"),
-                               ("rigid, V tethers", "attitude_mpc_rigid", "mpc_vz_rigid"),
-                               ("reduced, V tethers, nonlinear MPC", "attitude_mpc_sail_vz_nmpc",
-                                "mpc_vz_nmpc"),
-                               ("full model (linearized), V tethers", "attitude_mpc_full",
-                                "mpc_vz_full")):
-            vz = {**load_controller(name)["plant"]["overrides"], "mesh.n": mesh_n}
-            mpc_dirs[label] = d
-            mpc[label] = design_job(name, out / mpc_dirs[label],
-                                    overrides={"plant.overrides": vz,
-                                               "run.t_final": repoint_t_final},
-                                    progress=progress)
+        on_v_sail((("reduced, V tethers", "attitude_mpc", "mpc_vz"),
+                   ("rigid, V tethers", "attitude_mpc_rigid", "mpc_vz_rigid"),
+                   ("reduced, V tethers, nonlinear MPC", "attitude_mpc_sail_vz_nmpc",
+                    "mpc_vz_nmpc"),
+                   ("full model (linearized), V tethers", "attitude_mpc_full", "mpc_vz_full")),
+                  repoint_t_final, mpc, mpc_dirs)
 
     report = {
         "plant": {"model": "ikaros", "mesh.n": mesh_n, "dof": plant.ndof},

@@ -284,7 +284,7 @@ def resolve_design_model(cfg, plant):
     if spec == "plant":
         return plant
     if cfg["design"].get("plant_overrides") is not None and (
-            spec == "rigid" or spec.startswith("reduced:")):
+            spec in ("rigid", "linearized") or spec.startswith("reduced:")):
         plant = load_model(cfg["plant"]["model"], **cfg["design"]["plant_overrides"])
     if spec == "rigid":
         return rigid_equivalent(plant)
@@ -296,8 +296,6 @@ def resolve_design_model(cfg, plant):
         return balanced_truncation(plant, order=order)
     if spec == "linearized":
         from ..sail.linearized import linearized_plant
-        if cfg["design"].get("plant_overrides") is not None:
-            plant = load_model(cfg["plant"]["model"], **cfg["design"]["plant_overrides"])
         return linearized_plant(plant)
     if spec.startswith("rom:"):
         from ..export.files import load_rom

@@ -30,17 +30,13 @@ import scipy.linalg as sla
 
 from ..control.linear import RATES, NONSMOOTH, SpinLinearization, skew
 from ..errors import ParameterError
-from .modes import damping_matrix
+from ..plants.rigid import quat_multiply
+from .modes import damping_matrix, spin_cross_matrix
+from .plant import angular_momentum_expr
 
 __all__ = ["LinearizedSpinningPlant", "linearized_plant"]
 
 QUAT = ("q0", "q1", "q2", "q3")
-
-
-def _quat_mul(p, q):
-    w0, v0 = p[0], np.asarray(p[1:])
-    w1, v1 = q[0], np.asarray(q[1:])
-    return np.r_[w0 * w1 - v0 @ v1, w0 * v1 + w1 * v0 + np.cross(v0, v1)]
 
 
 class LinearizedSpinningPlant:
@@ -103,7 +99,7 @@ class LinearizedSpinningPlant:
         q, rho, du = self._split(x, u)
         lin = self.lin
         w = lin.w_eq + lin.C_w @ rho
-        qd = 0.5 * _quat_mul(q, np.r_[0.0, w])
+        qd = 0.5 * quat_multiply(q, np.r_[0.0, w])
         return np.r_[qd, lin.A[3:, 3:] @ rho + lin.B[3:] @ du]
 
     def output(self, t, x, u=None):
@@ -227,9 +223,7 @@ def linearized_plant(plant, *, keep_unstable=True, unstable_tol=1e-6):
     K = (0.5 * (K + K.T)).toarray()
     Pm = np.ones(N)
     Pm[2::3] = 0.0
-    Jz = np.zeros((N, N))
-    ix, iy = 3 * np.arange(N // 3), 3 * np.arange(N // 3) + 1
-    Jz[ix, iy], Jz[iy, ix] = -1.0, 1.0                     # v -> e_z x v per node
+    Jz = spin_cross_matrix(N // 3).toarray()               # v -> e_z x v per node
     Cd = damping_matrix(s, q_eq).toarray()
     Mr = Gam.T @ (m[:, None] * Gam)
     Kr = Gam.T @ (K - np.diag(om * om * m * Pm)) @ Gam
@@ -259,12 +253,12 @@ def linearized_plant(plant, *, keep_unstable=True, unstable_tol=1e-6):
     R0 = plant.hub_rotation(x_eq)                           # body -> inertial
     # phi (body axes) = 2 vec(q_eq^* dq)
     conj = np.r_[q0[0], -q0[1:]]
-    Lq = np.stack([_quat_mul(conj, e)[1:] for e in np.eye(4)], axis=1) * 2.0
+    Lq = np.stack([quat_multiply(conj, e)[1:] for e in np.eye(4)], axis=1) * 2.0
     C_phi = Lq @ Crot[qi]
     # rigid motions and a complement
     c = s.centre_of_mass(q_eq)
     S_full = _rigid_subspace(X - c, [R0[:, k] for k in range(3)], om)
-    S, res, *_ = np.linalg.lstsq(Gam2, S_full, rcond=None)
+    S = np.linalg.lstsq(Gam2, S_full, rcond=None)[0]
     if np.abs(Gam2 @ S - S_full).max() > 1e-9 * np.abs(S_full).max():
         raise ParameterError("linearized_plant: the rigid motions do not keep the hub rigid")
     Zc = sla.null_space(S.T)
@@ -324,13 +318,8 @@ def linearized_plant(plant, *, keep_unstable=True, unstable_tol=1e-6):
                             u_eq, w_eq, omega, w_eq / omega, np.arange(4, 4 + nr), q_full,
                             C_w, notes)
     # body angular momentum rows, exact: H_b = R^T H_in, R = R0 (I + [phi x])
-    mnode = ca.DM(s.node_mass.reshape(1, -1))
-    Qs, Vs = ca.reshape(xs[:N], 3, N // 3), ca.reshape(xs[N:], 3, N // 3)
-    cs = ca.mtimes(Qs, mnode.T) / float(np.sum(s.node_mass))
-    rs = Qs - ca.repmat(cs, 1, N // 3)
-    Hs = ca.vertcat(ca.mtimes(rs[1, :] * Vs[2, :] - rs[2, :] * Vs[1, :], mnode.T),
-                    ca.mtimes(rs[2, :] * Vs[0, :] - rs[0, :] * Vs[2, :], mnode.T),
-                    ca.mtimes(rs[0, :] * Vs[1, :] - rs[1, :] * Vs[0, :], mnode.T))
+    Hs = angular_momentum_expr(ca.reshape(xs[:N], 3, N // 3), ca.reshape(xs[N:], 3, N // 3),
+                               s.node_mass)
     Hfun = ca.Function("H", [xs], [Hs, ca.jacobian(Hs, xs)])
     H_in, Hr = (np.asarray(v) for v in Hfun(x_eq))
     H_eq = R0.T @ H_in.ravel()

@@ -228,16 +228,21 @@ def _scaled_matrices(s, q, omega, damping):
     Pm = np.ones(s.ndof)
     Pm[2::3] = 0.0
     Kt = (D @ K @ D - sp.diags(omega * omega * Pm)).tocsc()
-    # [e_z]x per node: (vx, vy, vz) -> (-vy, vx, 0); M^-1/2 (M [e_z]x) M^-1/2 = [e_z]x (isotropic)
-    n = s.nnodes
-    ix, iy = 3 * np.arange(n), 3 * np.arange(n) + 1
-    J = sp.csc_matrix((np.concatenate([-np.ones(n), np.ones(n)]),
-                       (np.concatenate([ix, iy]), np.concatenate([iy, ix]))),
-                      shape=(s.ndof, s.ndof))
-    Gt = (2.0 * omega) * J
+    # M^-1/2 (M [e_z]x) M^-1/2 = [e_z]x (isotropic lumped masses)
+    Gt = (2.0 * omega) * spin_cross_matrix(s.nnodes)
     if damping:
         Gt = Gt + D @ damping_matrix(s, q) @ D
     return Kt.tocsc(), Gt.tocsc(), d
+
+
+def spin_cross_matrix(nnodes):
+    """``[e_z x]`` per node, ``(vx, vy, vz) -> (-vy, vx, 0)``: sparse (3 nnodes)-square CSC
+    (the Coriolis operator of the frame spinning about +z, over the spin rate and twice)."""
+    n = int(nnodes)
+    ix, iy = 3 * np.arange(n), 3 * np.arange(n) + 1
+    return sp.csc_matrix((np.concatenate([-np.ones(n), np.ones(n)]),
+                          (np.concatenate([ix, iy]), np.concatenate([iy, ix]))),
+                         shape=(3 * n, 3 * n))
 
 
 def _eig_dense(Kt, Gt):

@@ -263,6 +263,17 @@ def _quat_from_R(R):
     return ca.if_else(q[0] < 0, -q, q)
 
 
+def angular_momentum_expr(Q, V, node_mass):
+    """Angular momentum about the mass centre (CasADi) of nodal positions and velocities
+    ``Q``, ``V`` (3 x nnodes): ``sum m_i (q_i - c) x v_i``."""
+    m = ca.DM(np.asarray(node_mass, float).reshape(1, -1))
+    c = ca.mtimes(Q, m.T) / float(np.sum(node_mass))
+    r = Q - ca.repmat(c, 1, Q.size2())
+    return ca.vertcat(ca.mtimes(r[1, :] * V[2, :] - r[2, :] * V[1, :], m.T),
+                      ca.mtimes(r[2, :] * V[0, :] - r[0, :] * V[2, :], m.T),
+                      ca.mtimes(r[0, :] * V[1, :] - r[1, :] * V[0, :], m.T))
+
+
 class SailPlant(FEPlant):
     """The spinning square sail as a finite-element plant (see the module docstring).
 
@@ -397,14 +408,7 @@ class SailPlant(FEPlant):
         quat = _quat_from_R(R)
         w_in = 0.5 * (ca.cross(a[0], adot[0]) + ca.cross(a[1], adot[1]) + ca.cross(a[2], adot[2]))
         w_b = ca.mtimes(R.T, w_in)
-        m = ca.DM(s.node_mass.reshape(1, -1))
-        M = float(np.sum(s.node_mass))
-        c = ca.mtimes(Q, m.T) / M
-        r = Q - ca.repmat(c, 1, N)
-        Hx = ca.mtimes(r[1, :] * V[2, :] - r[2, :] * V[1, :], m.T)
-        Hy = ca.mtimes(r[2, :] * V[0, :] - r[0, :] * V[2, :], m.T)
-        Hz = ca.mtimes(r[0, :] * V[1, :] - r[1, :] * V[0, :], m.T)
-        H = ca.vertcat(Hx, Hy, Hz)
+        H = angular_momentum_expr(Q, V, s.node_mass)
         es = ca.mtimes(R, ca.DM(np.asarray(spin_axis, dtype=float)))
         es = es / ca.norm_2(es)
         nut = ca.atan2(ca.norm_2(ca.cross(es, H)), ca.dot(es, H))
