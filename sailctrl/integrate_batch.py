@@ -28,7 +28,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .compile import compile_library
+from .compile import FAST_FLAGS, compile_library
 from .errors import ParameterError
 
 __all__ = ["CasadiRK", "CasadiRK4", "ImplicitMidpoint", "NumpyRK4", "PlantIntegrator",
@@ -93,6 +93,21 @@ def _rk_expr(f, x, u, h, substeps, method="rk4"):
     return x
 
 
+_TRAJECTORIES = {}
+
+
+def _trajectory(so_path, fname, nsteps):
+    """The ``nsteps``-long ``mapaccum`` of a compiled sample, kept per process (building it
+    costs ~16 ms, a tenth of a 2000-sample reduced sail run)."""
+    key = (so_path, fname, int(nsteps))
+    fun = _TRAJECTORIES.get(key)
+    if fun is None:
+        if len(_TRAJECTORIES) >= 32:
+            _TRAJECTORIES.pop(next(iter(_TRAJECTORIES)))
+        fun = _TRAJECTORIES[key] = ca.external("step_y", so_path).mapaccum(fname, nsteps)
+    return fun
+
+
 class _CasadiRunner:
     """Picklable: a serialized trajectory function or the path of its compiled library."""
 
@@ -121,8 +136,7 @@ class _CasadiRunner:
     def _function(self):
         if self._fun is None:
             if self.so_path:
-                self._fun = ca.external("step_y", self.so_path).mapaccum(self.fname,
-                                                                         self.nsteps)
+                self._fun = _trajectory(self.so_path, self.fname, self.nsteps)
             else:
                 self._fun = ca.Function.deserialize(self.serialized)
         return self._fun
@@ -222,7 +236,8 @@ class CasadiRK:
 
     @staticmethod
     def _compile(step_y):
-        return compile_library([step_y], "step")
+        # the hot loop of every simulation: code for this CPU (compile.FAST_FLAGS)
+        return compile_library([step_y], "step", flags=FAST_FLAGS)
 
 
 class CasadiRK4(CasadiRK):

@@ -179,13 +179,20 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
         last = int(np.argmin(finite))
         status, message = -1, f"state became non-finite at t = {t[last]:g} s; arrays end there"
         X, U, t = X[:last], U[:last], t[:last]
-    if Y is None or Y.shape[0] != X.shape[0] or useq is not None:
+    if Y is None or Y.shape[0] != X.shape[0] or (useq is not None and _feedthrough(sys)):
         # (a sequence: the batch runner's outputs use the input held before each sample; the
-        # outputs here use each sample's own input, as the feedback path does)
+        # outputs here use each sample's own input, as the feedback path does -- the same
+        # when the outputs do not depend on the input.  Evaluated here in CasADi's virtual
+        # machine: 30 ms of a 2000-sample reduced sail run, a third of it)
         Y = _outputs(sys, X, U)
     return SimulationResult(t, X, Y, U, list(sys.state_labels), list(sys.input_labels),
                             list(sys.output_labels), status, message,
                             {"method": method, "substeps": substeps, "dt": dt})
+
+
+def _feedthrough(sys):
+    """True when a symbolic system's outputs depend on its inputs (structurally)."""
+    return sys.ninputs > 0 and sys.h.sparsity_jac(1, 0).nnz() > 0
 
 
 def _outputs(sys, X, U):

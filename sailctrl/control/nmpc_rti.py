@@ -55,7 +55,7 @@ import time
 import casadi as ca
 import numpy as np
 
-from ..compile import compile_library
+from ..compile import FAST_FLAGS, compile_library
 from ..errors import NotSymbolicError, ParameterError
 from ..integrate_batch import _rk_expr
 from ..systems import is_symbolic
@@ -68,12 +68,11 @@ __all__ = ["RealTimeIterationMPC", "SENSITIVITIES", "SHOOTING", "COMPILE_FLAGS"]
 
 SENSITIVITIES = ("midpoint", "exact")
 SHOOTING = ("multiple", "single")
-COMPILE_FLAGS = ("-O3", "-march=native")
-"""gcc flags of the stage functions: on the 37-state sail model the 20-stage roll-out with
-sensitivities took 5.3 ms with these, 7.9 ms with -O2, 7.7 ms with -O1 (compile 63 / 77 / 55 s).
-The library is cached per machine (``$SAILCTRL_CACHE``); -march=native makes it specific to
-this CPU, which is what a controller built on this machine wants (export C with
-``sailctrl export`` for another target)."""
+COMPILE_FLAGS = FAST_FLAGS
+"""gcc flags of the stage functions (:data:`sailctrl.compile.FAST_FLAGS`): on the 37-state
+sail model the 20-stage roll-out with sensitivities took 5.3 ms with these, 7.9 ms with -O2,
+7.7 ms with -O1 (compile 63 / 77 / 55 s).  -march=native makes the library specific to this
+CPU, which is what a controller built on this machine wants."""
 
 
 def _rk4_polynomial(J, h, substeps):

@@ -64,9 +64,10 @@ import numpy as np
 
 from ..errors import ParameterError, ShapeError
 from .floating import (FloatingFrameModel, _check_groups, _checked_frame_inputs,
-                       _generalized_force, _hub_outputs, _hub_torques, _lagrange_rhs,
-                       _linearized_forces, _mass_moments, _moment_terms, _selection, _srp_terms,
-                       _state_equations, matrix_to_quat, quat_to_matrix)
+                       _generalized_force, _hub_outputs, _hub_torques, _linearized_forces,
+                       _selection, _srp_terms, matrix_to_quat, quat_to_matrix)
+from .kinetic import (film_mass_matrix, lagrange_rhs, mass_moments, moment_terms, skew,
+                      state_equations)
 
 __all__ = ["FilmFrameModel", "cayley", "cayley_rate_matrix", "default_linear_groups",
            "film_frame_basis", "film_frame_fit", "film_reference", "film_rotation_fields"]
@@ -91,33 +92,24 @@ def film_scheme(nonlinear_membrane=False):
     return CasadiRK("rk4", target=0.2 if nonlinear_membrane else 1.5)
 
 
-def _skew_any(v):
-    """``[v]x`` for numpy or CasADi."""
-    if isinstance(v, (ca.SX, ca.MX)):
-        return ca.vertcat(ca.horzcat(0, -v[2], v[1]), ca.horzcat(v[2], 0, -v[0]),
-                          ca.horzcat(-v[1], v[0], 0))
-    v = np.asarray(v, dtype=float)
-    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-
-
 def cayley(g):
     """Rotation (film axes -> hub axes) of a Cayley-Gibbs-Rodrigues vector ``g`` (numpy or
     CasADi): ``((1 - g.g) I + 2 g g^T + 2 [g]x) / (1 + g.g)``; ``g = tan(angle / 2) axis``."""
     if isinstance(g, (ca.SX, ca.MX)):
         n = ca.dot(g, g)
-        return ((1 - n) * ca.DM.eye(3) + 2 * ca.mtimes(g, g.T) + 2 * _skew_any(g)) / (1 + n)
+        return ((1 - n) * ca.DM.eye(3) + 2 * ca.mtimes(g, g.T) + 2 * skew(g)) / (1 + n)
     g = np.asarray(g, dtype=float)
     n = g @ g
-    return ((1 - n) * np.eye(3) + 2 * np.outer(g, g) + 2 * _skew_any(g)) / (1 + n)
+    return ((1 - n) * np.eye(3) + 2 * np.outer(g, g) + 2 * skew(g)) / (1 + n)
 
 
 def cayley_rate_matrix(g):
     """``B(g)`` with ``omega_f = B(g) g_dot`` (film-axes angular velocity of ``cayley(g)``):
     ``2 (I - [g]x) / (1 + g.g)``."""
     if isinstance(g, (ca.SX, ca.MX)):
-        return 2 * (ca.DM.eye(3) - _skew_any(g)) / (1 + ca.dot(g, g))
+        return 2 * (ca.DM.eye(3) - skew(g)) / (1 + ca.dot(g, g))
     g = np.asarray(g, dtype=float)
-    return 2 * (np.eye(3) - _skew_any(g)) / (1 + g @ g)
+    return 2 * (np.eye(3) - skew(g)) / (1 + g @ g)
 
 
 def _cayley_vector(R):
@@ -238,7 +230,7 @@ class FilmFrameModel(FloatingFrameModel):
         k = Phi.shape[1]
         Phin = Phi.reshape(nn, 3, k)
         mf = np.where(np.isin(np.arange(nn), film), m_node, 0.0)
-        moments = _mass_moments(mf, r, Phin)          # the film's, in the film frame (about c)
+        moments = mass_moments(mf, r, Phin)          # the film's, in the film frame (about c)
         Mee = Phi.T @ (mq[:, None] * Phi)
         rh = rho_eq[hub]
         mh = m_node[hub]
@@ -256,9 +248,12 @@ class FilmFrameModel(FloatingFrameModel):
         n_rcd = len(srp.sets) if srp is not None else 0
         u = ca.SX.sym("u", nt + n_rcd)
         Rf = cayley(g)
-        om_f = ca.mtimes(cayley_rate_matrix(g), gd)
+        Bg = cayley_rate_matrix(g)
+        om_f = ca.mtimes(Bg, gd)
         Om = ca.mtimes(Rf.T, om) + om_f
-        Jf, hrel, Sf, Sfd = _moment_terms(moments, eta, etad)
+        Jf, Af, Sf = moment_terms(moments, eta)
+        S1 = moments[1]
+        hrel, Sfd = ca.mtimes(Af, etad), ca.mtimes(ca.DM(S1), etad)
         a = ca.mtimes(Rf.T, ca.cross(om, ca.DM(c)))
         T_film = 0.5 * ca.dot(Om, ca.mtimes(Jf, Om)) + ca.dot(Om, hrel) \
             + 0.5 * ca.dot(etad, ca.mtimes(ca.DM(Mee), etad)) + 0.5 * Mf * ca.dot(a, a) \
@@ -296,12 +291,23 @@ class FilmFrameModel(FloatingFrameModel):
             Q_eta = Q_eta - ca.DM(f0) - ca.mtimes(ca.DM(Kq), eta) - ca.mtimes(ca.DM(Cq), etad)
         Q = ca.vertcat(ca.DM.zeros(3), Q_eta) if k else ca.DM.zeros(3)
 
+        film_coords = {}
+
+        def film_coord(i):
+            """Film-frame position ``s_i = r_i + Phi_i eta`` of film node ``i`` (formed once)."""
+            if i not in film_coords:
+                film_coords[i] = ca.DM(r[i]) + ca.mtimes(ca.DM(Phin[i]), eta)
+            return film_coords[i]
+
         def node_pos(i):
             if not in_film[i]:
                 return ca.DM(rho_eq[i]), ca.DM.zeros(3)
-            si = ca.DM(r[i]) + ca.mtimes(ca.DM(Phin[i]), eta)
+            si = film_coord(i)
             return (ca.DM(c) + ca.mtimes(Rf, si),
                     ca.mtimes(Rf, ca.cross(om_f, si) + ca.mtimes(ca.DM(Phin[i]), etad)))
+        # hub-film elements: -J^T f by the virtual displacement of a film node,
+        # d rho_i = R_f (B dg x s_i + Phi_i d eta), summed per node
+        node_force = {}
         for grp, idx, w in mixed:
             Xs, Vs = [], []
             for e in idx:
@@ -311,11 +317,23 @@ class FilmFrameModel(FloatingFrameModel):
             X, Vv = ca.horzcat(*Xs), ca.horzcat(*Vs)
             fe = grp.casadi_function().map(len(idx))(X, Vv, ca.DM(grp.parameters()[:, idx]))
             fe = fe * ca.repmat(ca.DM(w).T, fe.size1(), 1)
-            Q = Q - ca.jtimes(ca.vec(X), xi, ca.vec(fe), True)
+            for col, e in enumerate(idx):
+                for a, nd in enumerate(grp.conn[e]):
+                    if in_film[nd]:
+                        fa = fe[3 * a:3 * a + 3, col]
+                        node_force[int(nd)] = node_force[int(nd)] + fa \
+                            if int(nd) in node_force else fa
+        if node_force:
+            q_rot, q_eta = 0, 0
+            for nd, fn in node_force.items():
+                fl = ca.mtimes(Rf.T, fn)                         # film axes
+                q_rot = q_rot + ca.cross(film_coord(nd), fl)
+                q_eta = q_eta + ca.mtimes(ca.DM(Phin[nd].T), fl)
+            Q = Q - ca.vertcat(ca.mtimes(Bg.T, q_rot), q_eta)
         tau = 0
         for ax, uj in zip(torques, ca.vertsplit(u)[:nt]):
             tau = tau + ca.DM(ax) * uj
-        rhs_om, rhs_xi = _lagrange_rhs(T, om, xi, xid, p_om, p_xi, tau, Q)
+        rhs_om, rhs_xi = lagrange_rhs(T, om, xi, xid, p_om, p_xi, tau, Q)
         self.residual_eq = 0.0
         if equilibrium_correction:
             res = ca.Function("res", [om, xi, xid], [rhs_xi])
@@ -328,7 +346,8 @@ class FilmFrameModel(FloatingFrameModel):
             tau_srp, fb = _srp_terms(srp, qa, rho, u[nt:] if n_rcd else None, m_node)
             rhs_om = rhs_om + tau_srp
             rhs_xi = rhs_xi + ca.jtimes(rho, xi, ca.vec(fb), True)
-        z, zdot = _state_equations(qa, om, xi, xid, p_om, p_xi, rhs_om, rhs_xi)
+        mass, D = film_mass_matrix(J_hub, Jf, Af, Sf, S1, Mee, Mf, Mt, c, S_tot, Rf, Bg)
+        z, zdot = state_equations(qa, om, xi, xid, p_om, p_xi, rhs_om, rhs_xi, mass, D)
         ys, labels = _hub_outputs(qa, om, p_om, omega_eq)
         for label, node, axis, offset in node_outputs:
             ax = ca.DM(np.asarray(axis, dtype=float))
@@ -342,11 +361,12 @@ class FilmFrameModel(FloatingFrameModel):
         inputs = [i.name for i in s.inputs] + list(plant.input_labels[nt:nt + n_rcd])
         z_eq = np.concatenate([[1.0, 0, 0, 0], np.asarray(omega_eq, float), np.zeros(2 * (3 + k))])
         from ..systems import SymbolicSystem
+        zdot, y = ca.cse(zdot), ca.cse(y)
         SymbolicSystem.__init__(self, z, u, zdot, y, states=states, inputs=inputs,
                                 outputs=labels, name=name or f"{plant.name}_filmframe", x_eq=z_eq,
                                 u_eq=np.zeros(nt + n_rcd), dt_hint=plant.dt_hint)
-        self._set_common(plant, z, z_eq, p_om, T, Phi, Mee, rho_eq, omega_eq, hub, m_node,
-                         hyper, "film_frame",
+        self._set_common(plant, z, z_eq, p_om, T, mass, Phi, Mee, rho_eq, omega_eq, hub,
+                         m_node, hyper, "film_frame",
                          film_scheme(_nonlinear_membrane(s.groups, linear_groups)))
         self.film = film
         self.c = c
@@ -372,7 +392,7 @@ class FilmFrameModel(FloatingFrameModel):
         Vf = (rhod @ Rf)[f]
         Phin = self.V.reshape(-1, 3, k)[f]
         w = np.sqrt(np.repeat(self.m_node[f], 3))
-        Am = np.concatenate([-np.stack([_skew_any(v) for v in sf[f]]), Phin], axis=2)
+        Am = np.concatenate([-np.stack([skew(v) for v in sf[f]]), Phin], axis=2)
         sol = np.linalg.lstsq(Am.reshape(-1, 3 + k) * w[:, None], Vf.reshape(-1) * w,
                               rcond=None)[0]
         gv = _cayley_vector(Rf)

@@ -35,6 +35,10 @@ import scipy.sparse as sp
 
 from ..errors import ConvergenceError, ParameterError, ShapeError
 from ..systems import SymbolicSystem
+from .kinetic import lagrange_rhs as _lagrange_rhs
+from .kinetic import mass_moments as _mass_moments
+from .kinetic import moment_terms
+from .kinetic import state_equations as _state_equations
 
 __all__ = ["FloatingFrameModel", "hub_nodes", "hub_frame", "quat_to_matrix",
            "matrix_to_quat", "relative_equilibrium"]
@@ -174,42 +178,6 @@ def _hub_torques(structure, body, model):
     return axes
 
 
-def _mass_moments(m, r, Phin):
-    """Numeric moments of nodes ``m_i`` at ``r_i + Phi_i eta`` about the frame origin:
-    ``(S0, S1, I0, I1, I2, A0, A1)`` (first and second moments, and the coupling
-    ``sum m_i r_i x Phi_i`` in its constant and linear parts)."""
-    S0 = m @ r
-    S1 = np.einsum("i,idk->dk", m, Phin)
-    I0 = np.einsum("i,id,ie->de", m, r, r)
-    I1 = np.einsum("i,id,iek->kde", m, r, Phin)
-    I2 = np.einsum("i,idk,iel->klde", m, Phin, Phin)
-    skew_r = np.stack([_skew(v) for v in r])
-    A0 = np.einsum("i,ide,iek->dk", m, skew_r, Phin)
-    eps = np.zeros((3, 3, 3))
-    eps[0, 1, 2] = eps[1, 2, 0] = eps[2, 0, 1] = 1
-    eps[0, 2, 1] = eps[2, 1, 0] = eps[1, 0, 2] = -1
-    A1 = np.einsum("i,dfe,ifj,iek->jdk", m, eps, Phin, Phin)   # (a x b)_d = eps_dfe a_f b_e
-    return S0, S1, I0, I1, I2, A0, A1
-
-
-def _moment_terms(moments, eta, etad):
-    """Symbolic ``(J, h_rel, S, S_dot)`` of :func:`_mass_moments`: inertia about the origin,
-    relative angular momentum ``sum m_i rho_i x rho_dot_i``, first moment and its rate."""
-    S0, S1, I0, I1, I2, A0, A1 = moments
-    k = S1.shape[1]
-    Srr = ca.DM(I0)
-    for j in range(k):
-        Srr = Srr + eta[j] * ca.DM(I1[j] + I1[j].T)
-        for l in range(k):
-            if np.any(I2[j, l]):
-                Srr = Srr + eta[j] * eta[l] * ca.DM(I2[j, l])
-    J = ca.trace(Srr) * ca.DM.eye(3) - Srr
-    A = ca.DM(A0)
-    for j in range(k):
-        A = A + eta[j] * ca.DM(A1[j])
-    return J, ca.mtimes(A, etad), ca.DM(S0) + ca.mtimes(ca.DM(S1), eta), ca.mtimes(ca.DM(S1), etad)
-
-
 def _srp_terms(srp, qa, rho, u_rcd, m_node):
     """Solar pressure (and reflectivity control) on body-frame nodal positions ``rho`` (SX,
     3 nnodes), the sunlight turned into the body frame: ``(torque about the origin, forces
@@ -236,16 +204,6 @@ def _hub_outputs(qa, om, p_om, omega_eq):
             ["q0", "q1", "q2", "q3", "wx", "wy", "wz", "nutation"])
 
 
-def _lagrange_rhs(T, om, q, qd, p_om, p_q, tau, Q):
-    """Right-hand sides of the Euler-Poincare (rotation) and Lagrange (flexible) equations,
-    ``d p_om/dt + om x p_om = tau`` and ``d p_q/dt - dT/dq = Q``, less the acceleration terms:
-    ``(tau - om x p_om - (dp_om/dq) qd, Q + dT/dq - (dp_q/dq) qd)``; the products with ``qd``
-    by forward-mode directional derivatives (no Jacobian is formed)."""
-    rhs_om = tau - ca.cross(om, p_om) - ca.jtimes(p_om, q, qd)
-    rhs_q = Q + ca.gradient(T, q) - ca.jtimes(p_q, q, qd)
-    return rhs_om, rhs_q
-
-
 def _checked_frame_inputs(structure, basis, rho_eq, body, model):
     """``(Phi, rho_eq, hub)`` of a reduced sail model's arguments, checked: a 3-D structure,
     ``basis`` (ndof, k) with zero hub rows, ``rho_eq`` (nnodes, 3); ShapeError naming them."""
@@ -264,48 +222,6 @@ def _checked_frame_inputs(structure, basis, rho_eq, body, model):
     if rho_eq.shape != (nn, 3):
         raise ShapeError(f"rho_eq must have shape ({nn}, 3), got {rho_eq.shape}")
     return Phi, rho_eq, hub
-
-
-def _state_equations(qa, om, q, qd, p_om, p_q, rhs_om, rhs_q):
-    """``(z, z_dot)`` of the reduced sail models, ``z = [quaternion, omega, q, q_dot]``: the
-    accelerations from the mass matrix ``d(p_om, p_q)/d(omega, q_dot)`` (Cholesky) and the
-    right-hand sides of :func:`_lagrange_rhs`, the quaternion's kinematics from ``omega``."""
-    Amat = ca.jacobian(ca.vertcat(p_om, p_q), ca.vertcat(om, qd))
-    acc = spd_solve(Amat, ca.vertcat(rhs_om, rhs_q))
-    w0, v = qa[0], qa[1:]
-    qdot = 0.5 * ca.vertcat(-ca.dot(v, om), w0 * om + ca.cross(v, om))
-    return ca.vertcat(qa, om, q, qd), ca.vertcat(qdot, acc[:3], qd, acc[3:])
-
-
-def spd_solve(A, b):
-    """``A^-1 b`` for a symmetric positive definite symbolic ``A`` (SX) by an unrolled
-    Cholesky factorization (n^3/6 operations; CasADi's generic SX solve is a QR, about 5x
-    more code)."""
-    n = A.size1()
-    L = [[None] * n for _ in range(n)]
-    for j in range(n):
-        s = A[j, j]
-        for k in range(j):
-            s = s - L[j][k] * L[j][k]
-        L[j][j] = ca.sqrt(s)
-        for i in range(j + 1, n):
-            s = A[i, j]
-            for k in range(j):
-                s = s - L[i][k] * L[j][k]
-            L[i][j] = s / L[j][j]
-    y = [None] * n
-    for i in range(n):
-        s = b[i]
-        for k in range(i):
-            s = s - L[i][k] * y[k]
-        y[i] = s / L[i][i]
-    x = [None] * n
-    for i in reversed(range(n)):
-        s = y[i]
-        for k in range(i + 1, n):
-            s = s - L[k][i] * x[k]
-        x[i] = s / L[i][i]
-    return ca.vertcat(*x)
 
 
 def _stiff_scheme():
@@ -374,7 +290,8 @@ class FloatingFrameModel(SymbolicSystem):
         nt = len(torques)
         n_rcd = len(srp.sets) if srp is not None else 0
         u = ca.SX.sym("u", nt + n_rcd)
-        J, hrel, S, Sd = _moment_terms(moments, eta, etad)
+        J, A, S = moment_terms(moments, eta)
+        hrel, Sd = ca.mtimes(A, etad), ca.mtimes(ca.DM(moments[1]), etad)
         corr = ca.cross(om, S) + Sd
         T = 0.5 * ca.dot(om, ca.mtimes(J, om)) + ca.dot(om, hrel) \
             + 0.5 * ca.dot(etad, ca.mtimes(ca.DM(Mee), etad)) - ca.dot(corr, corr) / (2 * Mt)
@@ -403,7 +320,8 @@ class FloatingFrameModel(SymbolicSystem):
             tau_srp, fb = _srp_terms(srp, qa, rho, u[nt:] if n_rcd else None, m_node)
             rhs_om = rhs_om + tau_srp
             rhs_eta = rhs_eta + ca.mtimes(ca.DM(Phi.T), ca.vec(fb))
-        z, zdot = _state_equations(qa, om, eta, etad, p_om, p_eta, rhs_om, rhs_eta)
+        mass = ca.jacobian(ca.vertcat(p_om, p_eta), ca.vertcat(om, etad))
+        z, zdot = _state_equations(qa, om, eta, etad, p_om, p_eta, rhs_om, rhs_eta, mass)
         ys, labels = _hub_outputs(qa, om, p_om, omega_eq)
         for label, node, axis, offset in node_outputs:
             a = np.asarray(axis, dtype=float)
@@ -418,16 +336,17 @@ class FloatingFrameModel(SymbolicSystem):
         super().__init__(z, u, zdot, y, states=states, inputs=inputs, outputs=labels,
                          name=name or f"{plant.name}_hubframe", x_eq=z_eq,
                          u_eq=np.zeros(nt + n_rcd), dt_hint=plant.dt_hint)
-        self._set_common(plant, z, z_eq, p_om, T, Phi, Mee, rho_eq, omega_eq, hub, m_node,
-                         hyper, "hub_frame", _stiff_scheme())
+        self._set_common(plant, z, z_eq, p_om, T, mass, Phi, Mee, rho_eq, omega_eq, hub,
+                         m_node, hyper, "hub_frame", _stiff_scheme())
 
-    def _set_common(self, plant, z, z_eq, p_om, T, Phi, Mee, rho_eq, omega_eq, hub, m_node,
-                    hyper, method, integrator_hint):
+    def _set_common(self, plant, z, z_eq, p_om, T, mass, Phi, Mee, rho_eq, omega_eq, hub,
+                    m_node, hyper, method, integrator_hint):
         """The attributes every reduced sail model carries (after SymbolicSystem.__init__)."""
         self.z_eq = z_eq
         self.integrator_hint = integrator_hint
         self._p_om = ca.Function("h_body", [z], [p_om])
         self._T = ca.Function("kinetic", [z], [T])
+        self._mass = ca.Function("mass", [z], [ca.densify(mass)])
         self.plant = plant
         self.ndof = Phi.shape[0]
         self.hsv = None
@@ -504,7 +423,8 @@ class FloatingFrameModel(SymbolicSystem):
                 "full_state_labels": self.full_state_labels, "error_bound": None,
                 "dt_hint": self.dt_hint, "notes": list(self.notes), "model_file": self.model_file,
                 "meta": {"residual_eq": self.residual_eq, "k": self.k},
-                "h_body": self._p_om.serialize(), "kinetic": self._T.serialize()}
+                "h_body": self._p_om.serialize(), "kinetic": self._T.serialize(),
+                "mass": self._mass.serialize() if self._mass is not None else None}
 
     def extra_arrays(self):
         """Arrays beyond V, W, x_eq, u_eq that the state maps need."""
@@ -557,6 +477,7 @@ class FloatingFrameModel(SymbolicSystem):
         obj.hyper = None
         obj._p_om = ca.Function.deserialize(info["h_body"])
         obj._T = ca.Function.deserialize(info["kinetic"])
+        obj._mass = ca.Function.deserialize(info["mass"]) if info.get("mass") else None
         return obj
 
     def angular_momentum(self, z):
@@ -576,6 +497,19 @@ class FloatingFrameModel(SymbolicSystem):
         if z.shape != (self.nstates,):
             raise ShapeError(f"z must be one state of shape ({self.nstates},), got {z.shape}")
         return np.asarray(self._p_om(z)).ravel()
+
+    def mass_matrix(self, z):
+        """Mass matrix at state ``z`` in the velocities ``[omega (3), q_dot (nq)]`` (``nq =
+        (nstates - 7) / 2``: ``eta_dot`` here, ``[g_dot, eta_dot]`` for film-frame models),
+        ``(3 + nq, 3 + nq)``: the Hessian of the kinetic energy in them, the matrix the
+        accelerations are solved with."""
+        z = np.asarray(z, dtype=float)
+        if z.shape != (self.nstates,):
+            raise ShapeError(f"z must be one state of shape ({self.nstates},), got {z.shape}")
+        if self._mass is None:
+            raise ParameterError(f"{self.name}: saved without its mass matrix (an older file); "
+                                 "rebuild the reduced model")
+        return np.asarray(self._mass(z), dtype=float)
 
     def kinetic_energy(self, z):
         return float(self._T(np.asarray(z, dtype=float)))
