@@ -8,12 +8,13 @@ scenario for ``--t-final`` s on both (default a 0.02 N m x 10 s torque pulse abo
 (``benchmarks/results/rom_sail.json``): DOF, reduced states, the wall times of both runs and
 their ratio (both measured in this process, one after the other; the reduced run's includes
 its preparation, the gcc compile of its step is done before and reported separately), hub-rate / nutation / tip NRMSE, the build time, and the
-microseconds per right-hand-side evaluation of the reduced model in CasADi's virtual machine.
+microseconds per right-hand-side evaluation of the reduced model in CasADi's virtual machine
+(and, with ``--c``, of the exported C model, gcc -O2, after checking it against Python).
 
 Target (issue 5): >= 1000x on the default mesh, hub-rate NRMSE <= 2 % at the default order.
 
 Run: ``OMP_NUM_THREADS=1 python benchmarks/rom_sail.py [--n 7] [--order 12] [--t-final 2000]
-[--rk4-target 2.5] [--membrane nonlinear] [--out FILE]``.
+[--rk4-target 2.5] [--membrane nonlinear] [--c] [--out FILE]``.
 """
 
 from __future__ import annotations
@@ -41,6 +42,9 @@ ap.add_argument("--rk4-target", type=float, default=None,
                      "substeps instead of 3 on the default sail: 88 %% of RK4's stability limit)")
 ap.add_argument("--membrane", choices=("linear", "nonlinear"), default=None,
                 help="the model file's reduction.membrane (default: the file's)")
+ap.add_argument("--c", action="store_true",
+                help="also export the C model, check it against Python and time one right-hand "
+                     "side of the compiled library (gcc -O2, portable; a few minutes of gcc)")
 ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "rom_sail.json"))
 args = ap.parse_args()
 
@@ -78,6 +82,17 @@ t0 = time.perf_counter()
 for _ in range(n_eval):
     rom.f(z, u)
 us = 1e6 * (time.perf_counter() - t0) / n_eval
+c_info = None
+if args.c:
+    import tempfile
+    from sailctrl.export.codegen import check_c, export_c
+    from sailctrl.run_job import rhs_microseconds
+    cdir = Path(tempfile.mkdtemp(prefix="rom-c-"))
+    t0 = time.perf_counter()
+    export_c(rom, cdir)
+    c_err = check_c(cdir, rom)
+    c_info = {"max_abs_c_minus_python": c_err, "rhs_us": rhs_microseconds(cdir, rom),
+              "export_and_check_s": time.perf_counter() - t0}
 result = {"dof": plant.ndof, "mesh_n": plant.config["mesh"]["n"], "order": args.order,
           "reduced_states": rom.nstates, "scenario": sc, "t_final": args.t_final,
           "full_wall_s": e["full_wall_s"], "reduced_wall_s": r["wall_s"],
@@ -88,7 +103,7 @@ result = {"dof": plant.ndof, "mesh_n": plant.config["mesh"]["n"], "order": args.
           "reduced_substeps": getattr(rom.integrator_hint, "used_substeps", None),
           "rk4_target": getattr(rom.integrator_hint, "target", None),
           "membrane": plant.config["reduction"].get("membrane", "linear"),
-          "ecsw": red.info.get("ecsw")}
+          "ecsw": red.info.get("ecsw"), "c_export": c_info}
 print(f"{plant.ndof} DOF -> {rom.nstates} states; full {e['full_wall_s']:.1f} s, reduced "
       f"{r['wall_s']:.3f} s: {r['cost_ratio']:.0f}x; hub-rate NRMSE {100 * r['nrmse_rates']:.2f} %")
 write_result(result, args.out)

@@ -94,11 +94,13 @@ def _rk_expr(f, x, u, h, substeps, method="rk4"):
 
 
 _TRAJECTORIES = {}
+# samples per mapaccum of a compiled step: CasADi builds a mapaccum in a time that grows faster
+# than its length (default sail's step: 256 samples 1.4 ms, 2000 samples 21 ms)
+_CHUNK = 256
 
 
-def _trajectory(so_path, fname, nsteps):
-    """The ``nsteps``-long ``mapaccum`` of a compiled sample, kept per process (building it
-    costs ~16 ms, a tenth of a 2000-sample reduced sail run)."""
+def _accumulated(so_path, fname, nsteps):
+    """The ``nsteps``-long ``mapaccum`` of a compiled sample, kept per process."""
     key = (so_path, fname, int(nsteps))
     fun = _TRAJECTORIES.get(key)
     if fun is None:
@@ -106,6 +108,27 @@ def _trajectory(so_path, fname, nsteps):
             _TRAJECTORIES.pop(next(iter(_TRAJECTORIES)))
         fun = _TRAJECTORIES[key] = ca.external("step_y", so_path).mapaccum(fname, nsteps)
     return fun
+
+
+class _ChunkedTrajectory:
+    """``(x0, U) -> (X, Y)`` of a compiled sample over ``nsteps`` samples, run as mapaccums
+    of at most ``_CHUNK`` samples (each built once per process)."""
+
+    def __init__(self, so_path, fname, nsteps):
+        self.so_path, self.fname, self.nsteps = so_path, fname, int(nsteps)
+
+    def __call__(self, x0, U):
+        U = np.asarray(U, dtype=float)
+        Xs, Ys = [], []
+        x = np.asarray(x0, dtype=float)
+        for k0 in range(0, self.nsteps, _CHUNK):
+            k1 = min(k0 + _CHUNK, self.nsteps)
+            X, Y = _accumulated(self.so_path, self.fname, k1 - k0)(x, U[:, k0:k1])
+            X = np.asarray(X)
+            Xs.append(X)
+            Ys.append(np.asarray(Y))
+            x = X[:, -1]
+        return np.hstack(Xs), np.hstack(Ys)
 
 
 class _CasadiRunner:
@@ -136,7 +159,7 @@ class _CasadiRunner:
     def _function(self):
         if self._fun is None:
             if self.so_path:
-                self._fun = _trajectory(self.so_path, self.fname, self.nsteps)
+                self._fun = _ChunkedTrajectory(self.so_path, self.fname, self.nsteps)
             else:
                 self._fun = ca.Function.deserialize(self.serialized)
         return self._fun

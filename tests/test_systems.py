@@ -38,3 +38,45 @@ def test_untraceable_nlsys_gets_a_clear_error():
     assert np.all(np.isfinite(g.wc))
     with pytest.raises(NotSymbolicError, match="accept CasADi symbols.*'pendulum'"):
         sailctrl.balanced_truncation(sys_, order=1, gramians=g)
+
+
+def _linear_system(D):
+    import casadi as ca
+    A = np.array([[0.0, 1.0], [-4.0, -0.1]])
+    B = np.array([[0.0], [1.0]])
+    C = np.array([[1.0, 0.5]])
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
+    sys_ = sailctrl.SymbolicSystem(x, u, ca.mtimes(ca.DM(A), x) + ca.mtimes(ca.DM(B), u),
+                                   ca.mtimes(ca.DM(C), x) + D * u, name="osc")
+    return sys_, A, B, C
+
+
+@pytest.mark.parametrize("D", [0.0, 0.7])
+def test_compiled_runs_cross_chunks_and_outputs_use_each_samples_input(D):
+    """A compiled RK4 run longer than two chunks of the trajectory function (cross-chunk
+    continuity) equals the numpy RK4 recursion of the same ODE to round-off, and stays within
+    RK4's error of the exact solution (matrix exponential with the input held).  Outputs:
+    ``y_k = C x_k + D u_k`` with each sample's own input (a system with feedthrough), the
+    runner's outputs reused without it."""
+    from scipy.linalg import expm
+
+    from sailctrl.integrate_batch import _CHUNK, CasadiRK, rk4_step
+    sys_, A, B, C = _linear_system(D)
+    dt, nsteps = 0.05, 2 * _CHUNK + 37
+    rng = np.random.default_rng(2)
+    U = rng.standard_normal((nsteps, 1))
+    x0 = np.array([0.3, -0.1])
+    r = sailctrl.simulate(sys_, nsteps * dt, dt=dt, x0=x0, u=U,
+                          integrator=CasadiRK("rk4", substeps=2))
+    assert r.status == 0 and r.x.shape == (nsteps + 1, 2)
+    x, xs, xe, ex = x0.copy(), [x0], [x0], x0.copy()
+    Md = expm(np.block([[A, B], [np.zeros((1, 3))]]) * dt)
+    for k in range(nsteps):
+        x = rk4_step(lambda t, xx, uu: A @ xx + B @ uu, 0.0, x, U[k], dt / 2, substeps=2)
+        ex = Md[:2, :2] @ ex + Md[:2, 2:] @ U[k]
+        xs.append(x)
+        xe.append(ex)
+    np.testing.assert_allclose(r.x, np.array(xs), rtol=1e-12, atol=1e-14)
+    assert np.max(np.abs(r.x - np.array(xe))) <= 1e-5
+    Uh = np.vstack([U, U[-1:]])
+    np.testing.assert_allclose(r.y[:, 0], r.x @ C[0] + D * Uh[:, 0], rtol=1e-12, atol=1e-14)
