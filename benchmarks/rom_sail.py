@@ -1,7 +1,8 @@
 """Benchmark: the reduced sail model against the full plant, wall time and accuracy.
 
 Builds the default sail (``models/ikaros.toml``, ``mesh.n`` = ``--n``, default the model
-file's), reduces it (film frame, POD, ``--order`` shapes, 0.05 N m s training impulses of
+file's), reduces it (film frame, ``--method`` balanced truncation (the default) or POD,
+``--order`` shapes, 0.05 N m s training impulses of
 ``--t-train`` s; full-order runs cached in ``$SAILCTRL_CACHE/runs``), and runs one held-out
 scenario for ``--t-final`` s on both (default a 0.02 N m x 10 s torque pulse about x, the
 ``sailctrl run`` scenario; ``--nutation DEG`` instead starts from that nutation).  Reports
@@ -14,7 +15,7 @@ microseconds per right-hand-side evaluation of the reduced model in CasADi's vir
 Target (issue 5): >= 1000x on the default mesh, hub-rate NRMSE <= 2 % at the default order.
 
 Run: ``OMP_NUM_THREADS=1 python benchmarks/rom_sail.py [--n 7] [--order 12] [--t-final 2000]
-[--rk4-target 2.5] [--membrane nonlinear] [--c] [--out FILE]``.
+[--method pod] [--rk4-target 2.5] [--membrane nonlinear] [--c] [--out FILE]``.
 """
 
 from __future__ import annotations
@@ -33,6 +34,8 @@ from sailctrl.reduction.hub_pipeline import held_out_comparison, hub_frame_reduc
 ap = argparse.ArgumentParser()
 ap.add_argument("--n", type=int, default=None, help="mesh.n (default: the model file's)")
 ap.add_argument("--order", type=int, default=12)
+ap.add_argument("--method", choices=("balanced", "pod"), default="balanced",
+                help="reduction (default: balanced truncation, the library's default)")
 ap.add_argument("--t-train", type=float, default=120.0)
 ap.add_argument("--t-final", type=float, default=2000.0)
 ap.add_argument("--torque", type=float, default=0.02, help="pulse torque, N m (10-20 s)")
@@ -54,7 +57,7 @@ if args.membrane:
 plant = sailctrl.load_model("ikaros", **over)
 cache = str(cache_dir() / "runs")
 t0 = time.perf_counter()
-red = hub_frame_reduction(plant, args.order, method="pod", t_train=args.t_train,
+red = hub_frame_reduction(plant, args.order, method=args.method, t_train=args.t_train,
                           magnitude=0.05, cache=cache, progress=True)
 build = time.perf_counter() - t0
 rom = red.rom
@@ -94,13 +97,15 @@ if args.c:
     c_info = {"max_abs_c_minus_python": c_err, "rhs_us": rhs_microseconds(cdir, rom),
               "export_and_check_s": time.perf_counter() - t0}
 result = {"dof": plant.ndof, "mesh_n": plant.config["mesh"]["n"], "order": args.order,
+          "method": args.method,
           "reduced_states": rom.nstates, "scenario": sc, "t_final": args.t_final,
           "full_wall_s": e["full_wall_s"], "reduced_wall_s": r["wall_s"],
           "ratio_full_over_reduced": r["cost_ratio"], "first_reduced_run_s": first,
           "nrmse": r["nrmse"], "nrmse_rates": r["nrmse_rates"], "complete": r["complete"],
           "build_s": build, "build_timings": red.timings, "cache": red.cache,
           "rhs_us_vm": us, "rhs_instructions": rom.f.n_instructions(),
-          "reduced_substeps": getattr(rom.integrator_hint, "used_substeps", None),
+          "reduced_substeps": r.get("substeps"),
+          "substep_retries": r.get("substep_retries"),
           "rk4_target": getattr(rom.integrator_hint, "target", None),
           "membrane": plant.config["reduction"].get("membrane", "linear"),
           "ecsw": red.info.get("ecsw"), "c_export": c_info}

@@ -236,6 +236,33 @@ class CasadiRK:
         return ca.Function("step", [x, u], [_rk_expr(sys.f, x, u, dt / substeps, substeps,
                                                      self.method)])
 
+    def refined(self, sys, states, dt, finite):
+        """A scheme with more substeps for a run that went wrong, or None.
+
+        For ``sailctrl.simulate``: automatic substeps are chosen at the initial state, and a
+        run can meet stiffer states (a reduced sail's tethers going taut: rho(A) 2.9 -> 8.3
+        rad/s along a 5 deg nutation).  A run that went non-finite (``finite`` False): twice
+        the substeps.  A finite run after such a retry (``states`` its samples): the
+        substeps that keep ``h rho(A) <= target`` on 20 of its states (at most 8x the last
+        run's), None when the last run's already do.  None when the user fixed the
+        substeps."""
+        if not getattr(self, "_automatic", self.substeps is None) or \
+                not hasattr(self, "used_substeps"):
+            return None
+        used = self.used_substeps
+        if not finite:
+            need = 2 * used
+        else:
+            states = np.asarray(states, dtype=float)
+            picks = states[np.unique(np.linspace(0, len(states) - 1, 20).astype(int))]
+            need = min(8 * used, max(auto_substeps(sys, x, sys.u_eq, dt, self.target)
+                                     for x in picks))
+            if need <= used:
+                return None
+        out = CasadiRK(self.method, need, self.compile, self.target)
+        out._automatic = True
+        return out
+
     def prepare(self, sys, dt, nsteps, x_eq, u_eq):
         n, m = sys.nstates, sys.ninputs
         step = self.step_function(sys, dt, x_eq, u_eq)

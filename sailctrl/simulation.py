@@ -99,7 +99,10 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
         default), :class:`~sailctrl.integrate_batch.ImplicitMidpoint` (stiff
         systems; the default of hub-frame reduced models, their
         ``integrator_hint``), or any object with the same ``prepare`` /
-        ``step_function`` methods.
+        ``step_function`` methods.  An explicit scheme with automatic substeps
+        whose open-loop run goes non-finite is rerun with twice the substeps,
+        then with enough for the states the run met (``h rho(A) <=`` its
+        target; three reruns at most; ``result.info["substep_retries"]``).
     progress : bool
         Show a progress bar.
 
@@ -153,6 +156,7 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
     t = np.arange(nsteps + 1) * dt
     Y = None
     method = "dop853 (fixed step)" if is_symbolic(sys) else "rk4"
+    retries = 0
     if is_symbolic(sys):
         # a system may name its own scheme (stiff reduced models: implicit midpoint)
         integ = integrator
@@ -161,10 +165,23 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
         integ = integ if integ is not None else CasadiRK(substeps=substeps)
         method = getattr(integ, "method", method)
         if ufun is None:
-            runner = integ.prepare(sys, dt, nsteps, x0, uconst)
             Useq = np.tile(uconst, (nsteps, 1)) if useq is None else useq
-            X, Y = runner(x0[None, :], Useq[None], outputs=True)
-            X, Y = X[0], Y[0]
+            while True:
+                runner = integ.prepare(sys, dt, nsteps, x0, uconst)
+                X, Y = runner(x0[None, :], Useq[None], outputs=True)
+                X, Y = X[0], Y[0]
+                # an explicit scheme whose substeps were chosen at the initial state can
+                # meet stiffer states along the run (a reduced sail's tethers going taut):
+                # when the run went non-finite, twice the substeps (CasadiRK.refined), and once
+                # finite again, enough for the states that run met (three reruns at most)
+                finite = bool(np.all(np.isfinite(X)))
+                refine = getattr(integ, "refined", None)
+                if refine is None or retries >= 3 or (finite and retries == 0):
+                    break
+                nxt = refine(sys, X, dt, finite)
+                if nxt is None:
+                    break
+                integ, retries = nxt, retries + 1
             U = np.vstack([Useq, Useq[-1:]])
         else:
             step = integ.step_function(sys, dt, x0, u_eq)
@@ -178,6 +195,9 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
     if not finite.all():
         last = int(np.argmin(finite))
         status, message = -1, f"state became non-finite at t = {t[last]:g} s; arrays end there"
+        if method in ("rk4", "dop853") or str(method).startswith("dop853"):
+            message += (f" (an explicit step at {substeps} substeps per sample may be unstable "
+                        "on this run: pass integrator=CasadiRK(..., substeps=N) with a larger N)")
         X, U, t = X[:last], U[:last], t[:last]
     if Y is None or Y.shape[0] != X.shape[0] or (useq is not None and _feedthrough(sys)):
         # (a sequence: the batch runner's outputs use the input held before each sample; the
@@ -187,7 +207,8 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
         Y = _outputs(sys, X, U)
     return SimulationResult(t, X, Y, U, list(sys.state_labels), list(sys.input_labels),
                             list(sys.output_labels), status, message,
-                            {"method": method, "substeps": substeps, "dt": dt})
+                            {"method": method, "substeps": substeps, "dt": dt,
+                             "substep_retries": retries})
 
 
 def _feedthrough(sys):

@@ -80,3 +80,35 @@ def test_compiled_runs_cross_chunks_and_outputs_use_each_samples_input(D):
     assert np.max(np.abs(r.x - np.array(xe))) <= 1e-5
     Uh = np.vstack([U, U[-1:]])
     np.testing.assert_allclose(r.y[:, 0], r.x @ C[0] + D * Uh[:, 0], rtol=1e-12, atol=1e-14)
+
+
+def test_an_explicit_run_that_blows_up_is_retried_with_more_substeps():
+    """A hardening spring x'' = -(1 + 10 x^2) x + u starts at rest (rho(A) = 1 rad/s: two
+    RK4 substeps per 1 s sample at h rho <= 0.5) and is driven to |x| ~ 1 (rho ~ 6 rad/s):
+    the automatic substeps blow up, simulate doubles them until the run is finite, then takes
+    enough for the states that run met (h rho <= 0.5 on them); the result is the run at
+    those substeps bit for bit, and the undamped energy after the drive is kept to RK4's
+    error (truth: E = v^2/2 + x^2/2 + 10 x^4/4; measured 5e-4 at 8 substeps, 0.28 at 4).
+    Substeps the user fixed are kept, and the failure says what to change."""
+    import casadi as ca
+
+    from sailctrl.integrate_batch import CasadiRK
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
+    sys_ = sailctrl.SymbolicSystem(x, u, ca.vertcat(x[1], -(1 + 10 * x[0] ** 2) * x[0] + u),
+                                   x, name="hardening")
+    U = np.zeros((60, 1))
+    U[:3, 0] = 8.0
+    r = sailctrl.simulate(sys_, 60.0, dt=1.0, x0=[0.0, 0.0], u=U,
+                          integrator=CasadiRK("rk4", target=0.5))
+    assert r.status == 0 and r.info["substep_retries"] >= 2
+    assert r.info["substeps"] >= 8
+    direct = sailctrl.simulate(sys_, 60.0, dt=1.0, x0=[0.0, 0.0], u=U,
+                               integrator=CasadiRK("rk4", substeps=r.info["substeps"]))
+    np.testing.assert_array_equal(r.x, direct.x)
+    assert np.max(np.abs(r.x[:, 0])) > 0.9
+    E = 0.5 * r.x[3:, 1] ** 2 + 0.5 * r.x[3:, 0] ** 2 + 2.5 * r.x[3:, 0] ** 4
+    assert np.max(np.abs(E - E[0])) <= 2e-3 * E[0]
+    fixed = sailctrl.simulate(sys_, 60.0, dt=1.0, x0=[0.0, 0.0], u=U,
+                              integrator=CasadiRK("rk4", substeps=1))
+    assert fixed.status == -1 and "substeps=N" in fixed.message
+    assert fixed.info["substep_retries"] == 0

@@ -618,6 +618,8 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
                                            if wall > 0 and len(yr) == full_len
                                            and len(yf) == full_len else None),
                             "status": int(res.status), "message": res.message,
+                            "substeps": res.info.get("substeps"),
+                            "substep_retries": res.info.get("substep_retries", 0),
                             "nrmse": dict(zip(COMPARED, [val(v) for v in e]))}
             series[name][label] = yr
         report[name] = entry
