@@ -8,6 +8,7 @@ under a hash of the functions, and loaded with ``casadi.external``.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import shutil
@@ -36,6 +37,7 @@ def cache_dir():
     return d
 
 
+@functools.lru_cache(maxsize=1)
 def _cpu_identity():
     """The CPU model and feature flags (``/proc/cpuinfo``; the platform string elsewhere)."""
     try:

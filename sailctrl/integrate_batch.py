@@ -28,7 +28,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .compile import FAST_FLAGS, compile_library
+from .compile import FAST_FLAGS, _cpu_identity, compile_library
 from .errors import ParameterError
 
 __all__ = ["CasadiRK", "CasadiRK4", "ImplicitMidpoint", "NumpyRK4", "PlantIntegrator",
@@ -105,7 +105,10 @@ def _accumulated(so_path, fname, nsteps):
     fun = _TRAJECTORIES.get(key)
     if fun is None:
         if len(_TRAJECTORIES) >= 32:
-            _TRAJECTORIES.pop(next(iter(_TRAJECTORIES)))
+            try:
+                _TRAJECTORIES.pop(next(iter(_TRAJECTORIES)))
+            except (KeyError, StopIteration, RuntimeError):   # evicted by another thread
+                pass
         fun = _TRAJECTORIES[key] = ca.external("step_y", so_path).mapaccum(fname, nsteps)
     return fun
 
@@ -132,9 +135,13 @@ class _ChunkedTrajectory:
 
 
 class _CasadiRunner:
-    """Picklable: a serialized trajectory function or the path of its compiled library."""
+    """Picklable: a serialized trajectory function or the path of its compiled library.
 
-    def __init__(self, fun, so_path, n, m, nsteps, u_eq, h):
+    The library is built for the CPU it was compiled on (``compile.FAST_FLAGS``): a runner
+    unpickled where that file is missing or the CPU differs (a dask worker on another
+    machine) runs the serialized step in CasADi's virtual machine instead."""
+
+    def __init__(self, fun, so_path, n, m, nsteps, u_eq, h, step=None):
         # fun: the nsteps-long trajectory (virtual machine) or None (compiled: so_path holds
         # one sample, mapped here); serialized only when the runner is pickled
         self.serialized = None
@@ -142,6 +149,9 @@ class _CasadiRunner:
         self.h_serialized = None
         self._h = h
         self.so_path = so_path
+        self.cpu = _cpu_identity() if so_path else None
+        self.step_serialized = None
+        self._step = step if so_path else None
         self.n, self.m, self.nsteps = n, m, nsteps
         self.u_eq = np.asarray(u_eq, dtype=float)
         self._fun = None if so_path else fun
@@ -150,16 +160,22 @@ class _CasadiRunner:
         s = dict(self.__dict__)
         if not self.so_path and s["serialized"] is None:
             s["serialized"] = self._fun.serialize()
+        if self.so_path and s["step_serialized"] is None and self._step is not None:
+            s["step_serialized"] = self._step.serialize()
         if s["h_serialized"] is None and self._h is not None:
             s["h_serialized"] = self._h.serialize()
         s["_fun"] = None
         s["_h"] = None
+        s["_step"] = None
         return s
 
     def _function(self):
         if self._fun is None:
-            if self.so_path:
+            if self.so_path and Path(self.so_path).is_file() and self.cpu == _cpu_identity():
                 self._fun = _ChunkedTrajectory(self.so_path, self.fname, self.nsteps)
+            elif self.so_path:
+                step = self._step or ca.Function.deserialize(self.step_serialized)
+                self._fun = step.mapaccum(self.fname, self.nsteps)
             else:
                 self._fun = ca.Function.deserialize(self.serialized)
         return self._fun
@@ -236,30 +252,39 @@ class CasadiRK:
         return ca.Function("step", [x, u], [_rk_expr(sys.f, x, u, dt / substeps, substeps,
                                                      self.method)])
 
-    def refined(self, sys, states, dt, finite):
+    @property
+    def automatic_substeps(self):
+        """True when the substeps are chosen by the scheme (not fixed by the user)."""
+        return getattr(self, "_automatic", self.substeps is None)
+
+    def refined(self, sys, states, inputs, dt, finite):
         """A scheme with more substeps for a run that went wrong, or None.
 
         For ``sailctrl.simulate``: automatic substeps are chosen at the initial state, and a
         run can meet stiffer states (a reduced sail's tethers going taut: rho(A) 2.9 -> 8.3
-        rad/s along a 5 deg nutation).  A run that went non-finite (``finite`` False): twice
-        the substeps.  A finite run after such a retry (``states`` its samples): the
-        substeps that keep ``h rho(A) <= target`` on 20 of its states (at most 8x the last
-        run's), None when the last run's already do.  None when the user fixed the
-        substeps."""
-        if not getattr(self, "_automatic", self.substeps is None) or \
-                not hasattr(self, "used_substeps"):
+        rad/s along a 5 deg nutation).  ``states`` / ``inputs``: the run's samples and the
+        inputs held from them; ``finite``: whether it stayed finite.  The substeps that keep
+        ``h rho(A) <= target`` on 20 of its finite states (at most 8x the last run's; when
+        the run went non-finite, at least twice its substeps, and none of the last two
+        samples before the blow-up, which the instability itself made).  None when the last
+        run's substeps already meet the target on those states (a system that diverges by
+        itself is not rerun), or when the user fixed the substeps."""
+        if not self.automatic_substeps or not hasattr(self, "used_substeps"):
             return None
-        used = self.used_substeps
+        states = np.asarray(states, dtype=float)
+        inputs = np.asarray(inputs, dtype=float)
+        ok = np.all(np.isfinite(states), axis=1)
+        n_ok = len(states) if ok.all() else int(np.argmin(ok))
         if not finite:
-            need = 2 * used
-        else:
-            states = np.asarray(states, dtype=float)
-            picks = states[np.unique(np.linspace(0, len(states) - 1, 20).astype(int))]
-            need = min(8 * used, max(auto_substeps(sys, x, sys.u_eq, dt, self.target)
-                                     for x in picks))
-            if need <= used:
-                return None
-        out = CasadiRK(self.method, need, self.compile, self.target)
+            n_ok = max(n_ok - 2, 1)
+        picks = np.unique(np.linspace(0, n_ok - 1, 20).astype(int))
+        used = self.used_substeps
+        need = min(8 * used, max(auto_substeps(sys, states[k], inputs[min(k, len(inputs) - 1)],
+                                                dt, self.target) for k in picks))
+        if need <= used:
+            return None
+        out = CasadiRK(self.method, need if finite else max(need, 2 * used), self.compile,
+                       self.target)
         out._automatic = True
         return out
 
@@ -282,7 +307,7 @@ class CasadiRK:
             if so_path is None or not Path(so_path).is_file():
                 so_path = known[key] = self._compile(step_y)
         traj = None if so_path else step_y.mapaccum("traj", nsteps)
-        return _CasadiRunner(traj, so_path, n, m, nsteps, u_eq, sys.h)
+        return _CasadiRunner(traj, so_path, n, m, nsteps, u_eq, sys.h, step_y)
 
     @staticmethod
     def _compile(step_y):

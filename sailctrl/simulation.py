@@ -100,9 +100,11 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
         systems; the default of hub-frame reduced models, their
         ``integrator_hint``), or any object with the same ``prepare`` /
         ``step_function`` methods.  An explicit scheme with automatic substeps
-        whose open-loop run goes non-finite is rerun with twice the substeps,
-        then with enough for the states the run met (``h rho(A) <=`` its
-        target; three reruns at most; ``result.info["substep_retries"]``).
+        whose open-loop run goes non-finite is rerun with the substeps the
+        states it met call for (``h rho(A) <=`` its target, at least twice as
+        many), then with enough for the states the rerun met (three reruns at
+        most; ``result.info["substep_retries"]``); a run whose own dynamics
+        diverge is not rerun.
     progress : bool
         Show a progress bar.
 
@@ -156,7 +158,7 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
     t = np.arange(nsteps + 1) * dt
     Y = None
     method = "dop853 (fixed step)" if is_symbolic(sys) else "rk4"
-    retries = 0
+    retries, diverges = 0, False
     if is_symbolic(sys):
         # a system may name its own scheme (stiff reduced models: implicit midpoint)
         integ = integrator
@@ -172,14 +174,16 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
                 X, Y = X[0], Y[0]
                 # an explicit scheme whose substeps were chosen at the initial state can
                 # meet stiffer states along the run (a reduced sail's tethers going taut):
-                # when the run went non-finite, twice the substeps (CasadiRK.refined), and once
-                # finite again, enough for the states that run met (three reruns at most)
+                # when the run went non-finite, more substeps if the states it met call for
+                # them (CasadiRK.refined), and once finite again, enough for the states that
+                # run met (three reruns at most)
                 finite = bool(np.all(np.isfinite(X)))
                 refine = getattr(integ, "refined", None)
                 if refine is None or retries >= 3 or (finite and retries == 0):
                     break
-                nxt = refine(sys, X, dt, finite)
+                nxt = refine(sys, X, Useq, dt, finite)
                 if nxt is None:
+                    diverges = not finite and getattr(integ, "automatic_substeps", False)
                     break
                 integ, retries = nxt, retries + 1
             U = np.vstack([Useq, Useq[-1:]])
@@ -195,9 +199,16 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
     if not finite.all():
         last = int(np.argmin(finite))
         status, message = -1, f"state became non-finite at t = {t[last]:g} s; arrays end there"
-        if method in ("rk4", "dop853") or str(method).startswith("dop853"):
+        if diverges:
+            message += (f" (the states the run met call for no more than its {substeps} "
+                        "substeps per sample, h rho(A) within the scheme's target: the "
+                        "system's own dynamics may diverge)")
+        elif is_symbolic(sys) and (method == "rk4" or str(method).startswith("dop853")):
             message += (f" (an explicit step at {substeps} substeps per sample may be unstable "
                         "on this run: pass integrator=CasadiRK(..., substeps=N) with a larger N)")
+        elif not is_symbolic(sys):
+            message += (f" (RK4 at {substeps} substeps per sample may be unstable on this run: "
+                        "pass substeps=N with a larger N)")
         X, U, t = X[:last], U[:last], t[:last]
     if Y is None or Y.shape[0] != X.shape[0] or (useq is not None and _feedthrough(sys)):
         # (a sequence: the batch runner's outputs use the input held before each sample; the

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import sailctrl
-from sailctrl.reduction.kinetic import mass_moments, moment_terms, skew, spd_solve
+from sailctrl.reduction.kinetic import mass_moments, moment_terms, schur_solve, skew, spd_solve
 
 
 def _node_sums(m, r, Phin, eta, etad):
@@ -18,7 +18,7 @@ def _node_sums(m, r, Phin, eta, etad):
     Srr = np.einsum("i,id,ie->de", m, rho, rho)
     J = np.trace(Srr) * np.eye(3) - Srr
     A = np.einsum("i,ide,iek->dk", m, np.stack([skew(v) for v in rho]), Phin)
-    return J, A, m @ rho, A @ etad, np.einsum("i,id->d", m, np.cross(rho, Phin @ etad))
+    return J, A, m @ rho, np.einsum("i,id->d", m, np.cross(rho, Phin @ etad))
 
 
 @pytest.mark.parametrize("sparse_basis", [False, True])
@@ -44,37 +44,69 @@ def test_moment_terms_are_the_node_sums(sparse_basis):
     for _ in range(3):
         eta, etad = rng.standard_normal(k), rng.standard_normal(k)
         Jn, An, Sn = (np.asarray(v, dtype=float) for v in f(eta))
-        J0, A0, S0, h0, h1 = _node_sums(m, r, Phin, eta, etad)
+        J0, A0, S0, h1 = _node_sums(m, r, Phin, eta, etad)
         np.testing.assert_allclose(Jn, J0, rtol=1e-12, atol=1e-12 * np.abs(J0).max())
         np.testing.assert_allclose(An, A0, rtol=1e-12, atol=1e-12 * np.abs(A0).max())
         np.testing.assert_allclose(Sn.ravel(), S0, rtol=1e-12, atol=1e-13)
         np.testing.assert_allclose(An @ etad, h1, rtol=1e-11, atol=1e-12 * np.abs(h1).max())
-        np.testing.assert_allclose(J0, J0.T, atol=1e-12)
-    if sparse_basis:
-        # two nodes carry the columns (3 and 2 coordinates): 3 x 3 + 2 x 2 coupled pairs
-        assert np.count_nonzero(np.any(mom[4] != 0, axis=(2, 3))) == 9 + 4
+        np.testing.assert_array_equal(Jn, Jn.T)
 
 
-def test_spd_solve_is_the_solution_of_the_system():
+def test_spd_and_schur_solves_are_the_solution_of_the_system():
+    """Unrolled Cholesky, and the Schur complement on a 3 + 5 split with the trailing block
+    numeric: both solve M x = b (truth: M x - b) for a random SPD matrix."""
     rng = np.random.default_rng(1)
-    n = 7
+    n, n1 = 8, 3
     X = rng.standard_normal((n, n))
     Mn = X @ X.T + n * np.eye(n)
     b = rng.standard_normal(n)
     As, bs = ca.SX.sym("A", n, n), ca.SX.sym("b", n)
     x = np.asarray(ca.Function("s", [As, bs], [spd_solve(As, bs)])(Mn, b)).ravel()
     np.testing.assert_allclose(Mn @ x, b, rtol=1e-12, atol=1e-12)
+    xs = schur_solve(As[:n1, :n1], As[n1:, :n1], np.linalg.inv(Mn[n1:, n1:]), bs)
+    x2 = np.asarray(ca.Function("s2", [As, bs], [xs])(Mn, b)).ravel()
+    np.testing.assert_allclose(Mn @ x2, b, rtol=1e-12, atol=1e-12)
 
 
 @pytest.fixture(scope="module")
-def film_rom():
+def film_rom(tmp_path_factory):
     from sailctrl.reduction.hub_pipeline import hub_frame_reduction
     plant = sailctrl.load_model("ikaros", **{"mesh.n": 2})
-    import tempfile
-    cache = tempfile.mkdtemp(prefix="kinetic-runs-")
     red = hub_frame_reduction(plant, 8, method="pod", t_train=60.0, magnitude=0.05,
-                              cache=cache, executor="serial", progress=False)
+                              cache=tmp_path_factory.mktemp("runs"), executor="serial",
+                              progress=False)
     return red.rom
+
+
+def _random_state(rom, rng):
+    k = rom.k
+    z = rom.z_eq.copy()
+    q = rng.standard_normal(4)
+    z[:4] = q / np.linalg.norm(q)
+    z[4:7] += 0.02 * rng.standard_normal(3)
+    z[7:10] = 0.08 * rng.standard_normal(3)
+    z[10:10 + k] = 0.05 * rng.standard_normal(k)
+    z[10 + k:] = 0.01 * rng.standard_normal(3 + k)
+    return z
+
+
+def test_accelerations_keep_eulers_equation_for_the_body_angular_momentum(film_rom):
+    """The accelerations (Schur solve with the assembled mass matrix) obey Euler's equation
+    dh/dt = -omega x h + tau for the body-axes angular momentum h = dT/domega, which every
+    velocity's acceleration enters (truth: d h/dt = (dh/dz) z_dot by AD of the model's own
+    momentum function), at random states and torques, to 1e-10 of the terms' size."""
+    rom = film_rom
+    zs = ca.SX.sym("z", rom.nstates)
+    dh = ca.Function("dh", [zs], [ca.jacobian(rom.body_momentum_function(zs), zs)])
+    rng = np.random.default_rng(11)
+    for _ in range(4):
+        z = _random_state(rom, rng)
+        tau = 0.1 * rng.standard_normal(3)
+        zdot = np.asarray(rom.dynamics(0.0, z, tau), dtype=float).ravel()
+        h = rom.body_angular_momentum(z)
+        lhs = np.asarray(dh(z), dtype=float) @ zdot
+        rhs = -np.cross(z[4:7], h) + tau
+        assert np.max(np.abs(lhs - rhs)) <= 1e-10 * max(np.max(np.abs(rhs)), 1e-3)
 
 
 def test_assembled_film_mass_matrix_is_the_hessian_of_the_kinetic_energy(film_rom):
@@ -93,11 +125,7 @@ def test_assembled_film_mass_matrix_is_the_hessian_of_the_kinetic_energy(film_ro
     hess = ca.Function("h", [zs, vsym], [ca.hessian(T, vsym)[0]])
     rng = np.random.default_rng(5)
     for _ in range(4):
-        z = rom.z_eq.copy()
-        z[4:7] += 0.02 * rng.standard_normal(3)
-        z[7:10] = 0.08 * rng.standard_normal(3)
-        z[10:10 + k] = 0.05 * rng.standard_normal(k)
-        z[10 + k:] = 0.01 * rng.standard_normal(3 + k)
+        z = _random_state(rom, rng)
         M = rom.mass_matrix(z)
         H = np.asarray(hess(z, z[vidx]), dtype=float)
         scale = np.abs(H).max()

@@ -60,9 +60,13 @@ def test_compiled_runs_cross_chunks_and_outputs_use_each_samples_input(D):
     runner's outputs reused without it."""
     from scipy.linalg import expm
 
-    from sailctrl.integrate_batch import _CHUNK, CasadiRK, rk4_step
+    from sailctrl.compile import compiler_available
+    from sailctrl.integrate_batch import _CHUNK, CasadiRK, _ChunkedTrajectory, rk4_step
     sys_, A, B, C = _linear_system(D)
     dt, nsteps = 0.05, 2 * _CHUNK + 37
+    if compiler_available():              # the compiled path is the one exercised
+        run = CasadiRK("rk4", substeps=2).prepare(sys_, dt, nsteps, np.zeros(2), np.zeros(1))
+        assert isinstance(run._function(), _ChunkedTrajectory)
     rng = np.random.default_rng(2)
     U = rng.standard_normal((nsteps, 1))
     x0 = np.array([0.3, -0.1])
@@ -85,11 +89,12 @@ def test_compiled_runs_cross_chunks_and_outputs_use_each_samples_input(D):
 def test_an_explicit_run_that_blows_up_is_retried_with_more_substeps():
     """A hardening spring x'' = -(1 + 10 x^2) x + u starts at rest (rho(A) = 1 rad/s: two
     RK4 substeps per 1 s sample at h rho <= 0.5) and is driven to |x| ~ 1 (rho ~ 6 rad/s):
-    the automatic substeps blow up, simulate doubles them until the run is finite, then takes
-    enough for the states that run met (h rho <= 0.5 on them); the result is the run at
-    those substeps bit for bit, and the undamped energy after the drive is kept to RK4's
-    error (truth: E = v^2/2 + x^2/2 + 10 x^4/4; measured 5e-4 at 8 substeps, 0.28 at 4).
-    Substeps the user fixed are kept, and the failure says what to change."""
+    the automatic substeps blow up, simulate reruns with the substeps the states it met call
+    for (h rho <= 0.5 on them); the result is the run at those substeps bit for bit, and the
+    undamped energy after the drive is kept to RK4's error (truth: E = v^2/2 + x^2/2 +
+    10 x^4/4; measured 5e-4 at 8 substeps, 0.28 at 4).  Substeps the user fixed are kept, and
+    the failure says what to change; a system that diverges by itself (x' = x) is not rerun
+    and is said to."""
     import casadi as ca
 
     from sailctrl.integrate_batch import CasadiRK
@@ -100,8 +105,8 @@ def test_an_explicit_run_that_blows_up_is_retried_with_more_substeps():
     U[:3, 0] = 8.0
     r = sailctrl.simulate(sys_, 60.0, dt=1.0, x0=[0.0, 0.0], u=U,
                           integrator=CasadiRK("rk4", target=0.5))
-    assert r.status == 0 and r.info["substep_retries"] >= 2
-    assert r.info["substeps"] >= 8
+    assert r.status == 0 and r.info["substep_retries"] >= 1
+    assert r.info["substeps"] >= 6
     direct = sailctrl.simulate(sys_, 60.0, dt=1.0, x0=[0.0, 0.0], u=U,
                                integrator=CasadiRK("rk4", substeps=r.info["substeps"]))
     np.testing.assert_array_equal(r.x, direct.x)
@@ -112,3 +117,33 @@ def test_an_explicit_run_that_blows_up_is_retried_with_more_substeps():
                               integrator=CasadiRK("rk4", substeps=1))
     assert fixed.status == -1 and "substeps=N" in fixed.message
     assert fixed.info["substep_retries"] == 0
+    y = ca.SX.sym("y", 1)
+    grows = sailctrl.SymbolicSystem(y, u, y + u, y, name="grows")
+    r = sailctrl.simulate(grows, 2000.0, dt=1.0, x0=[1.0], integrator=CasadiRK("rk4"))
+    assert r.status == -1 and r.info["substep_retries"] == 0
+    assert "own dynamics may diverge" in r.message
+    assert 700.0 <= r.t[-1] <= 712.0                   # exp(t) overflows at t = 709.8 s
+
+
+def test_a_compiled_runner_unpickled_on_another_cpu_runs_its_serialized_step():
+    """Runners carry the path of a library compiled for this CPU (-march=native): unpickled
+    where the CPU differs (a dask worker elsewhere), one runs the serialized step in CasADi's
+    virtual machine and gives the same trajectory (to the round-off of fused multiply-adds)."""
+    import pickle
+
+    from sailctrl.compile import compiler_available
+    from sailctrl.integrate_batch import CasadiRK
+    if not compiler_available():
+        pytest.skip("no C compiler")
+    sys_, A, B, C = _linear_system(0.0)
+    run = CasadiRK("rk4", substeps=2).prepare(sys_, 0.05, 300, np.zeros(2), np.zeros(1))
+    assert run.so_path is not None
+    U = np.random.default_rng(4).standard_normal((1, 300, 1))
+    X0 = np.array([[0.3, -0.1]])
+    X = run(X0, U)
+    other = pickle.loads(pickle.dumps(run))
+    other.cpu = "another CPU"
+    np.testing.assert_allclose(other(X0, U), X, rtol=1e-12, atol=1e-14)
+    assert other._function().is_a("MXFunction") or other._function().is_a("SXFunction")
+    same = pickle.loads(pickle.dumps(run))
+    np.testing.assert_array_equal(same(X0, U), X)

@@ -12,7 +12,7 @@ cost): the kinetic energy ``T`` is quadratic in the velocities, so its Hessian i
 the mass matrix, is a sum of products of a few 3 x n velocity maps with the moments.
 Taken by AD (the Jacobian of the gradient of ``T``) it was 10,400 of the default sail's
 31,000 right-hand-side instructions; assembled, its share is a few thousand.  The two are
-the same mathematics: ``tests/test_film_frame.py`` compares them at random states.
+the same mathematics: ``tests/test_kinetic.py`` compares them at random states.
 """
 
 from __future__ import annotations
