@@ -177,13 +177,13 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
                 # when the run went non-finite, more substeps if the states it met call for
                 # them (CasadiRK.refined), and once finite again, enough for the states that
                 # run met (three reruns at most)
-                finite = bool(np.all(np.isfinite(X)))
+                stayed_finite = bool(np.all(np.isfinite(X)))
                 refine = getattr(integ, "refined", None)
-                if refine is None or retries >= 3 or (finite and retries == 0):
+                if refine is None or retries >= 3 or (stayed_finite and retries == 0):
                     break
-                nxt = refine(sys, X, Useq, dt, finite)
+                nxt = refine(sys, X, Useq, dt, stayed_finite)
                 if nxt is None:
-                    diverges = not finite and getattr(integ, "automatic_substeps", False)
+                    diverges = not stayed_finite and getattr(integ, "automatic_substeps", False)
                     break
                 integ, retries = nxt, retries + 1
             U = np.vstack([Useq, Useq[-1:]])

@@ -321,8 +321,7 @@ class FilmFrameModel(FloatingFrameModel):
                 for a, nd in enumerate(grp.conn[e]):
                     if in_film[nd]:
                         fa = fe[3 * a:3 * a + 3, col]
-                        node_force[int(nd)] = node_force[int(nd)] + fa \
-                            if int(nd) in node_force else fa
+                        node_force[int(nd)] = node_force.get(int(nd), 0) + fa
         if node_force:
             q_rot, q_eta = 0, 0
             for nd, fn in node_force.items():
@@ -347,7 +346,7 @@ class FilmFrameModel(FloatingFrameModel):
             rhs_om = rhs_om + tau_srp
             rhs_xi = rhs_xi + ca.jtimes(rho, xi, ca.vec(fb), True)
         mass, D = film_mass_matrix(J_hub, Jf, Af, Sf, S1, Mee, Mf, Mt, c, S_tot, Rf, Bg)
-        z, zdot = state_equations(qa, om, xi, xid, p_om, p_xi, rhs_om, rhs_xi, mass, D)
+        z, zdot = state_equations(qa, om, xi, xid, rhs_om, rhs_xi, mass, D)
         ys, labels = _hub_outputs(qa, om, p_om, omega_eq)
         for label, node, axis, offset in node_outputs:
             ax = ca.DM(np.asarray(axis, dtype=float))

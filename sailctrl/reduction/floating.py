@@ -37,7 +37,7 @@ from ..errors import ConvergenceError, ParameterError, ShapeError
 from ..systems import SymbolicSystem
 from .kinetic import lagrange_rhs as _lagrange_rhs
 from .kinetic import mass_moments as _mass_moments
-from .kinetic import moment_terms
+from .kinetic import moment_terms, skew
 from .kinetic import state_equations as _state_equations
 
 __all__ = ["FloatingFrameModel", "hub_nodes", "hub_frame", "quat_to_matrix",
@@ -93,14 +93,10 @@ def hub_frame(P, V, rho_hub, m_hub):
     b = (V @ R).reshape(-1)
     for i, r in enumerate(rho_hub):
         A[3 * i:3 * i + 3, :3] = np.eye(3)
-        A[3 * i:3 * i + 3, 3:] = -_skew(r)
+        A[3 * i:3 * i + 3, 3:] = -skew(r)
     sol = np.linalg.lstsq(A * np.repeat(np.sqrt(w), 3)[:, None], b * np.repeat(np.sqrt(w), 3),
                           rcond=None)[0]
     return R, x_o, R @ sol[:3], sol[3:]
-
-
-def _skew(r):
-    return np.array([[0, -r[2], r[1]], [r[2], 0, -r[0]], [-r[1], r[0], 0]], dtype=float)
 
 
 def _selection(structure, hyper):
@@ -321,7 +317,7 @@ class FloatingFrameModel(SymbolicSystem):
             rhs_om = rhs_om + tau_srp
             rhs_eta = rhs_eta + ca.mtimes(ca.DM(Phi.T), ca.vec(fb))
         mass = ca.jacobian(ca.vertcat(p_om, p_eta), ca.vertcat(om, etad))
-        z, zdot = _state_equations(qa, om, eta, etad, p_om, p_eta, rhs_om, rhs_eta, mass)
+        z, zdot = _state_equations(qa, om, eta, etad, rhs_om, rhs_eta, mass)
         ys, labels = _hub_outputs(qa, om, p_om, omega_eq)
         for label, node, axis, offset in node_outputs:
             a = np.asarray(axis, dtype=float)

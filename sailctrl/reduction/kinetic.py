@@ -96,10 +96,9 @@ def film_mass_matrix(J_hub, Jf, Af, Sf, S1, Mee, Mf, Mt, c, S_tot, Rf, B):
     ``eta_dot`` block as the numeric constant it is: ``Mee - S1^T S1 / Mt`` (the shapes'
     modal mass less their share of the frame origin's motion; ``R_f`` is orthogonal).
     Returns ``(M, D)``: ``M`` ``(6 + k, 6 + k)`` SX, ``D`` its constant block (numpy)."""
-    k = S1.shape[1]
     M = _film_mass_terms(J_hub, Jf, Af, Sf, S1, Mee, Mf, Mt, c, S_tot, Rf, B)
     D = np.asarray(Mee, dtype=float) - S1.T @ S1 / Mt
-    return ca.blockcat(M[:6, :6], M[:6, 6:], M[6:, :6], ca.DM(D)) if k else M, D
+    return ca.blockcat(M[:6, :6], M[:6, 6:], M[6:, :6], ca.DM(D)), D
 
 
 def _film_mass_terms(J_hub, Jf, Af, Sf, S1, Mee, Mf, Mt, c, S_tot, Rf, B):
@@ -147,14 +146,12 @@ def lagrange_rhs(T, om, q, qd, p_om, p_q, tau, Q):
     return rhs_om, rhs_q
 
 
-def state_equations(qa, om, q, qd, p_om, p_q, rhs_om, rhs_q, mass=None, const_block=None):
+def state_equations(qa, om, q, qd, rhs_om, rhs_q, mass, const_block=None):
     """``(z, z_dot)`` of the reduced sail models, ``z = [quaternion, omega, q, q_dot]``: the
-    accelerations from the mass matrix (``mass``, or ``d(p_om, p_q)/d(omega, q_dot)`` by AD
-    when None) and the right-hand sides of :func:`lagrange_rhs`, the quaternion's
-    kinematics from ``omega``.  ``const_block``: the numeric trailing block of ``mass``
-    when it is constant (:func:`schur_solve`; Cholesky of the whole matrix otherwise)."""
-    if mass is None:
-        mass = ca.jacobian(ca.vertcat(p_om, p_q), ca.vertcat(om, qd))
+    accelerations from the mass matrix in the velocities ``(omega, q_dot)`` and the
+    right-hand sides of :func:`lagrange_rhs`, the quaternion's kinematics from ``omega``.
+    ``const_block``: the numeric trailing block of ``mass`` when it is constant
+    (:func:`schur_solve`; Cholesky of the whole matrix otherwise)."""
     b = ca.vertcat(rhs_om, rhs_q)
     if const_block is not None and np.asarray(const_block).size:
         n1 = mass.size1() - np.asarray(const_block).shape[0]
