@@ -20,7 +20,7 @@ import casadi as ca
 
 from .errors import ParameterError
 
-__all__ = ["FAST_FLAGS", "cache_dir", "compile_library", "compiler_available"]
+__all__ = ["FAST_FLAGS", "cache_dir", "compile_library", "compile_source", "compiler_available"]
 
 FAST_FLAGS = ("-O3", "-march=native")
 """gcc flags of the hot compiled loops (the RK steps of ``sailctrl.simulate``, the NMPC
@@ -69,19 +69,9 @@ def compile_library(functions, prefix, flags=("-O2",), required=False):
         fails; otherwise return ``None`` (callers fall back to CasADi's
         virtual machine).
     """
-    cc = os.environ.get("CC", "gcc")
-    if shutil.which(cc) is None:
-        if required:
-            raise ParameterError(f"compiling needs a C compiler ({cc!r} not found; set $CC)")
-        return None
-    text = "".join(f.serialize() for f in functions) + " ".join(flags)
-    if any("native" in fl for fl in flags):    # code for this CPU: the CPU is part of the key
-        text += _cpu_identity()
-    key = hashlib.sha256(text.encode()).hexdigest()[:24]
-    so = cache_dir() / f"{prefix}_{key}.so"
-    if so.exists():
-        return str(so)
-    with tempfile.TemporaryDirectory() as tmp:
+    text = "".join(f.serialize() for f in functions)
+
+    def write(tmp):
         cg = ca.CodeGenerator(f"{prefix}.c", {"with_header": False})
         for f in functions:
             cg.add(f)
@@ -91,12 +81,45 @@ def compile_library(functions, prefix, flags=("-O2",), required=False):
             cg.generate()
         finally:
             os.chdir(cwd)
+        return Path(tmp) / f"{prefix}.c"
+
+    return _build(text, write, prefix, flags, required, "the generated C")
+
+
+def compile_source(source, prefix, flags=("-O2",), required=False):
+    """Path of a shared library compiled from the C ``source`` text (cached like
+    :func:`compile_library`; ``None`` without a compiler unless ``required``)."""
+
+    def write(tmp):
+        path = Path(tmp) / f"{prefix}.c"
+        path.write_text(source)
+        return path
+
+    return _build(source, write, prefix, flags, required, f"{prefix}.c")
+
+
+def _build(text, write, prefix, flags, required, what):
+    """Compile the C file ``write(tmpdir)`` returns into the cache, keyed by ``text``."""
+    cc = os.environ.get("CC", "gcc")
+    if shutil.which(cc) is None:
+        if required:
+            raise ParameterError(f"compiling needs a C compiler ({cc!r} not found; set $CC)")
+        return None
+    text = text + " ".join(flags)
+    if any("native" in fl for fl in flags):    # code for this CPU: the CPU is part of the key
+        text += _cpu_identity()
+    key = hashlib.sha256(text.encode()).hexdigest()[:24]
+    so = cache_dir() / f"{prefix}_{key}.so"
+    if so.exists():
+        return str(so)
+    with tempfile.TemporaryDirectory() as tmp:
+        src = write(tmp)
         tmp_so = Path(tmp) / f"{prefix}.so"
-        res = subprocess.run([cc, *flags, "-fPIC", "-shared", str(Path(tmp) / f"{prefix}.c"),
-                              "-o", str(tmp_so), "-lm"], capture_output=True, text=True)
+        res = subprocess.run([cc, *flags, "-fPIC", "-shared", str(src), "-o", str(tmp_so), "-lm"],
+                             capture_output=True, text=True)
         if res.returncode != 0:
             if required:
-                raise ParameterError(f"{cc} failed on the generated C: {res.stderr[-2000:]}")
+                raise ParameterError(f"{cc} failed on {what}: {res.stderr[-2000:]}")
             return None
         # atomic: concurrent processes may compile the same library
         tmp_final = so.with_suffix(f".{os.getpid()}.tmp")

@@ -195,7 +195,7 @@ def test_reused_fill_reducing_order_solves_the_same_systems():
 
     from sailctrl.integrate.energy_momentum import _PermutedLU
     s, x0 = spinning_sail()
-    integ = EnergyMomentumIntegrator(s, tol=1e-12)
+    integ = EnergyMomentumIntegrator(s, tol=1e-12, linear_solver="superlu")
     q0, v0 = x0[:27], x0[27:]
     rng = np.random.default_rng(4)
     for k in range(3):

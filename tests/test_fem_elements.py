@@ -228,6 +228,6 @@ def test_truss_fast_emm_terms_equal_generic_strain_space_path():
     slow = ElementGroup.emm_terms(g, q0, q1, 0.01)
     assert np.any(fast[2]["gonzalez"])                       # some cables cross the slack limit
     assert np.allclose(fast[0], slow[0], rtol=1e-12, atol=1e-12 * np.abs(slow[0]).max())
-    assert np.allclose(fast[1], slow[1], rtol=1e-12, atol=1e-12 * np.abs(slow[1]).max())
+    assert np.allclose(fast[1](), slow[1](), rtol=1e-12, atol=1e-12 * np.abs(slow[1]()).max())
     for key in ("regime0", "regime1", "gonzalez"):
         assert np.array_equal(fast[2][key], slow[2][key])

@@ -23,7 +23,35 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["ElementGroup"]
+from .backend import NUMPY
+
+__all__ = ["ElementGroup", "discrete_gradient"]
+
+
+def discrete_gradient(B, E0, E1, W0, W1, Sm, Dm, S1, needed):
+    """Gonzalez's discrete gradient of one element's energy, written once (B = NUMPY or CASADI).
+
+    ``E0, E1, Sm, S1`` are lists of the ``ns`` strain/stress components (start, end,
+    ``S`` at the mean strain, ``S`` at ``E1``), ``Dm`` the nested ``ns x ns`` tangent at
+    the mean strain, ``W0, W1`` the end energies.  Where ``needed`` (and the strain
+    moved: ``|a|^2 > 1e-16 (|E0|^2 + |E1|^2)``, ``a = E1 - E0``) the stress is
+    ``Sm + [W1 - W0 - Sm.a] a / (a.a)``, so that ``S_alg . a = W1 - W0``; elsewhere the
+    mean-strain stress ``Sm``.  Returns ``(S, dS, used)``: the stress, its derivative
+    ``dS/dE1`` (nested) and the condition that the correction was applied.
+    """
+    ns = len(E0)
+    a = [E1[k] - E0[k] for k in range(ns)]
+    den = sum(a[k] * a[k] for k in range(ns))
+    scale = sum(E0[k] * E0[k] + E1[k] * E1[k] for k in range(ns))
+    used = B.logical_and(needed, den > 1e-16 * scale + 1e-300)
+    den = B.where(used, den, 1.0)
+    c = (W1 - W0 - sum(Sm[k] * a[k] for k in range(ns))) / den
+    dc = [(S1[k] - Sm[k] - 0.5 * sum(Dm[k][m] * a[m] for m in range(ns)) - 2.0 * c * a[k]) / den
+          for k in range(ns)]
+    S = [B.where(used, Sm[k] + c * a[k], Sm[k]) for k in range(ns)]
+    dS = [[0.5 * Dm[k][m] + B.where(used, a[k] * dc[m] + (c if k == m else 0.0), 0.0)
+           for m in range(ns)] for k in range(ns)]
+    return S, dS, used
 
 
 class ElementGroup:
@@ -83,6 +111,10 @@ class ElementGroup:
 
     def tangent(self, E, idx=None):  # pragma: no cover - abstract
         raise NotImplementedError
+
+    def stress_tangent(self, E, idx=None):
+        """``(stress(E), tangent(E))`` (families may share the work)."""
+        return self.stress(E, idx), self.tangent(E, idx)
 
     def regime(self, E, idx=None):
         """Integer code of the smooth piece of ``W`` at ``E`` (default 0)."""
@@ -157,60 +189,56 @@ class ElementGroup:
         gonzalez : (nel,) bool array, elements that needed the correction
         regime1 : (nel,) int array, regimes at ``E1``
         """
-        Em = 0.5 * (E0 + E1)
-        S = self.stress(Em)
-        D = self.tangent(Em)
-        dS = 0.5 * D
+        S, D = self.stress_tangent(0.5 * (E0 + E1))
         r0 = self.regime(E0) if r0 is None else r0
         r1 = self.regime(E1)
         quad = np.zeros(max(self.regime_names) + 1, dtype=bool)
         quad[list(self.quadratic_regimes)] = True
         mask = (r0 != r1) | ~quad[r0]
         if not mask.any():
-            return S, dS, mask, r1
+            return S, 0.5 * D, mask, r1
         idx = np.nonzero(mask)[0]
-        a = E1[idx] - E0[idx]
-        den = np.einsum("ek,ek->e", a, a)
-        scale = np.einsum("ek,ek->e", E0[idx], E0[idx]) + np.einsum("ek,ek->e", E1[idx], E1[idx])
-        ok = den > 1e-16 * scale + 1e-300
-        if not np.any(ok):
-            return S, dS, np.zeros_like(mask), r1
-        idx, a, den = idx[ok], a[ok], den[ok]
         sub0, sub1 = E0[idx], E1[idx]
         w0 = self.energy(sub0, idx) if W0 is None else W0[idx]
         w1 = self.energy(sub1, idx) if W1 is None else W1[idx]
-        Sm, Dm = S[idx], D[idx]
-        num = w1 - w0 - np.einsum("ek,ek->e", Sm, a)
-        c = num / den
-        S[idx] = Sm + c[:, None] * a
-        S1 = self.stress(sub1, idx)
-        dnum = S1 - Sm - 0.5 * np.einsum("ekl,el->ek", Dm, a)
-        dc = (dnum - 2.0 * c[:, None] * a) / den[:, None]
-        eye = np.eye(self.nstrain)[None]
-        dS[idx] = 0.5 * Dm + a[:, :, None] * dc[:, None, :] + c[:, None, None] * eye
-        used = np.zeros_like(mask)
-        used[idx] = True
-        return S, dS, used, r1
+        Sg, dSg, used = discrete_gradient(NUMPY, list(sub0.T), list(sub1.T), w0, w1,
+                                          list(S[idx].T), [list(r) for r in np.moveaxis(D[idx], 0, -1)],
+                                          list(self.stress(sub1, idx).T), True)
+        S[idx] = np.stack(Sg, axis=1)
+        dS = 0.5 * D
+        dS[idx] = np.moveaxis(np.array(dSg), -1, 0)
+        gon = np.zeros_like(mask)
+        gon[idx] = used
+        return S, dS, gon, r1
+
+    def geometric_stiffness(self, S):
+        """``sum_k S_k d2E_k/dq2`` (nel x ndofe x ndofe) for stresses ``S`` (nel x ns)."""
+        H = self.strain_hess()
+        return np.matmul(S[:, None, :], H.reshape(self.nel, self.nstrain, -1)).reshape(
+            H.shape[0], H.shape[2], H.shape[3])
 
     def emm_terms(self, q0, q1, h, with_damping=True, cache=None):
         """Element algorithmic forces and their Jacobians with respect to ``q1``.
 
-        Returns ``(fe, Ke, info)`` with ``fe`` (nel x ndofe),
-        ``Ke`` (nel x ndofe x ndofe) and ``info`` a dict with the regimes at
-        both ends and the Gonzalez mask.  ``cache`` (a dict kept over the
-        Newton iterations of one step) stores what depends on ``q0`` only.
+        Returns ``(fe, Ke, info)`` with ``fe`` (nel x ndofe), ``Ke`` a
+        callable returning the Jacobians (nel x ndofe x ndofe; formed only
+        when called: Newton's last residual needs none) and ``info`` a dict
+        with the regimes at both ends and the Gonzalez mask.  ``cache`` (a
+        dict kept over the Newton iterations of one step) stores what depends
+        on ``q0`` only.
         """
         if cache is None:
             cache = {}
         if "E0" not in cache:
             X0 = self.gather(q0)
             E0 = self.strain(X0)
-            cache.update(X0=X0, E0=E0, W0=self.energy(E0), r0=self.regime(E0))
-        X0, E0 = cache["X0"], cache["E0"]
+            cache.update(X0=X0, E0=E0, W0=self.energy(E0), r0=self.regime(E0),
+                         B0=self.strain_grad(X0))
+        E0 = cache["E0"]
         X1 = self.gather(q1)
         E1 = self.strain(X1)
-        Bm = self.strain_grad(0.5 * (X0 + X1))
         B1 = self.strain_grad(X1)
+        Bm = 0.5 * (cache["B0"] + B1)       # B is linear in the positions
         S, dS, gon, r1 = self.algorithmic_stress(E0, E1, W0=cache["W0"], r0=cache["r0"])
         if with_damping:
             # the damping's on/off state (slack elements carry none) is that of the step's
@@ -222,8 +250,10 @@ class ElementGroup:
                 S = S + c * (E1 - E0) / h
                 dS = dS + np.einsum("ek,kl->ekl", c / h, np.eye(self.nstrain))
         fe = np.einsum("eki,ek->ei", Bm, S)
-        H = self.strain_hess()
-        Ke = 0.5 * np.matmul(S[:, None, :], H.reshape(self.nel, self.nstrain, -1)).reshape(
-            H.shape[0], H.shape[2], H.shape[3])
-        Ke += np.matmul(np.matmul(np.swapaxes(Bm, 1, 2), dS), B1)
-        return fe, Ke, {"regime0": cache["r0"], "regime1": r1, "gonzalez": gon}
+
+        def tangents():
+            Ke = 0.5 * self.geometric_stiffness(S)
+            Ke += np.matmul(np.swapaxes(Bm, 1, 2), np.matmul(dS, B1))
+            return Ke
+
+        return fe, tangents, {"regime0": cache["r0"], "regime1": r1, "gonzalez": gon}

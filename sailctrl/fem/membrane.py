@@ -63,41 +63,46 @@ def _principal(B, a, b, g):
 
 def membrane_regime(B, a, b, g, nu, wrinkling):
     """Conditions ``(taut, slack)`` (wrinkled is neither); always taut without wrinkling."""
-    e1, e2, _, _, _ = _principal(B, a, b, g)
+    return _state(B, a, b, g, nu, wrinkling)[4:]
+
+
+def _state(B, a, b, g, nu, wrinkling):
+    """Principal values and regime ``(e1, u, w, r, taut, slack)`` (shared by the kernels)."""
+    e1, e2, u, w, r = _principal(B, a, b, g)
     on = wrinkling > 0.5
     taut = B.logical_or(B.logical_and(on, e2 + nu * e1 > 0), wrinkling <= 0.5)
     slack = B.logical_and(on, e1 <= 0)
-    return taut, slack
+    return e1, u, w, r, taut, slack
 
 
 def membrane_energy(B, a, b, g, V, Em, nu, wrinkling):
     """Element strain energy (J)."""
     c = V * Em / (1.0 - nu * nu)
     w_taut = 0.5 * c * (a * a + b * b + 2.0 * nu * a * b + 0.5 * (1.0 - nu) * g * g)
-    e1, _, _, _, _ = _principal(B, a, b, g)
+    e1, _, _, _, taut, slack = _state(B, a, b, g, nu, wrinkling)
     w_wr = 0.5 * V * Em * e1 * e1
-    taut, slack = membrane_regime(B, a, b, g, nu, wrinkling)
     return B.where(taut, w_taut, B.where(slack, 0.0, w_wr))
 
 
-def membrane_stress(B, a, b, g, V, Em, nu, wrinkling):
-    """``S = dW/dE`` (Voigt, work-conjugate to ``(E11, E22, 2E12)``), times ``V``."""
+def membrane_stress(B, a, b, g, V, Em, nu, wrinkling, state=None):
+    """``S = dW/dE`` (Voigt, work-conjugate to ``(E11, E22, 2E12)``), times ``V``.
+
+    ``state``: :func:`_state` of the same strain, if already computed."""
     c = V * Em / (1.0 - nu * nu)
     st = (c * (a + nu * b), c * (nu * a + b), c * 0.5 * (1.0 - nu) * g)
-    e1, _, u, w, r = _principal(B, a, b, g)
+    e1, u, w, r, taut, slack = state or _state(B, a, b, g, nu, wrinkling)
     s1 = V * Em * e1
     pw = (0.5 + 0.5 * u / r, 0.5 - 0.5 * u / r, 0.5 * w / r)  # d eps1 / dE
-    taut, slack = membrane_regime(B, a, b, g, nu, wrinkling)
     return tuple(B.where(taut, st[k], B.where(slack, 0.0, s1 * pw[k])) for k in range(3))
 
 
-def membrane_tangent(B, a, b, g, V, Em, nu, wrinkling):
-    """``D = d2W/dE2`` as a nested 3 x 3 tuple."""
+def membrane_tangent(B, a, b, g, V, Em, nu, wrinkling, state=None):
+    """``D = d2W/dE2`` as a nested 3 x 3 tuple (``state`` as in :func:`membrane_stress`)."""
     c = V * Em / (1.0 - nu * nu)
     zero = 0.0 * a
     Dt = ((c + zero, c * nu + zero, zero), (c * nu + zero, c + zero, zero),
           (zero, zero, c * 0.5 * (1.0 - nu) + zero))
-    e1, _, u, w, r = _principal(B, a, b, g)
+    e1, u, w, r, taut, slack = state or _state(B, a, b, g, nu, wrinkling)
     p = (0.5 + 0.5 * u / r, 0.5 - 0.5 * u / r, 0.5 * w / r)
     r3 = r * r * r
     huu, huw, hww = w * w / r3, -u * w / r3, u * u / r3
@@ -107,7 +112,6 @@ def membrane_tangent(B, a, b, g, V, Em, nu, wrinkling):
          (0.25 * huw, -0.25 * huw, 0.25 * hww))
     VE = V * Em
     Dw = tuple(tuple(VE * (p[i] * p[j] + e1 * H[i][j]) for j in range(3)) for i in range(3))
-    taut, slack = membrane_regime(B, a, b, g, nu, wrinkling)
     return tuple(tuple(B.where(taut, Dt[i][j], B.where(slack, 0.0, Dw[i][j])) for j in range(3))
                  for i in range(3))
 
@@ -263,6 +267,21 @@ class MembraneGroup(ElementGroup):
                 self.nel, 3, 3 * self.dim, 3 * self.dim)
         return self._hess
 
+    def geometric_stiffness(self, S):
+        """``sum_k S_k d2E_k/dq2``: ``g_ab I`` node blocks, ``g_ab = sum_k S_k h_k[a, b]``."""
+        if getattr(self, "_hnode", None) is None:
+            G = self.G
+            self._hnode = np.stack([G[:, :, None, 0] * G[:, None, :, 0],
+                                    G[:, :, None, 1] * G[:, None, :, 1],
+                                    G[:, :, None, 0] * G[:, None, :, 1]
+                                    + G[:, :, None, 1] * G[:, None, :, 0]], axis=1)
+        g = np.einsum("ek,ekab->eab", S, self._hnode)
+        d = self.dim
+        K = np.zeros((self.nel, 3, d, 3, d))
+        for i in range(d):
+            K[:, :, i, :, i] = g
+        return K.reshape(self.nel, 3 * d, 3 * d)
+
     def energy(self, E, idx=None):
         with np.errstate(divide="ignore", invalid="ignore"):
             return membrane_energy(NUMPY, *self._args(E, idx))
@@ -275,6 +294,14 @@ class MembraneGroup(ElementGroup):
         with np.errstate(divide="ignore", invalid="ignore"):
             D = membrane_tangent(NUMPY, *self._args(E, idx))
         return np.stack([np.stack(row, axis=1) for row in D], axis=1)
+
+    def stress_tangent(self, E, idx=None):
+        args = self._args(E, idx)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            st = _state(NUMPY, *args[:3], args[5], args[6])
+            S = membrane_stress(NUMPY, *args, state=st)
+            D = membrane_tangent(NUMPY, *args, state=st)
+        return np.stack(S, axis=1), np.stack([np.stack(row, axis=1) for row in D], axis=1)
 
     def damping(self, E):
         if not np.any(self.beta):

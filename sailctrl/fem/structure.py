@@ -297,7 +297,9 @@ class Assembler:
         self.nnz = uniq.size
 
     def assemble(self, parts):
-        """Sum ``parts`` (value arrays in the order given at construction) into CSC."""
-        data = np.bincount(self.inv, np.concatenate([np.ravel(p) for p in parts]),
+        """Sum ``parts`` (value arrays in the order given at construction, or callables
+        returning them) into CSC."""
+        data = np.bincount(self.inv, np.concatenate([np.ravel(p() if callable(p) else p)
+                                                     for p in parts]),
                            minlength=self.nnz)
         return sp.csc_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))

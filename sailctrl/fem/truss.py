@@ -207,16 +207,20 @@ class TrussGroup(ElementGroup):
         dm = 0.5 * (d0 + d1)
         fj = (S / L0sq)[:, None] * dm
         fe = np.concatenate([-fj, fj], axis=1)
-        I = np.eye(self.dim)
-        blk = (0.5 * S / L0sq)[:, None, None] * I + (dS / (L0sq * L0sq))[:, None, None] * (
-            dm[:, :, None] * d1[:, None, :])
-        Ke = np.empty((self.nel, 2 * self.dim, 2 * self.dim))
-        n = self.dim
-        Ke[:, :n, :n] = blk
-        Ke[:, n:, n:] = blk
-        Ke[:, :n, n:] = -blk
-        Ke[:, n:, :n] = -blk
-        return fe, Ke, {"regime0": r0, "regime1": r1, "gonzalez": cross}
+
+        def tangents():
+            I = np.eye(self.dim)
+            blk = (0.5 * S / L0sq)[:, None, None] * I + (dS / (L0sq * L0sq))[:, None, None] * (
+                dm[:, :, None] * d1[:, None, :])
+            Ke = np.empty((self.nel, 2 * self.dim, 2 * self.dim))
+            n = self.dim
+            Ke[:, :n, :n] = blk
+            Ke[:, n:, n:] = blk
+            Ke[:, :n, n:] = -blk
+            Ke[:, n:, :n] = -blk
+            return Ke
+
+        return fe, tangents, {"regime0": r0, "regime1": r1, "gonzalez": cross}
 
     def axial_force(self, q):
         """True axial force (N, tension positive) of every element at ``q``."""

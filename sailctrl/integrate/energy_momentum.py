@@ -122,6 +122,13 @@ class EnergyMomentumIntegrator:
     max_step : float, optional
         Largest integration step (s); a sample interval ``dt`` longer than
         this is covered by ``ceil(dt / max_step)`` equal sub-steps.
+    linear_solver : {"auto", "block", "superlu"}
+        Factorization of the Newton matrix: ``"block"``, the compiled
+        node-block LU of :mod:`sailctrl.integrate.blocklu` (needs a C
+        compiler; 5x faster than SuperLU on the 1509-DOF sail); ``"superlu"``,
+        SciPy's SuperLU; ``"auto"`` (default), the block LU when a compiler is
+        found.  Both factorize without pivoting and fall back on SuperLU with
+        partial pivoting at a singular pivot.
 
     Examples
     --------
@@ -130,7 +137,7 @@ class EnergyMomentumIntegrator:
     """
 
     def __init__(self, structure, *, tol=1e-13, max_iter=25, max_cuts=8, divergence=1e3,
-                 max_step=None, energy_tol=1e-13):
+                 max_step=None, energy_tol=1e-13, linear_solver="auto"):
         if not tol > 0:
             raise ParameterError(f"tol must be > 0, got {tol!r}")
         if int(max_iter) < 1:
@@ -143,6 +150,11 @@ class EnergyMomentumIntegrator:
         self.divergence = float(divergence)
         self.max_step = None if max_step is None else float(max_step)
         self._order = None                   # fill-reducing order of the Newton matrix
+        if linear_solver not in ("auto", "block", "superlu"):
+            raise ParameterError("linear_solver must be 'auto', 'block' or 'superlu', got "
+                                 f"{linear_solver!r}")
+        self.linear_solver = linear_solver
+        self._block = None                   # BlockLU of the assembler's pattern (False: none)
         #: ``time.perf_counter()`` value after which :meth:`integrate` stops (None: no budget)
         self.deadline = None
         X = structure.X
@@ -179,8 +191,10 @@ class EnergyMomentumIntegrator:
         return R, parts, info
 
     def _factorize(self, J):
-        """Sparse LU of the Newton matrix.
+        """Sparse LU of the Newton matrix (an object with ``solve(b)``, valid until the next call).
 
+        The compiled block LU (``linear_solver``) when it is available and the
+        pivots are regular; otherwise SuperLU, as follows.
         The matrix is structurally symmetric with a strong diagonal (lumped
         mass and each node's own stiffness): SuperLU in symmetric mode on the
         minimum-degree order of ``A + A^T`` without threshold pivoting is 2-3x
@@ -195,6 +209,16 @@ class EnergyMomentumIntegrator:
         """
         self.stats["factorizations"] = self.stats.get("factorizations", 0) + 1
         J = J.tocsc()
+        if self.linear_solver != "superlu":
+            if self._block is None:
+                from .blocklu import block_lu
+                self._block = block_lu(self.asm.indptr, self.asm.indices, self.s.dim) or False
+                if self._block is False and self.linear_solver == "block":
+                    raise ParameterError("linear_solver='block' needs a C compiler (none found; "
+                                         "set $CC or use 'auto')")
+            if (self._block and self._assembled(J) and self._block.factorize(J.data)):
+                self.stats["block_lu"] = self.stats.get("block_lu", 0) + 1
+                return self._block
         opts = {"diag_pivot_thresh": 0.0, "options": {"SymmetricMode": True}}
         o = self._order
         same = (o is not None and o["shape"] == J.shape and np.array_equal(o["indptr"], J.indptr)
@@ -216,6 +240,13 @@ class EnergyMomentumIntegrator:
             return _PermutedLU(spla.splu(Jp, permc_spec="NATURAL", **opts), o["p"])
         except RuntimeError:
             return spla.splu(J)
+
+    def _assembled(self, J):
+        """True if ``J`` has the assembler's pattern (the block LU's)."""
+        a = self.asm
+        return J.shape == (a.n, a.n) and (
+            (J.indptr is a.indptr and J.indices is a.indices)
+            or (np.array_equal(J.indptr, a.indptr) and np.array_equal(J.indices, a.indices)))
 
     def step(self, q0, v0, h, u, q_guess=None):
         """One energy-momentum step; returns ``(q1, v1, iterations, info)``.

@@ -98,6 +98,8 @@ class SailIntegrator(EnergyMomentumIntegrator):
         self._rigid = None if rigid_nodes is None else np.asarray(rigid_nodes, dtype=int)
         #: extrapolate the deformation from the last step (False: rigid motion + h vdef only)
         self.extrapolate = True
+        #: residual evaluations the damped-Newton fallback may spend before the step is cut
+        self.damped_budget = 40
         #: ``(h, q_start, q_end)`` of the last accepted step (for the extrapolated guess)
         self._last = None
 
@@ -160,7 +162,12 @@ class SailIntegrator(EnergyMomentumIntegrator):
         same Newton direction (the engine's residual and Newton matrix) but
         halves the step until ``max |R| h^2/(2m)`` decreases; it accepts at the
         engine's tolerance, or at ten times it once the iteration stagnates.
-        On failure the engine cuts the step as usual.
+        It gives up (and the engine cuts the step as usual) when ten halvings
+        find no decrease or after ``damped_budget`` residual evaluations: on the
+        default sail a fallback that succeeds does so within ~15 evaluations,
+        while one that fails used to spend ~440 (60 iterations of 10-halving
+        searches) before the cut that saved the step anyway - 28 % of a 200 s
+        run's residual evaluations on two steps.
         """
         s = self.s
         scale = h * h / (2.0 * s.mass)
@@ -171,6 +178,7 @@ class SailIntegrator(EnergyMomentumIntegrator):
         res = float(np.max(np.abs(R * scale)))
         best = res
         stall = 0
+        evals = 1
         for it in range(1, 61):
             if res <= atol or (stall >= 4 and res <= 10 * atol):
                 v1 = 2.0 * (q1 - q0) / h - v0
@@ -187,10 +195,17 @@ class SailIntegrator(EnergyMomentumIntegrator):
             for _ in range(10):
                 qt = q1 + alpha * dq
                 Rt, pt, it_info = self._residual(q0, v0, qt, h, u, caches)
+                evals += 1
                 rt = float(np.max(np.abs(Rt * scale)))
                 if np.isfinite(rt) and rt < res:
                     break
                 alpha *= 0.5
+            else:
+                raise _NewtonFailure("the damped Newton fallback's line search found no "
+                                     "decrease", res, q1, info)
+            if evals > self.damped_budget:
+                raise _NewtonFailure(f"no convergence of the damped Newton fallback within "
+                                     f"{self.damped_budget} residual evaluations", res, q1, info)
             q1, R, parts, info, res = qt, Rt, pt, it_info, rt
             stall = stall + 1 if res > 0.5 * best else 0
             best = min(best, res)
