@@ -246,13 +246,15 @@ class MembraneGroup(ElementGroup):
         return np.stack([a, b, g], axis=1)
 
     def strain_grad(self, Xe):
-        F = np.einsum("ead,eai->edi", Xe, self.G)  # (nel, dim, 2)
-        f1, f2 = F[:, :, 0], F[:, :, 1]
-        G = self.G
+        F = np.matmul(np.swapaxes(Xe, 1, 2), self.G)      # (nel, dim, 2): columns f1, f2
+        if getattr(self, "_GT", None) is None:
+            self._GT = np.ascontiguousarray(np.swapaxes(self.G, 1, 2))
+        # P[e, i, j, a, d] = G[e, a, i] f_j[e, d]
+        P = self._GT[:, :, None, :, None] * np.swapaxes(F, 1, 2)[:, None, :, None, :]
         B = np.empty((self.nel, 3, 3, self.dim))
-        B[:, 0] = G[:, :, 0, None] * f1[:, None, :]
-        B[:, 1] = G[:, :, 1, None] * f2[:, None, :]
-        B[:, 2] = G[:, :, 0, None] * f2[:, None, :] + G[:, :, 1, None] * f1[:, None, :]
+        B[:, 0] = P[:, 0, 0]
+        B[:, 1] = P[:, 1, 1]
+        np.add(P[:, 0, 1], P[:, 1, 0], out=B[:, 2])
         return B.reshape(self.nel, 3, 3 * self.dim)
 
     def strain_hess(self):

@@ -99,6 +99,11 @@ int blocklu_factor(int n, const int *acolptr, const int *arow, const double *ava
     return -1;
 }
 
+/* a[slot[i]] += v[i], i < m: element values summed into the blocks (the assembly) */
+void blocklu_accumulate(int m, const long *slot, const double *v, double *a) {
+    for (int i = 0; i < m; i++) a[slot[i]] += v[i];
+}
+
 /* Solve L U x = b in place (b: n blocks of BS, already in the factor's node order). */
 void blocklu_solve(int n, const int *colptr, const int *row, const int *diag, const double *val,
                    double *b) {
@@ -147,6 +152,9 @@ def _library(bs):
             lib.blocklu_factor.restype = ctypes.c_int
             lib.blocklu_solve.argtypes = [ctypes.c_int, ip, ip, ip, dp, dp]
             lib.blocklu_solve.restype = None
+            lib.blocklu_accumulate.argtypes = [ctypes.c_int, ctypes.POINTER(ctypes.c_long),
+                                               dp, dp]
+            lib.blocklu_accumulate.restype = None
         _LIBS[key] = lib
     return _LIBS[key]
 
@@ -232,25 +240,49 @@ class BlockLU:
         self.work = np.zeros(N * bs * bs)
         self._a = np.zeros(self.nablk * bs * bs)
         self.fill = int(self.row.size) * bs * bs
+        ip, dp = ctypes.c_int, ctypes.c_double
+        self._args = (_ptr(self.acolptr, ip), _ptr(self.arow, ip), _ptr(self._a, dp),
+                      _ptr(self.colptr, ip), _ptr(self.row, ip), _ptr(self.diag, ip),
+                      _ptr(self.val, dp), _ptr(self.work, dp))
+        self._slots = None
+
+    def _factor(self):
+        return self.lib.blocklu_factor(self.N, *self._args) < 0
 
     def factorize(self, data):
         """Factorize the matrix with CSC values ``data``; False at a singular block pivot."""
+        self._a[:] = 0.0
+        self._a[self.amap] = data
+        return self._factor()
+
+    def set_assembly(self, inv, sizes):
+        """Assemble from value arrays directly (:meth:`factorize_parts`): ``inv`` maps the
+        concatenated values to the CSC positions, ``sizes`` the values per part."""
+        slot = np.ascontiguousarray(self.amap[inv], dtype=np.int_)
+        off = np.concatenate([[0], np.cumsum(sizes)])
+        self._slots = [(slot[off[k]:off[k + 1]], int(sizes[k])) for k in range(len(sizes))]
+
+    def factorize_parts(self, parts):
+        """Factorize ``sum of parts`` (value arrays, or callables returning them, in the
+        order of :meth:`set_assembly`); False at a singular block pivot."""
         a = self._a
         a[:] = 0.0
-        a[self.amap] = data
-        ip, dp = ctypes.c_int, ctypes.c_double
-        bad = self.lib.blocklu_factor(self.N, _ptr(self.acolptr, ip), _ptr(self.arow, ip),
-                                      _ptr(a, dp), _ptr(self.colptr, ip), _ptr(self.row, ip),
-                                      _ptr(self.diag, ip), _ptr(self.val, dp), _ptr(self.work, dp))
-        return bad < 0
+        acc = self.lib.blocklu_accumulate
+        ap = self._args[2]
+        lp, dp = ctypes.POINTER(ctypes.c_long), ctypes.POINTER(ctypes.c_double)
+        for (slot, m), p in zip(self._slots, parts):
+            v = np.ascontiguousarray(p() if callable(p) else p, dtype=float).reshape(-1)
+            if v.size != m:
+                raise ValueError(f"assembly part has {v.size} values, expected {m}")
+            acc(m, slot.ctypes.data_as(lp), v.ctypes.data_as(dp), ap)
+        return self._factor()
 
     def solve(self, b):
         """``x`` with ``A x = b`` for the last factorized matrix."""
         b = np.asarray(b, dtype=float)
         y = np.ascontiguousarray(b[self.dof_perm])
-        ip, dp = ctypes.c_int, ctypes.c_double
-        self.lib.blocklu_solve(self.N, _ptr(self.colptr, ip), _ptr(self.row, ip),
-                               _ptr(self.diag, ip), _ptr(self.val, dp), _ptr(y, dp))
+        a = self._args
+        self.lib.blocklu_solve(self.N, a[3], a[4], a[5], a[6], _ptr(y, ctypes.c_double))
         x = np.empty_like(y)
         x[self.dof_perm] = y
         return x

@@ -41,7 +41,9 @@ __all__ = ["EnergyMomentumIntegrator", "EMMResult", "REVISION"]
 #: Revision of the step's equations; part of the cache keys of full-order runs, so a change
 #: that alters trajectories (not only speed) invalidates runs cached by an older one.
 #: 2: the damping's on/off state is the step's start state (was: the midpoint strain's).
-REVISION = 2
+#: 3: the sail's damped-Newton fallback is bounded (a step it rescued after more than 40
+#: residual evaluations is cut instead); the block LU's round-off differs from SuperLU's.
+REVISION = 3
 
 
 @dataclass
@@ -209,16 +211,10 @@ class EnergyMomentumIntegrator:
         """
         self.stats["factorizations"] = self.stats.get("factorizations", 0) + 1
         J = J.tocsc()
-        if self.linear_solver != "superlu":
-            if self._block is None:
-                from .blocklu import block_lu
-                self._block = block_lu(self.asm.indptr, self.asm.indices, self.s.dim) or False
-                if self._block is False and self.linear_solver == "block":
-                    raise ParameterError("linear_solver='block' needs a C compiler (none found; "
-                                         "set $CC or use 'auto')")
-            if (self._block and self._assembled(J) and self._block.factorize(J.data)):
-                self.stats["block_lu"] = self.stats.get("block_lu", 0) + 1
-                return self._block
+        blk = self._block_lu()
+        if blk and self._assembled(J) and blk.factorize(J.data):
+            self.stats["block_lu"] = self.stats.get("block_lu", 0) + 1
+            return blk
         opts = {"diag_pivot_thresh": 0.0, "options": {"SymmetricMode": True}}
         o = self._order
         same = (o is not None and o["shape"] == J.shape and np.array_equal(o["indptr"], J.indptr)
@@ -240,6 +236,34 @@ class EnergyMomentumIntegrator:
             return _PermutedLU(spla.splu(Jp, permc_spec="NATURAL", **opts), o["p"])
         except RuntimeError:
             return spla.splu(J)
+
+    def _block_lu(self):
+        """The :class:`~sailctrl.integrate.blocklu.BlockLU` of the Newton matrix's pattern
+        (created once), or False (``linear_solver='superlu'``, or no compiler)."""
+        if self._block is None:
+            self._block = False
+            if self.linear_solver != "superlu":
+                from .blocklu import block_lu
+                self._block = block_lu(self.asm.indptr, self.asm.indices, self.s.dim) or False
+                if self._block is False and self.linear_solver == "block":
+                    raise ParameterError("linear_solver='block' needs a C compiler (none found; "
+                                         "set $CC or use 'auto')")
+        return self._block
+
+    def _factor_parts(self, parts):
+        """The factorized Newton matrix ``sum of parts`` (:meth:`_residual`'s ``parts``):
+        assembled straight into the block LU's storage when that is used, else as a sparse
+        matrix for :meth:`_factorize`."""
+        blk = self._block_lu()
+        if blk:
+            if blk._slots is None:
+                blk.set_assembly(self.asm.inv, self.asm.sizes)
+            self.stats["factorizations"] = self.stats.get("factorizations", 0) + 1
+            if blk.factorize_parts(parts):
+                self.stats["block_lu"] = self.stats.get("block_lu", 0) + 1
+                return blk
+            self.stats["factorizations"] -= 1        # counted again by _factorize
+        return self._factorize(self.asm.assemble(parts))
 
     def _assembled(self, J):
         """True if ``J`` has the assembler's pattern (the block LU's)."""
@@ -281,9 +305,8 @@ class EnergyMomentumIntegrator:
                     break
                 raise _NewtonFailure(f"no convergence in {self.max_iter} Newton iterations",
                                      res, q1, info)
-            J = self.asm.assemble(parts)
             try:
-                dq = self._factorize(J).solve(-R)
+                dq = self._factor_parts(parts).solve(-R)
             except RuntimeError as exc:  # singular factor
                 raise _NewtonFailure(f"singular Newton matrix ({exc})", res, q1, info) from None
             q1 = q1 + dq

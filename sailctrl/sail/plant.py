@@ -186,9 +186,8 @@ class SailIntegrator(EnergyMomentumIntegrator):
                     self.stats["gonzalez"] += int(np.count_nonzero(gi["gonzalez"]))
                     self.stats["switches"] += int(np.count_nonzero(gi["regime0"] != gi["regime1"]))
                 return q1, v1, it, info
-            J = self.asm.assemble(parts)
             try:
-                dq = self._factorize(J).solve(-R)
+                dq = self._factor_parts(parts).solve(-R)
             except RuntimeError:
                 break
             alpha = 1.0
