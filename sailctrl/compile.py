@@ -20,7 +20,8 @@ import casadi as ca
 
 from .errors import ParameterError
 
-__all__ = ["FAST_FLAGS", "cache_dir", "compile_library", "compile_source", "compiler_available"]
+__all__ = ["FAST_FLAGS", "CompiledFunction", "cache_dir", "compile_library", "compile_source",
+           "compiler_available"]
 
 FAST_FLAGS = ("-O3", "-march=native")
 """gcc flags of the hot compiled loops (the RK steps of ``sailctrl.simulate``, the NMPC
@@ -126,3 +127,65 @@ def _build(text, write, prefix, flags, required, what):
         shutil.copy(tmp_so, tmp_final)
         os.replace(tmp_final, so)
     return str(so)
+
+
+class CompiledFunction:
+    """A compiled CasADi function called through ``ctypes`` on NumPy buffers.
+
+    CasADi's Python call converts NumPy inputs element by element (~70 ns per
+    value: 70 ms for the 3018 x 256 states of a chunk of sail samples, 5x the
+    compiled evaluation); this wrapper passes the arrays' memory instead.
+    Inputs and outputs must be dense; an input is given as an array whose
+    C-order memory is the column-major matrix (e.g. ``X`` with samples in rows
+    for a mapped function's ``n x k`` input); outputs are returned as
+    ``(columns, rows)`` C-order arrays (samples in rows for a map).
+
+    Parameters
+    ----------
+    f : casadi.Function
+        The function as compiled into ``so`` (its sizes and sparsity are read from it).
+    so : str
+        Path of the shared library (:func:`compile_library`).
+    """
+
+    def __init__(self, f, so):
+        import ctypes
+
+        import numpy as np
+        for k in range(f.n_in()):
+            if not f.sparsity_in(k).is_dense():
+                raise ParameterError(f"{f.name()}: input {k} is not dense")
+        for k in range(f.n_out()):
+            if not f.sparsity_out(k).is_dense():
+                raise ParameterError(f"{f.name()}: output {k} is not dense")
+        self._lib = ctypes.CDLL(so)
+        self._fn = getattr(self._lib, f.name())
+        self._fn.restype = ctypes.c_int
+        self._fn.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_int]
+        self._iw = np.zeros(max(f.sz_iw(), 1), dtype=np.int64)
+        self._w = np.zeros(max(f.sz_w(), 1))
+        self._arg = (ctypes.c_void_p * max(f.sz_arg(), 1))()
+        self._res = (ctypes.c_void_p * max(f.sz_res(), 1))()
+        self.shape_in = [f.size_in(k) for k in range(f.n_in())]
+        self.shape_out = [f.size_out(k) for k in range(f.n_out())]
+        self.name = f.name()
+
+    def __call__(self, *inputs):
+        import numpy as np
+        if len(inputs) != len(self.shape_in):
+            raise ParameterError(f"{self.name}: {len(self.shape_in)} inputs expected, got "
+                                 f"{len(inputs)}")
+        keep = []
+        for k, (x, (r, c)) in enumerate(zip(inputs, self.shape_in)):
+            x = np.ascontiguousarray(x, dtype=float)
+            if x.size != r * c:
+                raise ParameterError(f"{self.name}: input {k} needs {r} x {c} values, got "
+                                     f"{x.size}")
+            keep.append(x)
+            self._arg[k] = x.ctypes.data
+        out = [np.empty((c, r)) for r, c in self.shape_out]
+        for k, y in enumerate(out):
+            self._res[k] = y.ctypes.data
+        if self._fn(self._arg, self._res, self._iw.ctypes.data, self._w.ctypes.data, 0):
+            raise ParameterError(f"{self.name}: the compiled function returned an error")
+        return out

@@ -116,6 +116,21 @@ def test_bad_file_on_disk(tmp_path):
         sailctrl.load_model(p)
 
 
+def test_numeric_outputs_equal_the_symbolic_output(coarse_undamped):
+    """outputs() (compiled kinematic part + numeric strain energy, chunks of 256 with a
+    padded last chunk) equals the CasADi output h on every row."""
+    import casadi as ca
+    p = coarse_undamped
+    rng = np.random.default_rng(3)
+    x = p.initial_state(nutation_deg=3.0)
+    X = x + 1e-3 * rng.normal(size=(300, p.nstates)) * np.abs(x).max()
+    Y = p.outputs(X)
+    ref = np.asarray(p.h.map(X.shape[0])(ca.DM(X.T), ca.DM.zeros(p.ninputs, X.shape[0]))).T
+    assert Y.shape == (300, 13)
+    assert np.allclose(Y, ref, rtol=1e-12, atol=1e-14 * np.abs(ref).max(axis=0))
+    assert np.allclose(p.outputs(X[7]), ref[7], rtol=1e-12, atol=1e-14 * np.abs(ref).max())
+
+
 def test_outputs_match_numeric_hub_frame(coarse_undamped):
     p = coarse_undamped
     x = p.initial_state(nutation_deg=5.0)

@@ -152,8 +152,8 @@ def _library(bs):
             lib.blocklu_factor.restype = ctypes.c_int
             lib.blocklu_solve.argtypes = [ctypes.c_int, ip, ip, ip, dp, dp]
             lib.blocklu_solve.restype = None
-            lib.blocklu_accumulate.argtypes = [ctypes.c_int, ctypes.POINTER(ctypes.c_long),
-                                               dp, dp]
+            vp = ctypes.c_void_p                 # addresses (ints): no per-call casts
+            lib.blocklu_accumulate.argtypes = [ctypes.c_int, vp, vp, vp]
             lib.blocklu_accumulate.restype = None
         _LIBS[key] = lib
     return _LIBS[key]
@@ -260,7 +260,8 @@ class BlockLU:
         concatenated values to the CSC positions, ``sizes`` the values per part."""
         slot = np.ascontiguousarray(self.amap[inv], dtype=np.int_)
         off = np.concatenate([[0], np.cumsum(sizes)])
-        self._slots = [(slot[off[k]:off[k + 1]], int(sizes[k])) for k in range(len(sizes))]
+        self._slot = slot
+        self._slots = [(slot[off[k]:].ctypes.data, int(sizes[k])) for k in range(len(sizes))]
 
     def factorize_parts(self, parts):
         """Factorize ``sum of parts`` (value arrays, or callables returning them, in the
@@ -268,13 +269,12 @@ class BlockLU:
         a = self._a
         a[:] = 0.0
         acc = self.lib.blocklu_accumulate
-        ap = self._args[2]
-        lp, dp = ctypes.POINTER(ctypes.c_long), ctypes.POINTER(ctypes.c_double)
+        ap = a.ctypes.data
         for (slot, m), p in zip(self._slots, parts):
             v = np.ascontiguousarray(p() if callable(p) else p, dtype=float).reshape(-1)
             if v.size != m:
                 raise ValueError(f"assembly part has {v.size} values, expected {m}")
-            acc(m, slot.ctypes.data_as(lp), v.ctypes.data_as(dp), ap)
+            acc(m, slot, v.ctypes.data, ap)
         return self._factor()
 
     def solve(self, b):

@@ -55,6 +55,8 @@ from .equilibrium import _rotate
 
 __all__ = ["SailPlant", "OUTPUTS"]
 
+_OUTPUT_CHUNK = 256       # samples per call of the compiled output map
+
 OUTPUTS = ["q0", "q1", "q2", "q3", "wx", "wy", "wz", "nutation",
            "tip1_w", "tip2_w", "tip3_w", "tip4_w", "strain_energy"]
 
@@ -406,7 +408,7 @@ class SailPlant(FEPlant):
         return (X @ Rz.T).reshape(-1)
 
     # -- outputs --------------------------------------------------------------------------------
-    def _output_expr(self, x, spin_axis=(0.0, 0.0, 1.0)):
+    def _output_expr(self, x, spin_axis=(0.0, 0.0, 1.0), energy=True):
         s = self.structure
         N = s.nnodes
         q, v = x[:s.ndof], x[s.ndof:]
@@ -429,7 +431,7 @@ class SailPlant(FEPlant):
         hc = Q[:, hub.centre_node]
         tips = [ca.dot(R[:, 2], Q[:, int(k)] - hc) / ca.dot(R[:, 2], R[:, 2])
                 for k in self.geometry.tip]
-        return ca.vertcat(quat, w_b, nut, *tips, self._strain_energy_expr(Q))
+        return ca.vertcat(quat, w_b, nut, *tips, *([self._strain_energy_expr(Q)] if energy else []))
 
     def _strain_energy_expr(self, Q):
         total = 0
@@ -456,16 +458,49 @@ class SailPlant(FEPlant):
         return total
 
     def outputs(self, x, u=None):
-        """Outputs of a state or of rows of states (numeric, via the CasADi output)."""
+        """Outputs of a state or of rows of states (numeric).
+
+        The same expressions as the symbolic output ``h`` (which does not depend on
+        ``u``): the hub attitude, rates, nutation and tip deflections from ``h``'s
+        expressions expanded to scalar code and compiled once (cached; CasADi's virtual
+        machine without a compiler), called on chunks of 256 samples through
+        :class:`~sailctrl.compile.CompiledFunction`; the strain energy from the element
+        kernels' numeric evaluator.  (``h`` itself, an MX function, took 0.7 ms per
+        sample: 2.8 s of a 2000 s run's 4001 samples.)
+        """
         x = self._x(x)
+        if u is not None:
+            np.broadcast_to(np.asarray(u, float).reshape(-1, self.ninputs),
+                            (x.reshape(-1, self.nstates).shape[0], self.ninputs))  # shape check
         X = x.reshape(-1, self.nstates)
-        k = X.shape[0]
-        if k not in self._hmap:
-            self._hmap = {k: self.h.map(k)}
-        U = np.zeros((self.ninputs, k)) if u is None else np.broadcast_to(
-            np.asarray(u, float).reshape(-1, self.ninputs), (k, self.ninputs)).T
-        Y = np.asarray(self._hmap[k](X.T, U)).T
+        kin = self._kinematic_outputs()
+        Y = np.empty((X.shape[0], len(OUTPUTS)))
+        for a in range(0, X.shape[0], _OUTPUT_CHUNK):
+            chunk = X[a:a + _OUTPUT_CHUNK]
+            k = chunk.shape[0]
+            if k < _OUTPUT_CHUNK:              # the compiled map's fixed width: pad
+                chunk = np.vstack([chunk, np.repeat(chunk[-1:], _OUTPUT_CHUNK - k, axis=0)])
+            Y[a:a + k, :-1] = kin(chunk)[0][:k]
+        nd = self.structure.ndof
+        groups = [g for g in self.structure.groups if g.name != "link"]   # as _strain_energy_expr
+        Y[:, -1] = [sum(g.strain_energy(q) for g in groups) for q in X[:, :nd]]
         return Y[0] if x.ndim == 1 else Y.reshape(x.shape[:-1] + (len(OUTPUTS),))
+
+    def _kinematic_outputs(self):
+        """``X (k x n) -> Y (k x 12)``: all outputs but the strain energy, for chunks of
+        ``_OUTPUT_CHUNK`` samples (compiled when possible, else CasADi's VM)."""
+        if getattr(self, "_kin", None) is None:
+            from ..compile import FAST_FLAGS, CompiledFunction, compile_library
+            x = ca.MX.sym("x", self.nstates)
+            f = ca.Function("sail_kinematic_outputs", [x],
+                            [self._output_expr(x, self.spin_axis_body, energy=False)]).expand()
+            fm = f.map(_OUTPUT_CHUNK)
+            so = compile_library([fm], "sail_outputs", flags=FAST_FLAGS)
+            if so is None:
+                self._kin = lambda X: [np.asarray(fm(X.T)).T]
+            else:
+                self._kin = CompiledFunction(fm, so)
+        return self._kin
 
     def hub_rotation(self, x):
         """Rotation matrix body -> inertial of the hub (orthonormalized)."""
