@@ -5,8 +5,11 @@ Loads ``models/ikaros.toml`` (default mesh unless ``--n``), simulates
 ``initial_state(nutation_deg=--nutation)`` with the energy-momentum
 integrator on one core, and prints/writes (``benchmarks/results/sail.json``):
 DOF, build + equilibrium time, simulation wall time, Newton iterations per
-step, step cuts and damped-Newton fallbacks, conservation errors, and a
-cProfile summary of the functions the time goes to (``--profile``).
+step, step cuts and damped-Newton fallbacks, conservation errors, the time to
+build or load the compiled kernels, the speed ratios of the implementations over
+``--baseline-t`` s measured in the same run (NumPy kernels + SuperLU, + the compiled
+block LU, + the compiled membrane kernel), and a cProfile summary of the functions the
+time goes to (``--profile``).
 
 Target (issue 4): default mesh >= 1500 DOF, 2000 s in < 60 s on one core.
 
@@ -30,12 +33,44 @@ import sailctrl
 from _results import write_result
 
 
-def run(t_final, n=None, nutation=1.0, profile=False, out=None):
+def baselines(plant, x0, t):
+    """Wall time of ``t`` s with each implementation, measured in this run: NumPy element
+    kernels + SuperLU (the implementation before the compiled kernels), + the compiled block
+    LU, + the compiled membrane kernel (the default); ratios to the first."""
+    mem = plant.structure.group("membrane")
+    rows = {}
+    for name, solver, compiled in (("numpy kernels + SuperLU", "superlu", False),
+                                   ("numpy kernels + block LU", "block", False),
+                                   ("compiled kernel + block LU (default)", "block", True)):
+        plant.integrator_options["linear_solver"] = solver
+        plant._integrator = None
+        mem.compiled = compiled
+        t0 = time.perf_counter()
+        plant.simulate_emm(x0, t, dt=plant.integrator.max_step)
+        rows[name] = {"wall_s": time.perf_counter() - t0,
+                      "factorizations": plant.integrator.stats.get("factorizations", 0)}
+    plant.integrator_options.pop("linear_solver")
+    plant._integrator = None
+    mem.compiled = True
+    ref = rows["numpy kernels + SuperLU"]["wall_s"]
+    for r in rows.values():
+        r["speedup"] = ref / r["wall_s"]
+    print(json.dumps({"baselines_over_s": t, **rows}, indent=2))
+    return {"t_s": t, **rows}
+
+
+def run(t_final, n=None, nutation=1.0, profile=False, out=None, baseline_t=200.0):
     over = {} if n is None else {"mesh.n": n}
     t0 = time.perf_counter()
     plant = sailctrl.load_model("ikaros", **over)
     t_build = time.perf_counter() - t0
     x0 = plant.initial_state(nutation_deg=nutation)
+    # compiled kernels (block LU, membrane EMM terms, outputs): built or loaded from the cache
+    t0 = time.perf_counter()
+    plant.simulate_emm(x0, 2 * plant.integrator.max_step, dt=plant.integrator.max_step)
+    plant.outputs(x0)
+    t_kernels = time.perf_counter() - t0
+    base = baselines(plant, x0, baseline_t) if baseline_t else None
     prof = cProfile.Profile() if profile else None
     t0 = time.perf_counter()
     if prof:
@@ -51,6 +86,7 @@ def run(t_final, n=None, nutation=1.0, profile=False, out=None):
         "mesh_n": plant.config["mesh"]["n"], "t_final": t_final, "dt": res.info["dt"],
         "status": res.status, "message": res.message[:300], "samples": len(res.t),
         "build_and_equilibrium_s": t_build, "equilibrium": plant.meta["equilibrium"],
+        "kernels_build_or_load_s": t_kernels, "baselines": base,
         "simulate_wall_s": wall, "wall_per_simulated_s": wall / max(res.t[-1], 1e-9),
         "extrapolated_2000s_wall_s": wall / max(res.t[-1], 1e-9) * 2000.0,
         "newton_per_step": res.info["newton_per_step"], "step_cuts": res.info["step_cuts"],
@@ -79,10 +115,12 @@ def main(argv=None):
     ap.add_argument("--n", type=int, default=None, help="mesh.n (default: the model file's)")
     ap.add_argument("--nutation", type=float, default=1.0, help="initial nutation, deg")
     ap.add_argument("--profile", action="store_true")
+    ap.add_argument("--baseline-t", type=float, default=200.0,
+                    help="s simulated with each implementation for the speed ratios (0: skip)")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "sail.json"))
     args = ap.parse_args(argv)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    run(args.t_final, args.n, args.nutation, args.profile, args.out)
+    run(args.t_final, args.n, args.nutation, args.profile, args.out, args.baseline_t)
 
 
 if __name__ == "__main__":

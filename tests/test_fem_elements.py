@@ -197,6 +197,58 @@ def test_casadi_kernels_equal_numpy_kernels(dim):
                        atol=1e-12 * np.abs(mem.element_forces(q)[0]).max())
 
 
+@pytest.mark.parametrize("dim,beta", [(2, 0.0), (3, 0.0), (3, 0.05)])
+def test_compiled_membrane_emm_terms_equal_the_numeric_path(dim, beta):
+    """Truth: the numeric strain-space EMM terms (mean-strain stress, Gonzalez discrete
+    gradient, start-state damping) - the compiled kernel is the same mathematics."""
+    from sailctrl.compile import compiler_available
+    if not compiler_available():
+        pytest.skip("needs a C compiler")
+    n = 14
+    X = RNG.normal(size=(n, dim))
+    tri = np.array([RNG.choice(n, 3, replace=False) for _ in range(40)])
+    mem = MembraneGroup(tri, dim, X, 1e5, 0.3, 1e-3, wrinkling=RNG.uniform(size=40) > 0.2,
+                        damping=beta)
+    seen, switched = set(), 0
+    for scale, noise in ((1.0, 0.2), (1.1, 0.02), (0.95, 0.03)):
+        q0 = scale * X.reshape(-1) + noise * RNG.normal(size=n * dim)
+        q1 = q0 + 0.3 * noise * RNG.normal(size=n * dim)
+        mem.compiled = False
+        fe, Ke, info = mem.emm_terms(q0, q1, 0.1)
+        mem.compiled = True
+        fc, Kc, infoc = mem.emm_terms(q0, q1, 0.1)
+        assert mem._kernel(), "the compiled kernel was not built"
+        assert np.max(np.abs(fc - fe)) <= 1e-12 * np.max(np.abs(fe))
+        assert np.max(np.abs(Kc() - Ke())) <= 1e-12 * np.max(np.abs(Ke()))
+        for key in ("regime0", "regime1", "gonzalez"):
+            assert np.array_equal(infoc[key], info[key]), key
+        seen |= set(info["regime1"].tolist())
+        switched += int(np.count_nonzero(info["regime0"] != info["regime1"]))
+    assert seen == {TAUT, WRINKLED, SLACK} and switched > 0
+    # the Jacobian is the derivative of the force in q1 (away from a regime switch)
+    f = lambda q: mem.emm_terms(q0, q, 0.1)[0].ravel()              # noqa: E731
+    K = Kc()
+    J = np.zeros((mem.nel * mem.ndofe, n * dim))
+    for e in range(mem.nel):
+        J[e * mem.ndofe:(e + 1) * mem.ndofe][:, mem.dofs[e]] = K[e]
+    same = infoc["regime1"]
+    Jfd = fd_jacobian(f, q1, h=1e-7)
+    rows = np.repeat(same == mem.emm_terms(q0, q1 + 1e-7, 0.1)[2]["regime1"], mem.ndofe)
+    assert np.allclose(J[rows], Jfd[rows], rtol=1e-4, atol=1e-5 * np.abs(J).max())
+
+
+def test_membrane_group_pickles_without_its_compiled_kernel():
+    import pickle
+    X = RNG.normal(size=(5, 3))
+    mem = MembraneGroup([[0, 1, 2], [1, 3, 4]], 3, X, 1e5, 0.3, 1e-3)
+    q0 = X.reshape(-1)
+    q1 = q0 + 0.01 * RNG.normal(size=15)
+    fe = mem.emm_terms(q0, q1, 0.1)[0]
+    clone = pickle.loads(pickle.dumps(mem))
+    assert getattr(clone, "_emm", None) is None
+    assert np.array_equal(clone.emm_terms(q0, q1, 0.1)[0], fe)
+
+
 # -- assembly ---------------------------------------------------------------------------------
 def test_structure_tangent_and_force_assembly_match_finite_differences():
     X = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0.2], [2, 0.5, 0]], float)

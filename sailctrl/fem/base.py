@@ -23,7 +23,37 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["ElementGroup"]
+from .backend import NUMPY
+
+__all__ = ["ElementGroup", "discrete_gradient"]
+
+
+def discrete_gradient(B, E0, E1, W0, W1, Sm, Dm, S1, needed):
+    """Gonzalez's discrete gradient of an element's energy, written once (B = NUMPY or CASADI).
+
+    ``E0, E1, Sm, S1`` are lists of the ``ns`` strain/stress components (start, end,
+    ``S`` at the mean strain, ``S`` at ``E1``), ``Dm`` the nested ``ns x ns`` tangent at
+    the mean strain, ``W0, W1`` the end energies.  Where ``needed`` (and the strain
+    moved: ``|a|^2 > 1e-16 (|E0|^2 + |E1|^2)``, ``a = E1 - E0``) the stress is
+    ``Sm + [W1 - W0 - Sm.a] a / (a.a)``, so that ``S_alg . a = W1 - W0``; elsewhere the
+    mean-strain stress ``Sm``.  Returns ``(S, dS, used)``: the stress, its derivative
+    ``dS/dE1`` (nested) and the condition that the correction was applied.  The numeric
+    :meth:`ElementGroup.algorithmic_stress` and the compiled membrane kernel
+    (:func:`sailctrl.fem.membrane.membrane_emm_kernel`) both evaluate it.
+    """
+    ns = len(E0)
+    a = [E1[k] - E0[k] for k in range(ns)]
+    den = sum(a[k] * a[k] for k in range(ns))
+    scale = sum(E0[k] * E0[k] + E1[k] * E1[k] for k in range(ns))
+    used = B.logical_and(needed, den > 1e-16 * scale + 1e-300)
+    den = B.where(used, den, 1.0)
+    c = (W1 - W0 - sum(Sm[k] * a[k] for k in range(ns))) / den
+    dc = [(S1[k] - Sm[k] - 0.5 * sum(Dm[k][m] * a[m] for m in range(ns)) - 2.0 * c * a[k]) / den
+          for k in range(ns)]
+    S = [B.where(used, Sm[k] + c * a[k], Sm[k]) for k in range(ns)]
+    dS = [[0.5 * Dm[k][m] + B.where(used, a[k] * dc[m] + (c if k == m else 0.0), 0.0)
+           for m in range(ns)] for k in range(ns)]
+    return S, dS, used
 
 
 class ElementGroup:
@@ -170,26 +200,18 @@ class ElementGroup:
         if not mask.any():
             return S, 0.5 * D, mask, r1
         idx = np.nonzero(mask)[0]
-        a = E1[idx] - E0[idx]
-        den = np.einsum("ek,ek->e", a, a)
-        scale = np.einsum("ek,ek->e", E0[idx], E0[idx]) + np.einsum("ek,ek->e", E1[idx], E1[idx])
-        ok = den > 1e-16 * scale + 1e-300
-        dS = 0.5 * D
-        if not np.any(ok):
-            return S, dS, np.zeros_like(mask), r1
-        idx, a, den = idx[ok], a[ok], den[ok]
         sub0, sub1 = E0[idx], E1[idx]
         w0 = self.energy(sub0, idx) if W0 is None else W0[idx]
         w1 = self.energy(sub1, idx) if W1 is None else W1[idx]
-        Sm, Dm = S[idx], D[idx]
-        c = (w1 - w0 - np.einsum("ek,ek->e", Sm, a)) / den
-        S[idx] = Sm + c[:, None] * a
-        dnum = self.stress(sub1, idx) - Sm - 0.5 * np.einsum("ekl,el->ek", Dm, a)
-        dc = (dnum - 2.0 * c[:, None] * a) / den[:, None]
-        dS[idx] = 0.5 * Dm + a[:, :, None] * dc[:, None, :] + c[:, None, None] * np.eye(self.nstrain)
-        used = np.zeros_like(mask)
-        used[idx] = True
-        return S, dS, used, r1
+        Sg, dSg, used = discrete_gradient(NUMPY, list(sub0.T), list(sub1.T), w0, w1,
+                                          list(S[idx].T), [list(r) for r in np.moveaxis(D[idx], 0, -1)],
+                                          list(self.stress(sub1, idx).T), True)
+        S[idx] = np.stack(Sg, axis=1)
+        dS = 0.5 * D
+        dS[idx] = np.moveaxis(np.array(dSg), -1, 0)
+        gon = np.zeros_like(mask)
+        gon[idx] = used
+        return S, dS, gon, r1
 
     def geometric_stiffness(self, S):
         """``sum_k S_k d2E_k/dq2`` (nel x ndofe x ndofe) for stresses ``S`` (nel x ns)."""

@@ -30,7 +30,7 @@ from .base import ElementGroup
 
 __all__ = ["MembraneCST", "MembraneGroup", "membrane_strain", "membrane_energy",
            "membrane_stress", "membrane_tangent", "membrane_regime", "membrane_force",
-           "TAUT", "WRINKLED", "SLACK"]
+           "membrane_emm_kernel", "TAUT", "WRINKLED", "SLACK"]
 
 TAUT, WRINKLED, SLACK = 0, 1, 2
 
@@ -330,6 +330,46 @@ class MembraneGroup(ElementGroup):
         m = self.rho * self.V / 3.0
         return np.bincount(self.conn.ravel(), np.repeat(m, 3), minlength=nnodes)
 
+    # -- compiled energy-momentum terms ------------------------------------------------------
+    #: evaluate :meth:`emm_terms` by the compiled :func:`membrane_emm_kernel` (when a C
+    #: compiler is found; 0.27 ms vs 1.0 ms for the 844 triangles of the default sail)
+    compiled = True
+
+    def _kernel(self):
+        """The compiled kernel mapped over the elements (None without a compiler)."""
+        if getattr(self, "_emm", None) is None:
+            from ..compile import CompiledFunction, compile_library
+            f = membrane_emm_kernel(self.dim, bool(np.any(self.beta))).map(self.nel)
+            so = compile_library([f], "membrane_emm", flags=KERNEL_FLAGS)
+            self._emm = False if so is None else (
+                CompiledFunction(f, so), np.ascontiguousarray(self.parameters().T), {})
+        return self._emm
+
+    def emm_terms(self, q0, q1, h, with_damping=True, cache=None):
+        kern = self._kernel() if (self.compiled and with_damping and self.nel) else False
+        if not kern:
+            return super().emm_terms(q0, q1, h, with_damping=with_damping, cache=cache)
+        if cache is None:
+            cache = {}
+        if "W0" not in cache:          # the integrator's energy scale reads it
+            E0 = self.strain(self.gather(q0))
+            cache.update(E0=E0, W0=self.energy(E0))
+        fn, P, hs = kern
+        if h not in hs:
+            hs.clear()
+            hs[h] = np.full(self.nel, float(h))
+        q0, q1 = np.asarray(q0), np.asarray(q1)
+        fe, Ke, r0, r1, gon = fn(q0[self.dofs], q1[self.dofs], P, hs[h])
+        n = self.ndofe
+        return fe, (lambda: Ke.reshape(self.nel, n, n)), {
+            "regime0": r0.reshape(-1).astype(int), "regime1": r1.reshape(-1).astype(int),
+            "gonzalez": gon.reshape(-1) > 0.5}
+
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        state.pop("_emm", None)                # a loaded library: rebuilt where unpickled
+        return state
+
     # -- symbolic --------------------------------------------------------------------
     def parameters(self):
         return np.vstack([self.G.reshape(self.nel, 6).T, self.V, self.Em, self.nu,
@@ -347,6 +387,65 @@ class MembraneGroup(ElementGroup):
                            v=v if np.any(self.beta) else None, beta=p[10])
         fe = ca.vertcat(*[f[a][d] for a in range(3) for d in range(dim)])
         return ca.Function(f"{self.name}_force", [xe, ve, p], [fe], ["xe", "ve", "p"], ["fe"])
+
+
+def membrane_emm_kernel(dim, damped):
+    """``casadi.Function (xe0, xe1, p, h) -> (fe, Ke, regime0, regime1, gonzalez)`` of one
+    triangle: the energy-momentum step's algorithmic force and its Jacobian in ``xe1``.
+
+    The same mathematics as the numeric :meth:`ElementGroup.emm_terms
+    <sailctrl.fem.base.ElementGroup.emm_terms>` (mean-strain stress,
+    :func:`~sailctrl.fem.base.discrete_gradient`, start-state damping), built from the
+    kernels above with the CasADi backend; ``B = dE/dx`` and ``d2E/dx2`` by automatic
+    differentiation of :func:`membrane_strain`.  ``p`` as
+    :meth:`MembraneGroup.parameters`; ``Ke`` row-major.
+    """
+    from .base import discrete_gradient
+    B = CASADI
+    n = 3 * dim
+    xe0, xe1, xs = ca.SX.sym("xe0", n), ca.SX.sym("xe1", n), ca.SX.sym("x", n)
+    p, h = ca.SX.sym("p", 11), ca.SX.sym("h")
+    G = [[p[2 * a + i] for i in range(2)] for a in range(3)]
+    V, Em, nu, wr, beta = p[6], p[7], p[8], p[9], p[10]
+
+    def strain(x):
+        (a, b, g), _ = membrane_strain([[x[a * dim + d] for d in range(dim)] for a in range(3)], G)
+        return [a, b, g]
+
+    def regime(E):
+        taut, slack = membrane_regime(B, *E, nu, wr)
+        return ca.if_else(taut, TAUT, ca.if_else(slack, SLACK, WRINKLED))
+
+    Es = ca.vertcat(*strain(xs))
+    Bfun = ca.Function("B", [xs, p], [ca.jacobian(Es, xs)])
+    H = [ca.hessian(Es[k], xs)[0] for k in range(3)]          # constant in x
+    E0, E1 = strain(xe0), strain(xe1)
+    Emid = [0.5 * (E0[k] + E1[k]) for k in range(3)]
+    W0 = membrane_energy(B, *E0, V, Em, nu, wr)
+    W1 = membrane_energy(B, *E1, V, Em, nu, wr)
+    Sm = membrane_stress(B, *Emid, V, Em, nu, wr)
+    Dm = membrane_tangent(B, *Emid, V, Em, nu, wr)
+    S1 = membrane_stress(B, *E1, V, Em, nu, wr)
+    r0, r1 = regime(E0), regime(E1)
+    needed = ca.logic_or(r0 != r1, r0 == WRINKLED)        # TAUT, SLACK: quadratic pieces
+    S, dS, used = discrete_gradient(B, E0, E1, W0, W1, Sm, Dm, S1, needed)
+    if damped:
+        c0 = membrane_damping(B, *E0, V, Em, nu, wr, beta)
+        S = [S[k] + c0[k] * (E1[k] - E0[k]) / h for k in range(3)]
+        dS = [[dS[k][m] + (c0[k] / h if k == m else 0.0) for m in range(3)] for k in range(3)]
+    Bm, B1 = Bfun(0.5 * (xe0 + xe1), p), Bfun(xe1, p)
+    Sv, dSm = ca.vertcat(*S), ca.vertcat(*[ca.horzcat(*row) for row in dS])
+    fe = ca.mtimes(Bm.T, Sv)
+    Ke = 0.5 * (S[0] * H[0] + S[1] * H[1] + S[2] * H[2]) + ca.mtimes([Bm.T, dSm, B1])
+    return ca.Function("membrane_emm", [xe0, xe1, p, h],
+                       [fe, ca.densify(ca.reshape(Ke.T, n * n, 1)), r0, r1, used],
+                       ["xe0", "xe1", "p", "h"], ["fe", "Ke", "regime0", "regime1", "gonzalez"])
+
+
+#: gcc flags of the compiled membrane kernel: :data:`sailctrl.compile.FAST_FLAGS` without
+#: fused multiply-adds, so that it equals the numeric path to round-off (1e-14; with
+#: contraction the Gonzalez correction's cancellation left 2e-10) - 0.27 vs 0.20 ms
+KERNEL_FLAGS = ("-O3", "-march=native", "-ffp-contract=off")
 
 
 def MembraneCST(conn, dim, X, E, nu, thickness, **kw):
