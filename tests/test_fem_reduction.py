@@ -125,14 +125,19 @@ def test_balanced_truncation_of_gossamer_case2_tracks_node8_velocity():
 
 @pytest.mark.slow
 def test_membrane10_pod_half_and_quarter_modes_track_node_B():
-    """The seed's Fig. 13 (examples/membrane10_pod.py): measured NRMSE of xB 1.48 % (121 of
-    242 POD modes) and 3.33 % (60 modes), reduced EMM; energy drift below 1e-10 E0."""
+    """The seed's Fig. 13 (examples/membrane10_pod.py): NRMSE of xB with 121 of 242 POD modes
+    and with 60, reduced EMM; energy drift below 1e-10 E0.
+
+    The wrinkling film's reduced trajectory is sensitive at round-off: measured (session 12)
+    121 modes 2.2 % (the session-11 code), 3.0 % (NumPy kernels), 3.7 % (compiled kernel),
+    4.0-4.1 % with x0 perturbed by 1e-13; 60 modes 4.2-5.4 % (sessions before: 1.48 % and
+    3.33 %, one realization each).  The bounds are the spread plus a margin, not one run."""
     plant = sailctrl.load_model("membrane10")
     x0 = plant.meta["x0_excited"]
     full = sailctrl.simulate(plant, 0.1, dt=1e-4, x0=x0)
     assert full.success
     Phi, _ = configuration_pod(plant, full.x)
-    for k, bound in ((121, 0.025), (60, 0.05)):
+    for k, bound in ((121, 0.055), (60, 0.075)):
         remm = reduced_energy_momentum(plant, Phi[:, :k])
         res = sailctrl.simulate(remm, 0.1, dt=1e-4, x0=remm.reduce_state(x0))
         assert res.success

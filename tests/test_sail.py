@@ -226,6 +226,38 @@ def test_extrapolated_guess_changes_the_iterations_not_the_trajectory():
     assert np.max(np.abs(ga - gb)) > 1e-6
 
 
+def test_damped_fallback_converges_or_gives_up_within_its_budget():
+    """The damped-Newton fallback takes the engine's step (same equations: it converges to
+    the plain Newton solution within the tolerance) and, with too small a budget, gives up
+    (the engine then cuts the step) instead of iterating on."""
+    from sailctrl.integrate.energy_momentum import _NewtonFailure
+    p = sailctrl.load_model("ikaros", **COARSE)
+    integ = p.integrator
+    x = p.initial_state(nutation_deg=2.0)
+    q0, v0 = x[:p.ndof], x[p.ndof:]
+    h, u = integ.max_step, np.zeros(integ.ninputs)
+    guess = integ._predict(q0, v0, h)
+    q1, _, _, _ = integ.step(q0, v0, h, u)
+    counts = []
+    orig = integ._residual
+
+    def counting(*args):
+        counts.append(1)
+        return orig(*args)
+
+    integ._residual = counting
+    integ.damped_budget = 1000
+    qd, _, _, _ = integ._damped_step(q0, v0, h, u, guess)
+    assert np.max(np.abs(qd - q1)) <= 20 * integ.tol * integ.L
+    n_needed = len(counts)
+    assert n_needed > 2
+    integ.damped_budget = 1
+    counts.clear()
+    with pytest.raises(_NewtonFailure, match="within 1 residual evaluations|no decrease"):
+        integ._damped_step(q0, v0, h, u, guess)
+    assert len(counts) <= 11                      # the first iteration's line search at most
+
+
 def test_nutation_frequency_vs_rigid_body(coarse_undamped, nutating_run):
     """Body-frame nutation frequency of the hub vs the rigid craft's (I_s/I_t - 1) Omega.
 

@@ -352,8 +352,7 @@ class MembraneGroup(ElementGroup):
         if cache is None:
             cache = {}
         if "W0" not in cache:          # the integrator's energy scale reads it
-            E0 = self.strain(self.gather(q0))
-            cache.update(E0=E0, W0=self.energy(E0))
+            cache["W0"] = self.energy(self.strain(self.gather(q0)))
         fn, P, hs = kern
         if h not in hs:
             hs.clear()

@@ -41,7 +41,7 @@ __all__ = ["EnergyMomentumIntegrator", "EMMResult", "REVISION"]
 #: Revision of the step's equations; part of the cache keys of full-order runs, so a change
 #: that alters trajectories (not only speed) invalidates runs cached by an older one.
 #: 2: the damping's on/off state is the step's start state (was: the midpoint strain's).
-#: 3: the sail's damped-Newton fallback is bounded (a step it rescued after more than 40
+#: 3: the sail's damped-Newton fallback is bounded (a step it rescued after more than 100
 #: residual evaluations is cut instead); the block LU's round-off differs from SuperLU's.
 REVISION = 3
 

@@ -101,7 +101,7 @@ class SailIntegrator(EnergyMomentumIntegrator):
         #: extrapolate the deformation from the last step (False: rigid motion + h vdef only)
         self.extrapolate = True
         #: residual evaluations the damped-Newton fallback may spend before the step is cut
-        self.damped_budget = 40
+        self.damped_budget = 100
         #: ``(h, q_start, q_end)`` of the last accepted step (for the extrapolated guess)
         self._last = None
 
@@ -165,11 +165,15 @@ class SailIntegrator(EnergyMomentumIntegrator):
         halves the step until ``max |R| h^2/(2m)`` decreases; it accepts at the
         engine's tolerance, or at ten times it once the iteration stagnates.
         It gives up (and the engine cuts the step as usual) when ten halvings
-        find no decrease or after ``damped_budget`` residual evaluations: on the
-        default sail a fallback that succeeds does so within ~15 evaluations,
-        while one that fails used to spend ~440 (60 iterations of 10-halving
+        find no decrease or after ``damped_budget`` residual evaluations: a
+        fallback that fails used to spend ~440 (60 iterations of 10-halving
         searches) before the cut that saved the step anyway - 28 % of a 200 s
-        run's residual evaluations on two steps.
+        run's residual evaluations on two steps of the default sail.  The budget
+        is 100, not less: at 40, steps the fallback would have rescued were cut
+        instead, and the coarse V-tether sail's 5 deg rate-feedback run (0.5 s
+        steps) no longer settled below 0.1 deg within 1000 s, while 100, 200 or
+        no budget all settle at 680 s, as does the run at 0.25 s steps (677 s,
+        no fallbacks): the halved steps after a cut are not the better answer.
         """
         s = self.s
         scale = h * h / (2.0 * s.mass)
