@@ -81,8 +81,8 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
     nutation_t_final : float
         Horizon (s) of the 5 deg nutation damping on the V-tether sail: the LQG designed on
         its reduced model (``controllers/nutation_lqr_sail_vz.toml``, measured below 0.1 deg
-        from 496-571 s) against the rate-feedback baseline (``nutation_rate_sail_vz.toml``,
-        708 s); 0 leaves them out.
+        from 496-579 s) against the rate-feedback baseline (``nutation_rate_sail_vz.toml``,
+        680-708 s); 0 leaves them out.
     """
     from .control.design import design_job, load_controller
     if not mpc_t_final >= 0:
