@@ -25,12 +25,13 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from ..compile import FAST_FLAGS, CompiledFunction, compile_library
 from .backend import CASADI, NUMPY
-from .base import ElementGroup
+from .base import ElementGroup, discrete_gradient
 
 __all__ = ["MembraneCST", "MembraneGroup", "membrane_strain", "membrane_energy",
            "membrane_stress", "membrane_tangent", "membrane_regime", "membrane_force",
-           "membrane_emm_kernel", "TAUT", "WRINKLED", "SLACK"]
+           "membrane_regime_code", "membrane_emm_kernel", "TAUT", "WRINKLED", "SLACK"]
 
 TAUT, WRINKLED, SLACK = 0, 1, 2
 
@@ -64,6 +65,12 @@ def _principal(B, a, b, g):
 def membrane_regime(B, a, b, g, nu, wrinkling):
     """Conditions ``(taut, slack)`` (wrinkled is neither); always taut without wrinkling."""
     return _state(B, a, b, g, nu, wrinkling)[4:]
+
+
+def membrane_regime_code(B, a, b, g, nu, wrinkling):
+    """The regime as its code: :data:`TAUT`, :data:`WRINKLED` or :data:`SLACK`."""
+    taut, slack = membrane_regime(B, a, b, g, nu, wrinkling)
+    return B.where(taut, TAUT, B.where(slack, SLACK, WRINKLED))
 
 
 def _state(B, a, b, g, nu, wrinkling):
@@ -257,27 +264,25 @@ class MembraneGroup(ElementGroup):
         np.add(P[:, 0, 1], P[:, 1, 0], out=B[:, 2])
         return B.reshape(self.nel, 3, 3 * self.dim)
 
-    def strain_hess(self):
-        if self._hess is None:
-            G = self.G
-            I = np.eye(self.dim)
-            h = np.empty((self.nel, 3, 3, 3))
-            h[:, 0] = G[:, :, None, 0] * G[:, None, :, 0]
-            h[:, 1] = G[:, :, None, 1] * G[:, None, :, 1]
-            h[:, 2] = G[:, :, None, 0] * G[:, None, :, 1] + G[:, :, None, 1] * G[:, None, :, 0]
-            self._hess = np.einsum("ekab,ij->ekaibj", h, I).reshape(
-                self.nel, 3, 3 * self.dim, 3 * self.dim)
-        return self._hess
-
-    def geometric_stiffness(self, S):
-        """``sum_k S_k d2E_k/dq2``: ``g_ab I`` node blocks, ``g_ab = sum_k S_k h_k[a, b]``."""
+    def _node_hess(self):
+        """``h[e, k, a, b]``: ``d2E_k/dx_a.dx_b`` per node pair (``d2E_k/dq2 = h_k (x) I``)."""
         if getattr(self, "_hnode", None) is None:
             G = self.G
             self._hnode = np.stack([G[:, :, None, 0] * G[:, None, :, 0],
                                     G[:, :, None, 1] * G[:, None, :, 1],
                                     G[:, :, None, 0] * G[:, None, :, 1]
                                     + G[:, :, None, 1] * G[:, None, :, 0]], axis=1)
-        g = np.einsum("ek,ekab->eab", S, self._hnode)
+        return self._hnode
+
+    def strain_hess(self):
+        if self._hess is None:
+            self._hess = np.einsum("ekab,ij->ekaibj", self._node_hess(), np.eye(self.dim)).reshape(
+                self.nel, 3, 3 * self.dim, 3 * self.dim)
+        return self._hess
+
+    def geometric_stiffness(self, S):
+        """``sum_k S_k d2E_k/dq2``: ``g_ab I`` node blocks, ``g_ab = sum_k S_k h_k[a, b]``."""
+        g = np.einsum("ek,ekab->eab", S, self._node_hess())
         d = self.dim
         K = np.zeros((self.nel, 3, d, 3, d))
         for i in range(d):
@@ -315,8 +320,7 @@ class MembraneGroup(ElementGroup):
     def regime(self, E, idx=None):
         a = self._args(E, idx)
         with np.errstate(divide="ignore", invalid="ignore"):
-            taut, slack = membrane_regime(NUMPY, a[0], a[1], a[2], a[5], a[6])
-        return np.where(taut, TAUT, np.where(slack, SLACK, WRINKLED))
+            return membrane_regime_code(NUMPY, a[0], a[1], a[2], a[5], a[6])
 
     def principal_stresses(self, q):
         """Principal second Piola-Kirchhoff stresses (Pa) ``(nel, 2)``, major first."""
@@ -338,7 +342,6 @@ class MembraneGroup(ElementGroup):
     def _kernel(self):
         """The compiled kernel mapped over the elements (None without a compiler)."""
         if getattr(self, "_emm", None) is None:
-            from ..compile import CompiledFunction, compile_library
             f = membrane_emm_kernel(self.dim, bool(np.any(self.beta))).map(self.nel)
             so = compile_library([f], "membrane_emm", flags=KERNEL_FLAGS)
             self._emm = False if so is None else (
@@ -399,7 +402,6 @@ def membrane_emm_kernel(dim, damped):
     differentiation of :func:`membrane_strain`.  ``p`` as
     :meth:`MembraneGroup.parameters`; ``Ke`` row-major.
     """
-    from .base import discrete_gradient
     B = CASADI
     n = 3 * dim
     xe0, xe1, xs = ca.SX.sym("xe0", n), ca.SX.sym("xe1", n), ca.SX.sym("x", n)
@@ -411,10 +413,6 @@ def membrane_emm_kernel(dim, damped):
         (a, b, g), _ = membrane_strain([[x[a * dim + d] for d in range(dim)] for a in range(3)], G)
         return [a, b, g]
 
-    def regime(E):
-        taut, slack = membrane_regime(B, *E, nu, wr)
-        return ca.if_else(taut, TAUT, ca.if_else(slack, SLACK, WRINKLED))
-
     Es = ca.vertcat(*strain(xs))
     Bfun = ca.Function("B", [xs, p], [ca.jacobian(Es, xs)])
     H = [ca.hessian(Es[k], xs)[0] for k in range(3)]          # constant in x
@@ -425,8 +423,11 @@ def membrane_emm_kernel(dim, damped):
     Sm = membrane_stress(B, *Emid, V, Em, nu, wr)
     Dm = membrane_tangent(B, *Emid, V, Em, nu, wr)
     S1 = membrane_stress(B, *E1, V, Em, nu, wr)
-    r0, r1 = regime(E0), regime(E1)
-    needed = ca.logic_or(r0 != r1, r0 == WRINKLED)        # TAUT, SLACK: quadratic pieces
+    r0, r1 = membrane_regime_code(B, *E0, nu, wr), membrane_regime_code(B, *E1, nu, wr)
+    quadratic = 0                          # r0 on a piece where W is quadratic (or zero)
+    for code in MembraneGroup.quadratic_regimes:
+        quadratic = ca.logic_or(quadratic, r0 == code)
+    needed = ca.logic_or(r0 != r1, ca.logic_not(quadratic))   # as ElementGroup's mask
     S, dS, used = discrete_gradient(B, E0, E1, W0, W1, Sm, Dm, S1, needed)
     if damped:
         c0 = membrane_damping(B, *E0, V, Em, nu, wr, beta)
@@ -444,7 +445,7 @@ def membrane_emm_kernel(dim, damped):
 #: gcc flags of the compiled membrane kernel: :data:`sailctrl.compile.FAST_FLAGS` without
 #: fused multiply-adds, so that it equals the numeric path to round-off (1e-14; with
 #: contraction the Gonzalez correction's cancellation left 2e-10) - 0.27 vs 0.20 ms
-KERNEL_FLAGS = ("-O3", "-march=native", "-ffp-contract=off")
+KERNEL_FLAGS = FAST_FLAGS + ("-ffp-contract=off",)
 
 
 def MembraneCST(conn, dim, X, E, nu, thickness, **kw):

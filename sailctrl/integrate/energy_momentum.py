@@ -215,6 +215,10 @@ class EnergyMomentumIntegrator:
         if blk and self._assembled(J) and blk.factorize(J.data):
             self.stats["block_lu"] = self.stats.get("block_lu", 0) + 1
             return blk
+        return self._superlu(J)
+
+    def _superlu(self, J):
+        """SuperLU of the CSC matrix ``J`` (see :meth:`_factorize`)."""
         opts = {"diag_pivot_thresh": 0.0, "options": {"SymmetricMode": True}}
         o = self._order
         same = (o is not None and o["shape"] == J.shape and np.array_equal(o["indptr"], J.indptr)
@@ -255,15 +259,15 @@ class EnergyMomentumIntegrator:
         assembled straight into the block LU's storage when that is used, else as a sparse
         matrix for :meth:`_factorize`."""
         blk = self._block_lu()
-        if blk:
-            if blk._slots is None:
-                blk.set_assembly(self.asm.inv, self.asm.sizes)
-            self.stats["factorizations"] = self.stats.get("factorizations", 0) + 1
-            if blk.factorize_parts(parts):
-                self.stats["block_lu"] = self.stats.get("block_lu", 0) + 1
-                return blk
-            self.stats["factorizations"] -= 1        # counted again by _factorize
-        return self._factorize(self.asm.assemble(parts))
+        if not blk:
+            return self._factorize(self.asm.assemble(parts))
+        if blk._slots is None:
+            blk.set_assembly(self.asm.inv, self.asm.sizes)
+        self.stats["factorizations"] = self.stats.get("factorizations", 0) + 1
+        if blk.factorize_parts(parts):
+            self.stats["block_lu"] = self.stats.get("block_lu", 0) + 1
+            return blk
+        return self._superlu(self.asm.assemble(parts).tocsc())   # a singular block pivot
 
     def _assembled(self, J):
         """True if ``J`` has the assembler's pattern (the block LU's)."""

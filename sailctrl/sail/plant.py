@@ -355,7 +355,6 @@ class SailPlant(FEPlant):
                                 name=name, x_eq=x_eq, u_eq=np.zeros(m), dt_hint=sim["dt"],
                                 meta={"config": config, "equilibrium": dict(eq_info or {})})
         self._integrator = None
-        self._hmap = {}
         self.meta["dof"] = s.ndof
         self.meta["nodes"] = s.nnodes
         self.meta["elements"] = {g.name: g.nel for g in s.groups}
@@ -437,11 +436,13 @@ class SailPlant(FEPlant):
                 for k in self.geometry.tip]
         return ca.vertcat(quat, w_b, nut, *tips, *([self._strain_energy_expr(Q)] if energy else []))
 
+    def _elastic_groups(self):
+        """The element groups of the ``strain_energy`` output: all but the hub's links."""
+        return [g for g in self.structure.groups if g.name != "link"]
+
     def _strain_energy_expr(self, Q):
         total = 0
-        for g in self.structure.groups:
-            if g.name == "link":
-                continue
+        for g in self._elastic_groups():
             if g.nnode == 2:
                 xe = ca.SX.sym("xe", 6)
                 p = ca.SX.sym("p", 4)
@@ -486,7 +487,7 @@ class SailPlant(FEPlant):
                 chunk = np.vstack([chunk, np.repeat(chunk[-1:], _OUTPUT_CHUNK - k, axis=0)])
             Y[a:a + k, :-1] = kin(chunk)[0][:k]
         nd = self.structure.ndof
-        groups = [g for g in self.structure.groups if g.name != "link"]   # as _strain_energy_expr
+        groups = self._elastic_groups()
         Y[:, -1] = [sum(g.strain_energy(q) for g in groups) for q in X[:, :nd]]
         return Y[0] if x.ndim == 1 else Y.reshape(x.shape[:-1] + (len(OUTPUTS),))
 
