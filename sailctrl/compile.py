@@ -14,14 +14,15 @@ import os
 import shutil
 import subprocess
 import tempfile
+import threading
 from pathlib import Path
 
 import casadi as ca
 
 from .errors import ParameterError
 
-__all__ = ["FAST_FLAGS", "CompiledFunction", "cache_dir", "compile_library", "compile_source",
-           "compiler_available"]
+__all__ = ["FAST_FLAGS", "CompiledFunction", "CompiledTrajectory", "cache_dir", "compile_library",
+           "compile_source", "compiler_available"]
 
 FAST_FLAGS = ("-O3", "-march=native")
 """gcc flags of the hot compiled loops (the RK steps of ``sailctrl.simulate``, the NMPC
@@ -55,7 +56,7 @@ def compiler_available():
     return shutil.which(os.environ.get("CC", "gcc")) is not None
 
 
-def compile_library(functions, prefix, flags=("-O2",), required=False):
+def compile_library(functions, prefix, flags=("-O2",), required=False, extra_source=""):
     """Path of a shared library holding ``functions`` (compiled once, then cached).
 
     Parameters
@@ -69,8 +70,11 @@ def compile_library(functions, prefix, flags=("-O2",), required=False):
         Raise ``ParameterError`` when no compiler is found or compilation
         fails; otherwise return ``None`` (callers fall back to CasADi's
         virtual machine).
+    extra_source : str
+        C appended to the generated file (it may call the functions; e.g.
+        :data:`TRAJECTORY_SOURCE`).
     """
-    text = "".join(f.serialize() for f in functions)
+    text = "".join(f.serialize() for f in functions) + extra_source
 
     def write(tmp):
         cg = ca.CodeGenerator(f"{prefix}.c", {"with_header": False})
@@ -82,7 +86,11 @@ def compile_library(functions, prefix, flags=("-O2",), required=False):
             cg.generate()
         finally:
             os.chdir(cwd)
-        return Path(tmp) / f"{prefix}.c"
+        path = Path(tmp) / f"{prefix}.c"
+        if extra_source:
+            with open(path, "a") as fh:
+                fh.write("\n" + extra_source)
+        return path
 
     return _build(text, write, prefix, flags, required, "the generated C")
 
@@ -129,6 +137,27 @@ def _build(text, write, prefix, flags, required, what):
     return str(so)
 
 
+class _WorkBuffers(threading.local):
+    """The argument, result and work arrays of a compiled CasADi function, one set per
+    thread (a compiled function writes its work arrays: two threads calling it at once on
+    shared ones corrupt each other's results)."""
+
+    def __init__(self, f):
+        self.sizes = (max(f.sz_arg(), f.n_in(), 1), max(f.sz_res(), f.n_out(), 1),
+                      max(f.sz_iw(), 1), max(f.sz_w(), 1))
+        self.arrays = None
+
+    def get(self):
+        if self.arrays is None:
+            import ctypes
+
+            import numpy as np
+            na, nr, niw, nw = self.sizes
+            self.arrays = ((ctypes.c_void_p * na)(), (ctypes.c_void_p * nr)(),
+                           np.zeros(niw, dtype=np.int64), np.zeros(nw))
+        return self.arrays
+
+
 class CompiledFunction:
     """A compiled CasADi function called through ``ctypes`` on NumPy buffers.
 
@@ -150,8 +179,6 @@ class CompiledFunction:
 
     def __init__(self, f, so):
         import ctypes
-
-        import numpy as np
         for k in range(f.n_in()):
             if not f.sparsity_in(k).is_dense():
                 raise ParameterError(f"{f.name()}: input {k} is not dense")
@@ -162,10 +189,7 @@ class CompiledFunction:
         self._fn = getattr(self._lib, f.name())
         self._fn.restype = ctypes.c_int
         self._fn.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_int]
-        self._iw = np.zeros(max(f.sz_iw(), 1), dtype=np.int64)
-        self._w = np.zeros(max(f.sz_w(), 1))
-        self._arg = (ctypes.c_void_p * max(f.sz_arg(), 1))()
-        self._res = (ctypes.c_void_p * max(f.sz_res(), 1))()
+        self._buffers = _WorkBuffers(f)
         self.shape_in = [f.size_in(k) for k in range(f.n_in())]
         self.shape_out = [f.size_out(k) for k in range(f.n_out())]
         self.name = f.name()
@@ -175,6 +199,7 @@ class CompiledFunction:
         if len(inputs) != len(self.shape_in):
             raise ParameterError(f"{self.name}: {len(self.shape_in)} inputs expected, got "
                                  f"{len(inputs)}")
+        arg, res, iw, w = self._buffers.get()
         keep = []
         for k, (x, (r, c)) in enumerate(zip(inputs, self.shape_in)):
             x = np.ascontiguousarray(x, dtype=float)
@@ -182,10 +207,84 @@ class CompiledFunction:
                 raise ParameterError(f"{self.name}: input {k} needs {r} x {c} values, got "
                                      f"{x.size}")
             keep.append(x)
-            self._arg[k] = x.ctypes.data
+            arg[k] = x.ctypes.data
         out = [np.empty((c, r)) for r, c in self.shape_out]
         for k, y in enumerate(out):
-            self._res[k] = y.ctypes.data
-        if self._fn(self._arg, self._res, self._iw.ctypes.data, self._w.ctypes.data, 0):
+            res[k] = y.ctypes.data
+        if self._fn(arg, res, iw.ctypes.data, w.ctypes.data, 0):
             raise ParameterError(f"{self.name}: the compiled function returned an error")
         return out
+
+
+TRAJECTORY_SOURCE = """
+/* sailctrl: nsteps samples of step_y(x, u) -> (x_next, y), states and outputs in rows */
+CASADI_SYMBOL_EXPORT int step_y_trajectory(const casadi_real* x0, const casadi_real* U,
+    casadi_real* X, casadi_real* Y, casadi_int nsteps, casadi_int n, casadi_int m,
+    casadi_int p, const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w) {
+  casadi_int k;
+  for (k = 0; k < nsteps; ++k) {
+    arg[0] = k ? X + (k - 1) * n : x0;
+    arg[1] = U + k * m;
+    res[0] = X + k * n;
+    res[1] = Y + k * p;
+    if (step_y(arg, res, iw, w, 0)) return 1;
+  }
+  return 0;
+}
+"""
+"""C driver of a compiled sample ``step_y(x, u) -> (x_next, y)`` (compiled into the same
+library with :func:`compile_library`'s ``extra_source``): a trajectory as one C loop,
+called by :class:`CompiledTrajectory`."""
+
+
+class CompiledTrajectory:
+    """``(x0, U) -> (X, Y)``: ``nsteps`` samples of a compiled ``step_y`` in one C loop.
+
+    The library must hold ``step_y`` and :data:`TRAJECTORY_SOURCE` (see
+    :func:`compile_library`).  ``x0`` (n,), ``U`` (nsteps, m); returns ``X``
+    (nsteps, n), the states after each sample, and ``Y`` (nsteps, p), the
+    outputs at them.  The arrays' memory is passed as it is (no CasADi
+    conversion, ~70 ns per value; no mapaccum to build): the same arithmetic
+    as ``step_y``'s mapaccum, bit for bit.
+
+    Parameters
+    ----------
+    step_y : casadi.Function
+        The sample function compiled into ``so`` (sizes read from it).
+    so : str
+        Path of the shared library.
+    """
+
+    def __init__(self, step_y, so):
+        import ctypes
+        if step_y.n_in() != 2 or step_y.n_out() != 2:
+            raise ParameterError(f"{step_y.name()}: a trajectory needs (x, u) -> (x_next, y), "
+                                 f"got {step_y.n_in()} inputs and {step_y.n_out()} outputs")
+        for k in range(2):
+            for sp_ in (step_y.sparsity_in(k), step_y.sparsity_out(k)):
+                if not sp_.is_dense():
+                    raise ParameterError(f"{step_y.name()}: inputs and outputs must be dense")
+        self.n, self.m = step_y.size1_in(0), step_y.size1_in(1)
+        self.p = step_y.size1_out(1)
+        self._lib = ctypes.CDLL(so)
+        self._fn = self._lib.step_y_trajectory
+        self._fn.restype = ctypes.c_int
+        ll = ctypes.c_longlong
+        self._fn.argtypes = [ctypes.c_void_p] * 4 + [ll] * 4 + [ctypes.c_void_p] * 4
+        self._buffers = _WorkBuffers(step_y)
+
+    def __call__(self, x0, U):
+        import numpy as np
+        x0 = np.ascontiguousarray(x0, dtype=float).reshape(-1)
+        U = np.ascontiguousarray(U, dtype=float)
+        if x0.size != self.n:
+            raise ParameterError(f"x0 needs {self.n} values, got {x0.size}")
+        if U.ndim != 2 or U.shape[1] != self.m:
+            raise ParameterError(f"U must have shape (nsteps, {self.m}), got {U.shape}")
+        N = U.shape[0]
+        X, Y = np.empty((N, self.n)), np.empty((N, self.p))
+        arg, res, iw, w = self._buffers.get()
+        if N and self._fn(x0.ctypes.data, U.ctypes.data, X.ctypes.data, Y.ctypes.data, N,
+                          self.n, self.m, self.p, arg, res, iw.ctypes.data, w.ctypes.data):
+            raise ParameterError("step_y_trajectory: the compiled step returned an error")
+        return X, Y

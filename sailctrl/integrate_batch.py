@@ -6,9 +6,9 @@ picklable *runner* whose ``__call__(X0, U)`` integrates a batch:
 * :class:`CasadiRK` (default for CasADi-symbolic systems): a fixed-step
   explicit Runge-Kutta scheme (the 8th-order Dormand-Prince tableau of
   DOP853 by default, classical RK4 on request) with ``substeps`` per
-  sample, the whole horizon one CasADi function
-  (``mapaccum``), generated as C and compiled once with gcc when a
-  compiler is present (workers load the shared library), CasADi's virtual
+  sample; one sample generated as C and compiled once with gcc when a
+  compiler is present, with a C loop over the samples (workers load the
+  shared library), the horizon as a CasADi ``mapaccum`` in its virtual
   machine otherwise.
 * :class:`NumpyRK4`: the same scheme calling ``sys.dynamics`` (any
   ``control.NonlinearIOSystem``).
@@ -28,7 +28,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .compile import FAST_FLAGS, _cpu_identity, compile_library
+from .compile import (FAST_FLAGS, TRAJECTORY_SOURCE, CompiledTrajectory, _cpu_identity,
+                      compile_library)
 from .errors import ParameterError
 
 __all__ = ["CasadiRK", "CasadiRK4", "ImplicitMidpoint", "NumpyRK4", "PlantIntegrator",
@@ -93,45 +94,17 @@ def _rk_expr(f, x, u, h, substeps, method="rk4"):
     return x
 
 
-_TRAJECTORIES = {}
-# samples per mapaccum of a compiled step: CasADi builds a mapaccum in a time that grows faster
-# than its length (default sail's step: 256 samples 1.4 ms, 2000 samples 21 ms)
-_CHUNK = 256
+class _Trajectory:
+    """``(x0, U) -> (X, Y)`` of a compiled sample, ``U`` ``(m, nsteps)``, ``X`` ``(n, nsteps)``
+    and ``Y`` ``(p, nsteps)`` (the mapaccum's layout): the library's C loop over the samples
+    (:class:`~sailctrl.compile.CompiledTrajectory`, NumPy memory passed as it is)."""
 
-
-def _accumulated(so_path, fname, nsteps):
-    """The ``nsteps``-long ``mapaccum`` of a compiled sample, kept per process."""
-    key = (so_path, fname, int(nsteps))
-    fun = _TRAJECTORIES.get(key)
-    if fun is None:
-        if len(_TRAJECTORIES) >= 32:
-            try:
-                _TRAJECTORIES.pop(next(iter(_TRAJECTORIES)))
-            except (KeyError, StopIteration, RuntimeError):   # evicted by another thread
-                pass
-        fun = _TRAJECTORIES[key] = ca.external("step_y", so_path).mapaccum(fname, nsteps)
-    return fun
-
-
-class _ChunkedTrajectory:
-    """``(x0, U) -> (X, Y)`` of a compiled sample over ``nsteps`` samples, run as mapaccums
-    of at most ``_CHUNK`` samples (each built once per process)."""
-
-    def __init__(self, so_path, fname, nsteps):
-        self.so_path, self.fname, self.nsteps = so_path, fname, int(nsteps)
+    def __init__(self, step, so_path):
+        self._run = CompiledTrajectory(step, so_path)
 
     def __call__(self, x0, U):
-        U = np.asarray(U, dtype=float)
-        Xs, Ys = [], []
-        x = np.asarray(x0, dtype=float)
-        for k0 in range(0, self.nsteps, _CHUNK):
-            k1 = min(k0 + _CHUNK, self.nsteps)
-            X, Y = _accumulated(self.so_path, self.fname, k1 - k0)(x, U[:, k0:k1])
-            X = np.asarray(X)
-            Xs.append(X)
-            Ys.append(np.asarray(Y))
-            x = X[:, -1]
-        return np.hstack(Xs), np.hstack(Ys)
+        X, Y = self._run(x0, np.asarray(U, dtype=float).T)
+        return X.T, Y.T
 
 
 class _CasadiRunner:
@@ -171,10 +144,12 @@ class _CasadiRunner:
 
     def _function(self):
         if self._fun is None:
-            if self.so_path and Path(self.so_path).is_file() and self.cpu == _cpu_identity():
-                self._fun = _ChunkedTrajectory(self.so_path, self.fname, self.nsteps)
-            elif self.so_path:
+            step = None
+            if self.so_path:
                 step = self._step or ca.Function.deserialize(self.step_serialized)
+            if self.so_path and Path(self.so_path).is_file() and self.cpu == _cpu_identity():
+                self._fun = _Trajectory(step, self.so_path)
+            elif self.so_path:
                 self._fun = step.mapaccum(self.fname, self.nsteps)
             else:
                 self._fun = ca.Function.deserialize(self.serialized)
@@ -241,6 +216,9 @@ class CasadiRK:
         """casadi.Function ``(x, u) -> x(t + dt)``: one sample of the scheme."""
         substeps = self.substeps or auto_substeps(sys, x_eq, u_eq, dt, self.target)
         self.used_substeps = substeps
+        return self._step(sys, dt, substeps)
+
+    def _step(self, sys, dt, substeps):
         n, m = sys.nstates, sys.ninputs
         # small right-hand sides are inlined (SX: fastest code); large ones stay one
         # function called by every stage (MX), so the generated C stays small to compile
@@ -290,29 +268,32 @@ class CasadiRK:
 
     def prepare(self, sys, dt, nsteps, x_eq, u_eq):
         n, m = sys.nstates, sys.ninputs
-        step = self.step_function(sys, dt, x_eq, u_eq)
-        x = ca.SX.sym("x", n) if step.is_a("SXFunction") else ca.MX.sym("x", n)
-        u = ca.SX.sym("u", m) if step.is_a("SXFunction") else ca.MX.sym("u", m)
-        xn = step(x, u)
-        # one sample: the next state and its output (output at the held input)
-        step_y = ca.Function("step_y", [x, u], [xn, sys.h(xn, u)])
-        # the compiled library holds one sample (not the nsteps-long trajectory), so runs of
-        # any length reuse it; its path is kept on the system per (scheme, dt, substeps), so
-        # a second run skips hashing the serialized step for the disk cache
-        so_path = None
-        if self.compile:
-            key = (self.method, float(dt), self.used_substeps)
-            known = sys.__dict__.setdefault("_compiled_steps", {})
-            so_path = known.get(key)
-            if so_path is None or not Path(so_path).is_file():
-                so_path = known[key] = self._compile(step_y)
+        substeps = self.substeps or auto_substeps(sys, x_eq, u_eq, dt, self.target)
+        # one sample: the next state and its output (output at the held input), built once
+        # per (scheme, dt, substeps) and kept on the system with the path of its compiled
+        # library (one sample and a C loop over samples, so runs of any length reuse it; a
+        # second run skips building the graph and hashing it for the disk cache)
+        key = (self.method, float(dt), substeps)
+        known = sys.__dict__.setdefault("_compiled_steps", {})
+        step_y, lib = known.get(key, (None, None))
+        if step_y is None:
+            step = self._step(sys, dt, substeps)
+            x = ca.SX.sym("x", n) if step.is_a("SXFunction") else ca.MX.sym("x", n)
+            u = ca.SX.sym("u", m) if step.is_a("SXFunction") else ca.MX.sym("u", m)
+            xn = step(x, u)
+            step_y = ca.Function("step_y", [x, u], [xn, sys.h(xn, u)])
+        self.used_substeps = substeps
+        if self.compile and (lib is None or not Path(lib).is_file()):
+            lib = self._compile(step_y)
+        known[key] = (step_y, lib)
+        so_path = lib if self.compile else None
         traj = None if so_path else step_y.mapaccum("traj", nsteps)
         return _CasadiRunner(traj, so_path, n, m, nsteps, u_eq, sys.h, step_y)
 
     @staticmethod
     def _compile(step_y):
         # the hot loop of every simulation: code for this CPU (compile.FAST_FLAGS)
-        return compile_library([step_y], "step", flags=FAST_FLAGS)
+        return compile_library([step_y], "step", flags=FAST_FLAGS, extra_source=TRAJECTORY_SOURCE)
 
 
 class CasadiRK4(CasadiRK):

@@ -52,21 +52,20 @@ def _linear_system(D):
 
 
 @pytest.mark.parametrize("D", [0.0, 0.7])
-def test_compiled_runs_cross_chunks_and_outputs_use_each_samples_input(D):
-    """A compiled RK4 run longer than two chunks of the trajectory function (cross-chunk
-    continuity) equals the numpy RK4 recursion of the same ODE to round-off, and stays within
-    RK4's error of the exact solution (matrix exponential with the input held).  Outputs:
+def test_compiled_runs_equal_the_rk4_recursion_and_outputs_use_each_samples_input(D):
+    """A compiled RK4 run (the library's C loop over samples) equals the numpy RK4 recursion
+    of the same ODE to round-off, and stays within RK4's error of the exact solution (matrix exponential with the input held).  Outputs:
     ``y_k = C x_k + D u_k`` with each sample's own input (a system with feedthrough), the
     runner's outputs reused without it."""
     from scipy.linalg import expm
 
     from sailctrl.compile import compiler_available
-    from sailctrl.integrate_batch import _CHUNK, CasadiRK, _ChunkedTrajectory, rk4_step
+    from sailctrl.integrate_batch import CasadiRK, _Trajectory, rk4_step
     sys_, A, B, C = _linear_system(D)
-    dt, nsteps = 0.05, 2 * _CHUNK + 37
+    dt, nsteps = 0.05, 549
     if compiler_available():              # the compiled path is the one exercised
         run = CasadiRK("rk4", substeps=2).prepare(sys_, dt, nsteps, np.zeros(2), np.zeros(1))
-        assert isinstance(run._function(), _ChunkedTrajectory)
+        assert isinstance(run._function(), _Trajectory)
     rng = np.random.default_rng(2)
     U = rng.standard_normal((nsteps, 1))
     x0 = np.array([0.3, -0.1])

@@ -391,7 +391,7 @@ class FilmFrameModel(FloatingFrameModel):
         Vf = (rhod @ Rf)[f]
         Phin = self.V.reshape(-1, 3, k)[f]
         w = np.sqrt(np.repeat(self.m_node[f], 3))
-        Am = np.concatenate([-np.stack([skew(v) for v in sf[f]]), Phin], axis=2)
+        Am = np.concatenate([-skew(sf[f]), Phin], axis=2)
         sol = np.linalg.lstsq(Am.reshape(-1, 3 + k) * w[:, None], Vf.reshape(-1) * w,
                               rcond=None)[0]
         gv = _cayley_vector(Rf)

@@ -544,7 +544,7 @@ def held_out_text(e):
 
 
 def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, cache=None,
-                        executor=None, progress=True):
+                        executor=None, progress=True, repeats=1):
     """Full plant vs reduced models on scenarios the reduction did not see.
 
     Parameters
@@ -557,6 +557,10 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
     t_final, dt : float
         Horizon and sample step, s.
     cache, executor, progress : as for :func:`hub_frame_reduction`
+    repeats : int
+        Reduced runs timed per scenario (default 1); ``wall_s`` is their median
+        (``wall_s_min`` the fastest): a reduced run takes milliseconds, where one
+        measurement varies by tens of per cent.
 
     Returns
     -------
@@ -572,6 +576,9 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
     """
     from ..pipeline import nrmse
     from ..simulation import simulate
+    if int(repeats) != repeats or repeats < 1:
+        raise ParameterError(f"repeats must be a positive integer, got {repeats!r}")
+    repeats = int(repeats)
     scenarios = default_scenarios(plant, t_final) if scenarios is None else scenarios
     digest = plant_digest(plant)
     full_len = int(round(t_final / dt)) + 1
@@ -597,13 +604,16 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
         pulse = args[4]
         for label, rom in roms.items():
             ri = [rom.output_labels.index(c) for c in COMPARED]
-            t0 = time.perf_counter()
-            ufn = _input(rom, pulse, rom.ninputs)
-            # the pulse depends on time only: one input sequence, one batch run
-            useq = None if ufn is None else np.array([ufn(i * dt, None)
-                                                      for i in range(full_len - 1)])
-            res = simulate(rom, t_final, dt=dt, x0=rom.reduce_state(x0), u=useq)
-            wall = time.perf_counter() - t0
+            walls = []
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                ufn = _input(rom, pulse, rom.ninputs)
+                # the pulse depends on time only: one input sequence, one batch run
+                useq = None if ufn is None else np.array([ufn(i * dt, None)
+                                                          for i in range(full_len - 1)])
+                res = simulate(rom, t_final, dt=dt, x0=rom.reduce_state(x0), u=useq)
+                walls.append(time.perf_counter() - t0)
+            wall = float(np.median(walls))
             yr = res.y[:, ri]
             n = min(len(yr), len(yf))
             # compared over the samples both runs reached; a run that ended early is said so
@@ -611,6 +621,7 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
             e = nrmse(yr[:n], yf[:n]) if n >= 10 else np.full(len(COMPARED), np.nan)
             entry[label] = {"nrmse_rates": val(np.max(e[:3])), "nrmse_nutation": val(e[3]),
                             "nrmse_tips": val(np.max(e[4:])), "wall_s": wall,
+                            "wall_s_min": float(min(walls)), "repeats": int(repeats),
                             "compared_until_s": float((n - 1) * dt),
                             "complete": bool(n == full_len and len(yr) == full_len),
                             "prepare_s": prepare[label],

@@ -26,12 +26,17 @@ __all__ = ["film_mass_matrix", "lagrange_rhs", "mass_moments", "moment_terms",
 
 
 def skew(v):
-    """``[v]x`` (numpy or CasADi), so that ``skew(a) b = a x b``."""
+    """``[v]x`` (numpy or CasADi), so that ``skew(a) b = a x b``; a numpy ``(..., 3)`` array
+    gives the ``(..., 3, 3)`` stack."""
     if isinstance(v, (ca.SX, ca.MX)):
         return ca.vertcat(ca.horzcat(0, -v[2], v[1]), ca.horzcat(v[2], 0, -v[0]),
                           ca.horzcat(-v[1], v[0], 0))
     v = np.asarray(v, dtype=float)
-    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    out = np.zeros(v.shape + (3,))
+    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
+    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
+    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
+    return out
 
 
 def mass_moments(m, r, Phin):
@@ -46,7 +51,7 @@ def mass_moments(m, r, Phin):
     I0 = np.einsum("i,id,ie->de", m, r, r)
     I1 = np.einsum("i,id,iek->kde", m, r, Phin)
     I2 = np.einsum("i,idk,iel->klde", m, Phin, Phin)
-    skew_r = np.stack([skew(v) for v in r])
+    skew_r = skew(r)
     A0 = np.einsum("i,ide,iek->dk", m, skew_r, Phin)
     eps = np.zeros((3, 3, 3))
     eps[0, 1, 2] = eps[1, 2, 0] = eps[2, 0, 1] = 1
