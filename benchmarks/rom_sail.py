@@ -2,19 +2,20 @@
 
 Builds the default sail (``models/ikaros.toml``, ``mesh.n`` = ``--n``, default the model
 file's), reduces it (film frame, ``--method`` balanced truncation (the default) or POD,
-``--order`` shapes, 0.05 N m s training impulses of
-``--t-train`` s; full-order runs cached in ``$SAILCTRL_CACHE/runs``), and runs one held-out
-scenario for ``--t-final`` s on both (default a 0.02 N m x 10 s torque pulse about x, the
-``sailctrl run`` scenario; ``--nutation DEG`` instead starts from that nutation).  Reports
+``--order`` shapes (default the model file's), 0.05 N m s training impulses of ``--t-train``
+s; full-order runs cached in ``$SAILCTRL_CACHE/runs``), and runs one held-out scenario for
+``--t-final`` s on both (default a 0.02 N m x 10 s torque pulse about x, the ``sailctrl run``
+scenario; ``--nutation DEG`` instead starts from that nutation).  Reports
 (``benchmarks/results/rom_sail.json``): DOF, reduced states, the wall times of both runs and
-their ratio (both measured in this process, one after the other; the reduced run's includes
-its preparation, the gcc compile of its step is done before and reported separately), hub-rate / nutation / tip NRMSE, the build time, and the
+their ratio (both measured in this process, one after the other; the reduced run's is the
+median of ``--repeats`` runs and includes its preparation; the gcc compile of its step is done
+before and reported separately), hub-rate / nutation / tip NRMSE, the build time, and the
 microseconds per right-hand-side evaluation of the reduced model in CasADi's virtual machine
 (and, with ``--c``, of the exported C model, gcc -O2, after checking it against Python).
 
 Target (issue 5): >= 1000x on the default mesh, hub-rate NRMSE <= 2 % at the default order.
 
-Run: ``OMP_NUM_THREADS=1 python benchmarks/rom_sail.py [--n 7] [--order 12] [--t-final 2000]
+Run: ``OMP_NUM_THREADS=1 python benchmarks/rom_sail.py [--n 7] [--order 6] [--t-final 2000]
 [--method pod] [--rk4-target 2.5] [--membrane nonlinear] [--c] [--out FILE]``.
 """
 
@@ -33,7 +34,8 @@ from sailctrl.reduction.hub_pipeline import held_out_comparison, hub_frame_reduc
 
 ap = argparse.ArgumentParser()
 ap.add_argument("--n", type=int, default=None, help="mesh.n (default: the model file's)")
-ap.add_argument("--order", type=int, default=12)
+ap.add_argument("--order", type=int, default=None,
+                help="flexible shapes (default: the model file's reduction.order, 6)")
 ap.add_argument("--method", choices=("balanced", "pod"), default="balanced",
                 help="reduction (default: balanced truncation, the library's default)")
 ap.add_argument("--t-train", type=float, default=120.0)
@@ -48,6 +50,9 @@ ap.add_argument("--membrane", choices=("linear", "nonlinear"), default=None,
 ap.add_argument("--c", action="store_true",
                 help="also export the C model, check it against Python and time one right-hand "
                      "side of the compiled library (gcc -O2, portable; a few minutes of gcc)")
+ap.add_argument("--repeats", type=int, default=7,
+                help="reduced runs timed (the median is reported; one run takes ~20-60 ms and "
+                     "varies by tens of per cent)")
 ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "rom_sail.json"))
 args = ap.parse_args()
 
@@ -75,7 +80,8 @@ sailctrl.simulate(rom, 10.0, dt=1.0, x0=rom.z_eq)
 first = time.perf_counter() - t0
 # both runs in this process, one after the other (no run cache: the ratio is of runs
 # measured under the same load)
-cmp = held_out_comparison(plant, {"rom": rom}, [sc], t_final=args.t_final, dt=1.0, cache=None)
+cmp = held_out_comparison(plant, {"rom": rom}, [sc], t_final=args.t_final, dt=1.0, cache=None,
+                          repeats=args.repeats)
 e = cmp["scenarios"][sc["name"]]
 r = e["rom"]
 z = rom.z_eq.copy()
@@ -96,10 +102,11 @@ if args.c:
     c_err = check_c(cdir, rom)
     c_info = {"max_abs_c_minus_python": c_err, "rhs_us": rhs_microseconds(cdir, rom),
               "export_and_check_s": time.perf_counter() - t0}
-result = {"dof": plant.ndof, "mesh_n": plant.config["mesh"]["n"], "order": args.order,
+result = {"dof": plant.ndof, "mesh_n": plant.config["mesh"]["n"], "order": rom.k,
           "method": args.method,
           "reduced_states": rom.nstates, "scenario": sc, "t_final": args.t_final,
           "full_wall_s": e["full_wall_s"], "reduced_wall_s": r["wall_s"],
+          "reduced_wall_s_min": r["wall_s_min"], "reduced_repeats": r["repeats"],
           "ratio_full_over_reduced": r["cost_ratio"], "first_reduced_run_s": first,
           "nrmse": r["nrmse"], "nrmse_rates": r["nrmse_rates"], "complete": r["complete"],
           "build_s": build, "build_timings": red.timings, "cache": red.cache,

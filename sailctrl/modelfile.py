@@ -113,6 +113,9 @@ def _check_number(value, spec, where):
             _check_number(v, spec, where)
             continue
         if not isinstance(v, (int, float)) or isinstance(v, bool):
+            ranged = spec.positive or spec.nonnegative or spec.minimum is not None
+            if isinstance(value, list) and ranged:     # a list of numbers with a range
+                raise ModelFileError(f"{where}: expected numbers, got {v!r} in {value!r}")
             continue
         if spec.positive and not v > 0:
             raise ModelFileError(f"{where}: must be > 0, got {v!r}")

@@ -101,6 +101,8 @@ def test_spin_override_and_nutation_initial_state():
     ("membrane.damping", -0.01, "membrane.damping: must be >= 0"),
     ("tethers.center_anchor_angle", 75.0, "tethers.center_anchor_angle: must be within [-60, 60]"),
     ("srp.rcd_width", 1.0, "srp.rcd_width: reflectivity-control devices act through solar"),
+    ("reduction.compare_orders", [12, 0], "reduction.compare_orders: must be >= 1, got 0"),
+    ("reduction.compare_orders", ["12"], "reduction.compare_orders: expected numbers, got '12'"),
 ])
 def test_bad_model_files_name_the_key(key, value, message):
     with pytest.raises(ModelFileError) as info:

@@ -21,6 +21,8 @@ REDUCTION = {
     "magnitudes": Field(list, default=[1e-3], positive=True, doc="perturbation magnitudes"),
     "rotations": Field(str, default="pm", choices=("pm", "p"), doc="rotation set"),
     "order": Field(int, default=4, minimum=1, doc="default reduced order"),
+    "compare_orders": Field(list, default=[], minimum=1,
+                            doc="further orders the reduction job compares on held-out runs"),
     "membrane": Field(str, default="linear", choices=("linear", "nonlinear"),
                       doc="film-frame reduced models of hub plants: the membrane linearized "
                           "about the equilibrium, or nonlinear and hyper-reduced by ECSW (with "
