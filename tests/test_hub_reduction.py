@@ -212,14 +212,11 @@ def test_sailctrl_run_writes_one_report(tmp_path):
     assert vz["momentum_settling_time_s"] is not None and vz["momentum_final_error_deg"] < 0.5
     assert vz["tip_deflection_peak_m"] < 1.25 * vz["tip_deflection_bound_m"]
     assert vzr["tip_deflection_peak_m"] > 2.0 * vzr["tip_deflection_bound_m"]
-    # and by nonlinear MPC on the reduced model: its real-time iteration is not robust (session
-    # 12: non-finite roll-outs in 50-133 of 400 samples on this machine with the session-11 code
-    # too, H settled in 544-686 s or not by 800 s, final error 0.02-0.41 deg, tips 0.57-0.87 m;
-    # tests/test_sail_control.py's xfail) - here only: it ends within 0.5 deg and does not
-    # swing the tips like the rigid design (> 2x the bound)
+    # and by nonlinear MPC on the reduced model (ROS2 stages since session 13: measured 528 s,
+    # tips 0.578 m, no fallback; with RK4 stages 50-133 of 400 roll-outs went non-finite)
     vzn = rp["reduced, V tethers, nonlinear MPC"]
-    assert vzn["momentum_final_error_deg"] < 0.5
-    assert vzn["tip_deflection_peak_m"] < 2.0 * vzn["tip_deflection_bound_m"]
+    assert vzn["momentum_settling_time_s"] is not None and vzn["momentum_final_error_deg"] < 0.5
+    assert vzn["tip_deflection_peak_m"] < 1.25 * vzn["tip_deflection_bound_m"]
     # and on the full FE sail linearized, the offline reference (measured 624 s, tips 0.501 m)
     vzf = rp["full model (linearized), V tethers"]
     assert vzf["design_model"] == "linearized"

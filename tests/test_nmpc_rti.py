@@ -2,7 +2,10 @@
 
 Truths:
 - the RK4 polynomial of a Jacobian is RK4 itself on a linear system (the midpoint
-  sensitivities are exact there);
+  sensitivities are exact there); ROS2's step on a linear system is its stability function
+  R(z) = (1 + (1 - 2 g) z + (g^2 - 2 g + 1/2) z^2) / (1 - g z)^2 (L-stable: R(-inf) = 0,
+  |R(iy)| <= 1), it is second order with a W from the wrong Jacobian, and its frozen-Jacobian
+  sensitivities are the AD derivatives of its stage on a linear system;
 - the condensed linearization predicts the roll-out of a small torque change to second order;
 - with exact sensitivities the iteration repeated at a fixed state reaches IPOPT's solution of
   NonlinearMPC's NLP (the same problem: the Gauss-Newton fixed point is its KKT point), for
@@ -21,7 +24,8 @@ import pytest
 import sailctrl
 from sailctrl.control import NonlinearMPC, RealTimeIterationMPC, run_closed_loop
 from sailctrl.control.design import build_controller, load_controller
-from sailctrl.control.nmpc_rti import _rk4_polynomial
+from sailctrl.control.nmpc_rti import (ROS2_GAMMA, _rk4_polynomial, _ros2_expr,
+                                       _ros2_sensitivities)
 from sailctrl.errors import ModelFileError, ParameterError
 from sailctrl.systems import operating_point
 from test_control import flexible_spinner
@@ -74,22 +78,78 @@ def test_rk4_polynomial_is_rk4_on_a_linear_system():
         np.testing.assert_allclose(_rk4_polynomial(J, h, ns)[b] @ z0, z, rtol=1e-13, atol=1e-13)
 
 
-@pytest.mark.parametrize("sens", ["exact", "midpoint"])
-def test_condensed_linearization_predicts_the_rollout(plant, sens):
-    """x_k(U + e dU) - x_k(U) = e G_k dU + O(e^2) (exact), + O(e h^2) (midpoint)."""
-    ctrl = _rti(plant, substeps=2, sensitivities=sens, shooting="single")
+def test_ros2_is_its_l_stable_stability_function_and_second_order_with_any_w():
+    import casadi as ca
+    g = ROS2_GAMMA
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
+    Wi_s = ca.SX.sym("Wi", 2, 2)
+    for lam in (-0.3, -50.0, 2.0j, 40.0j, -1e6):
+        J = np.array([[lam.real, -lam.imag], [lam.imag, lam.real]])   # eigenvalues lam, conj
+        f = ca.Function("f", [x, u], [ca.mtimes(ca.DM(J), x)])
+        h = 0.5
+        Wi = np.linalg.inv(np.eye(2) - g * h * J)
+        step = ca.Function("s", [x, u, Wi_s], [_ros2_expr(f, x, u, Wi_s, h, 1)])
+        z = h * lam
+        R = (1 + (1 - 2 * g) * z + (g * g - 2 * g + 0.5) * z * z) / (1 - g * z) ** 2
+        M = np.column_stack([np.asarray(step(e, 0.0, Wi)).ravel() for e in np.eye(2)])
+        assert abs(np.linalg.eigvals(M)[0] - R) < 1e-12 * max(1.0, abs(R)) or \
+            abs(np.linalg.eigvals(M)[1] - R) < 1e-12 * max(1.0, abs(R))
+        assert abs(R) <= 1.0 + 1e-14 and (lam != -1e6 or abs(R) < 1e-5)
+    # second order on a pendulum, W made of the Jacobian at the wrong state (a W-method)
+    f = ca.Function("f", [x, u], [ca.vertcat(x[1], -ca.sin(x[0]) - 0.2 * x[1] + u[0])])
+    J0 = np.array([[0.0, 1.0], [-np.cos(1.3), -0.2]])
+    x0, T = np.array([0.9, 0.0]), 4.0
+    ref = x0.copy()
+    for _ in range(4000):                           # RK4 reference, h = 1e-3
+        from sailctrl.integrate_batch import rk4_step
+        ref = rk4_step(lambda t, xx, uu: np.array([xx[1], -np.sin(xx[0]) - 0.2 * xx[1] + 0.1]),
+                       0.0, ref, None, T / 4000)
+    errs = []
+    for n in (40, 80, 160):
+        h = T / n
+        Wi = np.linalg.inv(np.eye(2) - g * h * J0)
+        step = ca.Function("s", [x, u, Wi_s], [_ros2_expr(f, x, u, Wi_s, h, n)])
+        errs.append(np.abs(np.asarray(step(x0, 0.1, Wi)).ravel() - ref).max())
+    assert 3.4 < errs[0] / errs[1] < 4.6 and 3.4 < errs[1] / errs[2] < 4.6
+
+
+def test_ros2_sensitivities_are_the_stage_derivatives_on_a_linear_system():
+    import casadi as ca
+    rng = np.random.default_rng(5)
+    n, m, h, ns = 4, 2, 0.3, 3
+    Jx, Ju = rng.standard_normal((2, n, n)), rng.standard_normal((2, n, m))
+    Wi = np.linalg.inv(np.eye(n) - ROS2_GAMMA * h * (Jx + 0.3 * rng.standard_normal((2, n, n))))
+    x, u, W_s = ca.SX.sym("x", n), ca.SX.sym("u", m), ca.SX.sym("W", n, n)
+    A, B = _ros2_sensitivities(Jx, Ju, Wi, h, ns)
+    for b in range(2):
+        f = ca.Function("f", [x, u], [ca.mtimes(ca.DM(Jx[b]), x) + ca.mtimes(ca.DM(Ju[b]), u)])
+        xn = _ros2_expr(f, x, u, W_s, h, ns)
+        jac = ca.Function("j", [x, u, W_s], [ca.jacobian(xn, x), ca.jacobian(xn, u)])
+        Ae, Be = (np.asarray(M) for M in jac(np.zeros(n), np.zeros(m), Wi[b]))
+        np.testing.assert_allclose(A[b], Ae, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(B[b], Be, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("sens,integ", [("exact", "rk4"), ("midpoint", "rk4"),
+                                        ("exact", "ros2"), ("midpoint", "ros2")])
+def test_condensed_linearization_predicts_the_rollout(plant, sens, integ):
+    """x_k(U + e dU) - x_k(U) = e G_k dU + O(e^2) (exact), + O(e h^2) (midpoint); ROS2: the
+    roll-out with the plan's W (the stage map the QP linearizes)."""
+    ctrl = _rti(plant, substeps=2, sensitivities=sens, shooting="single", integrator=integ)
     x0 = plant.initial_state()
     rng = np.random.default_rng(0)
     U = 0.2 * rng.uniform(-1, 1, (N, 3))
     ctrl._U, ctrl._X = U.copy(), ctrl._rollout(x0, U)
+    args = ctrl._stage_args(ctrl._X[:-1], U)
     d, A, B, *_ = ctrl._linearize()
-    assert np.abs(d).max() == 0.0
+    assert np.abs(d).max() <= 1e-14
     G, g = ctrl._condense(d, A, B)
     dU = rng.uniform(-1, 1, 3 * N)
     errs = []
     for e in (1e-3, 1e-4):
-        Xe = ctrl._rollout(x0, U + e * dU.reshape(N, 3))
-        errs.append(np.abs(Xe[1:] - ctrl._X[1:] - e * (G @ dU)).max() / e)
+        Ue = U + e * dU.reshape(N, 3)
+        Xe = np.asarray(ctrl._stageN(x0, Ue.T, *args)[0]).T
+        errs.append(np.abs(Xe - ctrl._X[1:] - e * (G @ dU)).max() / e)
     if sens == "exact":
         assert errs[1] < 0.2 * errs[0] and errs[1] < 1e-5
     else:
@@ -192,10 +252,13 @@ def test_rti_file_settles_like_ipopt(plant):
     assert res["rti"].metrics["pointing_final_error_deg"] < 0.05
 
 
-def test_momentum_pointing_repoints_the_angular_momentum(plant):
+@pytest.mark.parametrize("integ,substeps", [("rk4", 1), ("ros2", 4)])
+def test_momentum_pointing_repoints_the_angular_momentum(plant, integ, substeps):
     """point = 'momentum' on the rigid spinner: H (and, with q_alignment, the hub axis) ends
-    within 0.1 deg of the target; the torque bound holds."""
-    ctrl = _rti(plant, point="momentum", q_alignment=1e3)
+    within 0.1 deg of the target; the torque bound holds.  RK4 at one substep per 2 s stage
+    ends 0.0005 deg off; ROS2, second order, ends off by its prediction error: 0.16 / 0.054 /
+    0.016 deg at 1 / 2 / 4 substeps (measured), so 4 here."""
+    ctrl = _rti(plant, point="momentum", q_alignment=1e3, integrator=integ, substeps=substeps)
     res = run_closed_loop(plant, ctrl, 200.0, x0=plant.initial_state(), target_axis=TARGET)
     m = res.metrics
     assert res.controller_info["pointing"] == "angular momentum"
@@ -228,6 +291,26 @@ def test_non_finite_rollout_falls_back(plant):
     assert ctrl.info()["fallbacks"] == 1 and "non-finite roll-out" in ctrl.info()["statuses"]
 
 
+def test_ros2_rollout_that_diverges_with_the_plans_w_is_redone_with_its_own(plant):
+    """Single shooting with ROS2 stages makes W from the last plan's states; when the roll-out
+    with those goes non-finite (here: a plan state poisoned so that its W is NaN), W is remade
+    along the roll-out itself and the step solves (counted in w_refreshes), and that roll-out
+    is the sequential one (_rollout) to round-off."""
+    ctrl = _rti(plant, integrator="ros2", substeps=2, shooting="single")
+    x0 = plant.initial_state()
+    ctrl._U = 0.1 * np.ones((N, 3))
+    ctrl._X = ctrl._rollout(x0, ctrl._U)
+    ref = ctrl._rollout(x0, ctrl._U)
+    ctrl._X[5, 4] = np.nan                          # the last plan's state 5: W is NaN there
+    ok, status, *_ = ctrl.sqp_step()
+    assert ok, status
+    assert ctrl.w_refreshes == 1 and ctrl.info()["w_refreshes"] == 1
+    ctrl2 = _rti(plant, integrator="ros2", substeps=2, shooting="single")
+    ctrl2._U, ctrl2._X = 0.1 * np.ones((N, 3)), ref.copy()
+    d, *_ = ctrl2._linearize()
+    assert np.abs(d).max() <= 1e-14 and ctrl2.w_refreshes == 0
+
+
 def test_parameters_and_file_keys_are_checked(plant):
     for kw, msg in ((dict(sensitivities="fd"), "sensitivities"),
                     (dict(shooting="double"), "shooting"), (dict(r=0.0), "r must be > 0"),
@@ -236,7 +319,8 @@ def test_parameters_and_file_keys_are_checked(plant):
                     (dict(torque_max=-0.5), "torque_max"), (dict(slack_weight=0.0), "slack_weight"),
                     (dict(terminal_weight=-1.0), "terminal_weight"),
                     (dict(q_pointing=-1.0), "q_pointing"),
-                    (dict(output_max={"wx": -1e-3}), "output_max.wx")):
+                    (dict(output_max={"wx": -1e-3}), "output_max.wx"),
+                    (dict(integrator="euler"), "integrator")):
         args = dict(horizon=N, target_axis=TARGET, torque_max=0.5)
         args.update(kw)
         with pytest.raises(ParameterError, match=msg):
@@ -251,6 +335,8 @@ def test_parameters_and_file_keys_are_checked(plant):
         load_controller(BASE, **{"mpc.solver": "rti", "mpc.hessian": "exact"})
     with pytest.raises(ModelFileError, match="mpc.sensitivities"):
         load_controller(BASE, **{"mpc.sensitivities": "exact"})       # the file's ipopt
+    with pytest.raises(ModelFileError, match="mpc.integrator"):
+        load_controller(BASE, **{"mpc.integrator": "ros2"})           # the file's ipopt
     cfg = load_controller(BASE, **{"mpc.solver": "rti", "mpc.sqp_iterations": 2,
                                    "mpc.sensitivities": "exact", "mpc.shooting": "single"})
     ctrl = build_controller(cfg, plant)

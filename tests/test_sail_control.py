@@ -231,23 +231,17 @@ def test_full_model_reference_mpc_repoints_and_keeps_the_tip_bound(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason=(
-    "the real-time iteration's roll-outs go non-finite in 50-133 of 400 samples on this "
-    "machine, with the session-11 code too (0 on session 11's machine): H settles in 544-686 s "
-    "or not within 800 s, tips 0.64-0.87 m; more RK4 substeps per stage make it worse (8: 180, "
-    "12: 89 fallbacks, tips 4 m) - the plans leave the states the reduced model can follow "
-    "(issue 6's notes, session 12)"))
 def test_nonlinear_mpc_repoints_the_angular_momentum_of_the_v_anchored_sail(tmp_path):
     """The same manoeuvre by nonlinear MPC on the reduced model (attitude_mpc_sail_vz_nmpc.toml:
-    real-time iteration on the 37-state CasADi ODE, compiled, condensed QP by DAQP) against the
-    FE sail: H within 0.5 deg to stay (measured 588 s, 0.19 deg at 800 s), the hub follows (648
-    s), tips near the 0.5 m soft bound (0.567 m), impulse 58.3 N m s (least possible 31), every
-    sample solved (no fallback).  Its speed (9.4 ms median per step) is measured in
-    benchmarks/nmpc_sail.py, not here."""
+    real-time iteration on the 37-state CasADi ODE, ROS2 stages, compiled, condensed QP by
+    DAQP) against the FE sail: H within 0.5 deg to stay (measured 528 s, 0.11 deg at 800 s), the
+    hub follows (618 s), tips near the 0.5 m soft bound (0.578 m), impulse 56.4 N m s (least
+    possible 31), every sample solved (no fallback; with RK4 stages 50-133 of 400 roll-outs
+    went non-finite, session 12).  Its speed is measured in benchmarks/nmpc_sail.py, not here."""
     s = design_job("attitude_mpc_sail_vz_nmpc", tmp_path / "vzn")
     m, c = s["metrics"], s["controller"]
     assert s["status"] == 0 and c["pointing"] == "angular momentum" and c["compiled"]
-    assert c["solver"] == "rti-daqp" and c["fallbacks"] == 0
+    assert c["solver"] == "rti-daqp" and c["fallbacks"] == 0 and c["integrator"] == "ros2"
     assert m["pointing_momentum_settling_time_s"] is not None
     assert m["pointing_momentum_settling_time_s"] < 700.0
     assert m["pointing_momentum_final_error_deg"] < 0.5
@@ -261,16 +255,16 @@ def test_nonlinear_mpc_repoints_the_angular_momentum_of_the_v_anchored_sail(tmp_
 def test_nonlinear_mpc_with_hub_inertia_10_percent_off_and_noise(tmp_path):
     """Robustness of the nonlinear MPC (attitude_mpc_sail_vz_nmpc_robust.toml: designed on the
     nominal reduced model, FE sail with the hub inertia +10 %, gyro and star-tracker noise): H
-    still within 0.5 deg to stay (measured 620 s), tips 0.644 m (29 % over the soft bound: the
-    noisy estimate), 65.4 N m s; 17 of 400 samples fell back (their roll-out diverged: a zero
-    torque and a fresh plan), none crashed."""
+    still within 0.5 deg to stay (measured 530 s), tips 0.528 m, 55.7 N m s, every sample
+    solved (ROS2 stages; with RK4 stages 17 of 400 samples fell back on a diverged roll-out and
+    the tips reached 0.644 m)."""
     s = design_job("attitude_mpc_sail_vz_nmpc_robust", tmp_path / "vznr")
     m, c = s["metrics"], s["controller"]
     assert s["status"] == 0 and s["sensors"]["rate_noise"] > 0
     assert m["pointing_momentum_settling_time_s"] is not None
-    assert m["pointing_momentum_settling_time_s"] < 750.0
-    assert m["tip_deflection_peak_m"] < 1.5 * 0.5
-    assert c["fallbacks"] < 0.1 * c["solves"]
+    assert m["pointing_momentum_settling_time_s"] < 700.0
+    assert m["tip_deflection_peak_m"] < 1.2 * 0.5
+    assert c["fallbacks"] == 0
     assert max(m["torque_max_used"]) <= 0.5 + 1e-12
 
 

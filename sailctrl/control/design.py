@@ -199,7 +199,10 @@ CONTROLLER_SCHEMA = {
                                 doc="NMPC, sqpmethod: 0 iterates to convergence; k >= 1 is "
                                     "the real-time iteration (k full SQP steps per sample); "
                                     "rti: SQP steps per sample (0 means 1)"),
-        "substeps": Field(int, default=1, minimum=1, doc="NMPC: RK4 steps per sample"),
+        "substeps": Field(int, default=1, minimum=1, doc="NMPC: integrator steps per sample"),
+        "integrator": Field(str, default="rk4", choices=("rk4", "ros2"),
+                            doc="NMPC solver = 'rti': stage integrator, RK4 or the L-stable "
+                                "Rosenbrock ROS2 (W from the model's Jacobian)"),
         "max_iter": Field(int, default=100, minimum=1, doc="NMPC: iteration limit per solve"),
     },
     "metrics": {
@@ -240,7 +243,8 @@ def load_controller(path, **overrides):
         else:                          # keys of the real-time iteration only
             bad = (("shooting", m["shooting"] != "multiple"),
                    ("sensitivities", m["sensitivities"] != "midpoint"),
-                   ("initial_iterations", m["initial_iterations"] != 5))
+                   ("initial_iterations", m["initial_iterations"] != 5),
+                   ("integrator", m["integrator"] != "rk4"))
             need = "mpc.solver = 'rti'"
         for key, is_bad in bad:
             if is_bad:
@@ -340,7 +344,7 @@ def build_controller(cfg, design_model, qp_settings=None):
         from .nmpc_rti import RealTimeIterationMPC
         return RealTimeIterationMPC.design(
             design_model, dt, compiled=m["compiled"], substeps=m["substeps"],
-            sensitivities=m["sensitivities"], shooting=m["shooting"],
+            sensitivities=m["sensitivities"], shooting=m["shooting"], integrator=m["integrator"],
             iterations=max(1, m["sqp_iterations"]), initial_iterations=m["initial_iterations"],
             point=m["point"], q_alignment=m["q_alignment"], rate_noise=m["rate_noise"],
             process_noise=m["process_noise"], **common)

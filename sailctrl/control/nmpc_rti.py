@@ -64,15 +64,45 @@ from .estimation import DesignStateObserver
 from .nmpc import EXPANDED_MAX_STATES
 from .nmpc_stage import StageProblem
 
-__all__ = ["RealTimeIterationMPC", "SENSITIVITIES", "SHOOTING", "COMPILE_FLAGS"]
+__all__ = ["RealTimeIterationMPC", "SENSITIVITIES", "SHOOTING", "STAGE_INTEGRATORS",
+           "COMPILE_FLAGS", "ROS2_GAMMA"]
 
 SENSITIVITIES = ("midpoint", "exact")
 SHOOTING = ("multiple", "single")
+STAGE_INTEGRATORS = ("rk4", "ros2")
+ROS2_GAMMA = 1.0 + 1.0 / np.sqrt(2.0)
+"""``gamma`` of the two-stage Rosenbrock method ROS2 (Verwer, Spee, Blom & Hundsdorfer 1999):
+L-stable, second order for any matrix ``W`` (a W-method)."""
 COMPILE_FLAGS = FAST_FLAGS
 """gcc flags of the stage functions (:data:`sailctrl.compile.FAST_FLAGS`): on the 37-state
 sail model the 20-stage roll-out with sensitivities took 5.3 ms with these, 7.9 ms with -O2,
 7.7 ms with -O1 (compile 63 / 77 / 55 s).  -march=native makes the library specific to this
 CPU, which is what a controller built on this machine wants."""
+
+
+def _ros2_expr(f, x, u, Wi, h, substeps):
+    """``substeps`` ROS2 steps of ``x' = f(x, u)`` with the fixed ``Wi = (I - gamma h J)^-1``:
+    ``k1 = Wi f(x)``, ``k2 = Wi (f(x + h k1) - 2 k1)``, ``x + h (3 k1 + k2) / 2``."""
+    for _ in range(substeps):
+        k1 = ca.mtimes(Wi, f(x, u))
+        k2 = ca.mtimes(Wi, f(x + h * k1, u) - 2 * k1)
+        x = x + (1.5 * h) * k1 + (0.5 * h) * k2
+    return x
+
+
+def _ros2_sensitivities(Jx, Ju, Wi, h, substeps):
+    """``(A, B)`` of ROS2 substeps (fixed ``Wi``) applied to ``x' = Jx x + Ju u`` (batches
+    ``(N, n, n)``, ``(N, n, m)``): the stage's sensitivities with the model's Jacobian frozen."""
+    N, n, m = Ju.shape
+    D = np.zeros((N, n, n + m))
+    D[:, :, :n] = np.eye(n)
+    Jua = np.zeros_like(D)
+    Jua[:, :, n:] = Ju
+    for _ in range(substeps):
+        K1 = Wi @ (Jx @ D + Jua)
+        K2 = Wi @ (Jx @ (D + h * K1) + Jua - 2.0 * K1)
+        D = D + (1.5 * h) * K1 + (0.5 * h) * K2
+    return D[:, :, :n], D[:, :, n:]
 
 
 def _rk4_polynomial(J, h, substeps):
@@ -105,7 +135,18 @@ class RealTimeIterationMPC(Controller):
     q_alignment : float
         ``point = "momentum"`` only: weight on the hub spin axis off the angular momentum.
     substeps : int
-        RK4 steps per stage.
+        Integrator steps per stage.
+    integrator : {"rk4", "ros2"}
+        Stage integrator: classical RK4 (explicit: stable while ``h rho(A) <= 2.83``) or the
+        L-stable two-stage Rosenbrock method ROS2 with ``W = I - gamma h J``, ``J`` the
+        model's Jacobian at the plan's state at the stage's start (fixed over the stage; the
+        stage map is then an explicit function of ``(x, u)`` and ``W``, which ROS2 keeps
+        second order for any ``W``).  ROS2 damps modes far faster than the stage instead of
+        blowing up on them: a reduced sail that stiffens along a manoeuvre (tethers going
+        taut) takes RK4 past its limit.  With single shooting ``W`` comes from the last plan's
+        states; a roll-out that goes non-finite with them (the estimate far from the last
+        prediction) is redone with ``W`` from its own states, stage by stage
+        (``info()["w_refreshes"]``).
     sensitivities : {"midpoint", "exact"}
     shooting : {"multiple", "single"}
         Multiple: the stages linearized from the plan's states (defects closed by the QP's
@@ -132,7 +173,7 @@ class RealTimeIterationMPC(Controller):
                  q_rate=1e3, r=1.0, terminal_weight=10.0, output_max=None,
                  tip_deflection_max=None, slack_weight=1e4, point="hub", q_alignment=0.0,
                  substeps=1, sensitivities="midpoint", shooting="multiple", iterations=1,
-                 initial_iterations=5,
+                 initial_iterations=5, integrator="rk4",
                  compiled=False, rate_noise=1e-4, process_noise=1e-5):
         super().__init__(dt)
         if not is_symbolic(model):
@@ -148,6 +189,9 @@ class RealTimeIterationMPC(Controller):
                                  f"{sensitivities!r}")
         if shooting not in SHOOTING:
             raise ParameterError(f"shooting must be one of {SHOOTING}, got {shooting!r}")
+        if integrator not in STAGE_INTEGRATORS:
+            raise ParameterError(f"integrator must be one of {STAGE_INTEGRATORS}, got "
+                                 f"{integrator!r}")
         if not r > 0:
             raise ParameterError(f"r must be > 0 (the QP's Hessian needs the torque weight), "
                                  f"got {r!r}")
@@ -164,7 +208,7 @@ class RealTimeIterationMPC(Controller):
         self.target_axis = a / np.linalg.norm(a)
         self.torque_max = tmax.copy()
         self.horizon, self.substeps, self.sensitivities = N, ns_rk, sensitivities
-        self.shooting = shooting
+        self.shooting, self.integrator = shooting, integrator
         self.iterations, self.initial_iterations = int(iterations), int(initial_iterations)
         self.compiled, self.point = bool(compiled), point
         st = StageProblem(model, q_pointing=q_pointing, q_rate=q_rate, r=r,
@@ -181,21 +225,29 @@ class RealTimeIterationMPC(Controller):
         Sym = ca.MX if nx > EXPANDED_MAX_STATES else ca.SX
         x, u = Sym.sym("x", nx), Sym.sym("u", 3)
         h = float(dt) / ns_rk
-        if sensitivities == "exact":
-            xn = _rk_expr(f3, x, u, h, ns_rk, "rk4")
-            stage = ca.Function("rti_stage", [x, u], [xn, ca.jacobian(xn, x), ca.jacobian(xn, u)])
+        fx = f3(xs, us)
+        fj = ca.Function("rti_fjac", [xs, us], [ca.jacobian(fx, xs), ca.jacobian(fx, us)])
+        if integrator == "ros2":
+            Wi = Sym.sym("Wi", nx, nx)
+            wargs = [Wi]
+            step = (lambda x0, n_sub, hh: _ros2_expr(f3, x0, u, Wi, hh, n_sub))  # noqa: E731
         else:
-            fx = f3(xs, us)
-            fj = ca.Function("rti_fjac", [xs, us], [ca.jacobian(fx, xs), ca.jacobian(fx, us)])
+            wargs = []
+            step = (lambda x0, n_sub, hh: _rk_expr(f3, x0, u, hh, n_sub, "rk4"))  # noqa: E731
+        if sensitivities == "exact":
+            xn = step(x, ns_rk, h)
+            stage = ca.Function("rti_stage", [x, u] + wargs,
+                                [xn, ca.jacobian(xn, x), ca.jacobian(xn, u)])
+        else:
             if ns_rk % 2 == 0:              # the midpoint is a substep boundary
-                xm = _rk_expr(f3, x, u, h, ns_rk // 2, "rk4")
-                xn = _rk_expr(f3, xm, u, h, ns_rk // 2, "rk4")
+                xm = step(x, ns_rk // 2, h)
+                xn = step(xm, ns_rk // 2, h)
             else:                            # (ns - 1)/2 substeps, then half of the middle one
-                xa = _rk_expr(f3, x, u, h, ns_rk // 2, "rk4")
-                xm = _rk_expr(f3, xa, u, 0.5 * h, 1, "rk4")
-                xn = _rk_expr(f3, xa, u, h, ns_rk - ns_rk // 2, "rk4")
+                xa = step(x, ns_rk // 2, h)
+                xm = step(xa, 1, 0.5 * h)
+                xn = step(xa, ns_rk - ns_rk // 2, h)
             Jx, Ju = fj(xm, u)
-            stage = ca.Function("rti_stage", [x, u], [xn, Jx, Ju])
+            stage = ca.Function("rti_stage", [x, u] + wargs, [xn, Jx, Ju])
         # -- cost residuals and bounded outputs of one stage (x_{k+1}, u_k), with Jacobians --
         ast, wk = ca.SX.sym("a", 3), ca.SX.sym("wk")
         res, yb = st.residual(xs, us, ast, wk), st.bounded(xs, us)
@@ -207,14 +259,17 @@ class RealTimeIterationMPC(Controller):
         # -- the mapped functions, compiled or on CasADi's virtual machine ------------------
         # multiple shooting: the stages in parallel from the plan's states; single: chained
         stageN = stage.map(N) if shooting == "multiple" else stage.mapaccum("rti_traj", N)
-        fns = [stageN, rows.map(N), ca.Function("rti_roll", [x, u], [xn])]
+        fns = [stageN, rows.map(N), ca.Function("rti_roll", [x, u] + wargs, [xn])]
+        if integrator == "ros2":             # the Jacobians W is made of, one and N stages
+            fns += [fj, fj.map(N)]
         self.compile_time_s, self.library = 0.0, None
         if self.compiled:
             t0 = time.perf_counter()
             so = compile_library(fns, "nmpc_rti", flags=COMPILE_FLAGS, required=True)
             fns = [ca.external(f.name(), so) for f in fns]
             self.compile_time_s, self.library = time.perf_counter() - t0, so
-        self._stageN, self._rowsN, self._roll = fns
+        self._stageN, self._rowsN, self._roll = fns[:3]
+        self._fjac, self._fjacN = (fns[3], fns[4]) if integrator == "ros2" else (None, None)
         wts = np.ones(N)
         wts[-1] = terminal_weight
         self._wts = wts
@@ -231,6 +286,7 @@ class RealTimeIterationMPC(Controller):
         self.qp_iterations = []
         self.statuses = {}
         self.fallbacks = 0
+        self.w_refreshes = 0          # ROS2, single shooting: W remade along the roll-out
         self.max_slack = 0.0
         self.soft_bound_violations = 0
         self.observer.reset()
@@ -240,18 +296,43 @@ class RealTimeIterationMPC(Controller):
         """The design-model state the controller plans from, given a sensor reading ``y``."""
         return self.observer.state(self._vec(y))
 
+    def _w_inverse(self, X, U):
+        """``(I - gamma h J(x_k, u_k))^-1`` for states ``X`` (k, n) and torques ``U`` (k, 3)
+        (ROS2 stages), ``(k, n, n)``; NaN where ``W`` is singular or ``J`` not finite."""
+        nx, k = self._nx, X.shape[0]
+        if k == self._N:
+            Jx = np.asarray(self._fjacN(X.T, U.T)[0]).reshape(nx, k, nx).transpose(1, 0, 2)
+        else:
+            Jx = np.stack([np.asarray(self._fjac(xk, uk)[0]) for xk, uk in zip(X, U)])
+        W = np.eye(nx) - (ROS2_GAMMA * self._h) * Jx
+        try:
+            return np.linalg.inv(W)
+        except np.linalg.LinAlgError:
+            return np.full_like(W, np.nan)
+
+    def _stage_args(self, X, U):
+        """The stages' integrator parameters (ROS2: ``W^-1`` side by side), as a list."""
+        if self.integrator != "ros2":
+            return []
+        Wi = self._w_inverse(X, U)
+        return [Wi.transpose(1, 0, 2).reshape(self._nx, -1)]
+
+    def _roll_one(self, x, u):
+        args = self._stage_args(x[None], u[None])
+        return np.asarray(self._roll(x, u, *args)).reshape(-1)
+
     def _rollout(self, x, U):
         X = np.empty((self._N + 1, self._nx))
         X[0] = x
         for k in range(self._N):
-            X[k + 1] = np.asarray(self._roll(X[k], U[k])).reshape(-1)
+            X[k + 1] = self._roll_one(X[k], U[k])
         return X
 
     def _shift(self):
         if self.shooting == "single":     # the states are rolled out anew from x_0
             xl = self._X[-1]
         else:
-            xl = np.asarray(self._roll(self._X[-1], self._U[-1])).reshape(-1)
+            xl = self._roll_one(self._X[-1], self._U[-1])
         self._X = np.vstack([self._X[1:], xl[None]])
         self._U = np.vstack([self._U[1:], self._U[-1:]])
 
@@ -259,15 +340,29 @@ class RealTimeIterationMPC(Controller):
     def _linearize(self):
         N, nx = self._N, self._nx
         X, U = self._X, self._U
+        # ROS2: W from the plan's states (single shooting: the last plan's, shifted)
+        args = self._stage_args(X[:-1], U)
         if self.shooting == "multiple":
-            Xn, A, B = self._stageN(X[:-1].T, U.T)
+            Xn, A, B = self._stageN(X[:-1].T, U.T, *args)
             Xn = np.asarray(Xn).T
         else:                                       # the plan's states: the roll-out of U
-            Xn, A, B = self._stageN(X[0], U.T)
-            X[1:] = Xn = np.asarray(Xn).T
+            Xn, A, B = self._stageN(X[0], U.T, *args)
+            Xn = np.asarray(Xn).T
+            if args and not np.all(np.isfinite(Xn)):
+                # the roll-out left the states the plan's W was made at (a new estimate far
+                # from the last prediction): W from the roll-out's own states, stage by stage
+                # (ROS2 with the exact Jacobian), then the stages again with those
+                self.w_refreshes += 1
+                args = self._stage_args(self._rollout(X[0], U)[:-1], U)
+                Xn, A, B = self._stageN(X[0], U.T, *args)
+                Xn = np.asarray(Xn).T
+            X[1:] = Xn
         A = np.asarray(A).reshape(nx, N, nx).transpose(1, 0, 2)
         B = np.asarray(B).reshape(nx, N, 3).transpose(1, 0, 2)
-        if self.sensitivities == "midpoint":        # model Jacobians -> stage sensitivities
+        if self.sensitivities == "midpoint" and self.integrator == "ros2":
+            Wi = args[0].reshape(nx, N, nx).transpose(1, 0, 2)
+            A, B = _ros2_sensitivities(A, B, Wi, self._h, self.substeps)
+        elif self.sensitivities == "midpoint":      # model Jacobians -> stage sensitivities
             Jaug = np.zeros((N, nx + 3, nx + 3))
             Jaug[:, :nx, :nx], Jaug[:, :nx, nx:] = A, B
             M = _rk4_polynomial(Jaug, self._h, self.substeps)
@@ -400,6 +495,7 @@ class RealTimeIterationMPC(Controller):
                 "compile_time_s": self.compile_time_s, "hessian": "gauss-newton",
                 "sensitivities": self.sensitivities, "iterations": self.iterations,
                 "mode": "rti", "horizon": self.horizon, "substeps": self.substeps,
+                "integrator": self.integrator,
                 "pointing": self.pointing,
                 "solve_time_ms_median": float(np.median(st)),
                 "solve_time_ms_max": float(np.max(st)), "solves": len(self.solve_times_ms),
@@ -409,6 +505,7 @@ class RealTimeIterationMPC(Controller):
                 "qp_time_ms_median": med(self.qp_times_ms),
                 "qp_iterations_median": med(self.qp_iterations),
                 "statuses": dict(self.statuses), "fallbacks": self.fallbacks,
+                "w_refreshes": self.w_refreshes,
                 "estimator": "kalman" if self.observer.kalman is not None else "none",
                 "bounded_outputs": self.bounded_outputs, "max_slack": self.max_slack,
                 "soft_bound_violations": self.soft_bound_violations, "notes": self.notes}
