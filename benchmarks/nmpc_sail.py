@@ -2,13 +2,15 @@
 
 The problem of ``controllers/attitude_mpc_sail_vz_nmpc.toml``: 10 deg re-pointing of the
 angular momentum of the V-tether sail, nonlinear MPC on its 12-shape reduced model (37 states,
-horizon 20 at dt = 2 s, 4 RK4 substeps per stage, soft tip bound 0.5 m).  Variants:
+horizon 20 at dt = 2 s, 4 ROS2 substeps per stage since session 13 (RK4 before), soft tip bound
+0.5 m).  Variants:
 
 1. ``rti_compiled`` -- the file as shipped: :class:`~sailctrl.control.nmpc_rti.RealTimeIterationMPC`
    (one Gauss-Newton step per sample, condensed QP by DAQP), stage functions compiled (gcc -O3);
 2. ``rti_casadi`` -- the same on CasADi's virtual machine (``compiled = false``);
 3. ``ipopt`` -- the same NLP (:class:`~sailctrl.control.nmpc.NonlinearMPC`, multiple shooting,
-   the same stage map, cost and soft bounds) through CasADi with IPOPT (L-BFGS Hessian: the
+   the same cost and soft bounds, RK4 stages: its only integrator) through CasADi with IPOPT
+   (L-BFGS Hessian: the
    exact one of the 37-state RK4 stages is out of reach, see nmpc.py), solved at
    ``--ipopt-samples`` states taken from the ``rti_compiled`` run (default 1: one solve took
    7.5 minutes), warm-started from the RTI plan of that sample, ``--ipopt-max-iter`` iterations
@@ -87,7 +89,10 @@ def run(t_final=200.0, ipopt_samples=1, ipopt_max_iter=200, ipopt_cold=False, ou
               flush=True)
     res, states, plans = runs["rti_compiled"]
     # IPOPT on the same NLP at states of the compiled run
+    # (NonlinearMPC integrates its stages with RK4 only: the same NLP but for the stage
+    # integrator when the file's RTI uses ROS2)
     c = load_controller(FILE, **{"mpc.solver": "ipopt", "mpc.sqp_iterations": 0, "mpc.shooting": "multiple",
+                                 "mpc.integrator": "rk4",
                                  "mpc.compiled": False, "mpc.hessian": "limited-memory",
                                  "mpc.max_iter": ipopt_max_iter})
     t0 = time.perf_counter()
@@ -120,7 +125,7 @@ def run(t_final=200.0, ipopt_samples=1, ipopt_max_iter=200, ipopt_cold=False, ou
     fast = rows["rti_compiled"]
     report = {"problem": f"controllers/{FILE}.toml", "t_final": t_final,
               "design_states": int(design.nstates), "horizon": cfg["mpc"]["horizon"],
-              "substeps": cfg["mpc"]["substeps"],
+              "substeps": cfg["mpc"]["substeps"], "integrator": cfg["mpc"]["integrator"],
               "targets": {"compiled_median_under_20ms": fast["solve_time_ms_median"] < 20.0,
                           "compiled_median_under_5ms": fast["solve_time_ms_median"] < 5.0,
                           "compiled_5x_faster_than_ipopt": fast["speedup_median_vs_ipopt"] >= 5},

@@ -24,8 +24,7 @@ import pytest
 import sailctrl
 from sailctrl.control import NonlinearMPC, RealTimeIterationMPC, run_closed_loop
 from sailctrl.control.design import build_controller, load_controller
-from sailctrl.control.nmpc_rti import (ROS2_GAMMA, _rk4_polynomial, _ros2_expr,
-                                       _ros2_sensitivities)
+from sailctrl.control.nmpc_stage import ROS2_GAMMA, rk4_polynomial, ros2_sensitivities, ros2_steps
 from sailctrl.errors import ModelFileError, ParameterError
 from sailctrl.systems import operating_point
 from test_control import flexible_spinner
@@ -75,7 +74,7 @@ def test_rk4_polynomial_is_rk4_on_a_linear_system():
             k3 = J[b] @ (z + h / 2 * k2)
             k4 = J[b] @ (z + h * k3)
             z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        np.testing.assert_allclose(_rk4_polynomial(J, h, ns)[b] @ z0, z, rtol=1e-13, atol=1e-13)
+        np.testing.assert_allclose(rk4_polynomial(J, h, ns)[b] @ z0, z, rtol=1e-13, atol=1e-13)
 
 
 def test_ros2_is_its_l_stable_stability_function_and_second_order_with_any_w():
@@ -88,7 +87,7 @@ def test_ros2_is_its_l_stable_stability_function_and_second_order_with_any_w():
         f = ca.Function("f", [x, u], [ca.mtimes(ca.DM(J), x)])
         h = 0.5
         Wi = np.linalg.inv(np.eye(2) - g * h * J)
-        step = ca.Function("s", [x, u, Wi_s], [_ros2_expr(f, x, u, Wi_s, h, 1)])
+        step = ca.Function("s", [x, u, Wi_s], [ros2_steps(f, x, u, Wi_s, h, 1)])
         z = h * lam
         R = (1 + (1 - 2 * g) * z + (g * g - 2 * g + 0.5) * z * z) / (1 - g * z) ** 2
         M = np.column_stack([np.asarray(step(e, 0.0, Wi)).ravel() for e in np.eye(2)])
@@ -108,7 +107,7 @@ def test_ros2_is_its_l_stable_stability_function_and_second_order_with_any_w():
     for n in (40, 80, 160):
         h = T / n
         Wi = np.linalg.inv(np.eye(2) - g * h * J0)
-        step = ca.Function("s", [x, u, Wi_s], [_ros2_expr(f, x, u, Wi_s, h, n)])
+        step = ca.Function("s", [x, u, Wi_s], [ros2_steps(f, x, u, Wi_s, h, n)])
         errs.append(np.abs(np.asarray(step(x0, 0.1, Wi)).ravel() - ref).max())
     assert 3.4 < errs[0] / errs[1] < 4.6 and 3.4 < errs[1] / errs[2] < 4.6
 
@@ -120,10 +119,10 @@ def test_ros2_sensitivities_are_the_stage_derivatives_on_a_linear_system():
     Jx, Ju = rng.standard_normal((2, n, n)), rng.standard_normal((2, n, m))
     Wi = np.linalg.inv(np.eye(n) - ROS2_GAMMA * h * (Jx + 0.3 * rng.standard_normal((2, n, n))))
     x, u, W_s = ca.SX.sym("x", n), ca.SX.sym("u", m), ca.SX.sym("W", n, n)
-    A, B = _ros2_sensitivities(Jx, Ju, Wi, h, ns)
+    A, B = ros2_sensitivities(Jx, Ju, Wi, h, ns)
     for b in range(2):
         f = ca.Function("f", [x, u], [ca.mtimes(ca.DM(Jx[b]), x) + ca.mtimes(ca.DM(Ju[b]), u)])
-        xn = _ros2_expr(f, x, u, W_s, h, ns)
+        xn = ros2_steps(f, x, u, W_s, h, ns)
         jac = ca.Function("j", [x, u, W_s], [ca.jacobian(xn, x), ca.jacobian(xn, u)])
         Ae, Be = (np.asarray(M) for M in jac(np.zeros(n), np.zeros(m), Wi[b]))
         np.testing.assert_allclose(A[b], Ae, rtol=1e-12, atol=1e-12)

@@ -2,7 +2,9 @@
 
 :class:`RealTimeIterationMPC` solves the multiple-shooting NLP of
 :class:`~sailctrl.control.nmpc.NonlinearMPC` (stage map: ``substeps`` RK4 steps of the design
-model's CasADi right-hand side; cost: weighted residuals; soft output bounds), but instead of
+model's CasADi right-hand side, or ROS2 steps, ``integrator = "ros2"``: the L-stable Rosenbrock
+method with ``W`` from the model's Jacobian at the plan's states; cost: weighted residuals;
+soft output bounds), but instead of
 handing the NLP to a generic solver it does each sample what an SQP real-time iteration does
 (Diehl, Bock & Schloeder 2005; the scheme of acados' SQP-RTI), with every large piece either
 generated C or a small dense matrix product:
@@ -13,9 +15,9 @@ generated C or a small dense matrix product:
    every stage's roll-out ``F(x_k, u_k)`` -- its *defect* ``d_k = F(x_k, u_k) - x_{k+1}`` is
    exact -- and sensitivities ``A_k, B_k``; every stage's cost residuals and bounded outputs
    with their Jacobians.  ``sensitivities = "midpoint"`` (default) takes the model's Jacobian
-   at the stage's midpoint state and the RK4 polynomial of it over the substeps (one Jacobian
-   per stage: exact for a linear model, second order otherwise); ``"exact"`` differentiates
-   the RK4 substeps themselves (CasADi AD; 4 x substeps Jacobians per stage).
+   at the stage's midpoint state and the RK4 polynomial of it over the substeps (ROS2: its
+   linear map with ``W`` fixed; one Jacobian per stage: exact for a linear model, second order
+   otherwise); ``"exact"`` differentiates the substeps themselves (CasADi AD).
 3. **condense**: ``dx_{k+1} = A_k dx_k + B_k du_k + d_k``, ``dx_0 = 0``, so every ``dx_k`` is
    an affine function of the torque steps ``du`` (``G_k du + g_k``); the Gauss-Newton QP in
    ``du`` (``3 N`` variables) has Hessian ``M^T M`` (``M`` the linearized residuals), the
@@ -62,61 +64,18 @@ from ..systems import is_symbolic
 from .base import HUB_SENSORS, HUB_TORQUES, Controller
 from .estimation import DesignStateObserver
 from .nmpc import EXPANDED_MAX_STATES
-from .nmpc_stage import StageProblem
+from .nmpc_stage import (ROS2_GAMMA, STAGE_INTEGRATORS, StageProblem, rk4_polynomial,
+                         ros2_sensitivities, ros2_steps)
 
-__all__ = ["RealTimeIterationMPC", "SENSITIVITIES", "SHOOTING", "STAGE_INTEGRATORS",
-           "COMPILE_FLAGS", "ROS2_GAMMA"]
+__all__ = ["RealTimeIterationMPC", "SENSITIVITIES", "SHOOTING", "COMPILE_FLAGS"]
 
 SENSITIVITIES = ("midpoint", "exact")
 SHOOTING = ("multiple", "single")
-STAGE_INTEGRATORS = ("rk4", "ros2")
-ROS2_GAMMA = 1.0 + 1.0 / np.sqrt(2.0)
-"""``gamma`` of the two-stage Rosenbrock method ROS2 (Verwer, Spee, Blom & Hundsdorfer 1999):
-L-stable, second order for any matrix ``W`` (a W-method)."""
 COMPILE_FLAGS = FAST_FLAGS
 """gcc flags of the stage functions (:data:`sailctrl.compile.FAST_FLAGS`): on the 37-state
 sail model the 20-stage roll-out with sensitivities took 5.3 ms with these, 7.9 ms with -O2,
 7.7 ms with -O1 (compile 63 / 77 / 55 s).  -march=native makes the library specific to this
 CPU, which is what a controller built on this machine wants."""
-
-
-def _ros2_expr(f, x, u, Wi, h, substeps):
-    """``substeps`` ROS2 steps of ``x' = f(x, u)`` with the fixed ``Wi = (I - gamma h J)^-1``:
-    ``k1 = Wi f(x)``, ``k2 = Wi (f(x + h k1) - 2 k1)``, ``x + h (3 k1 + k2) / 2``."""
-    for _ in range(substeps):
-        k1 = ca.mtimes(Wi, f(x, u))
-        k2 = ca.mtimes(Wi, f(x + h * k1, u) - 2 * k1)
-        x = x + (1.5 * h) * k1 + (0.5 * h) * k2
-    return x
-
-
-def _ros2_sensitivities(Jx, Ju, Wi, h, substeps):
-    """``(A, B)`` of ROS2 substeps (fixed ``Wi``) applied to ``x' = Jx x + Ju u`` (batches
-    ``(N, n, n)``, ``(N, n, m)``): the stage's sensitivities with the model's Jacobian frozen."""
-    N, n, m = Ju.shape
-    D = np.zeros((N, n, n + m))
-    D[:, :, :n] = np.eye(n)
-    Jua = np.zeros_like(D)
-    Jua[:, :, n:] = Ju
-    for _ in range(substeps):
-        K1 = Wi @ (Jx @ D + Jua)
-        K2 = Wi @ (Jx @ (D + h * K1) + Jua - 2.0 * K1)
-        D = D + (1.5 * h) * K1 + (0.5 * h) * K2
-    return D[:, :, :n], D[:, :, n:]
-
-
-def _rk4_polynomial(J, h, substeps):
-    """``P(h J)^substeps`` for a batch ``J`` (..., n, n): RK4 applied to ``z' = J z``."""
-    n = J.shape[-1]
-    hJ = h * J
-    eye = np.broadcast_to(np.eye(n), J.shape)
-    P = eye + hJ / 4.0
-    for c in (3.0, 2.0, 1.0):               # Horner: I + hJ (I + hJ/2 (I + hJ/3 (I + hJ/4)))
-        P = eye + (hJ @ P) / c
-    M = P
-    for _ in range(substeps - 1):
-        M = P @ M
-    return M
 
 
 class RealTimeIterationMPC(Controller):
@@ -225,12 +184,13 @@ class RealTimeIterationMPC(Controller):
         Sym = ca.MX if nx > EXPANDED_MAX_STATES else ca.SX
         x, u = Sym.sym("x", nx), Sym.sym("u", 3)
         h = float(dt) / ns_rk
-        fx = f3(xs, us)
-        fj = ca.Function("rti_fjac", [xs, us], [ca.jacobian(fx, xs), ca.jacobian(fx, us)])
+        if integrator == "ros2" or sensitivities == "midpoint":     # the model's Jacobian
+            fx = f3(xs, us)
+            fj = ca.Function("rti_fjac", [xs, us], [ca.jacobian(fx, xs), ca.jacobian(fx, us)])
         if integrator == "ros2":
             Wi = Sym.sym("Wi", nx, nx)
             wargs = [Wi]
-            step = (lambda x0, n_sub, hh: _ros2_expr(f3, x0, u, Wi, hh, n_sub))  # noqa: E731
+            step = (lambda x0, n_sub, hh: ros2_steps(f3, x0, u, Wi, hh, n_sub))  # noqa: E731
         else:
             wargs = []
             step = (lambda x0, n_sub, hh: _rk_expr(f3, x0, u, hh, n_sub, "rk4"))  # noqa: E731
@@ -361,11 +321,11 @@ class RealTimeIterationMPC(Controller):
         B = np.asarray(B).reshape(nx, N, 3).transpose(1, 0, 2)
         if self.sensitivities == "midpoint" and self.integrator == "ros2":
             Wi = args[0].reshape(nx, N, nx).transpose(1, 0, 2)
-            A, B = _ros2_sensitivities(A, B, Wi, self._h, self.substeps)
+            A, B = ros2_sensitivities(A, B, Wi, self._h, self.substeps)
         elif self.sensitivities == "midpoint":      # model Jacobians -> stage sensitivities
             Jaug = np.zeros((N, nx + 3, nx + 3))
             Jaug[:, :nx, :nx], Jaug[:, :nx, nx:] = A, B
-            M = _rk4_polynomial(Jaug, self._h, self.substeps)
+            M = rk4_polynomial(Jaug, self._h, self.substeps)
             A, B = M[:, :nx, :nx], M[:, :nx, nx:]
         a = np.asarray(self.target_axis, float).reshape(3)
         a_rep = np.tile((a / np.linalg.norm(a))[:, None], (1, N))

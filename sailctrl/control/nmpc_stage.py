@@ -1,10 +1,13 @@
-"""One stage of the re-pointing NLP shared by the nonlinear MPC solvers.
+"""One stage of the re-pointing NLP shared by the nonlinear MPC solvers, and its integrators.
 
 :class:`StageProblem` writes, as CasADi SX functions of one stage, the design model's
 right-hand side with the hub torques as its only inputs, the weighted cost residuals and the
 bounded outputs; :class:`~sailctrl.control.nmpc.NonlinearMPC` (CasADi's NLP solvers) and
 :class:`~sailctrl.control.nmpc_rti.RealTimeIterationMPC` (real-time iteration, condensed
-QPs) both build on it, so they pose the same problem.
+QPs) both build on it, so they pose the same problem.  The stage integrators of the real-time
+iteration are here too: :func:`ros2_steps` (the L-stable Rosenbrock method ROS2 with a fixed
+``W``) and the stage sensitivities of a frozen Jacobian, :func:`ros2_sensitivities` and
+:func:`rk4_polynomial`.
 """
 
 from __future__ import annotations
@@ -17,7 +20,52 @@ from ..systems import operating_point
 from .base import HUB_TORQUES
 from .mpc_linear import tip_labels
 
-__all__ = ["StageProblem", "momentum_function"]
+__all__ = ["ROS2_GAMMA", "STAGE_INTEGRATORS", "StageProblem", "momentum_function",
+           "rk4_polynomial", "ros2_sensitivities", "ros2_steps"]
+
+STAGE_INTEGRATORS = ("rk4", "ros2")
+ROS2_GAMMA = 1.0 + 1.0 / np.sqrt(2.0)
+"""``gamma`` of the two-stage Rosenbrock method ROS2 (Verwer, Spee, Blom & Hundsdorfer 1999):
+L-stable, second order for any matrix ``W`` (a W-method)."""
+
+
+def ros2_steps(f, x, u, Wi, h, substeps):
+    """``substeps`` ROS2 steps of ``x' = f(x, u)`` with the fixed ``Wi = (I - gamma h J)^-1``:
+    ``k1 = Wi f(x)``, ``k2 = Wi (f(x + h k1) - 2 k1)``, ``x + h (3 k1 + k2) / 2``."""
+    for _ in range(substeps):
+        k1 = ca.mtimes(Wi, f(x, u))
+        k2 = ca.mtimes(Wi, f(x + h * k1, u) - 2 * k1)
+        x = x + (1.5 * h) * k1 + (0.5 * h) * k2
+    return x
+
+
+def ros2_sensitivities(Jx, Ju, Wi, h, substeps):
+    """``(A, B)`` of ROS2 substeps (fixed ``Wi``) applied to ``x' = Jx x + Ju u`` (batches
+    ``(N, n, n)``, ``(N, n, m)``): the stage's sensitivities with the model's Jacobian frozen."""
+    N, n, m = Ju.shape
+    D = np.zeros((N, n, n + m))
+    D[:, :, :n] = np.eye(n)
+    Jua = np.zeros_like(D)
+    Jua[:, :, n:] = Ju
+    for _ in range(substeps):
+        K1 = Wi @ (Jx @ D + Jua)
+        K2 = Wi @ (Jx @ (D + h * K1) + Jua - 2.0 * K1)
+        D = D + (1.5 * h) * K1 + (0.5 * h) * K2
+    return D[:, :, :n], D[:, :, n:]
+
+
+def rk4_polynomial(J, h, substeps):
+    """``P(h J)^substeps`` for a batch ``J`` (..., n, n): RK4 applied to ``z' = J z``."""
+    n = J.shape[-1]
+    hJ = h * J
+    eye = np.broadcast_to(np.eye(n), J.shape)
+    P = eye + hJ / 4.0
+    for c in (3.0, 2.0, 1.0):               # Horner: I + hJ (I + hJ/2 (I + hJ/3 (I + hJ/4)))
+        P = eye + (hJ @ P) / c
+    M = P
+    for _ in range(substeps - 1):
+        M = P @ M
+    return M
 
 
 def _rot(q):
