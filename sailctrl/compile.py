@@ -137,6 +137,17 @@ def _build(text, write, prefix, flags, required, what):
     return str(so)
 
 
+def _require_dense(f):
+    """ParameterError naming the first sparse input or output of ``f`` (the ctypes callers
+    pass dense NumPy memory)."""
+    for k in range(f.n_in()):
+        if not f.sparsity_in(k).is_dense():
+            raise ParameterError(f"{f.name()}: input {k} is not dense")
+    for k in range(f.n_out()):
+        if not f.sparsity_out(k).is_dense():
+            raise ParameterError(f"{f.name()}: output {k} is not dense")
+
+
 class _WorkBuffers(threading.local):
     """The argument, result and work arrays of a compiled CasADi function, one set per
     thread (a compiled function writes its work arrays: two threads calling it at once on
@@ -179,12 +190,7 @@ class CompiledFunction:
 
     def __init__(self, f, so):
         import ctypes
-        for k in range(f.n_in()):
-            if not f.sparsity_in(k).is_dense():
-                raise ParameterError(f"{f.name()}: input {k} is not dense")
-        for k in range(f.n_out()):
-            if not f.sparsity_out(k).is_dense():
-                raise ParameterError(f"{f.name()}: output {k} is not dense")
+        _require_dense(f)
         self._lib = ctypes.CDLL(so)
         self._fn = getattr(self._lib, f.name())
         self._fn.restype = ctypes.c_int
@@ -260,10 +266,7 @@ class CompiledTrajectory:
         if step_y.n_in() != 2 or step_y.n_out() != 2:
             raise ParameterError(f"{step_y.name()}: a trajectory needs (x, u) -> (x_next, y), "
                                  f"got {step_y.n_in()} inputs and {step_y.n_out()} outputs")
-        for k in range(2):
-            for sp_ in (step_y.sparsity_in(k), step_y.sparsity_out(k)):
-                if not sp_.is_dense():
-                    raise ParameterError(f"{step_y.name()}: inputs and outputs must be dense")
+        _require_dense(step_y)
         self.n, self.m = step_y.size1_in(0), step_y.size1_in(1)
         self.p = step_y.size1_out(1)
         self._lib = ctypes.CDLL(so)
