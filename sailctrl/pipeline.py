@@ -13,12 +13,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import OrderError, ParameterError
+from .errors import OrderError, ParameterError, ShapeError
 from .gramians import empirical_gramians, impulse_state
 from .simulation import simulate
 from .systems import operating_point
 
-__all__ = ["nrmse", "impulse_comparison", "reduce_job"]
+__all__ = ["nrmse", "oscillation_mismatch", "impulse_comparison", "reduce_job"]
 
 
 def nrmse(y, y_ref):
@@ -29,6 +29,66 @@ def nrmse(y, y_ref):
     span = np.ptp(y_ref, axis=0)
     rms = np.sqrt(np.mean((y - y_ref) ** 2, axis=0))
     return rms / np.where(span > 0, span, 1.0)
+
+
+def oscillation_mismatch(t, y, y_ref, *, window, t_start=0.0):
+    """Where an oscillating output and its reference part: amplitude and phase over time.
+
+    An NRMSE over a long run mixes two errors of a lightly damped oscillation (a
+    nutation): its amplitude (an envelope that decays or beats differently) and its
+    phase (a frequency a fraction of a per cent off, piling up).  This separates them.
+
+    Parameters
+    ----------
+    t : (N,) array
+        Sample times, increasing.
+    y, y_ref : (N,) arrays
+        The output and its reference at ``t``.
+    window : float
+        Length of the windows the envelopes are taken over (> 0; a few periods).
+    t_start : float
+        Crossings before this time are ignored (e.g. during an input pulse).
+
+    Returns
+    -------
+    dict
+        ``window_start`` (s), ``ptp`` and ``ptp_ref`` (peak-to-peak of each in each
+        window), ``crossing_t`` (the reference's upward mean crossings, s) and
+        ``lag`` (how much later ``y`` crosses upward than ``y_ref`` at the same
+        crossing, s; positive: ``y`` is slow), paired in order over the crossings
+        both have.
+
+    Raises
+    ------
+    ShapeError
+        ``t``, ``y``, ``y_ref`` not 1-D of one length, or ``t`` not increasing.
+    ParameterError
+        ``window`` not a positive number.
+    """
+    t, y, y_ref = (np.asarray(a, dtype=float) for a in (t, y, y_ref))
+    if t.ndim != 1 or y.shape != t.shape or y_ref.shape != t.shape:
+        raise ShapeError(f"t, y and y_ref must be 1-D of one length, got shapes {t.shape}, "
+                         f"{y.shape} and {y_ref.shape}")
+    if t.size < 2 or np.any(np.diff(t) <= 0):
+        raise ShapeError("t must hold at least two increasing sample times")
+    if not (np.isfinite(window) and window > 0):
+        raise ParameterError(f"window must be a positive number of seconds, got {window!r}")
+    starts = np.arange(t[0], t[-1], float(window))
+    ptp, ptp_ref = [], []
+    for a in starts:
+        m = (t >= a) & (t < a + window)
+        ptp.append(float(np.ptp(y[m])))
+        ptp_ref.append(float(np.ptp(y_ref[m])))
+
+    def crossings(v):
+        late = t >= t_start
+        d = v - np.mean(v[late])
+        i = np.where((d[:-1] < 0) & (d[1:] >= 0) & late[:-1])[0]
+        return t[i] - d[i] * (t[i + 1] - t[i]) / (d[i + 1] - d[i])
+    c, c_ref = crossings(y), crossings(y_ref)
+    n = min(len(c), len(c_ref))
+    return {"window_start": starts, "ptp": np.array(ptp), "ptp_ref": np.array(ptp_ref),
+            "crossing_t": c_ref[:n], "lag": c[:n] - c_ref[:n]}
 
 
 def impulse_comparison(full, roms, *, magnitude, t_impulse, t_start, t_end, dt, input_index=0):

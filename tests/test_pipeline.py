@@ -11,7 +11,8 @@ import pytest
 
 import sailctrl
 from sailctrl.cli import main
-from sailctrl.pipeline import nrmse
+from sailctrl.errors import ParameterError, ShapeError
+from sailctrl.pipeline import nrmse, oscillation_mismatch
 from conftest import random_stable
 
 
@@ -76,3 +77,26 @@ def test_export_command_compiles(tmp_path, capsys):
     err = float(out.rsplit("=", 1)[1])
     assert err <= 1e-12
     assert (tmp_path / "c" / "manifest.json").is_file()
+
+
+def test_oscillation_mismatch_separates_amplitude_and_phase():
+    # reference A sin(w t) over whole periods; the output 0.8 A sin(w' t), 0.2 % slow:
+    # its n-th upward crossing is 2 pi n (1/w' - 1/w) late, its envelope 0.8 of the reference's
+    w = 2 * np.pi / 75.0
+    w1 = w * (1 - 2e-3)
+    t = np.arange(0.0, 75.0 * 24 + 1e-9, 0.05)
+    ref, y = 3.0 * np.sin(w * t), 2.4 * np.sin(w1 * t)
+    out = oscillation_mismatch(t, y, ref, window=150.0, t_start=10.0)
+    n = np.arange(1, len(out["lag"]) + 1)
+    assert len(out["lag"]) >= 22
+    assert np.allclose(out["crossing_t"], 75.0 * n, atol=0.05)   # the mean over t >= 10 s
+    assert np.allclose(out["lag"], 2 * np.pi * n * (1 / w1 - 1 / w), atol=0.01)
+    assert np.allclose(out["ptp_ref"], 6.0, rtol=1e-4)
+    assert np.allclose(out["ptp"], 4.8, rtol=1e-3)
+    assert np.allclose(out["window_start"], 150.0 * np.arange(12))
+    with pytest.raises(ShapeError, match="one length"):
+        oscillation_mismatch(t, y[:-1], ref, window=150.0)
+    with pytest.raises(ShapeError, match="increasing"):
+        oscillation_mismatch(t[::-1], y, ref, window=150.0)
+    with pytest.raises(ParameterError, match="window"):
+        oscillation_mismatch(t, y, ref, window=-1.0)
