@@ -19,6 +19,7 @@ __all__ = [
     "ConvergenceError",
     "RomFileError",
     "NotSymbolicError",
+    "positive_int",
 ]
 
 
@@ -77,3 +78,15 @@ class RomFileError(SailctrlError, ValueError):
 
 class NotSymbolicError(SailctrlError, TypeError):
     """An operation needs a CasADi-symbolic system but got a numeric one."""
+
+
+def positive_int(name, value):
+    """``value`` as an ``int`` when it is a whole number >= 1, else :class:`ParameterError`
+    naming ``name`` (a string, NaN, 2.5, 0 or True all get the same message)."""
+    try:
+        ok = not isinstance(value, (bool, str)) and value == int(value) and int(value) >= 1
+    except (TypeError, ValueError, OverflowError):
+        ok = False
+    if not ok:
+        raise ParameterError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)

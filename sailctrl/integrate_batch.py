@@ -30,7 +30,7 @@ import numpy as np
 
 from .compile import (FAST_FLAGS, TRAJECTORY_SOURCE, CompiledTrajectory, _cpu_identity,
                       compile_library)
-from .errors import ParameterError
+from .errors import ParameterError, positive_int
 
 __all__ = ["CasadiRK", "CasadiRK4", "ImplicitMidpoint", "NumpyRK4", "PlantIntegrator",
            "auto_substeps", "rk4_step"]
@@ -202,8 +202,8 @@ class CasadiRK:
     """
 
     def __init__(self, method="dop853", substeps=None, compile=True, target=None):
-        if substeps is not None and (int(substeps) != substeps or substeps < 1):
-            raise ParameterError(f"substeps must be a positive integer, got {substeps!r}")
+        if substeps is not None:
+            substeps = positive_int("substeps", substeps)
         _tableau(method)
         if target is not None and not (np.isfinite(target) and target > 0):
             raise ParameterError(f"target must be > 0, got {target!r}")
@@ -329,12 +329,10 @@ class ImplicitMidpoint:
 
     def __init__(self, substeps=2, tol=1e-10, max_iter=30, refresh=0.3, compile=True,
                  compile_limit=20000, max_cuts=6):
-        if int(substeps) != substeps or substeps < 1:
-            raise ParameterError(f"substeps must be a positive integer, got {substeps!r}")
+        substeps = positive_int("substeps", substeps)
         if not tol > 0:
             raise ParameterError(f"tol must be > 0, got {tol!r}")
-        if int(max_iter) < 1:
-            raise ParameterError(f"max_iter must be >= 1, got {max_iter!r}")
+        max_iter = positive_int("max_iter", max_iter)
         self.substeps = int(substeps)
         self.tol = float(tol)
         self.max_iter = int(max_iter)
@@ -511,8 +509,7 @@ class NumpyRK4:
     """RK4 calling ``sys.dynamics`` in Python (any python-control system)."""
 
     def __init__(self, substeps=1):
-        if int(substeps) != substeps or substeps < 1:
-            raise ParameterError(f"substeps must be a positive integer, got {substeps!r}")
+        substeps = positive_int("substeps", substeps)
         self.substeps = int(substeps)
 
     def prepare(self, sys, dt, nsteps, x_eq, u_eq):

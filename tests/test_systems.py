@@ -146,3 +146,18 @@ def test_a_compiled_runner_unpickled_on_another_cpu_runs_its_serialized_step():
     assert other._function().is_a("MXFunction") or other._function().is_a("SXFunction")
     same = pickle.loads(pickle.dumps(run))
     np.testing.assert_array_equal(same(X0, U), X)
+
+
+@pytest.mark.parametrize("bad", [0, -1, 2.5, float("nan"), "3", True, None])
+def test_step_counts_must_be_positive_integers(bad):
+    # one check for every count: the message names the argument, whatever the bad value
+    from sailctrl.errors import ParameterError, positive_int
+    from sailctrl.integrate_batch import CasadiRK, ImplicitMidpoint, NumpyRK4
+    with pytest.raises(ParameterError, match="substeps must be a positive integer"):
+        CasadiRK("rk4", substeps=bad) if bad is not None else ImplicitMidpoint(substeps=bad)
+    with pytest.raises(ParameterError, match="substeps must be a positive integer"):
+        NumpyRK4(substeps=bad)
+    with pytest.raises(ParameterError, match="max_iter must be a positive integer"):
+        ImplicitMidpoint(max_iter=bad)
+    assert positive_int("n", 3.0) == 3 and isinstance(positive_int("n", 3.0), int)
+    assert positive_int("n", np.int64(7)) == 7

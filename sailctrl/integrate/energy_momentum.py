@@ -33,7 +33,8 @@ import numpy as np
 import scipy.sparse as sps
 import scipy.sparse.linalg as spla
 
-from ..errors import ConvergenceError, ParameterError, ShapeError, TrajectoryDivergedError
+from ..errors import (ConvergenceError, ParameterError, ShapeError, TrajectoryDivergedError,
+                      positive_int)
 from ..fem.structure import Assembler
 
 __all__ = ["EnergyMomentumIntegrator", "EMMResult", "REVISION"]
@@ -142,8 +143,7 @@ class EnergyMomentumIntegrator:
                  max_step=None, energy_tol=1e-13, linear_solver="auto"):
         if not tol > 0:
             raise ParameterError(f"tol must be > 0, got {tol!r}")
-        if int(max_iter) < 1:
-            raise ParameterError(f"max_iter must be >= 1, got {max_iter!r}")
+        max_iter = positive_int("max_iter", max_iter)
         self.s = structure
         self.tol = float(tol)
         self.energy_tol = float(energy_tol)

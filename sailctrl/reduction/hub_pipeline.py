@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import OrderError, ParameterError
+from ..errors import OrderError, ParameterError, positive_int
 from ..gramians import _trapezoid_weights
 from ..runcache import RunCache, array_digest, run_cached
 from .floating import FloatingFrameModel, hub_frame, hub_nodes
@@ -576,9 +576,7 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
     """
     from ..pipeline import nrmse
     from ..simulation import simulate
-    if int(repeats) != repeats or repeats < 1:
-        raise ParameterError(f"repeats must be a positive integer, got {repeats!r}")
-    repeats = int(repeats)
+    repeats = positive_int("repeats", repeats)
     scenarios = default_scenarios(plant, t_final) if scenarios is None else scenarios
     digest = plant_digest(plant)
     full_len = int(round(t_final / dt)) + 1
