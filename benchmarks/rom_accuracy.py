@@ -13,10 +13,12 @@ reduced model's error after a ``--torque`` N m x 10 s pulse about x (2000 s) is 
 3. with ``--variants``: the plant's nutation envelope with the film's damping / 10, without
    the centre tethers' damping and without wrinkling (is the decay dissipation?);
 4. the plant's film-frame displacements projected on its spinning modes (which modes take the
-   energy) and the linear frequencies of plant and reduced models.
+   energy) and the linear frequencies of plant and reduced models;
+5. with ``--magnitudes``: hub-rate NRMSE on held-out runs of growing amplitude (0.01 and 0.02
+   N m pulses, 0.25 and 1 deg nutations) for models trained at those impulses.
 
 Run: ``OMP_NUM_THREADS=1 python benchmarks/rom_accuracy.py [--torque 0.02] [--orders 6 12]
-[--variants] [--out FILE]`` (~3 min; ~5 with ``--variants``; full runs cached in
+[--variants] [--magnitudes 0.05 0.2 0.5] [--out FILE]`` (~3 min; ~5 with ``--variants``; full runs cached in
 ``$SAILCTRL_CACHE/runs``).  Result: ``benchmarks/results/rom_accuracy.json``.
 """
 
@@ -45,6 +47,9 @@ ap.add_argument("--t-final", type=float, default=2000.0)
 ap.add_argument("--window", type=float, default=200.0, help="envelope window, s")
 ap.add_argument("--variants", action="store_true",
                 help="also run the plant with less damping and without wrinkling")
+ap.add_argument("--magnitudes", type=float, nargs="*", default=[],
+                help="also: held-out NRMSE by amplitude for models trained at these impulses "
+                     "(N m s; e.g. 0.05 0.2 0.5: the README's table, ~10 min)")
 ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "rom_accuracy.json"))
 args = ap.parse_args()
 
@@ -127,4 +132,20 @@ for lab, rom in roms.items():
     result["rom_linear_rad_s"][lab] = np.sort(ev.imag[ev.imag > 1e-6]).tolist()
     print(f"{lab} linear frequencies (rad/s):",
           " ".join(f"{v:.5f}" for v in result["rom_linear_rad_s"][lab][:10]))
+if args.magnitudes:
+    held = [{"name": "0.01 N m about y", "type": "pulse", "axis": 1, "torque": 0.01,
+             "t_on": 10.0, "t_off": 20.0},
+            {"name": "0.25 deg nutation", "type": "nutation", "deg": 0.25}]
+    held += [{"name": f"0.02 N m about {a}", "type": "pulse", "axis": i, "torque": 0.02,
+              "t_on": 10.0, "t_off": 20.0} for i, a in enumerate("xyz")]
+    held.append({"name": "1 deg nutation", "type": "nutation", "deg": 1.0})
+    trained = {f"balanced {o}, {mag:g} N m s": hub_frame_reduction(
+        base, o, method="balanced", magnitude=mag, cache=cache, progress=False).rom
+        for o in args.orders for mag in args.magnitudes}
+    cmp = held_out_comparison(base, trained, held, t_final=T, dt=1.0, cache=cache,
+                              progress=False)
+    result["by_amplitude"] = {name: {k: e[k]["nrmse_rates"] for k in trained}
+                              for name, e in cmp["scenarios"].items()}
+    for name, row in result["by_amplitude"].items():
+        print(f"{name:18s}", "  ".join(f"{k}: {100 * v:.1f} %" for k, v in row.items()))
 write_result(result, args.out)
