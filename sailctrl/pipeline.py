@@ -53,7 +53,7 @@ def oscillation_mismatch(t, y, y_ref, *, window, t_start=0.0):
     -------
     dict
         ``window_start`` (s), ``ptp`` and ``ptp_ref`` (peak-to-peak of each in each
-        window), ``crossing_t`` (the reference's upward mean crossings, s) and
+        window; NaN for a window that holds no sample), ``crossing_t`` (the reference's upward mean crossings, s) and
         ``lag`` (how much later ``y`` crosses upward than ``y_ref`` at the same
         crossing, s; positive: ``y`` is slow), paired in order over the crossings
         both have.
@@ -63,7 +63,7 @@ def oscillation_mismatch(t, y, y_ref, *, window, t_start=0.0):
     ShapeError
         ``t``, ``y``, ``y_ref`` not 1-D of one length, or ``t`` not increasing.
     ParameterError
-        ``window`` not a positive number.
+        ``window`` not a positive number, or ``t_start`` after the last sample but one.
     """
     t, y, y_ref = (np.asarray(a, dtype=float) for a in (t, y, y_ref))
     if t.ndim != 1 or y.shape != t.shape or y_ref.shape != t.shape:
@@ -71,14 +71,23 @@ def oscillation_mismatch(t, y, y_ref, *, window, t_start=0.0):
                          f"{y.shape} and {y_ref.shape}")
     if t.size < 2 or np.any(np.diff(t) <= 0):
         raise ShapeError("t must hold at least two increasing sample times")
-    if not (np.isfinite(window) and window > 0):
+    try:
+        ok = not isinstance(window, str) and bool(np.isfinite(float(window))
+                                                  and float(window) > 0)
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
         raise ParameterError(f"window must be a positive number of seconds, got {window!r}")
-    starts = np.arange(t[0], t[-1], float(window))
+    window = float(window)
+    if np.count_nonzero(t >= t_start) < 2:
+        raise ParameterError(f"t_start = {t_start!r} leaves fewer than two samples (t ends at "
+                             f"{t[-1]:g})")
+    starts = np.arange(t[0], t[-1], window)
     ptp, ptp_ref = [], []
     for a in starts:
-        m = (t >= a) & (t < a + window)
-        ptp.append(float(np.ptp(y[m])))
-        ptp_ref.append(float(np.ptp(y_ref[m])))
+        m = (t >= a) & (t < a + window)          # a window between two samples: NaN
+        ptp.append(float(np.ptp(y[m])) if m.any() else np.nan)
+        ptp_ref.append(float(np.ptp(y_ref[m])) if m.any() else np.nan)
 
     def crossings(v):
         late = t >= t_start

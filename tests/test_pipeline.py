@@ -98,5 +98,11 @@ def test_oscillation_mismatch_separates_amplitude_and_phase():
         oscillation_mismatch(t, y[:-1], ref, window=150.0)
     with pytest.raises(ShapeError, match="increasing"):
         oscillation_mismatch(t[::-1], y, ref, window=150.0)
-    with pytest.raises(ParameterError, match="window"):
-        oscillation_mismatch(t, y, ref, window=-1.0)
+    for bad in (-1.0, "200", float("nan")):
+        with pytest.raises(ParameterError, match="window"):
+            oscillation_mismatch(t, y, ref, window=bad)
+    with pytest.raises(ParameterError, match="t_start"):
+        oscillation_mismatch(t, y, ref, window=150.0, t_start=1e4)
+    # sparse samples: a window between two of them is NaN, not an error
+    gap = oscillation_mismatch(np.array([0.0, 1.0, 5.0]), np.zeros(3), np.ones(3), window=1.0)
+    assert np.isnan(gap["ptp"][2]) and gap["ptp"][0] == 0.0
