@@ -333,9 +333,9 @@ class ImplicitMidpoint:
         if not tol > 0:
             raise ParameterError(f"tol must be > 0, got {tol!r}")
         max_iter = positive_int("max_iter", max_iter)
-        self.substeps = int(substeps)
+        self.substeps = substeps
         self.tol = float(tol)
-        self.max_iter = int(max_iter)
+        self.max_iter = max_iter
         self.refresh = float(refresh)
         self.max_cuts = int(max_cuts)
         self.compile = compile
@@ -510,7 +510,7 @@ class NumpyRK4:
 
     def __init__(self, substeps=1):
         substeps = positive_int("substeps", substeps)
-        self.substeps = int(substeps)
+        self.substeps = substeps
 
     def prepare(self, sys, dt, nsteps, x_eq, u_eq):
         self.used_substeps = self.substeps

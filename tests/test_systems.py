@@ -154,6 +154,7 @@ def test_step_counts_must_be_positive_integers(bad):
     from sailctrl.errors import ParameterError, positive_int
     from sailctrl.integrate_batch import CasadiRK, ImplicitMidpoint, NumpyRK4
     with pytest.raises(ParameterError, match="substeps must be a positive integer"):
+        # CasADi RK takes substeps=None as "automatic"; the implicit midpoint has no such mode
         CasadiRK("rk4", substeps=bad) if bad is not None else ImplicitMidpoint(substeps=bad)
     with pytest.raises(ParameterError, match="substeps must be a positive integer"):
         NumpyRK4(substeps=bad)

@@ -147,7 +147,7 @@ class EnergyMomentumIntegrator:
         self.s = structure
         self.tol = float(tol)
         self.energy_tol = float(energy_tol)
-        self.max_iter = int(max_iter)
+        self.max_iter = max_iter
         self.max_cuts = int(max_cuts)
         self.divergence = float(divergence)
         self.max_step = None if max_step is None else float(max_step)
