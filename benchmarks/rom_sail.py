@@ -45,7 +45,7 @@ ap.add_argument("--nutation", type=float, default=None, help="initial nutation (
 ap.add_argument("--rk4-target", type=float, default=None,
                 help="RK4 bound on h rho(A) per substep (default the model's, 1.5; 2.5 takes 2 "
                      "substeps instead of 3 on the default sail: 88 %% of RK4's stability limit)")
-ap.add_argument("--membrane", choices=("linear", "nonlinear"), default=None,
+ap.add_argument("--membrane", choices=("linear", "relaxed", "nonlinear"), default=None,
                 help="the model file's reduction.membrane (default: the file's)")
 ap.add_argument("--c", action="store_true",
                 help="also export the C model, check it against Python and time one right-hand "

@@ -23,10 +23,11 @@ REDUCTION = {
     "order": Field(int, default=4, minimum=1, doc="default reduced order"),
     "compare_orders": Field(list, default=[], minimum=1,
                             doc="further orders the reduction job compares on held-out runs"),
-    "membrane": Field(str, default="linear", choices=("linear", "nonlinear"),
+    "membrane": Field(str, default="linear", choices=("linear", "relaxed", "nonlinear"),
                       doc="film-frame reduced models of hub plants: the membrane linearized "
-                          "about the equilibrium, or nonlinear and hyper-reduced by ECSW (with "
-                          "solar pressure on)"),
+                          "about the equilibrium, linearized plus the part of its cubic and "
+                          "quartic energy the plant keeps (relaxed), or nonlinear and "
+                          "hyper-reduced by ECSW (with solar pressure on)"),
 }
 IMPULSE = {
     "time": Field(float, default=0.0, nonnegative=True, doc="impulse time, s"),

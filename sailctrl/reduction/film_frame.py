@@ -195,6 +195,11 @@ class FilmFrameModel(FloatingFrameModel):
         equilibrium; default ``("membrane",)`` when the structure has one;
         ``()``: none (the film's groups on ``r + Phi eta``, over ``hyper``'s
         elements and weights when given).
+    potential : callable or None
+        An extra conservative potential ``potential(eta)`` of the shape coordinates (a CasADi
+        expression of the symbol ``eta``), its gradient subtracted from the shapes'
+        generalized force -- e.g. :class:`~sailctrl.reduction.closure.RelaxedMembrane`.
+        Energy then includes ``potential(eta)``; angular momentum is unchanged.
 
     Attributes (besides those below): ``linear_terms`` -- ``{"f0", "K", "C"}``, the
     linearized groups' projected force, stiffness and damping (their energy is
@@ -213,7 +218,8 @@ class FilmFrameModel(FloatingFrameModel):
     """
 
     def __init__(self, plant, basis, rho_eq, omega_eq, *, hyper=None, node_outputs=(),
-                 body=0, equilibrium_correction=True, linear_groups=None, name=None):
+                 body=0, equilibrium_correction=True, linear_groups=None, name=None,
+                 potential=None):
         s = plant.structure
         Phi, rho_eq, hub = _checked_frame_inputs(s, basis, rho_eq, body, "FilmFrameModel")
         nn = s.nnodes
@@ -289,6 +295,14 @@ class FilmFrameModel(FloatingFrameModel):
             f0, Kq, Cq = _linearized_forces(s, Phi, r_flat, linear_groups)
             self.linear_terms = {"f0": f0, "K": Kq, "C": Cq}
             Q_eta = Q_eta - ca.DM(f0) - ca.mtimes(ca.DM(Kq), eta) - ca.mtimes(ca.DM(Cq), etad)
+        self.potential = potential
+        if potential is not None:
+            if not callable(potential):
+                raise ParameterError(f"potential must be a callable of eta, got "
+                                     f"{type(potential).__name__}")
+            if not k:
+                raise ParameterError("potential: the model has no shapes (eta) to act on")
+            Q_eta = Q_eta - ca.gradient(potential(eta), eta)
         Q = ca.vertcat(ca.DM.zeros(3), Q_eta) if k else ca.DM.zeros(3)
 
         film_coords = {}
@@ -424,6 +438,10 @@ class FilmFrameModel(FloatingFrameModel):
         info["class"] = "film_frame"
         info["meta"] = {"residual_eq": self.residual_eq, "k": self.k,
                         "linear_groups": list(self.linear_groups)}
+        pot = getattr(self, "potential", None)
+        if pot is not None:
+            info["meta"]["potential"] = (pot.describe() if hasattr(pot, "describe")
+                                         else {"kind": type(pot).__name__})
         return info
 
     def extra_arrays(self):
@@ -438,5 +456,8 @@ class FilmFrameModel(FloatingFrameModel):
         obj.c = np.asarray(arrays["c"], dtype=float)
         obj.film = np.asarray(arrays["film"]).astype(int)
         obj.linear_groups = tuple(info.get("meta", {}).get("linear_groups", ()))
+        # the potential is in the saved function; its description (not the callable) is kept
+        obj.potential = None
+        obj.potential_info = info.get("meta", {}).get("potential")
         obj.integrator_hint = film_scheme("membrane" not in obj.linear_groups)
         return obj

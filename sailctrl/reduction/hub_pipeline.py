@@ -254,7 +254,7 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
                         magnitude=None, n_obs=None, obs_scale=0.02, t_obs=None,
                         hyper_tol=2e-3, hyper=True, n_snapshots=80, cache=None,
                         executor=None, progress=True, run_budget_s=None, frame="film",
-                        linear_groups=None):
+                        linear_groups=None, closure=None):
     """Reduce a spinning finite-element plant in its hub frame (see module docstring).
 
     Parameters
@@ -323,6 +323,13 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         mesh.  ``()`` keeps the membrane nonlinear (tension field, finite
         strain; needed with solar pressure, whose millimetre billow strains the
         film beyond its ~1e-6 working strain), hyper-reduced by ECSW.
+    closure : {None, "relaxed"}, optional
+        ``"relaxed"``: the linearized membrane gets back the fraction ``alpha`` of its
+        cubic and quartic energy along the shapes that the full plant keeps after in-plane
+        relaxation, ``alpha`` fitted to the plant's membrane force on the training runs
+        (:mod:`sailctrl.reduction.closure`; ``info["closure"]``).  Default the model
+        file's ``reduction.membrane = "relaxed"``, else None (the tangent alone).  Film
+        frame with linearized groups only; up to 12 shapes.
 
     Returns
     -------
@@ -345,6 +352,13 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     magnitude = float((red.get("magnitudes") or [1.0])[0] if magnitude is None else magnitude)
     if linear_groups is None and frame == "film" and red.get("membrane") == "nonlinear":
         linear_groups = ()                   # the model file's choice (reduction.membrane)
+    if closure is None and frame == "film" and red.get("membrane") == "relaxed":
+        closure = "relaxed"
+    if closure not in (None, "relaxed"):
+        raise ParameterError(f"closure must be None or 'relaxed', got {closure!r}")
+    if closure and (frame != "film" or (linear_groups is not None and not linear_groups)):
+        raise ParameterError("closure='relaxed' corrects a linearized membrane: it needs "
+                             "frame='film' and linear groups (not linear_groups=())")
     if not (t_train > 0 and dt > 0 and magnitude > 0 and obs_scale > 0):
         raise ParameterError(f"t_train, dt, magnitude and obs_scale must be > 0, got "
                              f"{t_train!r}, {dt!r}, {magnitude!r}, {obs_scale!r}")
@@ -493,9 +507,18 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     t0 = time.perf_counter()
     if frame == "film":
         from .film_frame import FilmFrameModel
-        rom = FilmFrameModel(plant, basis, rho_eq, omega_eq, linear_groups=linear_groups, hyper=hy,
-                             node_outputs=_tip_outputs(plant, rho_eq, hub),
-                             name=f"{plant.name}_film{method[:3]}{order}")
+        args = (plant, basis, rho_eq, omega_eq)
+        kw = dict(linear_groups=linear_groups, hyper=hy,
+                  node_outputs=_tip_outputs(plant, rho_eq, hub),
+                  name=f"{plant.name}_film{method[:3]}{order}")
+        rom = FilmFrameModel(*args, **kw)
+        if closure == "relaxed":
+            from .closure import relaxed_membrane
+            t1 = time.perf_counter()
+            pot = relaxed_membrane(rom, s, D)
+            rom = FilmFrameModel(*args, potential=pot, **kw)
+            info["closure"] = pot.describe()
+            timings["closure_s"] = time.perf_counter() - t1
         rom.method = f"film_frame_{method}"
         info["linear_groups"] = list(rom.linear_groups)
     else:
@@ -506,7 +529,9 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     rom.hsv = hsv
     rom.notes.append(f"{frame}-frame {method} reduction, {order} flexible shapes, "
                      f"{len(scen)} training runs of {t_train:g} s"
-                     + (f", ECSW {hy.n_selected}/{hy.n_elements} elements" if hy else ""))
+                     + (f", ECSW {hy.n_selected}/{hy.n_elements} elements" if hy else "")
+                     + (f", relaxed membrane (alpha {info['closure']['alpha']:.3g})"
+                        if "closure" in info else ""))
     timings["model_s"] = time.perf_counter() - t0
     info["residual_eq"] = rom.residual_eq
     return HubFrameReduction(rom=rom, method=method, order=basis.shape[1], pod_sv=sv,

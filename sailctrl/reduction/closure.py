@@ -1,0 +1,221 @@
+"""Relaxed-membrane closure of film-frame models: the part of the membrane's nonlinearity
+that the full plant keeps, restored to the linearized membrane.
+
+Why (issue 5, session 15, default mesh, 0.01-0.03 N m x 10 s hub-torque pulses): the
+film-frame model's membrane is its tangent about the spinning equilibrium, so its nutation
+stiffens with amplitude only through the tethers and kinematics -- 85 % of what the full
+plant does (nutation frequency 0.08171 rad/s at small amplitude; after a 0.02 N m pulse the
+plant's is 0.08370, the model's 0.08340).  The membrane itself stiffens quartically as it
+deflects, but the full film relaxes most of that by moving in plane, and the model's few
+out-of-plane shapes cannot: kept unrelaxed (nonlinear on the shapes) it stiffens twice too
+much (0.0840).  The closure keeps a fraction ``alpha`` of the unrelaxed nonlinearity::
+
+    E_membrane(eta) = f0 . eta + eta K eta / 2 + alpha * (E3(eta) + E4(eta)),
+
+``E3 + E4`` the cubic and quartic part of the linearized groups' strain energy along the
+shapes (:class:`MembranePolynomial`, fitted to their element forces; exact to the fit's
+1e-5), and ``alpha`` the least-squares fraction of it in the full plant's own projected
+membrane force on the training runs' film-frame snapshots, with the linear coupling to
+the shapes left out of the model regressed out alongside (:func:`relaxation_factor`).
+Measured: alpha = 0.29 (6 balanced shapes; 0.27 from training at twice the impulse; 0.38 for
+12 shapes), nutation frequency after the 0.02 N m pulse 0.08368 rad/s (plant 0.08370).
+It is a conservative potential of ``eta``: the model keeps energy and angular momentum.
+What it does not do: follow the membrane into wrinkling (at 0.1 N m pulses the plant's
+membrane relaxes further and the closure over-stiffens), see README.
+"""
+
+from __future__ import annotations
+
+import itertools
+from math import comb
+
+import numpy as np
+
+from ..errors import ParameterError, ShapeError
+
+__all__ = ["MembranePolynomial", "RelaxedMembrane", "group_forces", "relaxation_factor",
+           "relaxed_membrane", "MAX_SHAPES"]
+
+#: Shapes up to which the polynomial is fitted (12 shapes: 1729 coefficients).
+MAX_SHAPES = 12
+
+
+def group_forces(structure, groups, q):
+    """Internal force vector ``(ndof,)`` of the named element groups at positions ``q``."""
+    out = np.zeros(structure.ndof)
+    for g in structure.groups:
+        if g.name in groups and g.nel:
+            np.add.at(out, g.dofs.ravel(), g.element_forces(q).ravel())
+    return out
+
+
+class MembranePolynomial:
+    """Cubic + quartic polynomial ``E(eta)`` in ``x = eta / scale`` (all monomials of
+    degree 3 and 4, coefficients ``coef``).
+
+    ``energy`` takes NumPy arrays or CasADi symbols (the same expression in both), so the
+    exported model evaluates what was fitted.
+    """
+
+    def __init__(self, scale, coef):
+        self.scale = np.asarray(scale, dtype=float)
+        self.k = len(self.scale)
+        self.monomials = _monomials(self.k)
+        self.coef = np.asarray(coef, dtype=float)
+        if self.coef.shape != (len(self.monomials),):
+            raise ShapeError(f"coef must have shape ({len(self.monomials)},), "
+                             f"got {self.coef.shape}")
+        if not np.all(self.scale > 0):
+            raise ParameterError(f"scale must be > 0, got {self.scale}")
+
+    def energy(self, eta):
+        x = [eta[i] / float(self.scale[i]) for i in range(self.k)]
+        terms = []
+        for c, m in zip(self.coef, self.monomials):
+            if c != 0.0:
+                p = x[m[0]]
+                for i in m[1:]:
+                    p = p * x[i]
+                terms.append(float(c) * p)
+        return sum(terms) if terms else 0.0 * x[0]
+
+    def gradient(self, eta):
+        return _gradient_rows(np.asarray(eta, float), self.scale, self.monomials) @ self.coef
+
+    @classmethod
+    def fit(cls, structure, groups, V, r_flat, f0, K, etas, *, n_random=None, seed=0):
+        """Fit the groups' energy along ``V`` beyond its quadratic part.
+
+        The generalized force ``V^T f(r + V eta) - f0 - K eta`` is evaluated at the given
+        ``etas`` (S x k, e.g. the training snapshots' coordinates) and at ``n_random``
+        Gaussian draws of three times their RMS per shape; the polynomial's gradient is fitted
+        to it by least squares.  Returns ``(polynomial, relative fit residual)``.
+        """
+        V = np.asarray(V, float)
+        k = V.shape[1]
+        if k > MAX_SHAPES:
+            raise ParameterError(f"the relaxed membrane's polynomial is fitted for up to "
+                                 f"{MAX_SHAPES} shapes ({_n_coef(MAX_SHAPES)} coefficients); "
+                                 f"got {k} shapes ({_n_coef(k)} coefficients)")
+        etas = np.atleast_2d(np.asarray(etas, float))
+        if etas.shape[1] != k:
+            raise ShapeError(f"etas must have {k} columns (one per shape), got {etas.shape}")
+        scale = np.sqrt(np.mean(etas ** 2, axis=0))
+        if not np.any(scale > 0):
+            raise ParameterError("etas: all training coordinates are zero")
+        scale = np.where(scale > 0, scale, scale.max())
+        monos = _monomials(k)
+        n_random = max(400, 3 * len(monos) // k) if n_random is None else int(n_random)
+        rng = np.random.default_rng(seed)
+        P = np.vstack([etas, 3.0 * scale * rng.standard_normal((n_random, k))])
+        F = np.array([V.T @ group_forces(structure, groups, r_flat + V @ e) - f0 - K @ e
+                      for e in P])
+        A = _gradient_rows(P, scale, monos)
+        coef = np.linalg.lstsq(A, F.reshape(-1), rcond=None)[0]
+        rel = float(np.linalg.norm(A @ coef - F.reshape(-1)) / max(np.linalg.norm(F), 1e-300))
+        return cls(scale, coef), rel
+
+
+class RelaxedMembrane:
+    """The closure's potential ``alpha * polynomial.energy(eta)`` (a callable of ``eta``
+    for :class:`~sailctrl.reduction.film_frame.FilmFrameModel`'s ``potential``)."""
+
+    def __init__(self, polynomial, alpha, info=None):
+        self.polynomial = polynomial
+        self.alpha = float(alpha)
+        self.info = dict(info or {})
+
+    def __call__(self, eta):
+        return self.alpha * self.polynomial.energy(eta)
+
+    def describe(self):
+        return {"kind": "relaxed_membrane", "alpha": self.alpha, **self.info}
+
+
+def relaxation_factor(polynomial, structure, groups, V, W, r_flat, f0, K, D):
+    """The fraction of the unrelaxed nonlinearity in the full plant's membrane force.
+
+    For each film-frame snapshot ``d`` (rows of ``D``, hub rows zero) with coordinates
+    ``eta = W^T d``, the plant's projected force beyond the model's linear one,
+    ``b = V^T f(r + d) - f0 - K eta``, is regressed on ``[L eta, grad E(eta)]``: a free
+    linear map ``L`` (k x k; the coupling to the displacement outside the shapes, which the
+    model does not have) and the polynomial's gradient.  Returns ``(alpha, info)`` with the
+    regression's relative residual and the number of snapshots.
+    """
+    D = np.atleast_2d(np.asarray(D, float))
+    V, W = np.asarray(V, float), np.asarray(W, float)
+    k = V.shape[1]
+    if D.shape[1] != V.shape[0]:
+        raise ShapeError(f"D must have {V.shape[0]} columns (the structure's DOF), "
+                         f"got {D.shape}")
+    if len(D) < 2 * k:
+        raise ParameterError(f"D: {len(D)} snapshots are too few to fit alpha beside a "
+                             f"{k} x {k} linear coupling; give at least {2 * k}")
+    E = D @ W
+    b = np.concatenate([V.T @ group_forces(structure, groups, r_flat + d) - f0 - K @ e
+                        for d, e in zip(D, E)])
+    g = _gradient_rows(E, polynomial.scale, polynomial.monomials) @ polynomial.coef
+    n = len(E)
+    lin = np.zeros((n * k, k * k))
+    for i in range(k):
+        lin[i::k, i * k:(i + 1) * k] = E          # row (s, i): sum_j L_ij eta_j
+    A = np.column_stack([lin, g])
+    x = np.linalg.lstsq(A, b, rcond=None)[0]
+    rel = float(np.linalg.norm(A @ x - b) / max(np.linalg.norm(b), 1e-300))
+    return float(x[-1]), {"regression_residual": rel, "snapshots": int(n)}
+
+
+def relaxed_membrane(rom, structure, D):
+    """:class:`RelaxedMembrane` for a film-frame model with linearized groups, from
+    film-frame training snapshots ``D`` (S x ndof).
+
+    ``alpha`` is the fitted :func:`relaxation_factor` clipped to ``[0, 1]`` (relaxation
+    can only remove stiffening; ``info['alpha_fitted']`` keeps the fit).
+    """
+    from .film_frame import film_reference
+    lt = getattr(rom, "linear_terms", None)
+    if not lt:
+        raise ParameterError("the relaxed membrane needs a film-frame model with linearized "
+                             "groups (linear_groups), got one without")
+    groups = tuple(rom.linear_groups)
+    _, _, r = film_reference(rom.rho_eq, rom.hub, rom.m_node)
+    r_flat = r.reshape(-1)
+    f0, K = lt["f0"], lt["K"]
+    D = np.atleast_2d(np.asarray(D, float))
+    poly, fit_res = MembranePolynomial.fit(structure, groups, rom.V, r_flat, f0, K, D @ rom.W)
+    alpha_fit, info = relaxation_factor(poly, structure, groups, rom.V, rom.W, r_flat, f0, K, D)
+    alpha = min(max(alpha_fit, 0.0), 1.0)
+    info.update(alpha_fitted=alpha_fit, polynomial_fit_residual=fit_res, groups=list(groups),
+                coefficients=int(len(poly.coef)))
+    return RelaxedMembrane(poly, alpha, info)
+
+
+def _n_coef(k):
+    return comb(k + 2, 3) + comb(k + 3, 4)
+
+
+def _monomials(k):
+    return [m for d in (3, 4) for m in itertools.combinations_with_replacement(range(k), d)]
+
+
+def _exponents(monos, k):
+    P = np.zeros((len(monos), k), dtype=int)
+    for c, m in enumerate(monos):
+        for i in m:
+            P[c, i] += 1
+    return P
+
+
+def _gradient_rows(etas, scale, monos):
+    """``(S k, n_monomials)``, rows ordered (sample, i): d/deta_i of each monomial of
+    ``x = eta / scale`` at each row of ``etas`` (S x k, or one eta)."""
+    X = np.atleast_2d(etas) / scale
+    S, k = X.shape
+    Pw = _exponents(monos, k)
+    out = np.empty((S, k, len(monos)))
+    for i in range(k):
+        ex = Pw.copy()
+        ex[:, i] -= 1
+        val = np.prod(X[:, None, :] ** np.clip(ex, 0, None)[None], axis=2)
+        out[:, i, :] = val * (Pw[:, i] / scale[i])[None, :]
+    return out.reshape(S * k, len(monos))

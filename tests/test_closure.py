@@ -1,0 +1,189 @@
+"""The relaxed-membrane closure of film-frame models (issue 5, session 15).
+
+Truths: the membrane's own strain energy and element forces along the shapes (the fitted
+polynomial), a film that does not relax (alpha = 1 exactly), the generalized force a
+potential adds, and the conservation of energy (with the potential) and
+angular momentum.  Coarse mesh (``mesh.n = 2``).
+"""
+
+import re
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import sailctrl
+from sailctrl.errors import ParameterError, ShapeError
+from sailctrl.reduction.closure import (MembranePolynomial, RelaxedMembrane, group_forces,
+                                        relaxation_factor, relaxed_membrane)
+from sailctrl.reduction.film_frame import FilmFrameModel, film_reference
+from sailctrl.reduction.hub_pipeline import hub_frame_reduction
+from test_film_frame import UNDAMPED, _eq, _generalized_force, _shapes
+
+AMP = 0.03     # shape coordinate (mass-orthonormal, sqrt(kg) m): ~1.5 cm out of plane
+
+
+@pytest.fixture(scope="module")
+def linear_model():
+    """The film without its wrinkle model: a St Venant-Kirchhoff membrane, whose energy along
+    linear shapes is exactly a quartic polynomial (with the wrinkle model it is not: on the
+    coarse sail, triangles wrinkled at the equilibrium switch regime, and below ~0.1 the fit
+    leaves 40-80 % of the nonlinear force; at 0.3, 1e-5)."""
+    plant = sailctrl.load_model("ikaros", **{"mesh.n": 2, "membrane.wrinkling": False})
+    rom = FilmFrameModel(plant, _shapes(plant, 4), *_eq(plant))
+    _, _, r = film_reference(rom.rho_eq, rom.hub, rom.m_node)
+    return plant, rom, r.reshape(-1)
+
+
+def _etas(k, n, seed, amp=AMP):
+    return amp * np.random.default_rng(seed).standard_normal((n, k))
+
+
+def test_polynomial_is_the_membranes_energy_and_force_along_the_shapes(linear_model):
+    """Fitted on one set of shape amplitudes, checked on another: the polynomial's value is
+    the membrane's strain energy beyond its quadratic part (``U(r + V eta) - U(r) - f0 . eta
+    - eta K eta / 2``, from the element energies, not the forces it was fitted to) and its
+    gradient the projected element force beyond ``f0 + K eta``, both to 1e-8 of the
+    nonlinear part (measured 1e-11: the membrane's energy is a quartic of its nodes)."""
+    plant, rom, r = linear_model
+    s, lt, V = plant.structure, rom.linear_terms, rom.V
+    poly, res = MembranePolynomial.fit(s, ("membrane",), V, r, lt["f0"], lt["K"],
+                                       _etas(rom.k, 200, 0))
+    assert res < 1e-10
+    mem = [g for g in s.groups if g.name == "membrane"][0]
+    U0 = mem.strain_energy(r)
+    for eta in _etas(rom.k, 5, 7, amp=0.7 * AMP):
+        dU = mem.strain_energy(r + V @ eta) - U0 - lt["f0"] @ eta - 0.5 * eta @ lt["K"] @ eta
+        assert abs(dU) > 1e-3 * U0                    # the nonlinearity is there to fit
+        assert poly.energy(eta) == pytest.approx(dU, rel=1e-8)
+        f = V.T @ group_forces(s, ("membrane",), r + V @ eta) - lt["f0"] - lt["K"] @ eta
+        assert np.max(np.abs(poly.gradient(eta) - f)) <= 1e-8 * np.max(np.abs(f))
+        # the CasADi expression is the same polynomial
+        e = ca.SX.sym("e", rom.k)
+        fn = ca.Function("E", [e], [poly.energy(e), ca.gradient(poly.energy(e), e)])
+        E_c, g_c = fn(eta)
+        assert float(E_c) == pytest.approx(poly.energy(eta), rel=1e-12)
+        assert np.allclose(np.asarray(g_c).ravel(), poly.gradient(eta), rtol=1e-10, atol=0)
+
+
+def test_a_film_that_does_not_relax_keeps_all_of_its_nonlinearity(linear_model):
+    """Snapshots on the shapes themselves (``d = V eta``: no in-plane relaxation) give
+    alpha = 1.  And the regression separates the two parts it is built for: a plant force
+    ``f0 + (K + L) eta + alpha grad E(eta)`` (a stand-in structure; ``L`` a linear coupling
+    the model does not have) gives back alpha = 0.37 and 0 exactly."""
+    plant, rom, r = linear_model
+    s, lt, V, W = plant.structure, rom.linear_terms, rom.V, rom.W
+    E = _etas(rom.k, 60, 3)
+    poly, _ = MembranePolynomial.fit(s, ("membrane",), V, r, lt["f0"], lt["K"], E)
+    a, info = relaxation_factor(poly, s, ("membrane",), V, W, r, lt["f0"], lt["K"], E @ V.T)
+    assert a == pytest.approx(1.0, abs=1e-8)
+    assert info["regression_residual"] < 1e-8 and info["snapshots"] == 60
+
+    L = 0.3 * np.random.default_rng(4).standard_normal((rom.k, rom.k)) * np.abs(lt["K"]).max()
+    for alpha in (0.37, 0.0):
+        class Film:                               # one "element" over every DOF
+            name, nel, dofs = "membrane", 1, np.arange(s.ndof)[None, :]
+
+            def element_forces(self, q, alpha=alpha):
+                eta = W.T @ (q - r)
+                g = lt["f0"] + (lt["K"] + L) @ eta + alpha * poly.gradient(eta)
+                return (W @ g)[None, :]           # V^T W = I: projects back to g
+
+        stand_in = type("S", (), {"ndof": s.ndof, "groups": [Film()]})()
+        a, _ = relaxation_factor(poly, stand_in, ("membrane",), V, W, r, lt["f0"], lt["K"],
+                                 (E + 0.1 * AMP) @ V.T)
+        assert a == pytest.approx(alpha, abs=1e-9)
+
+
+def test_bad_inputs_are_named(linear_model):
+    plant, rom, r = linear_model
+    s, lt, V, W = plant.structure, rom.linear_terms, rom.V, rom.W
+    with pytest.raises(ShapeError, match="etas must have 4 columns"):
+        MembranePolynomial.fit(s, ("membrane",), V, r, lt["f0"], lt["K"], np.ones((10, 3)))
+    with pytest.raises(ParameterError, match="all training coordinates are zero"):
+        MembranePolynomial.fit(s, ("membrane",), V, r, lt["f0"], lt["K"], np.zeros((10, 4)))
+    with pytest.raises(ParameterError, match="up to 12 shapes"):
+        MembranePolynomial.fit(s, ("membrane",), np.zeros((s.ndof, 13)), r, None, None,
+                               np.ones((10, 13)))
+    poly, _ = MembranePolynomial.fit(s, ("membrane",), V, r, lt["f0"], lt["K"], _etas(4, 50, 0))
+    with pytest.raises(ShapeError, match="D must have"):
+        relaxation_factor(poly, s, ("membrane",), V, W, r, lt["f0"], lt["K"], np.ones((20, 5)))
+    with pytest.raises(ParameterError, match="too few"):
+        relaxation_factor(poly, s, ("membrane",), V, W, r, lt["f0"], lt["K"],
+                          np.zeros((3, s.ndof)))
+    with pytest.raises(ShapeError, match="coef must have shape"):
+        MembranePolynomial(np.ones(4), np.ones(3))
+    with pytest.raises(ParameterError, match="potential must be a callable"):
+        FilmFrameModel(plant, _shapes(plant, 4), *_eq(plant), potential=1.0)
+    nl = FilmFrameModel(plant, _shapes(plant, 4), *_eq(plant), linear_groups=())
+    with pytest.raises(ParameterError, match="linearized groups"):
+        relaxed_membrane(nl, s, np.zeros((20, s.ndof)))
+
+
+def test_a_potential_adds_its_hessian_to_the_generalized_force(linear_model):
+    """``potential = kappa eta_1^2 / 2 + c eta_2^4 / 4``: the shapes' generalized force
+    changes by exactly ``-(kappa eta_1, c eta_2^3)`` and nothing else (the rotation rows
+    and the other shapes are untouched)."""
+    plant, rom, r = linear_model
+    kappa, c = 3.0e-3, 2.0e-2
+    pot = FilmFrameModel(plant, _shapes(plant, 4), *_eq(plant),
+                         potential=lambda e: 0.5 * kappa * e[0] ** 2 + 0.25 * c * e[1] ** 4)
+    z = rom.z_eq.copy()
+    z[10:14] = [0.2, -0.3, 0.1, 0.05]
+    z[14:17] = [0.01, -0.02, 0.0]
+    g0, q0 = _generalized_force(rom, z)
+    g1, q1 = _generalized_force(pot, z)
+    d = q1 - q0
+    expect = np.array([0, 0, 0, -kappa * 0.2, -c * (-0.3) ** 3, 0, 0])
+    assert np.allclose(d, expect, rtol=1e-8, atol=1e-9 * np.max(np.abs(q0)))
+    assert np.allclose(g1, g0, atol=1e-12)
+
+
+def test_reduction_fits_the_closure_and_the_model_file_chooses_it(tmp_path):
+    """``closure="relaxed"`` (or ``reduction.membrane = "relaxed"`` in the model file) fits
+    alpha on the training runs, within [0, 1], and the model carries the potential: its
+    energy with the potential is kept without damping (implicit midpoint, 20 s, 1 deg
+    nutation: 1e-6 of the kinetic energy), angular momentum too, and the saved model reloads
+    with the closure's description.  Wrong combinations are named."""
+    from sailctrl.integrate_batch import ImplicitMidpoint
+    plant = sailctrl.load_model("ikaros", **UNDAMPED, **{"reduction.membrane": "relaxed"})
+    s = plant.structure
+    red = hub_frame_reduction(plant, 4, method="pod", t_train=60.0, magnitude=0.05,
+                              executor="serial", progress=False, cache=tmp_path / "runs")
+    rom, cl = red.rom, red.info["closure"]
+    assert isinstance(rom.potential, RelaxedMembrane)
+    assert 0.0 <= cl["alpha"] <= 1.0 and cl["alpha"] == rom.potential.alpha
+    assert cl["snapshots"] == 6 * 61 and cl["groups"] == ["membrane"]
+    assert "relaxed membrane" in rom.notes[-1]
+    z0 = rom.reduce_state(plant.initial_state(nutation_deg=1.0))
+    k, lt = rom.k, rom.linear_terms
+
+    def energy(z):
+        q = rom.reconstruct(z)[:s.ndof]
+        eta = z[10:10 + k]
+        V = sum(g.strain_energy(q) for g in s.groups if g.name != "membrane")
+        return (rom.kinetic_energy(z) + V + lt["f0"] @ eta + 0.5 * eta @ lt["K"] @ eta
+                + rom.potential(eta))
+    r = sailctrl.simulate(rom, 20.0, dt=0.1, x0=z0, integrator=ImplicitMidpoint(2))
+    assert r.status == 0
+    E = np.array([energy(z) for z in r.x])
+    assert np.max(np.abs(E - E[0])) <= 1e-6 * rom.kinetic_energy(z0)
+    assert abs(rom.potential(r.x[-1][10:10 + k])) > 0
+    H = np.array([rom.angular_momentum(z) for z in r.x])
+    assert np.max(np.abs(H - H[0])) <= 1e-6 * np.linalg.norm(H[0])
+
+    rom.save(tmp_path / "rom")
+    back = sailctrl.load_rom(tmp_path / "rom")
+    assert back.potential_info["alpha"] == pytest.approx(cl["alpha"])
+    z = r.x[-1]
+    assert np.allclose(np.asarray(back.f(z, np.zeros(back.ninputs))),
+                       np.asarray(rom.f(z, np.zeros(rom.ninputs))), rtol=1e-12, atol=1e-15)
+
+    kw = dict(t_train=60.0, magnitude=0.05, executor="serial", progress=False,
+              cache=tmp_path / "runs")
+    with pytest.raises(ParameterError, match="closure must be None or 'relaxed'"):
+        hub_frame_reduction(plant, 4, method="pod", closure="relaxd", **kw)
+    with pytest.raises(ParameterError, match=re.escape("linear_groups=()")):
+        hub_frame_reduction(plant, 4, method="pod", closure="relaxed", linear_groups=(), **kw)
+    with pytest.raises(ParameterError, match="frame='film'"):
+        hub_frame_reduction(plant, 4, method="pod", closure="relaxed", frame="hub", **kw)
