@@ -73,8 +73,9 @@ def _cmd_reduce_hub(args, plant):
         for label, e in sc.items():
             if isinstance(e, dict):
                 r = held_out_text(e)
-                print(f"  {name}, {label}: NRMSE hub rates {r['rates']}, nutation "
-                      f"{r['nutation']}, tips {r['tips']}, cost ratio {r['cost']}{r['note']}")
+                print(f"  {name}, {label}: NRMSE hub rates {r['rates']} (within 2 % for "
+                      f"{r['within_2pct']}), nutation {r['nutation']}, tips {r['tips']}, "
+                      f"cost ratio {r['cost']}{r['note']}")
     print(f"wrote the reduced model in {out} (sailctrl.load_rom('{out}')), {out / 'hankel_values.png'}, "
           f"held-out plots, {out / 'summary.json'}; full-order runs cached in {out / 'runs'}")
 

@@ -18,7 +18,7 @@ from .gramians import empirical_gramians, impulse_state
 from .simulation import simulate
 from .systems import operating_point
 
-__all__ = ["nrmse", "oscillation_mismatch", "impulse_comparison", "reduce_job"]
+__all__ = ["nrmse", "nrmse_horizon", "oscillation_mismatch", "impulse_comparison", "reduce_job"]
 
 
 def nrmse(y, y_ref):
@@ -29,6 +29,47 @@ def nrmse(y, y_ref):
     span = np.ptp(y_ref, axis=0)
     rms = np.sqrt(np.mean((y - y_ref) ** 2, axis=0))
     return rms / np.where(span > 0, span, 1.0)
+
+
+def nrmse_horizon(t, y, y_ref, *, tol=0.02, t_min=0.0):
+    """How long a model stays within ``tol``: the first time ``t_k`` at which the NRMSE over
+    ``[t_0, t_k]`` (:func:`nrmse` of the samples so far, per column, each normalized by its
+    reference's range so far) exceeds ``tol`` in any column; ``inf`` when it never does.
+
+    The NRMSE over a whole run of a lightly damped oscillation is mostly its phase drift
+    piling up; this says over which horizon the model is as good as the target (what a
+    controller that predicts a few hundred seconds needs).  Samples before ``t_min`` are
+    not judged (a run's first samples have no range to normalize by).
+
+    Raises
+    ------
+    ShapeError
+        ``t`` not 1-D and increasing, or ``y`` and ``y_ref`` not of one shape with ``len(t)``
+        rows.
+    ParameterError
+        ``tol`` not a positive number.
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    y_ref = np.asarray(y_ref, dtype=float)
+    if y.ndim == 1:
+        y, y_ref = y[:, None], (y_ref[:, None] if y_ref.ndim == 1 else y_ref)
+    if t.ndim != 1 or y.shape != y_ref.shape or y.ndim != 2 or len(y) != len(t):
+        raise ShapeError(f"t must be 1-D and y, y_ref of one shape with len(t) rows, got "
+                         f"shapes {t.shape}, {y.shape} and {y_ref.shape}")
+    if np.any(np.diff(t) <= 0):
+        raise ShapeError("t must be increasing")
+    if isinstance(tol, str) or not (np.isfinite(tol) and tol > 0):
+        raise ParameterError(f"tol must be a positive number, got {tol!r}")
+    if not len(t):
+        return float("inf")
+    ms = np.cumsum((y - y_ref) ** 2, axis=0) / np.arange(1, len(t) + 1)[:, None]
+    span = np.maximum.accumulate(y_ref, axis=0) - np.minimum.accumulate(y_ref, axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        e = np.where(span > 0, np.sqrt(ms) / np.where(span > 0, span, 1.0),
+                     np.where(ms > 0, np.inf, 0.0))
+    bad = np.nonzero((e.max(axis=1) > tol) & (t >= t_min))[0]
+    return float(t[bad[0]]) if bad.size else float("inf")
 
 
 def oscillation_mismatch(t, y, y_ref, *, window, t_start=0.0):

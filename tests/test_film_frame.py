@@ -159,6 +159,9 @@ def test_film_frame_tracks_the_full_plant_where_the_hub_frame_locks(setup):
     assert e["film"]["complete"] and e["hub"]["complete"]
     assert e["film"]["nrmse_rates"] <= 0.03 and e["film"]["nrmse_tips"] <= 0.03
     assert e["hub"]["nrmse_rates"] >= 0.15
+    # the film model stays within 5 % all along; the hub-frame model leaves 2 % early on
+    assert e["film"]["rates_horizon_s"]["5pct"] == e["film"]["compared_until_s"] == 300.0
+    assert 100.0 <= e["hub"]["rates_horizon_s"]["2pct"] < 300.0
     assert film.info["frame"] == "film" and film.info["linear_groups"] == ["membrane"]
     assert 0 < film.info["training_film_tilt_max_deg"] < 1.0
 

@@ -106,3 +106,38 @@ def test_oscillation_mismatch_separates_amplitude_and_phase():
     # sparse samples: a window between two of them is NaN, not an error
     gap = oscillation_mismatch(np.array([0.0, 1.0, 5.0]), np.zeros(3), np.ones(3), window=1.0)
     assert np.isnan(gap["ptp"][2]) and gap["ptp"][0] == 0.0
+
+
+def test_nrmse_horizon_is_where_a_growing_error_reaches_the_tolerance():
+    """A ramp error ``eps t`` on a unit sinusoid (range 2 from the first trough on): the
+    NRMSE over the first ``n`` samples ``t_j = j h`` is ``eps h sqrt((n - 1)(2n - 1) / 6) / 2``
+    (the mean of ``t_j^2`` in closed form), so the horizon is the first sample where that
+    passes ``tol`` -- about ``2 sqrt(3) tol / eps``.  A second, exact column changes nothing;
+    no error never leaves; ``t_min`` skips the early samples; bad input is named."""
+    from sailctrl.errors import ParameterError, ShapeError
+    from sailctrl.pipeline import nrmse_horizon
+    h, eps, tol = 0.5, 1e-4, 0.02
+    t = np.arange(0.0, 2000.0 + h / 2, h)
+    ref = np.column_stack([np.sin(t), np.cos(0.3 * t)])
+    y = ref.copy()
+    y[:, 0] += eps * t
+    n = np.arange(1, len(t) + 1)
+    e = eps * h * np.sqrt((n - 1) * (2 * n - 1) / 6) / 2
+    expect = t[np.nonzero((e > tol) & (t >= 3 * np.pi / 2))[0][0]]
+    assert expect == pytest.approx(2 * np.sqrt(3) * tol / eps, rel=2e-3)
+    assert nrmse_horizon(t, y, ref, tol=tol) == expect
+    assert nrmse_horizon(t, y[:, 0], ref[:, 0], tol=tol) == expect
+    assert nrmse_horizon(t, ref, ref) == np.inf
+    assert nrmse_horizon(t, y, ref, tol=0.5) == np.inf
+    # before its first trough the sinusoid's range is below 2: the early samples fail a tiny
+    # tolerance at once; t_min = 100 s judges from there
+    assert nrmse_horizon(t, y, ref, tol=1e-6) == h
+    assert nrmse_horizon(t, y, ref, tol=1e-6, t_min=100.0) == 100.0
+    with pytest.raises(ShapeError, match="same shape|one shape"):
+        nrmse_horizon(t, y, ref[:, :1])
+    with pytest.raises(ShapeError, match="increasing"):
+        nrmse_horizon(t[::-1], y, ref)
+    with pytest.raises(ParameterError, match="tol must be a positive number, got -0.1"):
+        nrmse_horizon(t, y, ref, tol=-0.1)
+    with pytest.raises(ParameterError, match="tol"):
+        nrmse_horizon(t, y, ref, tol="2%")

@@ -563,9 +563,10 @@ def held_out_text(e):
     cost = e.get("cost_ratio")
     note = "" if e.get("complete", True) else \
         f" (compared to {e.get('compared_until_s', 0):.0f} s: a run ended early)"
+    hz = (e.get("rates_horizon_s") or {}).get("2pct")
     return {"rates": pct(e["nrmse_rates"]), "nutation": pct(e["nrmse_nutation"]),
             "tips": pct(e["nrmse_tips"]), "cost": "-" if cost is None else f"{cost:.2g}x",
-            "note": note}
+            "within_2pct": "-" if hz is None else f"{hz:.0f} s", "note": note}
 
 
 def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, cache=None,
@@ -594,12 +595,15 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
         per ROM, NRMSE of hub rates (max over wx, wy, wz), nutation and tip
         deflections (max over the four) over the samples both runs reached
         (``compared_until_s``; ``complete`` is False when either ended early,
-        and the NRMSE is None below 10 samples), the ROM's wall time (its first,
+        and the NRMSE is None below 10 samples), ``rates_horizon_s`` (``{"2pct", "5pct"}``:
+        how long the hub rates' NRMSE so far stays within 2 % / 5 %,
+        :func:`~sailctrl.pipeline.nrmse_horizon` from 100 s on, ``compared_until_s`` when
+        it never leaves), the ROM's wall time (its first,
         compiling run is done before and reported as ``prepare_s``), status
         and the cost ratio (None unless both ran the whole horizon);
         ``series``: time series for plots.
     """
-    from ..pipeline import nrmse
+    from ..pipeline import nrmse, nrmse_horizon
     from ..simulation import simulate
     repeats = positive_int("repeats", repeats)
     scenarios = default_scenarios(plant, t_final) if scenarios is None else scenarios
@@ -642,8 +646,15 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
             # compared over the samples both runs reached; a run that ended early is said so
             # (and a comparison over fewer than 10 samples is no comparison)
             e = nrmse(yr[:n], yf[:n]) if n >= 10 else np.full(len(COMPARED), np.nan)
+            # how long the hub rates stay within 2 % / 5 % (judged from 100 s on; the whole
+            # comparison when they never leave it)
+            hz = {f"{int(100 * tol)}pct": (min(nrmse_horizon(fr["t"][:n], yr[:n, :3], yf[:n, :3],
+                                                             tol=tol, t_min=100.0),
+                                               (n - 1) * dt) if n >= 10 else None)
+                  for tol in (0.02, 0.05)}
             entry[label] = {"nrmse_rates": val(np.max(e[:3])), "nrmse_nutation": val(e[3]),
                             "nrmse_tips": val(np.max(e[4:])), "wall_s": wall,
+                            "rates_horizon_s": hz,
                             "wall_s_min": float(min(walls)), "repeats": int(repeats),
                             "compared_until_s": float((n - 1) * dt),
                             "complete": bool(n == full_len and len(yr) == full_len),
