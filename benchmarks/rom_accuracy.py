@@ -15,10 +15,19 @@ reduced model's error after a ``--torque`` N m x 10 s pulse about x (2000 s) is 
 4. the plant's film-frame displacements projected on its spinning modes (which modes take the
    energy) and the linear frequencies of plant and reduced models;
 5. with ``--magnitudes``: hub-rate NRMSE on held-out runs of growing amplitude (0.01 and 0.02
-   N m pulses, 0.25 and 1 deg nutations) for models trained at those impulses.
+   N m pulses, 0.25 and 1 deg nutations) for models trained at those impulses;
+6. with ``--backbone``: the nutation frequency (roll rate's mean crossings, first and last
+   seven periods) against amplitude, 0.0025-0.03 N m pulses about x, plant at the second
+   step (and the relaxed-membrane models with ``--closure``);
+7. with ``--closure``: the models with the relaxed-membrane closure
+   (:mod:`sailctrl.reduction.closure`) against the linearized ones on held-out runs (plant at
+   the second step; the 0.1 N m pulses and 5 deg nutation of ``sailctrl reduce`` at the
+   model file's step): hub-rate NRMSE, the roll and spin rates' own, how long the rates stay
+   within 2 %, and the reduced run's wall time.
 
 Run: ``OMP_NUM_THREADS=1 python benchmarks/rom_accuracy.py [--torque 0.02] [--orders 6 12]
-[--variants] [--magnitudes 0.05 0.2 0.5] [--out FILE]`` (~3 min; ~5 with ``--variants``; full runs cached in
+[--variants] [--magnitudes 0.05 0.2 0.5] [--backbone] [--closure] [--out FILE]`` (~3 min;
+~5 with ``--variants``, ~10 with ``--backbone --closure`` on an empty cache; full runs cached in
 ``$SAILCTRL_CACHE/runs``).  Result: ``benchmarks/results/rom_accuracy.json``.
 """
 
@@ -34,8 +43,9 @@ from _results import write_result
 from sailctrl.compile import cache_dir
 from sailctrl.pipeline import nrmse, oscillation_mismatch
 from sailctrl.reduction.floating import hub_nodes
-from sailctrl.reduction.hub_pipeline import (_equilibrium_frame, film_frame_displacements,
-                                             full_run, held_out_comparison, hub_frame_reduction)
+from sailctrl.reduction.hub_pipeline import (_equilibrium_frame, default_scenarios,
+                                             film_frame_displacements, full_run,
+                                             held_out_comparison, hub_frame_reduction)
 from sailctrl.sail.modes import spinning_modes
 
 ap = argparse.ArgumentParser()
@@ -50,6 +60,10 @@ ap.add_argument("--variants", action="store_true",
 ap.add_argument("--magnitudes", type=float, nargs="*", default=[],
                 help="also: held-out NRMSE by amplitude for models trained at these impulses "
                      "(N m s; e.g. 0.05 0.2 0.5: the README's table, ~10 min)")
+ap.add_argument("--backbone", action="store_true",
+                help="nutation frequency against pulse amplitude, plant and models")
+ap.add_argument("--closure", action="store_true",
+                help="also the relaxed-membrane models, compared with the linearized ones")
 ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "rom_accuracy.json"))
 args = ap.parse_args()
 
@@ -58,8 +72,11 @@ T, tq = args.t_final, args.torque
 scenario = [{"name": "pulse_x", "type": "pulse", "axis": 0, "torque": tq,
              "t_on": 10.0, "t_off": 20.0}]
 base = sailctrl.load_model("ikaros")
-roms = {f"balanced {o}": hub_frame_reduction(base, o, method="balanced", cache=cache,
-                                             progress=False).rom for o in args.orders}
+# the linearized membrane (closure="none", whatever the model file says; --closure adds the
+# relaxed-membrane models)
+roms = {f"balanced {o}": hub_frame_reduction(base, o, method="balanced", closure="none",
+                                             cache=cache, progress=False).rom
+        for o in args.orders}
 result = {"torque_N_m": tq, "t_final_s": T, "dof": base.structure.ndof, "steps": {}}
 series = {}
 for h in args.steps:
@@ -140,7 +157,8 @@ if args.magnitudes:
               "t_on": 10.0, "t_off": 20.0} for i, a in enumerate("xyz")]
     held.append({"name": "1 deg nutation", "type": "nutation", "deg": 1.0})
     trained = {f"balanced {o}, {mag:g} N m s": hub_frame_reduction(
-        base, o, method="balanced", magnitude=mag, cache=cache, progress=False).rom
+        base, o, method="balanced", magnitude=mag, closure="none", cache=cache,
+        progress=False).rom
         for o in args.orders for mag in args.magnitudes}
     cmp = held_out_comparison(base, trained, held, t_final=T, dt=1.0, cache=cache,
                               progress=False)
@@ -148,4 +166,58 @@ if args.magnitudes:
                               for name, e in cmp["scenarios"].items()}
     for name, row in result["by_amplitude"].items():
         print(f"{name:18s}", "  ".join(f"{k}: {100 * v:.1f} %" for k, v in row.items()))
+
+
+def nutation_rate(t, y, n=7):
+    """Nutation frequency (rad/s) of a roll rate from its first / last ``n`` mean crossings."""
+    c = oscillation_mismatch(t, y, y, window=args.window, t_start=50.0)["crossing_t"]
+    return 2 * np.pi / np.mean(np.diff(c[:n])), 2 * np.pi / np.mean(np.diff(c[-n:]))
+
+
+relaxed = {}
+if args.closure:
+    relaxed = {f"balanced {o} relaxed": hub_frame_reduction(
+        base, o, method="balanced", closure="relaxed", cache=cache, progress=False).rom
+        for o in args.orders}
+    result["closure_alpha"] = {k: m.potential.alpha for k, m in relaxed.items()}
+    print("relaxed-membrane alpha:", result["closure_alpha"])
+models = {**roms, **relaxed}
+fine = sailctrl.load_model("ikaros", **{"simulation.dt": args.steps[1], "simulation.tol": 1e-7})
+if args.backbone:
+    result["backbone"] = []
+    for a in (0.0025, 0.005, 0.01, 0.02, 0.03):
+        sc = [{"name": "b", "type": "pulse", "axis": 0, "torque": a, "t_on": 10.0, "t_off": 20.0}]
+        ser = held_out_comparison(fine, models, sc, t_final=T, dt=1.0, cache=cache,
+                                  progress=False)["series"]["b"]
+        row = {"torque_N_m": a}
+        for lab in ["full"] + list(models):
+            if len(ser[lab]) == len(ser["t"]):
+                row[lab] = nutation_rate(ser["t"], ser[lab][:, 0])
+        result["backbone"].append(row)
+        print(f"{a:g} N m: nutation rad/s (first / last periods)",
+              "  ".join(f"{k} {v[0]:.5f}/{v[1]:.5f}" for k, v in row.items() if k != "torque_N_m"),
+              flush=True)
+if args.closure:
+    held = [({"name": "0.01 N m about y", "type": "pulse", "axis": 1, "torque": 0.01,
+              "t_on": 10.0, "t_off": 20.0}, fine)]
+    held += [({"name": f"0.02 N m about {a}", "type": "pulse", "axis": i, "torque": 0.02,
+               "t_on": 10.0, "t_off": 20.0}, fine) for i, a in enumerate("xyz")]
+    held += [({"name": "0.03 N m about x", "type": "pulse", "axis": 0, "torque": 0.03,
+               "t_on": 10.0, "t_off": 20.0}, fine),
+             ({"name": "0.25 deg nutation", "type": "nutation", "deg": 0.25}, fine),
+             ({"name": "1 deg nutation", "type": "nutation", "deg": 1.0}, fine)]
+    held += [({**sc, "name": sc["name"] + " (default step)"}, base)
+             for sc in default_scenarios(base, T)]
+    result["closure"] = {}
+    for sc, plant in held:
+        e = held_out_comparison(plant, models, [sc], t_final=T, dt=1.0, cache=cache,
+                                progress=False)["scenarios"][sc["name"]]
+        result["closure"][sc["name"]] = {
+            k: {"nrmse_rates": e[k]["nrmse_rates"], "nrmse_wx": e[k]["nrmse"]["wx"],
+                "nrmse_wz": e[k]["nrmse"]["wz"], "within_2pct_s": e[k]["rates_horizon_s"]["2pct"],
+                "wall_s": e[k]["wall_s"]} for k in models}
+        print(f"{sc['name']:30s}", "  ".join(
+            f"{k}: {100 * v['nrmse_rates']:.1f} % (wx {100 * v['nrmse_wx']:.1f}, wz "
+            f"{100 * v['nrmse_wz']:.1f}; 2 % for {v['within_2pct_s']:.0f} s; {v['wall_s']:.3f} s)"
+            for k, v in result["closure"][sc["name"]].items()), flush=True)
 write_result(result, args.out)

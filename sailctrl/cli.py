@@ -66,6 +66,11 @@ def _cmd_reduce_hub(args, plant):
     print(f"reduced {summary['model']}: {summary['full_states']} states ({summary['dof']} DOF) -> "
           f"{sv['nstates']} (hub attitude + rates exact, {sv['order']} flexible coordinates, "
           f"{sv['method']})")
+    cl = sv.get("closure")
+    if cl:
+        print(f"membrane: linearized + relaxed closure, alpha {cl['alpha']:.3g}"
+              if cl.get("applied") else f"membrane: linearized (closure not applied: "
+              f"{cl.get('reason')})")
     if summary["hsv_normalized"]:
         norm = summary["hsv_normalized"]
         print("normalized Hankel values: " + ", ".join(f"{v:.4f}" for v in norm[:6]) + " ...")

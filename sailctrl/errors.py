@@ -80,6 +80,11 @@ class NotSymbolicError(SailctrlError, TypeError):
     """An operation needs a CasADi-symbolic system but got a numeric one."""
 
 
+class ClosureWarning(UserWarning):
+    """A requested model closure was not applied (its fit is not trustworthy); the model is
+    built without it and says why."""
+
+
 def positive_int(name, value):
     """``value`` as an ``int`` when it is a whole number >= 1, else :class:`ParameterError`
     naming ``name`` (a string, NaN, 2.5, 0 or True all get the same message)."""

@@ -145,6 +145,7 @@ def test_reduction_fits_the_closure_and_the_model_file_chooses_it(tmp_path):
     energy with the potential is kept without damping (implicit midpoint, 20 s, 1 deg
     nutation: 1e-6 of the kinetic energy), angular momentum too, and the saved model reloads
     with the closure's description.  Wrong combinations are named."""
+    from sailctrl.errors import ClosureWarning
     from sailctrl.integrate_batch import ImplicitMidpoint
     plant = sailctrl.load_model("ikaros", **UNDAMPED, **{"reduction.membrane": "relaxed"})
     s = plant.structure
@@ -181,9 +182,42 @@ def test_reduction_fits_the_closure_and_the_model_file_chooses_it(tmp_path):
 
     kw = dict(t_train=60.0, magnitude=0.05, executor="serial", progress=False,
               cache=tmp_path / "runs")
-    with pytest.raises(ParameterError, match="closure must be None or 'relaxed'"):
+    with pytest.raises(ParameterError, match="closure must be None, 'none' or 'relaxed', got 'relaxd'"):
         hub_frame_reduction(plant, 4, method="pod", closure="relaxd", **kw)
+    lin = hub_frame_reduction(plant, 4, method="pod", closure="none", **kw)
+    assert lin.rom.potential is None and "closure" not in lin.info
     with pytest.raises(ParameterError, match=re.escape("linear_groups=()")):
         hub_frame_reduction(plant, 4, method="pod", closure="relaxed", linear_groups=(), **kw)
+    with pytest.raises(ParameterError, match="up to 12 shapes, got order 13"):
+        hub_frame_reduction(plant, 13, method="pod", closure="relaxed", **kw)
+    # the model file's choice is not an error above 12 shapes: the model stays linearized
+    with pytest.warns(ClosureWarning, match="up to 12 shapes, got 13"):
+        big = hub_frame_reduction(plant, 13, method="pod", **kw)
+    assert big.rom.potential is None and big.info["closure"]["applied"] is False
     with pytest.raises(ParameterError, match="frame='film'"):
         hub_frame_reduction(plant, 4, method="pod", closure="relaxed", frame="hub", **kw)
+
+
+def test_closure_is_not_applied_where_the_membrane_is_not_a_polynomial(monkeypatch, tmp_path):
+    """With the wrinkle model, smooth test shapes at millimetre amplitudes switch triangles
+    wrinkled at the equilibrium: the quartic leaves most of the force (measured 40-80 %), so
+    ``relaxed_membrane`` says it is not to be applied and why; the reduction then keeps the
+    linearized membrane and warns (forced here with a zero threshold, the training shapes'
+    own fit being 1e-10)."""
+    import sailctrl.reduction.closure as closure
+    from sailctrl.errors import ClosureWarning
+    plant = sailctrl.load_model("ikaros", **{"mesh.n": 2})
+    rom = FilmFrameModel(plant, _shapes(plant, 4), *_eq(plant))
+    pot = relaxed_membrane(rom, plant.structure, _etas(rom.k, 40, 5, amp=0.003) @ rom.V.T)
+    assert not pot.info["applied"] and pot.info["polynomial_fit_residual"] > 0.1
+    assert "not a polynomial" in pot.info["reason"]
+
+    real = closure.relaxed_membrane
+    monkeypatch.setattr(closure, "relaxed_membrane",
+                        lambda *a, **k: real(*a, max_fit_residual=0.0, **k))
+    with pytest.warns(ClosureWarning, match="not applied"):
+        red = hub_frame_reduction(plant, 4, method="pod", t_train=60.0, magnitude=0.05,
+                                  closure="relaxed", executor="serial", progress=False,
+                                  cache=tmp_path / "runs")
+    assert red.rom.potential is None and red.info["closure"]["applied"] is False
+    assert "relaxed membrane" not in red.rom.notes[-1]

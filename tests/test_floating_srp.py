@@ -159,7 +159,7 @@ def test_solar_pressure_needs_the_nonlinear_membrane(tmp_path):
                                              "srp.sun_direction": [0.3, 0.0, 0.954]})
     kw = dict(t_train=120.0, magnitude=0.05, cache=tmp_path, executor="serial",
               progress=False)
-    lin = hub_frame_reduction(plant, 24, method="pod", **kw)
+    lin = hub_frame_reduction(plant, 24, method="pod", closure="none", **kw)
     nl = hub_frame_reduction(plant, 24, method="pod", linear_groups=(), hyper=True, **kw)
     sc = [{"name": "p", "type": "pulse", "axis": 0, "torque": 0.01, "t_on": 10.0,
            "t_off": 20.0}]

@@ -13,6 +13,7 @@ Data flow: plant -> gramians (or snapshots) -> bases ``V``, ``W`` ->
 
 from .balanced import (BalancedTruncationReductor, HankelPairWarning, balanced_truncation,
                        psd_factor)
+from .closure import MembranePolynomial, RelaxedMembrane, relaxed_membrane
 from .floating import FloatingFrameModel, relative_equilibrium
 from .hyper import ECSW, ecsw, hyper_reduced_mechanical_model
 from .mechanical import mechanical_projection
@@ -25,4 +26,5 @@ from .structural import (ReducedEMM, balanced_configuration_basis, configuration
 __all__ = ["balanced_truncation", "BalancedTruncationReductor", "HankelPairWarning",
            "psd_factor", "pod", "galerkin_projection", "mechanical_projection", "petrov_galerkin_projection",
            "ReducedModel", "ReducedEMM", "reduced_energy_momentum", "configuration_pod",
-           "balanced_configuration_basis"]
+           "balanced_configuration_basis", "MembranePolynomial", "RelaxedMembrane",
+           "relaxed_membrane"]

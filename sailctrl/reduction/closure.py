@@ -69,15 +69,23 @@ class MembranePolynomial:
             raise ParameterError(f"scale must be > 0, got {self.scale}")
 
     def energy(self, eta):
-        x = [eta[i] / float(self.scale[i]) for i in range(self.k)]
-        terms = []
-        for c, m in zip(self.coef, self.monomials):
-            if c != 0.0:
-                p = x[m[0]]
-                for i in m[1:]:
-                    p = p * x[i]
-                terms.append(float(c) * p)
-        return sum(terms) if terms else 0.0 * x[0]
+        # nested over i <= j <= k: x_i x_j x_k (c_ijk + sum_{l >= k} c_ijkl x_l), the products
+        # shared (a third of the operations of a sum of monomials, and of its derivative)
+        x = [eta[i] for i in range(self.k)]
+        # coefficients of eta itself: c / prod(scale) over the monomial's factors
+        c = {m: cf / float(np.prod(self.scale[list(m)]))
+             for m, cf in zip(self.monomials, self.coef.tolist())}
+        total = 0.0 * x[0]
+        for i in range(self.k):
+            for j in range(i, self.k):
+                pij = x[i] * x[j]
+                for m in range(j, self.k):
+                    inner = c[(i, j, m)]
+                    for n in range(m, self.k):
+                        if c[(i, j, m, n)] != 0.0:
+                            inner = inner + c[(i, j, m, n)] * x[n]
+                    total = total + (pij * x[m]) * inner
+        return total
 
     def gradient(self, eta):
         return _gradient_rows(np.asarray(eta, float), self.scale, self.monomials) @ self.coef
@@ -165,12 +173,22 @@ def relaxation_factor(polynomial, structure, groups, V, W, r_flat, f0, K, D):
     return float(x[-1]), {"regression_residual": rel, "snapshots": int(n)}
 
 
-def relaxed_membrane(rom, structure, D):
+#: Largest relative residual of the polynomial fit at which the closure is applied.
+MAX_FIT_RESIDUAL = 1e-3
+
+
+def relaxed_membrane(rom, structure, D, *, max_fit_residual=MAX_FIT_RESIDUAL):
     """:class:`RelaxedMembrane` for a film-frame model with linearized groups, from
     film-frame training snapshots ``D`` (S x ndof).
 
     ``alpha`` is the fitted :func:`relaxation_factor` clipped to ``[0, 1]`` (relaxation
-    can only remove stiffening; ``info['alpha_fitted']`` keeps the fit).
+    can only remove stiffening; ``info['alpha_fitted']`` keeps the fit).  When the membrane's
+    energy along the shapes is not a polynomial at the training amplitudes (the polynomial
+    leaves more than ``max_fit_residual`` of the force: triangles wrinkled at the equilibrium
+    switch regime, as on the coarse sail, where it leaves 40-80 %), a quartic would be fitted
+    to a kink: ``info['applied']`` is False, with the reason, and the caller should keep the
+    model without the closure (:func:`~sailctrl.reduction.hub_pipeline.hub_frame_reduction`
+    does, with a :class:`~sailctrl.errors.ClosureWarning`).
     """
     from .film_frame import film_reference
     lt = getattr(rom, "linear_terms", None)
@@ -186,7 +204,12 @@ def relaxed_membrane(rom, structure, D):
     alpha_fit, info = relaxation_factor(poly, structure, groups, rom.V, rom.W, r_flat, f0, K, D)
     alpha = min(max(alpha_fit, 0.0), 1.0)
     info.update(alpha_fitted=alpha_fit, polynomial_fit_residual=fit_res, groups=list(groups),
-                coefficients=int(len(poly.coef)))
+                coefficients=int(len(poly.coef)), applied=bool(fit_res <= max_fit_residual))
+    if not info["applied"]:
+        info["reason"] = (f"the membrane's energy along the shapes is not a polynomial at the "
+                          f"training amplitudes: the cubic + quartic fit leaves "
+                          f"{100 * fit_res:.2g} % of its force (> {100 * max_fit_residual:.2g} "
+                          f"%; wrinkled triangles switching regime)")
     return RelaxedMembrane(poly, alpha, info)
 
 

@@ -37,13 +37,15 @@ from __future__ import annotations
 import hashlib
 import json
 import time
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import OrderError, ParameterError, positive_int
+from ..errors import ClosureWarning, OrderError, ParameterError, positive_int
 from ..gramians import _trapezoid_weights
 from ..runcache import RunCache, array_digest, run_cached
+from .closure import MAX_SHAPES
 from .floating import FloatingFrameModel, hub_frame, hub_nodes
 
 __all__ = ["HubFrameReduction", "hub_frame_reduction", "held_out_comparison", "full_run",
@@ -323,13 +325,16 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         mesh.  ``()`` keeps the membrane nonlinear (tension field, finite
         strain; needed with solar pressure, whose millimetre billow strains the
         film beyond its ~1e-6 working strain), hyper-reduced by ECSW.
-    closure : {None, "relaxed"}, optional
-        ``"relaxed"``: the linearized membrane gets back the fraction ``alpha`` of its
+    closure : {None, "none", "relaxed"}, optional
+        ``"none"``: the linearized membrane alone (whatever the model file says).  ``"relaxed"``: the linearized membrane gets back the fraction ``alpha`` of its
         cubic and quartic energy along the shapes that the full plant keeps after in-plane
         relaxation, ``alpha`` fitted to the plant's membrane force on the training runs
         (:mod:`sailctrl.reduction.closure`; ``info["closure"]``).  Default the model
         file's ``reduction.membrane = "relaxed"``, else None (the tangent alone).  Film
-        frame with linearized groups only; up to 12 shapes.
+        frame with linearized groups only; up to 12 shapes.  Not applied (a
+        :class:`~sailctrl.errors.ClosureWarning`, ``info["closure"]["applied"]`` False) where
+        the membrane's energy along the shapes is not a polynomial at the training
+        amplitudes (the coarse sail's wrinkled triangles).
 
     Returns
     -------
@@ -352,10 +357,17 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     magnitude = float((red.get("magnitudes") or [1.0])[0] if magnitude is None else magnitude)
     if linear_groups is None and frame == "film" and red.get("membrane") == "nonlinear":
         linear_groups = ()                   # the model file's choice (reduction.membrane)
-    if closure is None and frame == "film" and red.get("membrane") == "relaxed":
-        closure = "relaxed"
-    if closure not in (None, "relaxed"):
-        raise ParameterError(f"closure must be None or 'relaxed', got {closure!r}")
+    closure_from_file = False
+    if closure is None and frame == "film" and red.get("membrane") == "relaxed" \
+            and (linear_groups is None or linear_groups):
+        closure = "relaxed"                  # the model file's (not with linear_groups=())
+        closure_from_file = True
+    if closure not in (None, "none", "relaxed"):
+        raise ParameterError(f"closure must be None, 'none' or 'relaxed', got {closure!r}")
+    closure = None if closure == "none" else closure
+    if closure and not closure_from_file and order is not None and int(order) > MAX_SHAPES:
+        raise ParameterError(f"closure='relaxed' is fitted for up to {MAX_SHAPES} shapes, got "
+                             f"order {order}; give closure='none' or a lower order")
     if closure and (frame != "film" or (linear_groups is not None and not linear_groups)):
         raise ParameterError("closure='relaxed' corrects a linearized membrane: it needs "
                              "frame='film' and linear groups (not linear_groups=())")
@@ -512,12 +524,23 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
                   node_outputs=_tip_outputs(plant, rho_eq, hub),
                   name=f"{plant.name}_film{method[:3]}{order}")
         rom = FilmFrameModel(*args, **kw)
-        if closure == "relaxed":
+        if closure == "relaxed" and closure_from_file and order > MAX_SHAPES:
+            warnings.warn(f"reduction.membrane = 'relaxed' not applied: the closure is fitted "
+                          f"for up to {MAX_SHAPES} shapes, got {order}; the model keeps the "
+                          "linearized membrane", ClosureWarning, stacklevel=2)
+            info["closure"] = {"kind": "relaxed_membrane", "applied": False,
+                               "reason": f"more than {MAX_SHAPES} shapes ({order})"}
+        elif closure == "relaxed":
             from .closure import relaxed_membrane
             t1 = time.perf_counter()
             pot = relaxed_membrane(rom, s, D)
-            rom = FilmFrameModel(*args, potential=pot, **kw)
             info["closure"] = pot.describe()
+            if pot.info["applied"]:
+                rom = FilmFrameModel(*args, potential=pot, **kw)
+            else:
+                warnings.warn(f"closure='relaxed' not applied: {pot.info['reason']}; the "
+                              "model keeps the linearized membrane", ClosureWarning,
+                              stacklevel=2)
             timings["closure_s"] = time.perf_counter() - t1
         rom.method = f"film_frame_{method}"
         info["linear_groups"] = list(rom.linear_groups)
@@ -531,7 +554,7 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
                      f"{len(scen)} training runs of {t_train:g} s"
                      + (f", ECSW {hy.n_selected}/{hy.n_elements} elements" if hy else "")
                      + (f", relaxed membrane (alpha {info['closure']['alpha']:.3g})"
-                        if "closure" in info else ""))
+                        if info.get("closure", {}).get("applied") else ""))
     timings["model_s"] = time.perf_counter() - t0
     info["residual_eq"] = rom.residual_eq
     return HubFrameReduction(rom=rom, method=method, order=basis.shape[1], pod_sv=sv,
@@ -566,7 +589,8 @@ def held_out_text(e):
     hz = (e.get("rates_horizon_s") or {}).get("2pct")
     return {"rates": pct(e["nrmse_rates"]), "nutation": pct(e["nrmse_nutation"]),
             "tips": pct(e["nrmse_tips"]), "cost": "-" if cost is None else f"{cost:.2g}x",
-            "within_2pct": "-" if hz is None else f"{hz:.0f} s", "note": note}
+            "within_2pct": "-" if hz is None else (f"{hz:.0f} s" if hz > 100.0 else "< 100 s"),
+            "note": note}
 
 
 def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, cache=None,
@@ -597,8 +621,8 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
         (``compared_until_s``; ``complete`` is False when either ended early,
         and the NRMSE is None below 10 samples), ``rates_horizon_s`` (``{"2pct", "5pct"}``:
         how long the hub rates' NRMSE so far stays within 2 % / 5 %,
-        :func:`~sailctrl.pipeline.nrmse_horizon` from 100 s on, ``compared_until_s`` when
-        it never leaves), the ROM's wall time (its first,
+        :func:`~sailctrl.pipeline.nrmse_horizon` judged from 100 s on: 100 when they are out
+        by then, ``compared_until_s`` when they never leave), the ROM's wall time (its first,
         compiling run is done before and reported as ``prepare_s``), status
         and the cost ratio (None unless both ran the whole horizon);
         ``series``: time series for plots.
