@@ -16,7 +16,8 @@ microseconds per right-hand-side evaluation of the reduced model in CasADi's vir
 Target (issue 5): >= 1000x on the default mesh, hub-rate NRMSE <= 2 % at the default order.
 
 Run: ``OMP_NUM_THREADS=1 python benchmarks/rom_sail.py [--n 7] [--order 6] [--t-final 2000]
-[--method pod] [--rk4-target 2.5] [--membrane nonlinear] [--c] [--out FILE]``.
+[--method pod] [--rk4-target 2.5] [--membrane linear|relaxed|nonlinear] [--truth-dt 0.25] [--c]
+[--out FILE]``.
 """
 
 from __future__ import annotations
@@ -47,6 +48,10 @@ ap.add_argument("--rk4-target", type=float, default=None,
                      "substeps instead of 3 on the default sail: 88 %% of RK4's stability limit)")
 ap.add_argument("--membrane", choices=("linear", "relaxed", "nonlinear"), default=None,
                 help="the model file's reduction.membrane (default: the file's)")
+ap.add_argument("--truth-dt", type=float, default=None,
+                help="run the full plant of the comparison at this energy-momentum step (s; "
+                     "default the model file's, 0.5; 0.25 is converged to 0.35-0.8 %% on the "
+                     "default sail) - the reduction is built from the default plant either way")
 ap.add_argument("--c", action="store_true",
                 help="also export the C model, check it against Python and time one right-hand "
                      "side of the compiled library (gcc -O2, portable; a few minutes of gcc)")
@@ -80,7 +85,9 @@ sailctrl.simulate(rom, 10.0, dt=1.0, x0=rom.z_eq)
 first = time.perf_counter() - t0
 # both runs in this process, one after the other (no run cache: the ratio is of runs
 # measured under the same load)
-cmp = held_out_comparison(plant, {"rom": rom}, [sc], t_final=args.t_final, dt=1.0, cache=None,
+truth = plant if args.truth_dt is None else sailctrl.load_model(
+    "ikaros", **{**over, "simulation.dt": args.truth_dt})
+cmp = held_out_comparison(truth, {"rom": rom}, [sc], t_final=args.t_final, dt=1.0, cache=None,
                           repeats=args.repeats)
 e = cmp["scenarios"][sc["name"]]
 r = e["rom"]
@@ -105,6 +112,7 @@ if args.c:
 result = {"dof": plant.ndof, "mesh_n": plant.config["mesh"]["n"], "order": rom.k,
           "method": args.method,
           "reduced_states": rom.nstates, "scenario": sc, "t_final": args.t_final,
+          "truth_dt_s": truth.config["simulation"]["dt"],
           "full_wall_s": e["full_wall_s"], "reduced_wall_s": r["wall_s"],
           "reduced_wall_s_min": r["wall_s_min"], "reduced_repeats": r["repeats"],
           "ratio_full_over_reduced": r["cost_ratio"], "first_reduced_run_s": first,
