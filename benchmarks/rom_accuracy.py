@@ -176,10 +176,11 @@ def nutation_rate(t, y, n=7):
 
 relaxed = {}
 if args.closure:
-    relaxed = {f"balanced {o} relaxed": hub_frame_reduction(
-        base, o, method="balanced", closure="relaxed", cache=cache, progress=False).rom
+    reds = {f"balanced {o} relaxed": hub_frame_reduction(
+        base, o, method="balanced", closure="relaxed", cache=cache, progress=False)
         for o in args.orders}
-    result["closure_alpha"] = {k: m.potential.alpha for k, m in relaxed.items()}
+    relaxed = {k: r.rom for k, r in reds.items()}
+    result["closure_alpha"] = {k: r.info["closure"]["alpha"] for k, r in reds.items()}
     print("relaxed-membrane alpha:", result["closure_alpha"])
 models = {**roms, **relaxed}
 fine = sailctrl.load_model("ikaros", **{"simulation.dt": args.steps[1], "simulation.tol": 1e-7})

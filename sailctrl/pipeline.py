@@ -39,7 +39,8 @@ def nrmse_horizon(t, y, y_ref, *, tol=0.02, t_min=0.0):
     The NRMSE over a whole run of a lightly damped oscillation is mostly its phase drift
     piling up; this says over which horizon the model is as good as the target (what a
     controller that predicts a few hundred seconds needs).  Samples before ``t_min`` are
-    not judged (a run's first samples have no range to normalize by).
+    not judged (a run's first samples have no range to normalize by).  A non-finite output
+    counts as out of tolerance.
 
     Raises
     ------
@@ -59,8 +60,14 @@ def nrmse_horizon(t, y, y_ref, *, tol=0.02, t_min=0.0):
                          f"shapes {t.shape}, {y.shape} and {y_ref.shape}")
     if np.any(np.diff(t) <= 0):
         raise ShapeError("t must be increasing")
-    if isinstance(tol, str) or not (np.isfinite(tol) and tol > 0):
-        raise ParameterError(f"tol must be a positive number, got {tol!r}")
+    for name, v, low in (("tol", tol, "positive"), ("t_min", t_min, "finite")):
+        try:
+            ok = not isinstance(v, (str, bool)) and np.isfinite(float(v)) and (
+                low == "finite" or float(v) > 0)
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise ParameterError(f"{name} must be a {low} number, got {v!r}")
     if not len(t):
         return float("inf")
     ms = np.cumsum((y - y_ref) ** 2, axis=0) / np.arange(1, len(t) + 1)[:, None]
@@ -68,7 +75,8 @@ def nrmse_horizon(t, y, y_ref, *, tol=0.02, t_min=0.0):
     with np.errstate(divide="ignore", invalid="ignore"):
         e = np.where(span > 0, np.sqrt(ms) / np.where(span > 0, span, 1.0),
                      np.where(ms > 0, np.inf, 0.0))
-    bad = np.nonzero((e.max(axis=1) > tol) & (t >= t_min))[0]
+    # a non-finite error (the model's output went NaN) is out of tolerance
+    bad = np.nonzero(~np.all(e <= tol, axis=1) & (t >= t_min))[0]
     return float(t[bad[0]]) if bad.size else float("inf")
 
 

@@ -159,23 +159,30 @@ def test_reduction_fits_the_closure_and_the_model_file_chooses_it(tmp_path):
     z0 = rom.reduce_state(plant.initial_state(nutation_deg=1.0))
     k, lt = rom.k, rom.linear_terms
 
-    def energy(z):
+    def energy(z, closure=True):
         q = rom.reconstruct(z)[:s.ndof]
         eta = z[10:10 + k]
         V = sum(g.strain_energy(q) for g in s.groups if g.name != "membrane")
         return (rom.kinetic_energy(z) + V + lt["f0"] @ eta + 0.5 * eta @ lt["K"] @ eta
-                + rom.potential(eta))
+                + (rom.potential(eta) if closure else 0.0))
     r = sailctrl.simulate(rom, 20.0, dt=0.1, x0=z0, integrator=ImplicitMidpoint(2))
     assert r.status == 0
     E = np.array([energy(z) for z in r.x])
-    assert np.max(np.abs(E - E[0])) <= 1e-6 * rom.kinetic_energy(z0)
-    assert abs(rom.potential(r.x[-1][10:10 + k])) > 0
+    pot = np.array([rom.potential(z[10:10 + k]) for z in r.x])
+    # kept to 1 % of what the potential itself swings (measured 8.7e-9 against 2.2e-5), and
+    # without the potential the energy is not kept (it moves by the potential's swing)
+    assert np.max(np.abs(E - E[0])) <= 1e-2 * np.ptp(pot)
+    E0 = np.array([energy(z, closure=False) for z in r.x])
+    assert np.max(np.abs(E0 - E0[0])) >= 0.5 * np.ptp(pot)
     H = np.array([rom.angular_momentum(z) for z in r.x])
     assert np.max(np.abs(H - H[0])) <= 1e-6 * np.linalg.norm(H[0])
 
     rom.save(tmp_path / "rom")
     back = sailctrl.load_rom(tmp_path / "rom")
     assert back.potential_info["alpha"] == pytest.approx(cl["alpha"])
+    back.save(tmp_path / "rom2")                # saved again, the description stays
+    assert sailctrl.load_rom(tmp_path / "rom2").potential_info["alpha"] == pytest.approx(
+        cl["alpha"])
     z = r.x[-1]
     assert np.allclose(np.asarray(back.f(z, np.zeros(back.ninputs))),
                        np.asarray(rom.f(z, np.zeros(rom.ninputs))), rtol=1e-12, atol=1e-15)
@@ -211,6 +218,15 @@ def test_closure_is_not_applied_where_the_membrane_is_not_a_polynomial(monkeypat
     pot = relaxed_membrane(rom, plant.structure, _etas(rom.k, 40, 5, amp=0.003) @ rom.V.T)
     assert not pot.info["applied"] and pot.info["polynomial_fit_residual"] > 0.1
     assert "not a polynomial" in pot.info["reason"]
+
+    # nothing to add when the plant keeps none of the nonlinearity (alpha fitted <= 0)
+    svk = sailctrl.load_model("ikaros", **{"mesh.n": 2, "membrane.wrinkling": False})
+    rom_svk = FilmFrameModel(svk, _shapes(svk, 4), *_eq(svk))
+    monkeypatch.setattr(closure, "relaxation_factor",
+                        lambda *a: (-0.2, {"regression_residual": 0.5, "snapshots": 40}))
+    pot0 = relaxed_membrane(rom_svk, svk.structure, _etas(4, 40, 5) @ rom_svk.V.T)
+    assert pot0.alpha == 0.0 and not pot0.info["applied"] and "none" in pot0.info["reason"]
+    monkeypatch.undo()
 
     real = closure.relaxed_membrane
     monkeypatch.setattr(closure, "relaxed_membrane",

@@ -141,3 +141,12 @@ def test_nrmse_horizon_is_where_a_growing_error_reaches_the_tolerance():
         nrmse_horizon(t, y, ref, tol=-0.1)
     with pytest.raises(ParameterError, match="tol"):
         nrmse_horizon(t, y, ref, tol="2%")
+    for bad in (None, True, float("nan")):
+        with pytest.raises(ParameterError, match="tol must be a positive number"):
+            nrmse_horizon(t, y, ref, tol=bad)
+    with pytest.raises(ParameterError, match="t_min must be a finite number, got nan"):
+        nrmse_horizon(t, y, ref, t_min=float("nan"))
+    # an output that goes NaN (a diverged model) leaves the tolerance there
+    yn = ref.copy()
+    yn[t >= 150.0, 1] = np.nan
+    assert nrmse_horizon(t, yn, ref) == 150.0

@@ -185,9 +185,11 @@ def relaxed_membrane(rom, structure, D, *, max_fit_residual=MAX_FIT_RESIDUAL):
     can only remove stiffening; ``info['alpha_fitted']`` keeps the fit).  When the membrane's
     energy along the shapes is not a polynomial at the training amplitudes (the polynomial
     leaves more than ``max_fit_residual`` of the force: triangles wrinkled at the equilibrium
-    switch regime, as on the coarse sail, where it leaves 40-80 %), a quartic would be fitted
-    to a kink: ``info['applied']`` is False, with the reason, and the caller should keep the
-    model without the closure (:func:`~sailctrl.reduction.hub_pipeline.hub_frame_reduction`
+    switch regime - measured for smooth test shapes at millimetre amplitudes on the coarse
+    sail, 40-80 %; the reductions' own shapes fit to 1e-10 there and 5e-6 on the default
+    mesh), a quartic would be fitted to a kink; and when alpha comes out at 0 there is
+    nothing to add.  Then ``info['applied']`` is False, with the reason, and the caller should
+    keep the model without the closure (:func:`~sailctrl.reduction.hub_pipeline.hub_frame_reduction`
     does, with a :class:`~sailctrl.errors.ClosureWarning`).
     """
     from .film_frame import film_reference
@@ -204,8 +206,12 @@ def relaxed_membrane(rom, structure, D, *, max_fit_residual=MAX_FIT_RESIDUAL):
     alpha_fit, info = relaxation_factor(poly, structure, groups, rom.V, rom.W, r_flat, f0, K, D)
     alpha = min(max(alpha_fit, 0.0), 1.0)
     info.update(alpha_fitted=alpha_fit, polynomial_fit_residual=fit_res, groups=list(groups),
-                coefficients=int(len(poly.coef)), applied=bool(fit_res <= max_fit_residual))
-    if not info["applied"]:
+                coefficients=int(len(poly.coef)),
+                applied=bool(fit_res <= max_fit_residual and alpha > 0))
+    if fit_res <= max_fit_residual and not alpha > 0:
+        info["reason"] = (f"the plant keeps none of the membrane's nonlinearity along these "
+                          f"shapes (alpha fitted {alpha_fit:.3g}, clipped to 0)")
+    elif not info["applied"]:
         info["reason"] = (f"the membrane's energy along the shapes is not a polynomial at the "
                           f"training amplitudes: the cubic + quartic fit leaves "
                           f"{100 * fit_res:.2g} % of its force (> {100 * max_fit_residual:.2g} "

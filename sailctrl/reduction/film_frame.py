@@ -442,6 +442,8 @@ class FilmFrameModel(FloatingFrameModel):
         if pot is not None:
             info["meta"]["potential"] = (pot.describe() if hasattr(pot, "describe")
                                          else {"kind": type(pot).__name__})
+        elif getattr(self, "potential_info", None):     # a loaded model saved again
+            info["meta"]["potential"] = self.potential_info
         return info
 
     def extra_arrays(self):

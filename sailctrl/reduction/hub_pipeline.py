@@ -60,6 +60,9 @@ def plant_digest(plant):
     integrator's :data:`~sailctrl.integrate.energy_momentum.REVISION`."""
     from ..integrate.energy_momentum import REVISION
     cfg = getattr(plant, "config", None)
+    if isinstance(cfg, dict):
+        # how a plant is reduced is not the plant: runs keep their key across reduction settings
+        cfg = {k: v for k, v in cfg.items() if k != "reduction"}
     text = json.dumps({"class": type(plant).__name__, "config": cfg, "integrator": REVISION},
                       sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
@@ -334,7 +337,8 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         frame with linearized groups only; up to 12 shapes.  Not applied (a
         :class:`~sailctrl.errors.ClosureWarning`, ``info["closure"]["applied"]`` False) where
         the membrane's energy along the shapes is not a polynomial at the training
-        amplitudes (the coarse sail's wrinkled triangles).
+        amplitudes (wrinkled triangles switching regime) or alpha comes out at 0; the model
+        file's choice is also skipped that way above 12 shapes or without a linearized group.
 
     Returns
     -------
@@ -355,7 +359,8 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     t_train = float(red.get("t_final", 400.0) if t_train is None else t_train)
     dt = float(red.get("dt", 1.0) if dt is None else dt)
     magnitude = float((red.get("magnitudes") or [1.0])[0] if magnitude is None else magnitude)
-    if linear_groups is None and frame == "film" and red.get("membrane") == "nonlinear":
+    lg_from_file = linear_groups is None and frame == "film" and red.get("membrane") == "nonlinear"
+    if lg_from_file:
         linear_groups = ()                   # the model file's choice (reduction.membrane)
     closure_from_file = False
     if closure is None and frame == "film" and red.get("membrane") == "relaxed" \
@@ -369,8 +374,11 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         raise ParameterError(f"closure='relaxed' is fitted for up to {MAX_SHAPES} shapes, got "
                              f"order {order}; give closure='none' or a lower order")
     if closure and (frame != "film" or (linear_groups is not None and not linear_groups)):
-        raise ParameterError("closure='relaxed' corrects a linearized membrane: it needs "
-                             "frame='film' and linear groups (not linear_groups=())")
+        why = ("the model file's reduction.membrane = 'nonlinear'" if lg_from_file
+               else "linear_groups=()")
+        raise ParameterError(f"closure='relaxed' corrects a linearized membrane: it needs "
+                             f"frame='film' and linear groups (got frame={frame!r}"
+                             + ("" if frame != "film" else f", {why}") + ")")
     if not (t_train > 0 and dt > 0 and magnitude > 0 and obs_scale > 0):
         raise ParameterError(f"t_train, dt, magnitude and obs_scale must be > 0, got "
                              f"{t_train!r}, {dt!r}, {magnitude!r}, {obs_scale!r}")
@@ -524,7 +532,12 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
                   node_outputs=_tip_outputs(plant, rho_eq, hub),
                   name=f"{plant.name}_film{method[:3]}{order}")
         rom = FilmFrameModel(*args, **kw)
-        if closure == "relaxed" and closure_from_file and order > MAX_SHAPES:
+        if closure == "relaxed" and closure_from_file and not rom.linear_terms:
+            warnings.warn("reduction.membrane = 'relaxed' not applied: the model has no "
+                          "linearized group to correct", ClosureWarning, stacklevel=2)
+            info["closure"] = {"kind": "relaxed_membrane", "applied": False,
+                               "reason": "no linearized group"}
+        elif closure == "relaxed" and closure_from_file and order > MAX_SHAPES:
             warnings.warn(f"reduction.membrane = 'relaxed' not applied: the closure is fitted "
                           f"for up to {MAX_SHAPES} shapes, got {order}; the model keeps the "
                           "linearized membrane", ClosureWarning, stacklevel=2)
@@ -589,7 +602,9 @@ def held_out_text(e):
     hz = (e.get("rates_horizon_s") or {}).get("2pct")
     return {"rates": pct(e["nrmse_rates"]), "nutation": pct(e["nrmse_nutation"]),
             "tips": pct(e["nrmse_tips"]), "cost": "-" if cost is None else f"{cost:.2g}x",
-            "within_2pct": "-" if hz is None else (f"{hz:.0f} s" if hz > 100.0 else "< 100 s"),
+            "within_2pct": "-" if hz is None else (
+                "whole run" if hz >= e.get("compared_until_s", np.inf) else
+                f"{hz:.0f} s" if hz > 100.0 else "< 100 s"),
             "note": note}
 
 
