@@ -69,8 +69,19 @@ args = ap.parse_args()
 
 cache = str(cache_dir() / "runs")
 T, tq = args.t_final, args.torque
-scenario = [{"name": "pulse_x", "type": "pulse", "axis": 0, "torque": tq,
-             "t_on": 10.0, "t_off": 20.0}]
+
+
+def pulse(torque, axis, name=None):
+    """A held-out hub-torque pulse, 10-20 s."""
+    return {"name": name or f"{torque:g} N m about {'xyz'[axis]}", "type": "pulse",
+            "axis": axis, "torque": torque, "t_on": 10.0, "t_off": 20.0}
+
+
+def nutation(deg):
+    return {"name": f"{deg:g} deg nutation", "type": "nutation", "deg": deg}
+
+
+scenario = [pulse(tq, 0, "pulse_x")]
 base = sailctrl.load_model("ikaros")
 # the linearized membrane (closure="none", whatever the model file says; --closure adds the
 # relaxed-membrane models)
@@ -150,12 +161,8 @@ for lab, rom in roms.items():
     print(f"{lab} linear frequencies (rad/s):",
           " ".join(f"{v:.5f}" for v in result["rom_linear_rad_s"][lab][:10]))
 if args.magnitudes:
-    held = [{"name": "0.01 N m about y", "type": "pulse", "axis": 1, "torque": 0.01,
-             "t_on": 10.0, "t_off": 20.0},
-            {"name": "0.25 deg nutation", "type": "nutation", "deg": 0.25}]
-    held += [{"name": f"0.02 N m about {a}", "type": "pulse", "axis": i, "torque": 0.02,
-              "t_on": 10.0, "t_off": 20.0} for i, a in enumerate("xyz")]
-    held.append({"name": "1 deg nutation", "type": "nutation", "deg": 1.0})
+    held = [pulse(0.01, 1), nutation(0.25)] + [pulse(0.02, i) for i in range(3)] \
+        + [nutation(1.0)]
     trained = {f"balanced {o}, {mag:g} N m s": hub_frame_reduction(
         base, o, method="balanced", magnitude=mag, closure="none", cache=cache,
         progress=False).rom
@@ -187,7 +194,7 @@ fine = sailctrl.load_model("ikaros", **{"simulation.dt": args.steps[1], "simulat
 if args.backbone:
     result["backbone"] = []
     for a in (0.0025, 0.005, 0.01, 0.02, 0.03):
-        sc = [{"name": "b", "type": "pulse", "axis": 0, "torque": a, "t_on": 10.0, "t_off": 20.0}]
+        sc = [pulse(a, 0, "b")]
         ser = held_out_comparison(fine, models, sc, t_final=T, dt=1.0, cache=cache,
                                   progress=False)["series"]["b"]
         row = {"torque_N_m": a}
@@ -199,14 +206,8 @@ if args.backbone:
               "  ".join(f"{k} {v[0]:.5f}/{v[1]:.5f}" for k, v in row.items() if k != "torque_N_m"),
               flush=True)
 if args.closure:
-    held = [({"name": "0.01 N m about y", "type": "pulse", "axis": 1, "torque": 0.01,
-              "t_on": 10.0, "t_off": 20.0}, fine)]
-    held += [({"name": f"0.02 N m about {a}", "type": "pulse", "axis": i, "torque": 0.02,
-               "t_on": 10.0, "t_off": 20.0}, fine) for i, a in enumerate("xyz")]
-    held += [({"name": "0.03 N m about x", "type": "pulse", "axis": 0, "torque": 0.03,
-               "t_on": 10.0, "t_off": 20.0}, fine),
-             ({"name": "0.25 deg nutation", "type": "nutation", "deg": 0.25}, fine),
-             ({"name": "1 deg nutation", "type": "nutation", "deg": 1.0}, fine)]
+    held = [(sc, fine) for sc in [pulse(0.01, 1)] + [pulse(0.02, i) for i in range(3)]
+            + [pulse(0.03, 0), nutation(0.25), nutation(1.0)]]
     held += [({**sc, "name": sc["name"] + " (default step)"}, base)
              for sc in default_scenarios(base, T)]
     result["closure"] = {}

@@ -228,8 +228,9 @@ def test_closure_is_not_applied_where_the_membrane_is_not_a_polynomial(monkeypat
     assert pot0.alpha == 0.0 and not pot0.info["applied"] and "none" in pot0.info["reason"]
     monkeypatch.undo()
 
+    import sailctrl.reduction.hub_pipeline as hub_pipeline
     real = closure.relaxed_membrane
-    monkeypatch.setattr(closure, "relaxed_membrane",
+    monkeypatch.setattr(hub_pipeline, "relaxed_membrane",
                         lambda *a, **k: real(*a, max_fit_residual=0.0, **k))
     with pytest.warns(ClosureWarning, match="not applied"):
         red = hub_frame_reduction(plant, 4, method="pod", t_train=60.0, magnitude=0.05,

@@ -88,6 +88,7 @@ class MembranePolynomial:
         return total
 
     def gradient(self, eta):
+        """NumPy gradient at ``eta`` (k,), or at each row of ``etas`` (S x k) stacked (S k,)."""
         return _gradient_rows(np.asarray(eta, float), self.scale, self.monomials) @ self.coef
 
     @classmethod
@@ -162,7 +163,7 @@ def relaxation_factor(polynomial, structure, groups, V, W, r_flat, f0, K, D):
     E = D @ W
     b = np.concatenate([V.T @ group_forces(structure, groups, r_flat + d) - f0 - K @ e
                         for d, e in zip(D, E)])
-    g = _gradient_rows(E, polynomial.scale, polynomial.monomials) @ polynomial.coef
+    g = polynomial.gradient(E)
     n = len(E)
     lin = np.zeros((n * k, k * k))
     for i in range(k):
@@ -205,13 +206,13 @@ def relaxed_membrane(rom, structure, D, *, max_fit_residual=MAX_FIT_RESIDUAL):
     poly, fit_res = MembranePolynomial.fit(structure, groups, rom.V, r_flat, f0, K, D @ rom.W)
     alpha_fit, info = relaxation_factor(poly, structure, groups, rom.V, rom.W, r_flat, f0, K, D)
     alpha = min(max(alpha_fit, 0.0), 1.0)
+    polynomial = fit_res <= max_fit_residual
     info.update(alpha_fitted=alpha_fit, polynomial_fit_residual=fit_res, groups=list(groups),
-                coefficients=int(len(poly.coef)),
-                applied=bool(fit_res <= max_fit_residual and alpha > 0))
-    if fit_res <= max_fit_residual and not alpha > 0:
+                coefficients=int(len(poly.coef)), applied=bool(polynomial and alpha > 0))
+    if polynomial and not alpha > 0:
         info["reason"] = (f"the plant keeps none of the membrane's nonlinearity along these "
                           f"shapes (alpha fitted {alpha_fit:.3g}, clipped to 0)")
-    elif not info["applied"]:
+    elif not polynomial:
         info["reason"] = (f"the membrane's energy along the shapes is not a polynomial at the "
                           f"training amplitudes: the cubic + quartic fit leaves "
                           f"{100 * fit_res:.2g} % of its force (> {100 * max_fit_residual:.2g} "

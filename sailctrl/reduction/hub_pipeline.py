@@ -45,7 +45,7 @@ import numpy as np
 from ..errors import ClosureWarning, OrderError, ParameterError, positive_int
 from ..gramians import _trapezoid_weights
 from ..runcache import RunCache, array_digest, run_cached
-from .closure import MAX_SHAPES
+from .closure import MAX_SHAPES, relaxed_membrane
 from .floating import FloatingFrameModel, hub_frame, hub_nodes
 
 __all__ = ["HubFrameReduction", "hub_frame_reduction", "held_out_comparison", "full_run",
@@ -370,7 +370,7 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     if closure not in (None, "none", "relaxed"):
         raise ParameterError(f"closure must be None, 'none' or 'relaxed', got {closure!r}")
     closure = None if closure == "none" else closure
-    if closure and not closure_from_file and order is not None and int(order) > MAX_SHAPES:
+    if closure and not closure_from_file and order > MAX_SHAPES:
         raise ParameterError(f"closure='relaxed' is fitted for up to {MAX_SHAPES} shapes, got "
                              f"order {order}; give closure='none' or a lower order")
     if closure and (frame != "film" or (linear_groups is not None and not linear_groups)):
@@ -532,19 +532,18 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
                   node_outputs=_tip_outputs(plant, rho_eq, hub),
                   name=f"{plant.name}_film{method[:3]}{order}")
         rom = FilmFrameModel(*args, **kw)
+        skip = None          # the model file's choice that cannot apply: (warning, reason)
         if closure == "relaxed" and closure_from_file and not rom.linear_terms:
-            warnings.warn("reduction.membrane = 'relaxed' not applied: the model has no "
-                          "linearized group to correct", ClosureWarning, stacklevel=2)
-            info["closure"] = {"kind": "relaxed_membrane", "applied": False,
-                               "reason": "no linearized group"}
+            skip = ("the model has no linearized group to correct", "no linearized group")
         elif closure == "relaxed" and closure_from_file and order > MAX_SHAPES:
-            warnings.warn(f"reduction.membrane = 'relaxed' not applied: the closure is fitted "
-                          f"for up to {MAX_SHAPES} shapes, got {order}; the model keeps the "
-                          "linearized membrane", ClosureWarning, stacklevel=2)
-            info["closure"] = {"kind": "relaxed_membrane", "applied": False,
-                               "reason": f"more than {MAX_SHAPES} shapes ({order})"}
+            skip = (f"the closure is fitted for up to {MAX_SHAPES} shapes, got {order}; the "
+                    "model keeps the linearized membrane", f"more than {MAX_SHAPES} shapes "
+                    f"({order})")
+        if skip:
+            warnings.warn(f"reduction.membrane = 'relaxed' not applied: {skip[0]}",
+                          ClosureWarning, stacklevel=2)
+            info["closure"] = {"kind": "relaxed_membrane", "applied": False, "reason": skip[1]}
         elif closure == "relaxed":
-            from .closure import relaxed_membrane
             t1 = time.perf_counter()
             pot = relaxed_membrane(rom, s, D)
             info["closure"] = pot.describe()
