@@ -2,7 +2,7 @@
 
 Run:  python examples/sail_heldout.py [--mesh 2] [--t-final 2000] [--balanced 6 12]
       [--pod 6 12 24] [--frame film|hub] [--ecsw 12 (hub frame only)]
-      [--membrane linear|nonlinear] [--json FILE] [--figure FILE]
+      [--membrane linear|relaxed|nonlinear] [--json FILE] [--figure FILE]
 
 Builds the sail (``mesh.n`` = --mesh; solar pressure on, Sun 17 deg off the spin axis,
 reflectivity-control strips 1.5 m wide so the models carry refl1..refl4), reduces it
@@ -39,9 +39,11 @@ ap.add_argument("--ecsw", type=int, default=0,
 ap.add_argument("--frame", choices=("film", "hub"), default="film",
                 help="film: exact film rotation + linearized membrane (default); hub: the "
                      "hub-frame linear basis of earlier releases")
-ap.add_argument("--membrane", choices=("linear", "nonlinear"), default="linear",
-                help="film frame: the membrane linearized about the equilibrium (default) or "
-                     "nonlinear, hyper-reduced by ECSW (what solar pressure needs)")
+ap.add_argument("--membrane", choices=("linear", "relaxed", "nonlinear"), default="linear",
+                help="film frame: the membrane linearized about the equilibrium (default), "
+                     "linearized plus the relaxed-membrane closure (the model file's default "
+                     "since session 15) or nonlinear, hyper-reduced by ECSW (what solar "
+                     "pressure needs)")
 ap.add_argument("--cache", default=None)
 ap.add_argument("--serial", action="store_true", help="one process (default: a local pool)")
 ap.add_argument("--json", default=str(ROOT / "docs/results/sail_heldout.json"))
@@ -57,10 +59,13 @@ plant = sailctrl.load_model("ikaros", **{"mesh.n": args.mesh, "srp.enabled": Tru
 executor = "serial" if args.serial else None
 kw = dict(t_train=args.t_train, magnitude=0.05, cache=args.cache, executor=executor,
           progress=True, frame=args.frame)
+if args.membrane != "linear" and args.frame != "film":
+    ap.error(f"--membrane {args.membrane} needs --frame film")
 if args.membrane == "nonlinear":
-    if args.frame != "film":
-        ap.error("--membrane nonlinear needs --frame film")
     kw["linear_groups"] = ()
+elif args.frame == "film":
+    # said explicitly: the model file's [reduction] membrane would apply otherwise
+    kw["closure"] = "relaxed" if args.membrane == "relaxed" else "none"
 if args.ecsw and args.frame == "film":
     ap.error("--ecsw needs --frame hub (film-frame models project the linearized membrane once)")
 roms, builds = {}, {}

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -56,10 +57,15 @@ def _cmd_reduce_hub(args, plant):
     from .reduction.hub_pipeline import held_out_text
     if args.tol is not None:
         raise SystemExit("sailctrl reduce: --tol is not supported for hub-frame models; give --order")
+    reference = None
+    if args.truth_dt is not None:
+        from .models import load_model
+        reference = load_model(args.model, **{**_overrides(args.set),
+                                              "simulation.dt": args.truth_dt})
     summary = hub_reduce_job(plant, args.out, order=args.order, method=args.method,
                              t_train=args.t_final, magnitude=(args.magnitudes or [None])[0],
                              t_held_out=args.held_out_t_final, executor=_executor(args),
-                             hyper=args.ecsw,
+                             hyper=args.ecsw, reference=reference,
                              progress=not args.quiet, model_file=args.model)
     out = Path(args.out)
     sv = summary["saved"]
@@ -74,9 +80,16 @@ def _cmd_reduce_hub(args, plant):
     if summary["hsv_normalized"]:
         norm = summary["hsv_normalized"]
         print("normalized Hankel values: " + ", ".join(f"{v:.4f}" for v in norm[:6]) + " ...")
+    truth = summary["held_out"]["truth"]["dt_s"]
     for name, sc in summary["held_out"]["scenarios"].items():
+        if "reference" in sc:
+            r = held_out_text(sc["reference"]["plant_vs_reference"])
+            print(f"  {name}, the full plant at its {summary['held_out']['plant_step']['dt_s']:g}"
+                  f" s step against its {truth:g} s truth: NRMSE hub rates {r['rates']} "
+                  f"(within 2 % for {r['within_2pct']}), nutation {r['nutation']}, tips "
+                  f"{r['tips']}{r['note']}")
         for label, e in sc.items():
-            if isinstance(e, dict):
+            if isinstance(e, dict) and label != "reference":
                 r = held_out_text(e)
                 print(f"  {name}, {label}: NRMSE hub rates {r['rates']} (within 2 % for "
                       f"{r['within_2pct']}), nutation {r['nutation']}, tips {r['tips']}, "
@@ -91,9 +104,15 @@ def _cmd_reduce(args):
     from .reduction.hub_job import is_hub_plant
     if args.order is not None and args.tol is not None:
         raise SystemExit("sailctrl reduce: give --order or --tol, not both")
+    if args.truth_dt is not None and not (math.isfinite(args.truth_dt) and args.truth_dt > 0):
+        raise SystemExit(f"sailctrl reduce: --truth-dt must be a positive step in s, got "
+                         f"{args.truth_dt}")
     plant = load_model(args.model, **_overrides(args.set))
     if is_hub_plant(plant):
         return _cmd_reduce_hub(args, plant)
+    if args.truth_dt is not None:
+        raise SystemExit(f"sailctrl reduce: --truth-dt is for hub-frame models (a spinning "
+                         f"finite-element sail); {args.model} is not one")
     summary = reduce_job(args.model, args.out, order=args.order, tol=args.tol,
                          overrides=_overrides(args.set), progress=not args.quiet,
                          magnitudes=args.magnitudes, t_final=args.t_final, dt=args.dt)
@@ -210,6 +229,10 @@ def build_parser():
     r.add_argument("--held-out-t-final", type=float,
                    help="hub-frame models: horizon of the held-out comparisons, s "
                         "(default the model file's simulation.t_final)")
+    r.add_argument("--truth-dt", type=float, metavar="DT",
+                   help="hub-frame models: run the held-out full plant also at this "
+                        "energy-momentum step (s) and judge the reduced models against it "
+                        "(the plant's own step is then reported against it too)")
     r.add_argument("--ecsw", action="store_true",
                    help="hub-frame models: ECSW hyper-reduction of the elastic forces")
     r.add_argument("--dask", metavar="ADDRESS",

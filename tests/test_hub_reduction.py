@@ -125,6 +125,35 @@ def test_held_out_nutation_against_the_full_plant(coarse):
         assert e[label]["nrmse_tips"] <= 0.12
 
 
+def test_held_out_against_a_reference_plant(coarse):
+    """``reference``: the truth of a comparison.  The same plant as reference gives exactly
+    the comparison without one and a zero plant-vs-reference error; the plant at half its
+    step is judged by the NRMSE of the two runs themselves, and the reduced model against
+    the reference run (recomputed here from the series)."""
+    from sailctrl.pipeline import nrmse
+    plant, bt, _, cache = coarse
+    sc = [{"name": "nut", "type": "nutation", "deg": 0.2}]
+    kw = dict(t_final=40.0, cache=cache, executor="serial", progress=False)
+    plain = held_out_comparison(plant, {"bt": bt.rom}, sc, **kw)
+    same = held_out_comparison(plant, {"bt": bt.rom}, sc, reference=plant, **kw)
+    pv = same["scenarios"]["nut"]["reference"]["plant_vs_reference"]
+    assert pv["nrmse_rates"] == 0.0 and pv["complete"] and pv["compared_until_s"] == 40.0
+    assert same["scenarios"]["nut"]["bt"]["nrmse"] == plain["scenarios"]["nut"]["bt"]["nrmse"]
+    half = sailctrl.load_model("ikaros", **{"mesh.n": 2, "simulation.dt": 0.25})
+    cmp = held_out_comparison(plant, {"bt": bt.rom}, sc, reference=half, **kw)
+    e, ser = cmp["scenarios"]["nut"], cmp["series"]["nut"]
+    np.testing.assert_array_equal(ser["plant"], plain["series"]["nut"]["full"])
+    d = nrmse(ser["plant"], ser["full"])
+    assert e["reference"]["plant_vs_reference"]["nrmse_rates"] == pytest.approx(d[:3].max())
+    assert 0.0 < d[:3].max() < 0.05              # the step matters, a little, at 0.2 deg
+    r = nrmse(ser["bt"], ser["full"])
+    assert e["bt"]["nrmse_rates"] == pytest.approx(r[:3].max())
+    assert e["bt"]["nrmse_tips"] == pytest.approx(r[4:].max())
+    assert e["bt"]["cost_ratio"] == pytest.approx(e["full_wall_s"] / e["bt"]["wall_s"])
+    with pytest.raises(ValueError, match="reference must be the same plant"):
+        held_out_comparison(plant, {}, sc, reference=sailctrl.load_model("rods5"), **kw)
+
+
 def test_saved_hub_model_reloads_and_maps_full_states(coarse, tmp_path):
     plant, bt, _, _ = coarse
     bt.rom.save(tmp_path / "rom")
@@ -152,10 +181,16 @@ def test_sailctrl_reduce_command_on_the_sail(tmp_path):
     out = tmp_path / "rom"
     cmd = [sys.executable, "-m", "sailctrl", "reduce", "ikaros", "--set", "mesh.n=2",
            "--set", "reduction.magnitudes=[0.05]", "--order", "4", "--t-final", "20",
-           "--held-out-t-final", "20", "--out", str(out), "--quiet"]
+           "--held-out-t-final", "20", "--truth-dt", "0.25", "--out", str(out), "--quiet"]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
     summary = json.loads((out / "summary.json").read_text())
+    # the held-out truth at a 0.25 s step, the plant's own 0.5 s step reported against it
+    assert summary["held_out"]["truth"]["dt_s"] == 0.25
+    assert summary["held_out"]["plant_step"]["dt_s"] == 0.5
+    pv = summary["held_out"]["scenarios"]["pulse_x"]["reference"]["plant_vs_reference"]
+    assert 0.0 < pv["nrmse_rates"] < 0.5 and pv["complete"]
+    assert "against its 0.25 s truth" in res.stdout
     assert summary["saved"]["order"] == 4 and summary["dof"] == 249
     assert set(summary["held_out"]["scenarios"]) == {"pulse_x", "pulse_y", "pulse_z",
                                                       "nutation_5deg"}
@@ -163,6 +198,20 @@ def test_sailctrl_reduce_command_on_the_sail(tmp_path):
         assert (out / f).stat().st_size > 10_000
     rom = sailctrl.load_rom(out)
     assert rom.nstates == 7 + 2 * (3 + 4) and rom.k == 4      # film rotation + 4 shapes
+
+
+def test_sailctrl_reduce_names_a_bad_truth_step(tmp_path):
+    """--truth-dt: a step that is not positive, or a model that is not a spinning sail, is
+    refused with the option named, before anything runs or is written."""
+    for model, dt, says in (("ikaros", "-0.25", "--truth-dt must be a positive step"),
+                            ("ikaros", "nan", "--truth-dt must be a positive step"),
+                            ("rods5", "0.1", "--truth-dt is for hub-frame models")):
+        out = tmp_path / f"{model}{dt}"
+        res = subprocess.run([sys.executable, "-m", "sailctrl", "reduce", model, "--truth-dt",
+                              dt, "--out", str(out), "--quiet"],
+                             capture_output=True, text=True, timeout=300)
+        assert res.returncode != 0 and says in res.stderr, res.stderr[-1000:]
+        assert not out.exists()
 
 
 @pytest.mark.slow

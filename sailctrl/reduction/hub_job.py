@@ -70,11 +70,13 @@ def _plots(out, red_b, red_p, cmp, order, plant_name):
         panels = [(0, "wx", "$\\omega_x$ [rad/s]"), (1, "wy", "$\\omega_y$ [rad/s]"),
                   (4, "tip1_w", "tip 1 out-of-plane [m]")]
         for ax, (j, lab, ylab) in zip(axes, panels):
-            ax.plot(t, ser["full"][:, j], "k", lw=2, label="full order")
+            ax.plot(t, ser["full"][:, j], "k", lw=2,
+                    label="full order, truth step" if "plant" in ser else "full order")
             for label, y in ser.items():
                 if label in ("t", "full"):
                     continue
-                ax.plot(t[:len(y)], y[:, j], "--", lw=1.2, label=label)
+                ax.plot(t[:len(y)], y[:, j], ":" if label == "plant" else "--", lw=1.2,
+                        label="full order, its own step" if label == "plant" else label)
             ax.set_ylabel(ylab)
             ax.grid(True, alpha=0.3)
         axes[0].legend(fontsize=8)
@@ -88,9 +90,16 @@ def _plots(out, red_b, red_p, cmp, order, plant_name):
     return files
 
 
+def _step_of(plant):
+    """The energy-momentum step (s) a plant's runs take, when it says."""
+    opts = getattr(plant, "integrator_options", None) or {}
+    return {"dt_s": opts.get("max_step"), "tol": opts.get("tol")}
+
+
 def hub_reduce_job(plant, out, *, order=None, method="balanced", compare_orders=None,
                    t_train=None, magnitude=None, t_held_out=None, scenarios=None,
-                   hyper=False, cache=None, executor=None, progress=True, model_file=None):
+                   hyper=False, cache=None, executor=None, progress=True, model_file=None,
+                   reference=None):
     """Hub-frame reduction of ``plant`` with products under ``out`` (see module docstring).
 
     Parameters
@@ -119,6 +128,10 @@ def hub_reduce_job(plant, out, *, order=None, method="balanced", compare_orders=
         reuses every finished full-order run.
     executor : concurrent.futures.Executor, optional
     progress : bool
+    reference : plant, optional
+        The held-out runs' truth when ``plant``'s own step is not converged: the same model
+        at a finer step (``sailctrl reduce --truth-dt``); see
+        :func:`~sailctrl.reduction.hub_pipeline.held_out_comparison`.
 
     Returns
     -------
@@ -151,7 +164,7 @@ def hub_reduce_job(plant, out, *, order=None, method="balanced", compare_orders=
     saved.rom.save(out)
     scen = default_scenarios(plant, t_held_out) if scenarios is None else scenarios
     cmp = held_out_comparison(plant, roms, scen, t_final=t_held_out, cache=cache,
-                              executor=executor, progress=progress)
+                              executor=executor, progress=progress, reference=reference)
     files = _plots(out, red_b, red_p, cmp, order, plant.name)
     summary = {
         "model": saved.rom.model_file, "full_states": plant.nstates, "dof": plant.structure.ndof,
@@ -165,7 +178,9 @@ def hub_reduce_job(plant, out, *, order=None, method="balanced", compare_orders=
                    if method == "balanced" else "POD (energy of the training snapshots)"),
         "build_seconds_balanced": t_build, "timings_balanced": red_b.timings,
         "cache": red_b.cache, "info": red_b.info,
-        "held_out": {"t_final": t_held_out, "outputs": COMPARED, "scenarios": cmp["scenarios"]},
+        "held_out": {"t_final": t_held_out, "outputs": COMPARED, "scenarios": cmp["scenarios"],
+                     "truth": _step_of(plant if reference is None else reference),
+                     "plant_step": _step_of(plant)},
         "files": {"rom": ".", "hankel_plot": "hankel_values.png", "held_out_plots": files},
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))

@@ -608,7 +608,7 @@ def held_out_text(e):
 
 
 def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, cache=None,
-                        executor=None, progress=True, repeats=1):
+                        executor=None, progress=True, repeats=1, reference=None):
     """Full plant vs reduced models on scenarios the reduction did not see.
 
     Parameters
@@ -625,6 +625,12 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
         Reduced runs timed per scenario (default 1); ``wall_s`` is their median
         (``wall_s_min`` the fastest): a reduced run takes milliseconds, where one
         measurement varies by tens of per cent.
+    reference : plant, optional
+        The truth, when ``plant`` itself is not converged: the same structure with other
+        integration settings (e.g. ``load_model(file, **{"simulation.dt": 0.25})``: the default
+        sail's 0.5 s step moves the hub rates by 2-4 % after small pulses and nutations, by
+        10-20 % at 0.1 N m and 5 deg; README).  Its runs are what the reduced models and
+        ``plant`` are compared against; the cost ratios stay against ``plant``.
 
     Returns
     -------
@@ -638,18 +644,24 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
         :func:`~sailctrl.pipeline.nrmse_horizon` judged from 100 s on: 100 when they are out
         by then, ``compared_until_s`` when they never leave), the ROM's wall time (its first,
         compiling run is done before and reported as ``prepare_s``), status
-        and the cost ratio (None unless both ran the whole horizon);
-        ``series``: time series for plots.
+        and the cost ratio (None unless both ran the whole horizon); with ``reference``,
+        ``reference``: its wall time, status and the same NRMSE / horizon entry for ``plant``
+        against it (``plant_vs_reference``);
+        ``series``: time series for plots (``full``: the truth; ``plant`` beside it when a
+        reference is given).
     """
-    from ..pipeline import nrmse, nrmse_horizon
     from ..simulation import simulate
     repeats = positive_int("repeats", repeats)
     scenarios = default_scenarios(plant, t_final) if scenarios is None else scenarios
-    digest = plant_digest(plant)
+    if reference is not None:
+        _check_reference(plant, reference)
     full_len = int(round(t_final / dt)) + 1
-    val = (lambda v: None if not np.isfinite(v) else float(v))  # noqa: E731
-    tasks = [_task(plant, digest, sc, t_final, dt, 10 ** 9) for sc in scenarios]
-    fulls = run_cached(full_run, tasks, cache, executor, progress, "held-out full runs")
+    tasks = [_task(plant, plant_digest(plant), sc, t_final, dt, 10 ** 9) for sc in scenarios]
+    ref_tasks = [] if reference is None else [
+        _task(reference, plant_digest(reference), sc, t_final, dt, 10 ** 9) for sc in scenarios]
+    runs = run_cached(full_run, tasks + ref_tasks, cache, executor, progress,
+                      "held-out full runs")
+    fulls, refs = runs[:len(tasks)], runs[len(tasks):] or [None] * len(tasks)
     yi = [plant.output_labels.index(c) for c in COMPARED]
     # a reduced model's first run compiles its step (gcc, once per model, cached on disk):
     # done here, so the wall times compared are those of the runs
@@ -659,12 +671,22 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
         simulate(rom, dt, dt=dt, x0=rom.z_eq if hasattr(rom, "z_eq") else None)
         prepare[label] = time.perf_counter() - t0
     report, series = {}, {}
-    for sc, (spec, args), fr in zip(scenarios, tasks, fulls):
+    for sc, (spec, args), fr, rr in zip(scenarios, tasks, fulls, refs):
         name = sc.get("name", RunCache.key(spec)[:8])
-        yf = fr["y"][:, yi]
+        yp = fr["y"][:, yi]
         entry = {"full_wall_s": float(fr["wall_s"]), "full_status": int(fr["status"]),
                  "full_message": str(fr["message"]), "samples": int(len(fr["t"]))}
-        series[name] = {"t": fr["t"], "full": yf}
+        yf, t_f = yp, fr["t"]                        # the truth: the plant, or the reference
+        if rr is not None:
+            yf, t_f = rr["y"][:, yi], rr["t"]
+            entry["reference"] = {"full_wall_s": float(rr["wall_s"]),
+                                  "full_status": int(rr["status"]),
+                                  "full_message": str(rr["message"]),
+                                  "plant_vs_reference": _held_out_metrics(t_f, yp, yf, dt,
+                                                                          full_len)}
+        series[name] = {"t": t_f, "full": yf}
+        if rr is not None:
+            series[name]["plant"] = yp
         x0 = args[1]
         pulse = args[4]
         for label, rom in roms.items():
@@ -680,30 +702,60 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
                 walls.append(time.perf_counter() - t0)
             wall = float(np.median(walls))
             yr = res.y[:, ri]
-            n = min(len(yr), len(yf))
-            # compared over the samples both runs reached; a run that ended early is said so
-            # (and a comparison over fewer than 10 samples is no comparison)
-            e = nrmse(yr[:n], yf[:n]) if n >= 10 else np.full(len(COMPARED), np.nan)
-            # how long the hub rates stay within 2 % / 5 % (judged from 100 s on; the whole
-            # comparison when they never leave it)
-            hz = {f"{int(100 * tol)}pct": (min(nrmse_horizon(fr["t"][:n], yr[:n, :3], yf[:n, :3],
-                                                             tol=tol, t_min=100.0),
-                                               (n - 1) * dt) if n >= 10 else None)
-                  for tol in (0.02, 0.05)}
-            entry[label] = {"nrmse_rates": val(np.max(e[:3])), "nrmse_nutation": val(e[3]),
-                            "nrmse_tips": val(np.max(e[4:])), "wall_s": wall,
-                            "rates_horizon_s": hz,
+            m = _held_out_metrics(t_f, yr, yf, dt, full_len)
+            entry[label] = {**{k: m[k] for k in ("nrmse_rates", "nrmse_nutation", "nrmse_tips")},
+                            "wall_s": wall, "rates_horizon_s": m["rates_horizon_s"],
                             "wall_s_min": float(min(walls)), "repeats": int(repeats),
-                            "compared_until_s": float((n - 1) * dt),
-                            "complete": bool(n == full_len and len(yr) == full_len),
+                            "compared_until_s": m["compared_until_s"],
+                            "complete": m["complete"],
                             "prepare_s": prepare[label],
                             "cost_ratio": (float(fr["wall_s"]) / wall
                                            if wall > 0 and len(yr) == full_len
-                                           and len(yf) == full_len else None),
+                                           and len(yp) == full_len else None),
                             "status": int(res.status), "message": res.message,
                             "substeps": res.info.get("substeps"),
                             "substep_retries": res.info.get("substep_retries", 0),
-                            "nrmse": dict(zip(COMPARED, [val(v) for v in e]))}
+                            "nrmse": m["nrmse"]}
             series[name][label] = yr
         report[name] = entry
     return {"scenarios": report, "series": series, "outputs": COMPARED}
+
+
+def _check_reference(plant, reference):
+    """A reference plant must be the same structure with its own integration settings."""
+    same = (getattr(reference, "output_labels", None) == plant.output_labels
+            and getattr(reference, "ninputs", None) == plant.ninputs
+            and getattr(getattr(reference, "structure", None), "ndof", None)
+            == plant.structure.ndof
+            and np.shape(getattr(reference, "x_eq", None)) == np.shape(plant.x_eq))
+    if not same:
+        raise ParameterError(
+            "reference must be the same plant with other integration settings (same "
+            f"structure, inputs and outputs); got {getattr(reference, 'name', reference)!r} "
+            f"({getattr(getattr(reference, 'structure', None), 'ndof', '?')} DOF) for "
+            f"{plant.name!r} ({plant.structure.ndof} DOF)")
+    if np.max(np.abs(reference.x_eq - plant.x_eq)) > 1e-9 * max(np.max(np.abs(plant.x_eq)), 1.0):
+        raise ParameterError(f"reference: its equilibrium differs from {plant.name!r}'s "
+                             "(another sail, not another step)")
+
+
+def _held_out_metrics(t, y, y_ref, dt, full_len):
+    """NRMSE of ``y`` against ``y_ref`` (columns :data:`COMPARED`) over the samples both
+    reached, hub rates' 2 % / 5 % horizons, how far compared and whether complete."""
+    from ..pipeline import nrmse, nrmse_horizon
+    val = (lambda v: None if not np.isfinite(v) else float(v))  # noqa: E731
+    n = min(len(y), len(y_ref))
+    # compared over the samples both runs reached; a run that ended early is said so
+    # (and a comparison over fewer than 10 samples is no comparison)
+    e = nrmse(y[:n], y_ref[:n]) if n >= 10 else np.full(len(COMPARED), np.nan)
+    # how long the hub rates stay within 2 % / 5 % (judged from 100 s on; the whole
+    # comparison when they never leave it)
+    hz = {f"{int(100 * tol)}pct": (min(nrmse_horizon(t[:n], y[:n, :3], y_ref[:n, :3],
+                                                     tol=tol, t_min=100.0),
+                                       (n - 1) * dt) if n >= 10 else None)
+          for tol in (0.02, 0.05)}
+    return {"nrmse_rates": val(np.max(e[:3])), "nrmse_nutation": val(e[3]),
+            "nrmse_tips": val(np.max(e[4:])), "rates_horizon_s": hz,
+            "compared_until_s": float((n - 1) * dt),
+            "complete": bool(n == full_len and len(y) == full_len),
+            "nrmse": dict(zip(COMPARED, [val(v) for v in e]))}
