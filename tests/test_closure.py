@@ -15,7 +15,7 @@ import pytest
 import sailctrl
 from sailctrl.errors import ParameterError, ShapeError
 from sailctrl.reduction.closure import (MembranePolynomial, RelaxedMembrane, group_forces,
-                                        relaxation_factor, relaxed_membrane)
+                                        ray_margin, relaxation_factor, relaxed_membrane)
 from sailctrl.reduction.film_frame import FilmFrameModel, film_reference
 from sailctrl.reduction.hub_pipeline import hub_frame_reduction
 from test_film_frame import UNDAMPED, _eq, _generalized_force, _shapes
@@ -205,6 +205,32 @@ def test_reduction_fits_the_closure_and_the_model_file_chooses_it(tmp_path):
         hub_frame_reduction(plant, 4, method="pod", closure="relaxed", frame="hub", **kw)
 
 
+def test_ray_margin_is_the_condition_for_no_second_equilibrium():
+    """One shape, ``V = k s^2 / 2 + alpha (c3 s^3 + c4 s^4)``: ``V'`` has a root at ``s != 0``
+    exactly when ``9 alpha c3^2 >= 16 c4 k`` (here c4 = 0.140625 at the threshold); the
+    margin changes sign there, and the root is where the margin says.  Two shapes with the
+    quartic ``x0^4 - x1^4`` (no cubic, K = I): the potential falls along the half of the
+    directions where |u1| > |u0|."""
+    k_, a, c3 = 2.0, 0.5, 1.0
+    for c4, rises in ((0.15, True), (0.13, False)):
+        poly = MembranePolynomial([1.0], [c3, c4])
+        np.testing.assert_allclose(poly.homogeneous_parts([[2.0]]), [[8 * c3], [16 * c4]])
+        m, frac = ray_margin(poly, a, [[k_]])
+        roots = np.roots([4 * a * c4, 3 * a * c3, k_])          # V'(s) / s
+        real = roots[np.abs(roots.imag) < 1e-12].real
+        assert (m > 0) == rises and (len(real) == 0) == rises
+        # the condition is even in u: a root on one side of the ray (s > 0 or s < 0) is a
+        # root of the direction, and in one dimension that is every direction
+        assert frac == (0.0 if rises else 1.0)
+    monos = MembranePolynomial([1.0, 1.0], np.zeros(9)).monomials
+    coef = np.zeros(len(monos))
+    coef[monos.index((0, 0, 0, 0))], coef[monos.index((1, 1, 1, 1))] = 1.0, -1.0
+    m, frac = ray_margin(MembranePolynomial([1.0, 1.0], coef), 0.3, np.eye(2))
+    assert m == pytest.approx(-1.0) and frac == pytest.approx(0.5, abs=0.02)
+    with pytest.raises(ShapeError, match="K must be 2 x 2"):
+        ray_margin(MembranePolynomial([1.0, 1.0], coef), 0.3, np.eye(3))
+
+
 def test_closure_is_not_applied_where_the_membrane_is_not_a_polynomial(monkeypatch, tmp_path):
     """With the wrinkle model, smooth test shapes at millimetre amplitudes switch triangles
     wrinkled at the equilibrium: the quartic leaves most of the force (measured 40-80 %), so
@@ -226,6 +252,15 @@ def test_closure_is_not_applied_where_the_membrane_is_not_a_polynomial(monkeypat
                         lambda *a: (-0.2, {"regression_residual": 0.5, "snapshots": 40}))
     pot0 = relaxed_membrane(rom_svk, svk.structure, _etas(4, 40, 5) @ rom_svk.V.T)
     assert pot0.alpha == 0.0 and not pot0.info["applied"] and "none" in pot0.info["reason"]
+    monkeypatch.undo()
+    # a potential that does not rise along every ray (measured on the default mesh with solar
+    # pressure: margin -1 on 0.1 % of the directions, the models ran off) is not applied
+    pot1 = relaxed_membrane(rom_svk, svk.structure, _etas(4, 40, 5) @ rom_svk.V.T)
+    assert pot1.info["applied"] and pot1.info["ray_margin"] > 0     # this film's: rising
+    monkeypatch.setattr(closure, "ray_margin", lambda *a, **k: (-1.0, 0.001))
+    pot2 = relaxed_membrane(rom_svk, svk.structure, _etas(4, 40, 5) @ rom_svk.V.T)
+    assert not pot2.info["applied"] and "does not rise" in pot2.info["reason"]
+    assert pot2.info["directions_not_rising"] == 0.001
     monkeypatch.undo()
 
     import sailctrl.reduction.hub_pipeline as hub_pipeline

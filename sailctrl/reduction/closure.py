@@ -33,8 +33,8 @@ import numpy as np
 
 from ..errors import ParameterError, ShapeError
 
-__all__ = ["MembranePolynomial", "RelaxedMembrane", "group_forces", "relaxation_factor",
-           "relaxed_membrane", "MAX_SHAPES"]
+__all__ = ["MembranePolynomial", "RelaxedMembrane", "group_forces", "ray_margin",
+           "relaxation_factor", "relaxed_membrane", "MAX_SHAPES"]
 
 #: Shapes up to which the polynomial is fitted (12 shapes: 1729 coefficients).
 MAX_SHAPES = 12
@@ -86,6 +86,14 @@ class MembranePolynomial:
                             inner = inner + c[(i, j, m, n)] * x[n]
                     total = total + (pij * x[m]) * inner
         return total
+
+    def homogeneous_parts(self, U):
+        """The cubic and quartic parts ``(E3(u), E4(u))`` at each row of ``U`` (S x k): from
+        ``E(u) = E3 + E4`` and ``E(2u) = 8 E3 + 16 E4`` (exact for this polynomial)."""
+        U = np.atleast_2d(np.asarray(U, float))
+        e1, e2 = self.energy(U.T), self.energy(2.0 * U.T)
+        e4 = (e2 - 8.0 * e1) / 8.0
+        return e1 - e4, e4
 
     def gradient(self, eta):
         """NumPy gradient at ``eta`` (k,), or at each row of ``etas`` (S x k) stacked (S k,)."""
@@ -174,6 +182,37 @@ def relaxation_factor(polynomial, structure, groups, V, W, r_flat, f0, K, D):
     return float(x[-1]), {"regression_residual": rel, "snapshots": int(n)}
 
 
+def ray_margin(polynomial, alpha, K, *, n_directions=20000, seed=0):
+    """Is ``eta K eta / 2 + alpha (E3 + E4)(eta)`` rising along every ray from ``eta = 0``?
+
+    Along ``eta = s u`` its derivative is ``s (Q + 3 alpha s E3 + 4 alpha s^2 E4)`` with
+    ``Q = u K u``: it has no root at ``s > 0`` for either sign of ``u`` - no second
+    equilibrium, no descent to infinity - exactly when ``9 alpha E3(u)^2 < 16 E4(u) Q(u)``.
+    Checked on ``n_directions`` Gaussian directions scaled like the training coordinates
+    (``polynomial.scale``).  Returns ``(margin, fraction)``: the least of
+    ``(16 E4 Q - 9 alpha E3^2) / (16 |E4 Q| + 9 alpha E3^2)`` (in [-1, 1]; > 0: rising on
+    every sampled ray) and the fraction of directions where it is <= 0.
+
+    Measured: default sail 0.71-0.88 (6 / 12 balanced, 6 POD shapes); with solar pressure
+    (billowed film, Sun 17 deg off the axis) -1 on 0.1 % of the directions, and those models
+    ran off along them (``eta`` 100-8000x its training RMS within 80 s).
+    """
+    K = np.asarray(K, float)
+    k = polynomial.k
+    if K.shape != (k, k):
+        raise ShapeError(f"K must be {k} x {k} (one row per shape), got {K.shape}")
+    rng = np.random.default_rng(seed)
+    U = rng.standard_normal((int(n_directions), k)) * polynomial.scale
+    U = np.vstack([np.diag(polynomial.scale), U])              # the shapes themselves too
+    U /= np.linalg.norm(U, axis=1)[:, None]
+    e3, e4 = polynomial.homogeneous_parts(U)
+    Q = np.einsum("si,ij,sj->s", U, K, U)
+    num = 16.0 * e4 * Q - 9.0 * float(alpha) * e3 ** 2
+    den = 16.0 * np.abs(e4 * Q) + 9.0 * abs(float(alpha)) * e3 ** 2
+    m = np.where(den > 0, num / np.where(den > 0, den, 1.0), np.sign(Q))
+    return float(m.min()), float(np.mean(m <= 0))
+
+
 #: Largest relative residual of the polynomial fit at which the closure is applied.
 MAX_FIT_RESIDUAL = 1e-3
 
@@ -188,8 +227,12 @@ def relaxed_membrane(rom, structure, D, *, max_fit_residual=MAX_FIT_RESIDUAL):
     leaves more than ``max_fit_residual`` of the force: triangles wrinkled at the equilibrium
     switch regime - measured for smooth test shapes at millimetre amplitudes on the coarse
     sail, 40-80 %; the reductions' own shapes fit to 1e-10 there and 5e-6 on the default
-    mesh), a quartic would be fitted to a kink; and when alpha comes out at 0 there is
-    nothing to add.  Then ``info['applied']`` is False, with the reason, and the caller should
+    mesh), a quartic would be fitted to a kink; when alpha comes out at 0 there is
+    nothing to add; and when the relaxed potential does not rise along every ray from the
+    equilibrium (:func:`ray_margin` <= 0: the cubic part outweighs the quartic somewhere, as
+    on a film billowed by solar pressure, 5-7e-4 fit residual there) the model could run off
+    (measured: 2 of 3 such models diverged within 80 s of a 0.1 N m pulse).  Then
+    ``info['applied']`` is False, with the reason, and the caller should
     keep the model without the closure (:func:`~sailctrl.reduction.hub_pipeline.hub_frame_reduction`
     does, with a :class:`~sailctrl.errors.ClosureWarning`).
     """
@@ -207,16 +250,25 @@ def relaxed_membrane(rom, structure, D, *, max_fit_residual=MAX_FIT_RESIDUAL):
     alpha_fit, info = relaxation_factor(poly, structure, groups, rom.V, rom.W, r_flat, f0, K, D)
     alpha = min(max(alpha_fit, 0.0), 1.0)
     polynomial = fit_res <= max_fit_residual
+    margin, unbounded = ray_margin(poly, alpha, K)
     info.update(alpha_fitted=alpha_fit, polynomial_fit_residual=fit_res, groups=list(groups),
-                coefficients=int(len(poly.coef)), applied=bool(polynomial and alpha > 0))
-    if polynomial and not alpha > 0:
-        info["reason"] = (f"the plant keeps none of the membrane's nonlinearity along these "
-                          f"shapes (alpha fitted {alpha_fit:.3g}, clipped to 0)")
-    elif not polynomial:
+                coefficients=int(len(poly.coef)), ray_margin=margin,
+                directions_not_rising=unbounded,
+                applied=bool(polynomial and alpha > 0 and margin > 0))
+    if not polynomial:
         info["reason"] = (f"the membrane's energy along the shapes is not a polynomial at the "
                           f"training amplitudes: the cubic + quartic fit leaves "
                           f"{100 * fit_res:.2g} % of its force (> {100 * max_fit_residual:.2g} "
                           f"%; wrinkled triangles switching regime)")
+    elif not alpha > 0:
+        info["reason"] = (f"the plant keeps none of the membrane's nonlinearity along these "
+                          f"shapes (alpha fitted {alpha_fit:.3g}, clipped to 0)")
+    elif not margin > 0:
+        info["reason"] = (f"the relaxed potential does not rise along every direction from the "
+                          f"equilibrium: along {100 * unbounded:.2g} % of the sampled "
+                          f"directions its cubic part outweighs the quartic (ray margin "
+                          f"{margin:.2g}; e.g. a film billowed by solar pressure), so the "
+                          f"model could run off there")
     return RelaxedMembrane(poly, alpha, info)
 
 
