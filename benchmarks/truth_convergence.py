@@ -55,8 +55,9 @@ ap.add_argument("--figure", default=None,
 ap.add_argument("--out", default=str(Path(__file__).parent / "results" /
                                      "truth_convergence.json"))
 args = ap.parse_args()
-if len(args.steps) < 2:
-    ap.error("--steps needs at least two steps")
+if len(args.steps) < 2 or any(b >= a for a, b in zip(args.steps, args.steps[1:])):
+    ap.error(f"--steps needs at least two steps, finest last (strictly decreasing), got "
+             f"{args.steps}")
 
 cache = str(cache_dir() / "runs")
 T = args.t_final
@@ -125,7 +126,7 @@ for sc in scenarios:
     h2 = args.steps[-2] if args.sensitivity_step is None else args.sensitivity_step
     if h2 not in runs:
         runs[h2] = rates(plant_at(h2), scenarios, roms)
-    key = "torque" if sc["type"] == "pulse" else "deg"
+    key = ("value" if "value" in sc else "torque") if sc["type"] == "pulse" else "deg"
     row["sensitivity"] = []
     perts = [dict(sc, name=f"{name} x (1 + {eps:g})", **{key: sc[key] * (1.0 + eps)})
              for eps in args.perturb]

@@ -61,6 +61,12 @@ kw = dict(t_train=args.t_train, magnitude=0.05, cache=args.cache, executor=execu
           progress=True, frame=args.frame)
 if args.membrane != "linear" and args.frame != "film":
     ap.error(f"--membrane {args.membrane} needs --frame film")
+if args.membrane == "relaxed":
+    from sailctrl.reduction.closure import MAX_SHAPES
+    big = [k for k in args.balanced + args.pod if k > MAX_SHAPES]
+    if big:      # said before any model is built (the closure is fitted up to MAX_SHAPES)
+        ap.error(f"--membrane relaxed: the closure is fitted for up to {MAX_SHAPES} shapes; "
+                 f"drop the orders {big} (e.g. --pod 6 12)")
 if args.membrane == "nonlinear":
     kw["linear_groups"] = ()
 elif args.frame == "film":

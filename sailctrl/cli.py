@@ -60,6 +60,10 @@ def _cmd_reduce_hub(args, plant):
     reference = None
     if args.truth_dt is not None:
         from .models import load_model
+        step = (getattr(plant, "integrator_options", None) or {}).get("max_step")
+        if step is not None and not args.truth_dt < step:
+            raise SystemExit(f"sailctrl reduce: --truth-dt must be finer than the plant's own "
+                             f"step ({step:g} s), got {args.truth_dt:g}")
         reference = load_model(args.model, **{**_overrides(args.set),
                                               "simulation.dt": args.truth_dt})
     summary = hub_reduce_job(plant, args.out, order=args.order, method=args.method,
@@ -80,12 +84,14 @@ def _cmd_reduce_hub(args, plant):
     if summary["hsv_normalized"]:
         norm = summary["hsv_normalized"]
         print("normalized Hankel values: " + ", ".join(f"{v:.4f}" for v in norm[:6]) + " ...")
-    truth = summary["held_out"]["truth"]["dt_s"]
+    step_txt = (lambda v: "?" if v is None else f"{v:g}")  # noqa: E731
+    truth = step_txt(summary["held_out"]["truth"]["dt_s"])
     for name, sc in summary["held_out"]["scenarios"].items():
         if "reference" in sc:
             r = held_out_text(sc["reference"]["plant_vs_reference"])
-            print(f"  {name}, the full plant at its {summary['held_out']['plant_step']['dt_s']:g}"
-                  f" s step against its {truth:g} s truth: NRMSE hub rates {r['rates']} "
+            print(f"  {name}, the full plant at its "
+                  f"{step_txt(summary['held_out']['plant_step']['dt_s'])} s step against its "
+                  f"{truth} s truth: NRMSE hub rates {r['rates']} "
                   f"(within 2 % for {r['within_2pct']}), nutation {r['nutation']}, tips "
                   f"{r['tips']}{r['note']}")
         for label, e in sc.items():

@@ -229,6 +229,17 @@ def test_ray_margin_is_the_condition_for_no_second_equilibrium():
     assert m == pytest.approx(-1.0) and frac == pytest.approx(0.5, abs=0.02)
     with pytest.raises(ShapeError, match="K must be 2 x 2"):
         ray_margin(MembranePolynomial([1.0, 1.0], coef), 0.3, np.eye(3))
+    # the edge cases: a falling quadratic never rises (even where E4 < 0 makes the numerator
+    # positive); alpha = 0 is Q / 2 whatever the polynomial; no polynomial at all is Q / 2
+    quartic_down = MembranePolynomial([1.0], [0.0, -1.0])
+    assert ray_margin(quartic_down, 0.5, [[-1.0]]) == (-1.0, 1.0)
+    assert ray_margin(quartic_down, 0.0, [[1.0]]) == (1.0, 0.0)
+    assert ray_margin(MembranePolynomial([1.0], [0.0, 0.0]), 0.5, [[1.0]]) == (1.0, 0.0)
+    for bad in (-0.1, float("nan"), True, "0.3"):
+        with pytest.raises(ParameterError, match="alpha must be a finite number >= 0"):
+            ray_margin(quartic_down, bad, [[1.0]])
+    with pytest.raises(ParameterError, match="n_directions"):
+        ray_margin(quartic_down, 0.5, [[1.0]], n_directions=-5)
 
 
 def test_closure_is_not_applied_where_the_membrane_is_not_a_polynomial(monkeypatch, tmp_path):

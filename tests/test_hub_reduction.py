@@ -138,7 +138,9 @@ def test_held_out_against_a_reference_plant(coarse):
     same = held_out_comparison(plant, {"bt": bt.rom}, sc, reference=plant, **kw)
     pv = same["scenarios"]["nut"]["reference"]["plant_vs_reference"]
     assert pv["nrmse_rates"] == 0.0 and pv["complete"] and pv["compared_until_s"] == 40.0
-    assert same["scenarios"]["nut"]["bt"]["nrmse"] == plain["scenarios"]["nut"]["bt"]["nrmse"]
+    timing = {"wall_s", "wall_s_min", "prepare_s", "cost_ratio"}
+    assert ({k: v for k, v in same["scenarios"]["nut"]["bt"].items() if k not in timing}
+            == {k: v for k, v in plain["scenarios"]["nut"]["bt"].items() if k not in timing})
     half = sailctrl.load_model("ikaros", **{"mesh.n": 2, "simulation.dt": 0.25})
     cmp = held_out_comparison(plant, {"bt": bt.rom}, sc, reference=half, **kw)
     e, ser = cmp["scenarios"]["nut"], cmp["series"]["nut"]
@@ -152,6 +154,12 @@ def test_held_out_against_a_reference_plant(coarse):
     assert e["bt"]["cost_ratio"] == pytest.approx(e["full_wall_s"] / e["bt"]["wall_s"])
     with pytest.raises(ValueError, match="reference must be the same plant"):
         held_out_comparison(plant, {}, sc, reference=sailctrl.load_model("rods5"), **kw)
+    # another sail with the same structure and equilibrium (solar pressure does not move it)
+    srp = sailctrl.load_model("ikaros", **{"mesh.n": 2, "srp.enabled": True})
+    with pytest.raises(ValueError, match=r"in \[simulation\] only .* differs in srp.enabled"):
+        held_out_comparison(plant, {}, sc, reference=srp, **kw)
+    with pytest.raises(ValueError, match="labels \\['plant'\\] are taken"):
+        held_out_comparison(plant, {"plant": bt.rom}, sc, **kw)
 
 
 def test_saved_hub_model_reloads_and_maps_full_states(coarse, tmp_path):
@@ -205,10 +213,12 @@ def test_sailctrl_reduce_names_a_bad_truth_step(tmp_path):
     refused with the option named, before anything runs or is written."""
     for model, dt, says in (("ikaros", "-0.25", "--truth-dt must be a positive step"),
                             ("ikaros", "nan", "--truth-dt must be a positive step"),
+                            ("ikaros", "0.5", "must be finer than the plant's own step (0.5 s)"),
                             ("rods5", "0.1", "--truth-dt is for hub-frame models")):
         out = tmp_path / f"{model}{dt}"
-        res = subprocess.run([sys.executable, "-m", "sailctrl", "reduce", model, "--truth-dt",
-                              dt, "--out", str(out), "--quiet"],
+        extra = ["--set", "mesh.n=2"] if model == "ikaros" else []
+        res = subprocess.run([sys.executable, "-m", "sailctrl", "reduce", model, *extra,
+                              "--truth-dt", dt, "--out", str(out), "--quiet"],
                              capture_output=True, text=True, timeout=300)
         assert res.returncode != 0 and says in res.stderr, res.stderr[-1000:]
         assert not out.exists()

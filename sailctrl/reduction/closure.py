@@ -31,7 +31,7 @@ from math import comb
 
 import numpy as np
 
-from ..errors import ParameterError, ShapeError
+from ..errors import ParameterError, ShapeError, positive_int
 
 __all__ = ["MembranePolynomial", "RelaxedMembrane", "group_forces", "ray_margin",
            "relaxation_factor", "relaxed_membrane", "MAX_SHAPES"]
@@ -193,6 +193,12 @@ def ray_margin(polynomial, alpha, K, *, n_directions=20000, seed=0):
     ``(16 E4 Q - 9 alpha E3^2) / (16 |E4 Q| + 9 alpha E3^2)`` (in [-1, 1]; > 0: rising on
     every sampled ray) and the fraction of directions where it is <= 0.
 
+    A direction with ``Q <= 0`` does not rise (margin -1), nor does a non-finite one; with
+    ``alpha = 0`` the potential is ``Q / 2`` (margin +1 where ``Q > 0``).  Sampled, not
+    proved: a cone narrower than the sampling can be missed (the measured bad regions held
+    0.1 % of the directions, ~20 samples).  ``K`` is the membrane's own stiffness: the
+    tethers' and the rotating frame's terms are not in it.
+
     Measured: default sail 0.71-0.88 (6 / 12 balanced, 6 POD shapes); with solar pressure
     (billowed film, Sun 17 deg off the axis) -1 on 0.1 % of the directions, and those models
     ran off along them (``eta`` 100-8000x its training RMS within 80 s).
@@ -201,15 +207,25 @@ def ray_margin(polynomial, alpha, K, *, n_directions=20000, seed=0):
     k = polynomial.k
     if K.shape != (k, k):
         raise ShapeError(f"K must be {k} x {k} (one row per shape), got {K.shape}")
+    try:
+        a = float(alpha)
+    except (TypeError, ValueError):
+        a = float("nan")
+    if isinstance(alpha, (bool, str)) or not (np.isfinite(a) and a >= 0):
+        raise ParameterError(f"alpha must be a finite number >= 0, got {alpha!r}")
+    n_directions = positive_int("n_directions", n_directions)
     rng = np.random.default_rng(seed)
-    U = rng.standard_normal((int(n_directions), k)) * polynomial.scale
+    U = rng.standard_normal((n_directions, k)) * polynomial.scale
     U = np.vstack([np.diag(polynomial.scale), U])              # the shapes themselves too
     U /= np.linalg.norm(U, axis=1)[:, None]
     e3, e4 = polynomial.homogeneous_parts(U)
     Q = np.einsum("si,ij,sj->s", U, K, U)
-    num = 16.0 * e4 * Q - 9.0 * float(alpha) * e3 ** 2
-    den = 16.0 * np.abs(e4 * Q) + 9.0 * abs(float(alpha)) * e3 ** 2
-    m = np.where(den > 0, num / np.where(den > 0, den, 1.0), np.sign(Q))
+    with np.errstate(invalid="ignore", over="ignore"):
+        num = 16.0 * e4 * Q - 9.0 * a * e3 ** 2
+        den = 16.0 * np.abs(e4 * Q) + 9.0 * a * e3 ** 2
+        # den = 0 with alpha > 0: no cubic and E4 Q = 0 -> Q / 2 along the ray
+        m = np.where(den > 0, num / np.where(den > 0, den, 1.0), 1.0) if a > 0 else np.ones_like(Q)
+    m = np.where((Q > 0) & np.isfinite(m) & np.isfinite(Q), m, -1.0)
     return float(m.min()), float(np.mean(m <= 0))
 
 
@@ -250,7 +266,7 @@ def relaxed_membrane(rom, structure, D, *, max_fit_residual=MAX_FIT_RESIDUAL):
     alpha_fit, info = relaxation_factor(poly, structure, groups, rom.V, rom.W, r_flat, f0, K, D)
     alpha = min(max(alpha_fit, 0.0), 1.0)
     polynomial = fit_res <= max_fit_residual
-    margin, unbounded = ray_margin(poly, alpha, K)
+    margin, unbounded = ray_margin(poly, alpha, K) if polynomial and alpha > 0 else (None, None)
     info.update(alpha_fitted=alpha_fit, polynomial_fit_residual=fit_res, groups=list(groups),
                 coefficients=int(len(poly.coef)), ray_margin=margin,
                 directions_not_rising=unbounded,

@@ -653,15 +653,22 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
     from ..simulation import simulate
     repeats = positive_int("repeats", repeats)
     scenarios = default_scenarios(plant, t_final) if scenarios is None else scenarios
+    taken = sorted({"t", "full", "plant", "reference"} & set(roms))
+    if taken:
+        raise ParameterError(f"roms: the labels {taken} are taken by the comparison's own "
+                             "series and entries; name the models otherwise")
     if reference is not None:
         _check_reference(plant, reference)
     full_len = int(round(t_final / dt)) + 1
     tasks = [_task(plant, plant_digest(plant), sc, t_final, dt, 10 ** 9) for sc in scenarios]
-    ref_tasks = [] if reference is None else [
+    same = reference is not None and plant_digest(reference) == plant_digest(plant)
+    ref_tasks = [] if reference is None or same else [
         _task(reference, plant_digest(reference), sc, t_final, dt, 10 ** 9) for sc in scenarios]
     runs = run_cached(full_run, tasks + ref_tasks, cache, executor, progress,
                       "held-out full runs")
-    fulls, refs = runs[:len(tasks)], runs[len(tasks):] or [None] * len(tasks)
+    # a reference identical to the plant: its runs are the plant's (not computed twice)
+    fulls = runs[:len(tasks)]
+    refs = fulls if same else (runs[len(tasks):] or [None] * len(tasks))
     yi = [plant.output_labels.index(c) for c in COMPARED]
     # a reduced model's first run compiles its step (gcc, once per model, cached on disk):
     # done here, so the wall times compared are those of the runs
@@ -734,9 +741,33 @@ def _check_reference(plant, reference):
             f"structure, inputs and outputs); got {getattr(reference, 'name', reference)!r} "
             f"({getattr(getattr(reference, 'structure', None), 'ndof', '?')} DOF) for "
             f"{plant.name!r} ({plant.structure.ndof} DOF)")
+    # another step, not another sail: the configurations may differ in how they are
+    # integrated (and named, described, reduced) only
+    ca, cb = getattr(plant, "config", None), getattr(reference, "config", None)
+    if isinstance(ca, dict) and isinstance(cb, dict):
+        free = {"simulation", "reduction", "name", "description"}
+        diff = sorted(_config_differences({k: v for k, v in ca.items() if k not in free},
+                                          {k: v for k, v in cb.items() if k not in free}))
+        if diff:
+            raise ParameterError(f"reference must differ from {plant.name!r} in [simulation] "
+                                 f"only (another step, not another sail); it differs in "
+                                 f"{', '.join(diff[:8])}{' ...' if len(diff) > 8 else ''}")
     if np.max(np.abs(reference.x_eq - plant.x_eq)) > 1e-9 * max(np.max(np.abs(plant.x_eq)), 1.0):
         raise ParameterError(f"reference: its equilibrium differs from {plant.name!r}'s "
                              "(another sail, not another step)")
+
+
+def _config_differences(a, b, prefix=""):
+    """Dotted keys where two nested configuration dicts differ."""
+    out = []
+    for key in set(a) | set(b):
+        va, vb = a.get(key), b.get(key)
+        if isinstance(va, dict) and isinstance(vb, dict):
+            out += _config_differences(va, vb, f"{prefix}{key}.")
+        elif json.dumps(va, sort_keys=True, default=str) != json.dumps(vb, sort_keys=True,
+                                                                       default=str):
+            out.append(f"{prefix}{key}")
+    return out
 
 
 def _held_out_metrics(t, y, y_ref, dt, full_len):
