@@ -33,7 +33,7 @@ import numpy as np
 import sailctrl
 from _results import write_result
 from sailctrl.compile import cache_dir
-from sailctrl.pipeline import nrmse, nrmse_horizon
+from sailctrl.pipeline import nrmse, nrmse_horizon, running_nrmse
 from sailctrl.reduction.hub_pipeline import (default_scenarios, held_out_comparison,
                                              hub_frame_reduction)
 
@@ -155,14 +155,10 @@ for sc in scenarios:
 write_result(result, args.out)
 
 
-def running_nrmse(t, y, y_ref):
+def worst_running_nrmse(t, y, y_ref):
     """Hub-rate NRMSE over [0, t_k] (worst of the three rates), as nrmse_horizon judges it."""
     n = min(len(y), len(y_ref))
-    y, y_ref = y[:n], y_ref[:n]
-    ms = np.cumsum((y - y_ref) ** 2, axis=0) / np.arange(1, n + 1)[:, None]
-    span = np.maximum.accumulate(y_ref, axis=0) - np.minimum.accumulate(y_ref, axis=0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return t[:n], np.max(np.sqrt(ms) / span, axis=1)
+    return t[:n], np.max(running_nrmse(y[:n], y_ref[:n]), axis=1)
 
 
 import matplotlib  # noqa: E402
@@ -173,7 +169,7 @@ fig, axes = plt.subplots(1, len(curves), figsize=(4.2 * len(curves), 3.8), squee
                          sharey=True)
 for ax, (name, cs) in zip(axes[0], curves.items()):
     for label, t, y, y_ref in cs:
-        tt, e = running_nrmse(t, y, y_ref)
+        tt, e = worst_running_nrmse(t, y, y_ref)
         keep = tt >= 100.0
         ax.semilogy(tt[keep], e[keep], lw=1.2, label=label,
                     ls="-" if label.startswith("plant") else "--" if " x (1 + " in label

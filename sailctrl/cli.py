@@ -53,14 +53,14 @@ def _executor(args):
 
 
 def _cmd_reduce_hub(args, plant):
-    from .reduction.hub_job import hub_reduce_job
+    from .reduction.hub_job import _step_of, hub_reduce_job
     from .reduction.hub_pipeline import held_out_text
     if args.tol is not None:
         raise SystemExit("sailctrl reduce: --tol is not supported for hub-frame models; give --order")
     reference = None
     if args.truth_dt is not None:
         from .models import load_model
-        step = (getattr(plant, "integrator_options", None) or {}).get("max_step")
+        step = _step_of(plant)["dt_s"]
         if step is not None and not args.truth_dt < step:
             raise SystemExit(f"sailctrl reduce: --truth-dt must be finer than the plant's own "
                              f"step ({step:g} s), got {args.truth_dt:g}")

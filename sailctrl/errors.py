@@ -8,6 +8,8 @@ model-file key) and the bad value.
 
 from __future__ import annotations
 
+import math
+
 __all__ = [
     "SailctrlError",
     "ShapeError",
@@ -20,6 +22,7 @@ __all__ = [
     "RomFileError",
     "NotSymbolicError",
     "positive_int",
+    "finite_number",
 ]
 
 
@@ -95,3 +98,22 @@ def positive_int(name, value):
     if not ok:
         raise ParameterError(f"{name} must be a positive integer, got {value!r}")
     return int(value)
+
+
+def finite_number(name, value, *, minimum=None, strict=False):
+    """``value`` as a ``float`` when it is a finite real number (not a bool or a string),
+    at least ``minimum`` (above it with ``strict``), else :class:`ParameterError` naming
+    ``name``: "must be a finite number", "a positive number" (``minimum=0, strict=True``) or
+    "a finite number >= minimum"."""
+    try:
+        v = float(value)
+        ok = not isinstance(value, (bool, str)) and math.isfinite(v) and (
+            minimum is None or (v > minimum if strict else v >= minimum))
+    except (TypeError, ValueError, OverflowError):
+        ok = False
+    if not ok:
+        what = ("a finite number" if minimum is None else
+                "a positive number" if minimum == 0 and strict else
+                f"a finite number {'>' if strict else '>='} {minimum:g}")
+        raise ParameterError(f"{name} must be {what}, got {value!r}")
+    return v

@@ -13,12 +13,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import OrderError, ParameterError, ShapeError
+from .errors import OrderError, ParameterError, ShapeError, finite_number
 from .gramians import empirical_gramians, impulse_state
 from .simulation import simulate
 from .systems import operating_point
 
-__all__ = ["nrmse", "nrmse_horizon", "oscillation_mismatch", "impulse_comparison", "reduce_job"]
+__all__ = ["nrmse", "nrmse_horizon", "running_nrmse", "oscillation_mismatch", "impulse_comparison", "reduce_job"]
 
 
 def nrmse(y, y_ref):
@@ -29,6 +29,19 @@ def nrmse(y, y_ref):
     span = np.ptp(y_ref, axis=0)
     rms = np.sqrt(np.mean((y - y_ref) ** 2, axis=0))
     return rms / np.where(span > 0, span, 1.0)
+
+
+def running_nrmse(y, y_ref):
+    """NRMSE over the samples so far, ``(n, m)``: row ``k`` is :func:`nrmse` of rows
+    ``0..k`` with each column normalized by its reference's range so far (``inf`` where
+    that range is still zero and the error is not; 0 where both are)."""
+    y = np.asarray(y, dtype=float)
+    y_ref = np.asarray(y_ref, dtype=float)
+    ms = np.cumsum((y - y_ref) ** 2, axis=0) / np.arange(1, len(y) + 1)[:, None]
+    span = np.maximum.accumulate(y_ref, axis=0) - np.minimum.accumulate(y_ref, axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(span > 0, np.sqrt(ms) / np.where(span > 0, span, 1.0),
+                        np.where(ms > 0, np.inf, 0.0))
 
 
 def nrmse_horizon(t, y, y_ref, *, tol=0.02, t_min=0.0):
@@ -60,21 +73,11 @@ def nrmse_horizon(t, y, y_ref, *, tol=0.02, t_min=0.0):
                          f"shapes {t.shape}, {y.shape} and {y_ref.shape}")
     if np.any(np.diff(t) <= 0):
         raise ShapeError("t must be increasing")
-    for name, v, low in (("tol", tol, "positive"), ("t_min", t_min, "finite")):
-        try:
-            ok = not isinstance(v, (str, bool)) and np.isfinite(float(v)) and (
-                low == "finite" or float(v) > 0)
-        except (TypeError, ValueError):
-            ok = False
-        if not ok:
-            raise ParameterError(f"{name} must be a {low} number, got {v!r}")
+    tol = finite_number("tol", tol, minimum=0, strict=True)
+    t_min = finite_number("t_min", t_min)
     if not len(t):
         return float("inf")
-    ms = np.cumsum((y - y_ref) ** 2, axis=0) / np.arange(1, len(t) + 1)[:, None]
-    span = np.maximum.accumulate(y_ref, axis=0) - np.minimum.accumulate(y_ref, axis=0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        e = np.where(span > 0, np.sqrt(ms) / np.where(span > 0, span, 1.0),
-                     np.where(ms > 0, np.inf, 0.0))
+    e = running_nrmse(y, y_ref)
     # a non-finite error (the model's output went NaN) is out of tolerance
     bad = np.nonzero(~np.all(e <= tol, axis=1) & (t >= t_min))[0]
     return float(t[bad[0]]) if bad.size else float("inf")

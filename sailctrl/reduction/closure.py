@@ -31,7 +31,7 @@ from math import comb
 
 import numpy as np
 
-from ..errors import ParameterError, ShapeError, positive_int
+from ..errors import ParameterError, ShapeError, finite_number, positive_int
 
 __all__ = ["MembranePolynomial", "RelaxedMembrane", "group_forces", "ray_margin",
            "relaxation_factor", "relaxed_membrane", "MAX_SHAPES"]
@@ -207,12 +207,7 @@ def ray_margin(polynomial, alpha, K, *, n_directions=20000, seed=0):
     k = polynomial.k
     if K.shape != (k, k):
         raise ShapeError(f"K must be {k} x {k} (one row per shape), got {K.shape}")
-    try:
-        a = float(alpha)
-    except (TypeError, ValueError):
-        a = float("nan")
-    if isinstance(alpha, (bool, str)) or not (np.isfinite(a) and a >= 0):
-        raise ParameterError(f"alpha must be a finite number >= 0, got {alpha!r}")
+    a = finite_number("alpha", alpha, minimum=0)
     n_directions = positive_int("n_directions", n_directions)
     rng = np.random.default_rng(seed)
     U = rng.standard_normal((n_directions, k)) * polynomial.scale

@@ -660,10 +660,12 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
     if reference is not None:
         _check_reference(plant, reference)
     full_len = int(round(t_final / dt)) + 1
-    tasks = [_task(plant, plant_digest(plant), sc, t_final, dt, 10 ** 9) for sc in scenarios]
-    same = reference is not None and plant_digest(reference) == plant_digest(plant)
+    digest = plant_digest(plant)
+    ref_digest = None if reference is None else plant_digest(reference)
+    tasks = [_task(plant, digest, sc, t_final, dt, 10 ** 9) for sc in scenarios]
+    same = ref_digest == digest
     ref_tasks = [] if reference is None or same else [
-        _task(reference, plant_digest(reference), sc, t_final, dt, 10 ** 9) for sc in scenarios]
+        _task(reference, ref_digest, sc, t_final, dt, 10 ** 9) for sc in scenarios]
     runs = run_cached(full_run, tasks + ref_tasks, cache, executor, progress,
                       "held-out full runs")
     # a reference identical to the plant: its runs are the plant's (not computed twice)
