@@ -92,7 +92,7 @@ result = {"torque_N_m": tq, "t_final_s": T, "dof": base.structure.ndof, "steps":
 series = {}
 for h in args.steps:
     tol = 1e-8 if h == args.steps[-1] else 1e-7
-    plant = sailctrl.load_model("ikaros", **{"simulation.dt": h, "simulation.tol": tol})
+    plant = sailctrl.load_model("ikaros", **{"simulation.dt": h, "simulation.max_step": h, "simulation.tol": tol})
     cmp = held_out_comparison(plant, roms, scenario, t_final=T, dt=1.0, cache=cache,
                               progress=False)
     e = cmp["scenarios"]["pulse_x"]
@@ -127,7 +127,7 @@ if args.variants:
     result["variants"] = {}
     for key, val in [("membrane.damping", 0.001), ("tethers.center_damping", 0.0),
                      ("membrane.wrinkling", False)]:
-        p = sailctrl.load_model("ikaros", **{"simulation.dt": args.steps[1], key: val})
+        p = sailctrl.load_model("ikaros", **{"simulation.dt": args.steps[1], "simulation.max_step": args.steps[1], key: val})
         r = full_run(p, p.x_eq, T, 1.0, pulse=(0, tq, 10.0, 20.0))
         m = oscillation_mismatch(r["t"], r["y"][:, p.output_labels.index("wx")],
                                  ref["full"][:, 0], window=args.window)
@@ -190,7 +190,7 @@ if args.closure:
     result["closure_alpha"] = {k: r.info["closure"]["alpha"] for k, r in reds.items()}
     print("relaxed-membrane alpha:", result["closure_alpha"])
 models = {**roms, **relaxed}
-fine = sailctrl.load_model("ikaros", **{"simulation.dt": args.steps[1], "simulation.tol": 1e-7})
+fine = sailctrl.load_model("ikaros", **{"simulation.dt": args.steps[1], "simulation.max_step": args.steps[1], "simulation.tol": 1e-7})
 if args.backbone:
     result["backbone"] = []
     for a in (0.0025, 0.005, 0.01, 0.02, 0.03):

@@ -50,8 +50,9 @@ ap.add_argument("--membrane", choices=("linear", "relaxed", "nonlinear"), defaul
                 help="the model file's reduction.membrane (default: the file's)")
 ap.add_argument("--truth-dt", type=float, default=None,
                 help="run the full plant of the comparison at this energy-momentum step (s; "
-                     "default the model file's, 0.5; 0.25 is converged to 0.35-0.8 %% on the "
-                     "default sail) - the reduction is built from the default plant either way")
+                     "default the model file's max_step, 0.25 since session 17: converged to "
+                     "0.35-0.8 %% on the default sail) - the reduction is built from the "
+                     "default plant either way")
 ap.add_argument("--c", action="store_true",
                 help="also export the C model, check it against Python and time one right-hand "
                      "side of the compiled library (gcc -O2, portable; a few minutes of gcc)")
@@ -112,7 +113,7 @@ if args.c:
 result = {"dof": plant.ndof, "mesh_n": plant.config["mesh"]["n"], "order": rom.k,
           "method": args.method,
           "reduced_states": rom.nstates, "scenario": sc, "t_final": args.t_final,
-          "truth_dt_s": truth.config["simulation"]["dt"],
+          "truth_dt_s": truth.integrator_options["max_step"],
           "full_wall_s": e["full_wall_s"], "reduced_wall_s": r["wall_s"],
           "reduced_wall_s_min": r["wall_s_min"], "reduced_repeats": r["repeats"],
           "ratio_full_over_reduced": r["cost_ratio"], "first_reduced_run_s": first,

@@ -59,8 +59,11 @@ def baselines(plant, x0, t):
     return {"t_s": t, **rows}
 
 
-def run(t_final, n=None, nutation=1.0, profile=False, out=None, baseline_t=200.0):
+def run(t_final, n=None, nutation=1.0, profile=False, out=None, baseline_t=200.0,
+        max_step=None):
     over = {} if n is None else {"mesh.n": n}
+    if max_step is not None:
+        over["simulation.max_step"] = max_step
     t0 = time.perf_counter()
     plant = sailctrl.load_model("ikaros", **over)
     t_build = time.perf_counter() - t0
@@ -84,12 +87,14 @@ def run(t_final, n=None, nutation=1.0, profile=False, out=None, baseline_t=200.0
     row = {
         "dof": plant.ndof, "nodes": plant.structure.nnodes, "elements": plant.meta["elements"],
         "mesh_n": plant.config["mesh"]["n"], "t_final": t_final, "dt": res.info["dt"],
+        "max_step": res.info["max_step"],
         "status": res.status, "message": res.message[:300], "samples": len(res.t),
         "build_and_equilibrium_s": t_build, "equilibrium": plant.meta["equilibrium"],
         "kernels_build_or_load_s": t_kernels, "baselines": base,
         "simulate_wall_s": wall, "wall_per_simulated_s": wall / max(res.t[-1], 1e-9),
         "extrapolated_2000s_wall_s": wall / max(res.t[-1], 1e-9) * 2000.0,
-        "newton_per_step": res.info["newton_per_step"], "step_cuts": res.info["step_cuts"],
+        "newton_per_step": res.info["newton_per_step"],
+        "newton_per_sample": res.info["newton_per_sample"], "step_cuts": res.info["step_cuts"],
         "damped_newton_fallbacks": plant.integrator.stats.get("damped", 0),
         "regime_switches": res.info["regime_switches"],
         "energy_rel_drift": float(np.max(np.abs(E - E[0])) / E[0]),
@@ -117,10 +122,14 @@ def main(argv=None):
     ap.add_argument("--profile", action="store_true")
     ap.add_argument("--baseline-t", type=float, default=200.0,
                     help="s simulated with each implementation for the speed ratios (0: skip)")
+    ap.add_argument("--max-step", type=float, default=None,
+                    help="energy-momentum step, s (default the model file's: dt = 0.5 s); samples "
+                         "stay at dt (0.25: results/sail_max_step025.json)")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "sail.json"))
     args = ap.parse_args(argv)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    run(args.t_final, args.n, args.nutation, args.profile, args.out, args.baseline_t)
+    run(args.t_final, args.n, args.nutation, args.profile, args.out, args.baseline_t,
+        args.max_step)
 
 
 if __name__ == "__main__":

@@ -74,7 +74,7 @@ if args.scenarios:
 def plant_at(h):
     # a Newton tolerance below the step's own error: 1e-8 from 0.125 s down (1e-7 above)
     tol = 1e-8 if h <= 0.125 else 1e-7
-    return sailctrl.load_model("ikaros", **{"simulation.dt": h, "simulation.tol": tol})
+    return sailctrl.load_model("ikaros", **{"simulation.dt": h, "simulation.max_step": h, "simulation.tol": tol})
 
 
 def rates(plant, scs, roms=None):

@@ -169,6 +169,8 @@ def validate(data, schema, source="<model>", prefix=""):
                         for i, item in enumerate(items)]
         else:
             value = data.get(key, _MISSING)
+            if value is None and spec.default is None:
+                value = _MISSING        # None (from Python; TOML has none) is the unset default
             if value is _MISSING:
                 if spec.required:
                     raise ModelFileError(f"{where}: missing required key")

@@ -204,6 +204,21 @@ def test_reduction_fits_the_closure_and_the_model_file_chooses_it(tmp_path):
     with pytest.raises(ParameterError, match="frame='film'"):
         hub_frame_reduction(plant, 4, method="pod", closure="relaxed", frame="hub", **kw)
 
+    # a given alpha: the same fitted polynomial, scaled by it; the fit is still reported
+    half = hub_frame_reduction(plant, 4, method="pod", closure_alpha=0.5 * cl["alpha"], **kw)
+    hc = half.info["closure"]
+    assert hc["alpha_source"] == "given" and cl["alpha_source"] == "fitted"
+    assert hc["alpha"] == 0.5 * cl["alpha"] and hc["alpha_fitted"] == cl["alpha_fitted"]
+    eta = z[10:10 + k]
+    assert half.rom.potential(eta) == pytest.approx(0.5 * rom.potential(eta), rel=1e-12)
+    for bad, says in ((1.5, "closure_alpha must be within \\[0, 1\\]"),
+                      (-0.1, "closure_alpha must be a finite number >= 0"),
+                      (float("nan"), "closure_alpha must be a finite number")):
+        with pytest.raises(ParameterError, match=says):
+            hub_frame_reduction(plant, 4, method="pod", closure_alpha=bad, **kw)
+    with pytest.raises(ParameterError, match="closure_alpha=0.3 sets the relaxed closure's"):
+        hub_frame_reduction(plant, 4, method="pod", closure="none", closure_alpha=0.3, **kw)
+
 
 def test_ray_margin_is_the_condition_for_no_second_equilibrium():
     """One shape, ``V = k s^2 / 2 + alpha (c3 s^3 + c4 s^4)``: ``V'`` has a root at ``s != 0``

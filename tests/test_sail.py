@@ -103,6 +103,7 @@ def test_spin_override_and_nutation_initial_state():
     ("srp.rcd_width", 1.0, "srp.rcd_width: reflectivity-control devices act through solar"),
     ("reduction.compare_orders", [12, 0], "reduction.compare_orders: must be >= 1, got 0"),
     ("reduction.compare_orders", ["12"], "reduction.compare_orders: expected numbers, got '12'"),
+    ("simulation.max_step", -0.25, "simulation.max_step: must be > 0, got -0.25"),
 ])
 def test_bad_model_files_name_the_key(key, value, message):
     with pytest.raises(ModelFileError) as info:
@@ -226,6 +227,28 @@ def test_extrapolated_guess_changes_the_iterations_not_the_trajectory():
     (a, ga), (b, gb) = runs
     assert np.max(np.abs(a.x[:, :a.x.shape[1] // 2] - b.x[:, :b.x.shape[1] // 2])) < 1e-9
     assert np.max(np.abs(ga - gb)) > 1e-6
+
+
+def test_max_step_is_the_step_and_dt_the_sample():
+    """Truth: ``simulation.max_step`` sub-steps the sample step ``dt``, so a plant with
+    ``dt = 0.5, max_step = 0.25`` runs the same energy-momentum steps as one with
+    ``dt = 0.25`` (20 s of the coarse sail at 1 deg, sampled at 1 s: equal to the Newton
+    tolerance; bitwise here), and both differ from 0.5 s steps (by 3 cm); a ``dt`` finer than ``max_step`` is the
+    step (``min(dt, max_step)``)."""
+    kw = {**COARSE, "simulation.tol": 1e-10}
+    runs = {}
+    for name, over in {"sub": {"simulation.dt": 0.5, "simulation.max_step": 0.25},
+                       "fine": {"simulation.dt": 0.25, "simulation.max_step": None},
+                       "coarse": {"simulation.dt": 0.5, "simulation.max_step": 0.5}}.items():
+        p = sailctrl.load_model("ikaros", **kw, **{k: v for k, v in over.items() if v})
+        runs[name] = sailctrl.simulate(p, 20.0, dt=1.0, x0=p.initial_state(nutation_deg=1.0))
+        assert runs[name].success, runs[name].message
+    assert p.dt_hint == 0.5
+    q = {k: r.x[:, :r.x.shape[1] // 2] for k, r in runs.items()}
+    assert np.max(np.abs(q["sub"] - q["fine"])) < 1e-8
+    assert np.max(np.abs(q["sub"] - q["coarse"])) > 1e-5
+    p = sailctrl.load_model("ikaros", **COARSE, **{"simulation.dt": 0.1, "simulation.max_step": 0.25})
+    assert p.integrator_options["max_step"] == 0.1 and p.dt_hint == 0.1
 
 
 def test_damped_fallback_converges_or_gives_up_within_its_budget():

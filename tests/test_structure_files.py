@@ -199,6 +199,14 @@ def test_builtin_fe_models():
         sailctrl.load_model("membrane10", **{"membrane.thickness": -5e-6})
     thin = sailctrl.load_model("membrane10", **{"membrane.nx": 2, "membrane.ny": 2})
     assert thin.structure.nnodes == 9
+    # simulation.max_step: the energy-momentum step is min(dt, max_step), dt the sample step
+    assert g1.integrator_options["max_step"] == g1.dt_hint == 1e-3
+    fine = sailctrl.load_model("gossamer_case1", **{"simulation.max_step": 2.5e-4})
+    assert fine.integrator_options["max_step"] == 2.5e-4 and fine.dt_hint == 1e-3
+    wide = sailctrl.load_model("gossamer_case1", **{"simulation.max_step": 1.0})
+    assert wide.integrator_options["max_step"] == 1e-3
+    with pytest.raises(ModelFileError, match=r"simulation\.max_step: must be > 0, got 0\.0"):
+        sailctrl.load_model("gossamer_case1", **{"simulation.max_step": 0.0})
 
 
 def test_feplant_pickles():

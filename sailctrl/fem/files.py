@@ -60,7 +60,7 @@ from ..modelfile import validate
 from .membrane import MembraneGroup
 from .rigid import RigidBody, rigid_cluster
 from .schema import (CONSTRAINT, ELEMENT, IMPULSE, INPUT, OUTPUT, REDUCTION, RIGID, SCHEMA,
-                     SIMULATION, TYPE_KEYS)
+                     SIMULATION, TYPE_KEYS, integration_step)
 from .springs import PenaltySprings
 from .structure import InputSpec, OutputSpec, Structure
 from .truss import TrussGroup
@@ -344,7 +344,7 @@ def build(config, source=""):
     s = structure_from_spec(config, source or "<structure>")
     sim = config["simulation"]
     return FEPlant(s, name=config["name"], dt_hint=sim["dt"], meta={"config": config},
-                   spec=config, integrator_options={"tol": sim["tol"], "max_step": sim["dt"]})
+                   spec=config, integrator_options={"tol": sim["tol"], "max_step": integration_step(sim)})
 
 
 def validate_structure(data, source="<structure>"):

@@ -36,11 +36,22 @@ IMPULSE = {
     "t_end": Field(float, default=0.5, positive=True, doc="plot window end, s"),
 }
 SIMULATION = {
-    "dt": Field(float, default=1e-3, positive=True, doc="default (and largest) energy-momentum "
-                "step, s; longer sample intervals are sub-stepped"),
+    "dt": Field(float, default=1e-3, positive=True, doc="default sample step and (unless "
+                "max_step) largest energy-momentum step, s; longer sample intervals are "
+                "sub-stepped"),
     "t_final": Field(float, default=0.5, positive=True, doc="default horizon, s"),
     "tol": Field(float, default=1e-13, positive=True, doc="Newton tolerance (relative displacement)"),
+    "max_step": Field(float, default=None, positive=True,
+                      doc="largest energy-momentum step, s, when finer than dt (default dt)"),
 }
+
+
+def integration_step(sim):
+    """The largest energy-momentum step of a validated ``[simulation]`` table:
+    ``min(dt, max_step)`` (``dt`` when ``max_step`` is not given).  ``dt`` stays the default
+    sample step; a sample interval longer than this step is sub-stepped."""
+    step = sim.get("max_step")
+    return float(sim["dt"]) if step is None else min(float(sim["dt"]), float(step))
 
 ELEMENT = {
     "type": Field(str, choices=("truss", "cable", "membrane"), doc="element family"),

@@ -33,7 +33,7 @@ import numpy as np
 
 from ..errors import ParameterError, ShapeError, finite_number, positive_int
 
-__all__ = ["MembranePolynomial", "RelaxedMembrane", "group_forces", "ray_margin",
+__all__ = ["MembranePolynomial", "RelaxedMembrane", "given_alpha", "group_forces", "ray_margin",
            "relaxation_factor", "relaxed_membrane", "MAX_SHAPES"]
 
 #: Shapes up to which the polynomial is fitted (12 shapes: 1729 coefficients).
@@ -228,7 +228,17 @@ def ray_margin(polynomial, alpha, K, *, n_directions=20000, seed=0):
 MAX_FIT_RESIDUAL = 1e-3
 
 
-def relaxed_membrane(rom, structure, D, *, max_fit_residual=MAX_FIT_RESIDUAL):
+def given_alpha(alpha, name="alpha"):
+    """A closure ``alpha`` given by the user, as a float in [0, 1], else ParameterError naming
+    ``name``."""
+    a = finite_number(name, alpha, minimum=0.0)
+    if a > 1.0:
+        raise ParameterError(f"{name} must be within [0, 1] (the fraction of the membrane's "
+                             f"nonlinearity kept), got {alpha!r}")
+    return a
+
+
+def relaxed_membrane(rom, structure, D, *, max_fit_residual=MAX_FIT_RESIDUAL, alpha=None):
     """:class:`RelaxedMembrane` for a film-frame model with linearized groups, from
     film-frame training snapshots ``D`` (S x ndof).
 
@@ -246,7 +256,13 @@ def relaxed_membrane(rom, structure, D, *, max_fit_residual=MAX_FIT_RESIDUAL):
     ``info['applied']`` is False, with the reason, and the caller should
     keep the model without the closure (:func:`~sailctrl.reduction.hub_pipeline.hub_frame_reduction`
     does, with a :class:`~sailctrl.errors.ClosureWarning`).
+
+    ``alpha`` (in [0, 1]) is used instead of the fit (which is still reported,
+    ``info['alpha_source']`` says which): the fit explains little of the projected force
+    (relative residual 0.7-0.9 on the default sail) and moves with the training runs'
+    integration step (0.29 from 0.5 s steps, 0.46 from 0.25 s; README "Time step").
     """
+    alpha = None if alpha is None else given_alpha(alpha)
     from .film_frame import film_reference
     lt = getattr(rom, "linear_terms", None)
     if not lt:
@@ -259,7 +275,8 @@ def relaxed_membrane(rom, structure, D, *, max_fit_residual=MAX_FIT_RESIDUAL):
     D = np.atleast_2d(np.asarray(D, float))
     poly, fit_res = MembranePolynomial.fit(structure, groups, rom.V, r_flat, f0, K, D @ rom.W)
     alpha_fit, info = relaxation_factor(poly, structure, groups, rom.V, rom.W, r_flat, f0, K, D)
-    alpha = min(max(alpha_fit, 0.0), 1.0)
+    info["alpha_source"] = "fitted" if alpha is None else "given"
+    alpha = min(max(alpha_fit, 0.0), 1.0) if alpha is None else alpha
     polynomial = fit_res <= max_fit_residual
     margin, unbounded = ray_margin(poly, alpha, K) if polynomial and alpha > 0 else (None, None)
     info.update(alpha_fitted=alpha_fit, polynomial_fit_residual=fit_res, groups=list(groups),
@@ -272,7 +289,8 @@ def relaxed_membrane(rom, structure, D, *, max_fit_residual=MAX_FIT_RESIDUAL):
                           f"{100 * fit_res:.2g} % of its force (> {100 * max_fit_residual:.2g} "
                           f"%; wrinkled triangles switching regime)")
     elif not alpha > 0:
-        info["reason"] = (f"the plant keeps none of the membrane's nonlinearity along these "
+        info["reason"] = ("alpha = 0 was given" if info["alpha_source"] == "given" else
+                          f"the plant keeps none of the membrane's nonlinearity along these "
                           f"shapes (alpha fitted {alpha_fit:.3g}, clipped to 0)")
     elif not margin > 0:
         info["reason"] = (f"the relaxed potential does not rise along every direction from the "

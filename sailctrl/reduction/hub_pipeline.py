@@ -45,7 +45,7 @@ import numpy as np
 from ..errors import ClosureWarning, OrderError, ParameterError, positive_int
 from ..gramians import _trapezoid_weights
 from ..runcache import RunCache, array_digest, run_cached
-from .closure import MAX_SHAPES, relaxed_membrane
+from .closure import MAX_SHAPES, given_alpha, relaxed_membrane
 from .floating import FloatingFrameModel, hub_frame, hub_nodes
 
 __all__ = ["HubFrameReduction", "hub_frame_reduction", "held_out_comparison", "full_run",
@@ -63,6 +63,10 @@ def plant_digest(plant):
     if isinstance(cfg, dict):
         # how a plant is reduced is not the plant: runs keep their key across reduction settings
         cfg = {k: v for k, v in cfg.items() if k != "reduction"}
+        sim = cfg.get("simulation")
+        if isinstance(sim, dict) and sim.get("max_step", 0) is None:
+            # an unset max_step (session 17's key) leaves the keys of earlier runs as they were
+            cfg["simulation"] = {k: v for k, v in sim.items() if k != "max_step"}
     text = json.dumps({"class": type(plant).__name__, "config": cfg, "integrator": REVISION},
                       sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
@@ -259,7 +263,7 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
                         magnitude=None, n_obs=None, obs_scale=0.02, t_obs=None,
                         hyper_tol=2e-3, hyper=True, n_snapshots=80, cache=None,
                         executor=None, progress=True, run_budget_s=None, frame="film",
-                        linear_groups=None, closure=None):
+                        linear_groups=None, closure=None, closure_alpha=None):
     """Reduce a spinning finite-element plant in its hub frame (see module docstring).
 
     Parameters
@@ -339,6 +343,11 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         the membrane's energy along the shapes is not a polynomial at the training
         amplitudes (wrinkled triangles switching regime) or alpha comes out at 0; the model
         file's choice is also skipped that way above 12 shapes or without a linearized group.
+    closure_alpha : float, optional
+        The relaxed closure's ``alpha`` (in [0, 1]) instead of the fit (still reported,
+        ``info["closure"]["alpha_fitted"]``); needs the relaxed closure (given or the model
+        file's).  The fit explains little of the projected membrane force and moves with the
+        training runs' integration step (README "Time step").
 
     Returns
     -------
@@ -370,6 +379,11 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     if closure not in (None, "none", "relaxed"):
         raise ParameterError(f"closure must be None, 'none' or 'relaxed', got {closure!r}")
     closure = None if closure == "none" else closure
+    if closure_alpha is not None:
+        closure_alpha = given_alpha(closure_alpha, "closure_alpha")
+        if closure != "relaxed":
+            raise ParameterError(f"closure_alpha={closure_alpha!r} sets the relaxed closure's "
+                                 f"alpha: give closure='relaxed' (got closure={closure!r})")
     if closure and not closure_from_file and order > MAX_SHAPES:
         raise ParameterError(f"closure='relaxed' is fitted for up to {MAX_SHAPES} shapes, got "
                              f"order {order}; give closure='none' or a lower order")
@@ -545,7 +559,7 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
             info["closure"] = {"kind": "relaxed_membrane", "applied": False, "reason": skip[1]}
         elif closure == "relaxed":
             t1 = time.perf_counter()
-            pot = relaxed_membrane(rom, s, D)
+            pot = relaxed_membrane(rom, s, D, alpha=closure_alpha)
             info["closure"] = pot.describe()
             if pot.info["applied"]:
                 rom = FilmFrameModel(*args, potential=pot, **kw)

@@ -106,10 +106,12 @@ def _unit3(v):
 
 SIMULATION = {
     "dt": Field(float, default=1.0, positive=True,
-                doc="default sample step and largest energy-momentum step, s"),
+                doc="default sample step (and largest energy-momentum step unless max_step), s"),
     "t_final": Field(float, default=2000.0, positive=True, doc="default horizon, s"),
     "tol": Field(float, default=1e-7, positive=True,
                  doc="Newton tolerance of the energy-momentum step (relative displacement)"),
+    "max_step": Field(float, default=None, positive=True,
+                      doc="largest energy-momentum step, s, when finer than dt (default dt)"),
 }
 
 SCHEMA = {
@@ -360,8 +362,8 @@ def sail_spec(cfg, source="<solar_sail>"):
                    "nodes": geo.anchor.tolist(), "stiffness": kpen}],
         "input": [{"name": f"t{a}", "rigid": "hub", "axis": ax}
                   for a, ax in zip("xyz", ([1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]))],
-        "simulation": {"dt": cfg["simulation"]["dt"], "t_final": cfg["simulation"]["t_final"],
-                       "tol": cfg["simulation"]["tol"]},
+        "simulation": {k: cfg["simulation"][k] for k in ("dt", "t_final", "tol", "max_step")
+                       if cfg["simulation"][k] is not None},
         "reduction": cfg["reduction"], "impulse": cfg["impulse"],
     }
     if hub["cluster_radius"] is not None:

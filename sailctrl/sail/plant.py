@@ -48,6 +48,7 @@ from ..errors import ParameterError, ShapeError
 from ..fem.backend import CASADI
 from ..fem.membrane import membrane_energy, membrane_strain
 from ..fem.plant import FEPlant
+from ..fem.schema import integration_step
 from ..fem.truss import truss_energy, truss_strain
 from ..integrate.energy_momentum import EnergyMomentumIntegrator, _NewtonFailure
 from ..systems import SymbolicSystem, check_vector
@@ -317,7 +318,8 @@ class SailPlant(FEPlant):
         self.source = source
         self._spec = None
         sim = config["simulation"]
-        self.integrator_options = {"tol": sim["tol"], "max_step": sim["dt"], "max_iter": 12}
+        self.integrator_options = {"tol": sim["tol"], "max_step": integration_step(sim),
+                                   "max_iter": 12}
         self.omega = config["spin"]["rate_rpm"] * 2 * np.pi / 60.0
         self.hub = s.rigid_bodies[0]
         #: the hub cluster and the tether anchors bound to it (one rigid body)
@@ -668,10 +670,13 @@ class SailPlant(FEPlant):
         last = nsteps + 1 if good.all() else int(np.argmin(good))
         X, U, t = X[:last], U[:last], t[:last]
         Y = self.outputs(X, U) if last else np.zeros((0, len(OUTPUTS)))
+        per_sample = float(iters[:max(last - 1, 1)].mean()) if nsteps else 0.0
+        substeps = 1 if integ.max_step is None else max(1, int(np.ceil(dt / integ.max_step - 1e-9)))
         info = {"method": "energy-momentum (implicit midpoint, strain-space discrete gradient)",
-                "dt": dt, "max_step": integ.max_step, "tol": integ.tol, "wall_s": wall,
+                "dt": dt, "max_step": integ.max_step, "substeps": substeps, "tol": integ.tol, "wall_s": wall,
                 "newton_iterations": int(iters.sum()),
-                "newton_per_step": float(iters[:max(last - 1, 1)].mean()) if nsteps else 0.0,
+                "newton_per_sample": per_sample,
+                "newton_per_step": per_sample / substeps,
                 "step_cuts": integ.stats["cuts"] - stats0["cuts"],
                 "gonzalez": integ.stats["gonzalez"] - stats0["gonzalez"],
                 "regime_switches": integ.stats["switches"] - stats0["switches"],
