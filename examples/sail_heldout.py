@@ -95,8 +95,11 @@ if mid:
     builds[f"{method[:3]}{mid}_ecsw"] = {"wall_s": time.perf_counter() - t0,
                                          "timings": red.timings, "ecsw": red.info.get("ecsw")}
 scen = default_scenarios(plant, args.t_final)
+# the reduced runs' self-check (each repeated at 4x its substeps) costs 4x a reduced run:
+# milliseconds for the linearized / relaxed membrane, minutes for the nonlinear one
 out = held_out_comparison(plant, roms, scen, t_final=args.t_final, dt=1.0, cache=args.cache,
-                          executor=executor)
+                          executor=executor,
+                          self_check=None if args.membrane == "nonlinear" else 4)
 report = {"mesh_n": args.mesh, "frame": args.frame, "membrane": args.membrane, "dof": plant.ndof, "t_final": args.t_final,
           "t_train": args.t_train, "builds": builds, "scenarios": out["scenarios"],
           "outputs": COMPARED}

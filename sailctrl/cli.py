@@ -99,7 +99,8 @@ def _cmd_reduce_hub(args, plant):
                 r = held_out_text(e)
                 print(f"  {name}, {label}: NRMSE hub rates {r['rates']} (within 2 % for "
                       f"{r['within_2pct']}), nutation {r['nutation']}, tips {r['tips']}, "
-                      f"cost ratio {r['cost']}{r['note']}")
+                      f"cost ratio {r['cost']}{r['note']}; its own hub rates move "
+                      f"{r['self']}")
     print(f"wrote the reduced model in {out} (sailctrl.load_rom('{out}')), {out / 'hankel_values.png'}, "
           f"held-out plots, {out / 'summary.json'}; full-order runs cached in {out / 'runs'}")
 

@@ -266,6 +266,12 @@ class CasadiRK:
         out._automatic = True
         return out
 
+    def with_substeps(self, substeps):
+        """The same scheme at ``substeps`` fixed substeps per sample (a self-check of a run:
+        :func:`~sailctrl.reduction.hub_pipeline.held_out_comparison`)."""
+        return CasadiRK(self.method, positive_int("substeps", substeps), self.compile,
+                        self.target)
+
     def prepare(self, sys, dt, nsteps, x_eq, u_eq):
         n, m = sys.nstates, sys.ninputs
         substeps = self.substeps or auto_substeps(sys, x_eq, u_eq, dt, self.target)
@@ -341,6 +347,11 @@ class ImplicitMidpoint:
         self.compile = compile
         self.compile_limit = int(compile_limit)
         self.used_substeps = self.substeps
+
+    def with_substeps(self, substeps):
+        """The same scheme (tolerance, Newton settings) at ``substeps`` steps per sample."""
+        return ImplicitMidpoint(substeps, self.tol, self.max_iter, self.refresh, self.compile,
+                                self.compile_limit, self.max_cuts)
 
     def _functions(self, sys):
         n, m = sys.nstates, sys.ninputs

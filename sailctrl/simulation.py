@@ -92,7 +92,10 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
         a callable is evaluated at every sample from the current output
         (feedback) and held until the next.
     substeps : int, optional
-        Runge-Kutta steps per sample (default from the spectral radius at ``x0``).
+        Steps per sample of the system's own scheme (its ``integrator_hint``, e.g. a
+        film-frame model's RK4; DOP853 for a system without one); default from the
+        spectral radius at ``x0``.  (Before session 17 a given ``substeps`` switched every
+        symbolic system to DOP853.)
     integrator : strategy, optional
         Time integration of symbolic systems:
         :class:`~sailctrl.integrate_batch.CasadiRK` (fixed-step DOP853, the
@@ -162,8 +165,11 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
     if is_symbolic(sys):
         # a system may name its own scheme (stiff reduced models: implicit midpoint)
         integ = integrator
+        hint = getattr(sys, "integrator_hint", None)
         if integ is None and substeps is None:
-            integ = getattr(sys, "integrator_hint", None)
+            integ = hint
+        elif integ is None and hasattr(hint, "with_substeps"):
+            integ = hint.with_substeps(substeps)    # the system's scheme, at these substeps
         integ = integ if integ is not None else CasadiRK(substeps=substeps)
         method = getattr(integ, "method", method)
         if ufun is None:

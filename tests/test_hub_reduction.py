@@ -125,6 +125,38 @@ def test_held_out_nutation_against_the_full_plant(coarse):
         assert e[label]["nrmse_tips"] <= 0.12
 
 
+def test_held_out_self_check_is_the_run_against_itself_at_more_substeps(coarse):
+    """``self_check``: each reduced run is repeated at 4x (here 3x) its substeps and judged
+    against that run.  Truth: the entry is the NRMSE of the two runs recomputed here, the
+    finer run is RK4 at the stated substeps, and at 0.2 deg RK4's own error is small (under
+    1e-3 of the hub rates' swing); None turns it off; a bad factor is named."""
+    from sailctrl.integrate_batch import CasadiRK
+    from sailctrl.pipeline import nrmse
+    plant, bt, _, cache = coarse
+    sc = [{"name": "nut", "type": "nutation", "deg": 0.2}]
+    kw = dict(t_final=40.0, cache=cache, executor="serial", progress=False)
+    cmp = held_out_comparison(plant, {"bt": bt.rom}, sc, self_check=3, **kw)
+    e, yr = cmp["scenarios"]["nut"]["bt"], cmp["series"]["nut"]["bt"]
+    chk = e["self_check"]
+    assert chk["substeps"] == 3 * e["substeps"] and chk["status"] == 0 and chk["complete"]
+    x0 = bt.rom.reduce_state(plant.initial_state(nutation_deg=0.2))
+    fine = sailctrl.simulate(bt.rom, 40.0, dt=1.0, x0=x0,
+                             integrator=CasadiRK("rk4", substeps=chk["substeps"]))
+    yf = fine.y[:, [bt.rom.output_labels.index(c) for c in COMPARED]]
+    d = nrmse(yr, yf)
+    assert chk["nrmse_rates"] == pytest.approx(d[:3].max(), rel=1e-9)
+    assert chk["nrmse_tips"] == pytest.approx(d[4:].max(), rel=1e-9)
+    assert 0.0 < chk["nrmse_rates"] < 1e-3
+    # simulate(..., substeps=N) keeps the model's own scheme (RK4 here), at N substeps
+    mine = sailctrl.simulate(bt.rom, 40.0, dt=1.0, x0=x0, substeps=chk["substeps"])
+    np.testing.assert_array_equal(mine.x, fine.x)
+    assert mine.info["method"] == "rk4" and mine.info["substeps"] == chk["substeps"]
+    off = held_out_comparison(plant, {"bt": bt.rom}, sc, self_check=None, **kw)
+    assert off["scenarios"]["nut"]["bt"]["self_check"] is None
+    with pytest.raises(ValueError, match="self_check"):
+        held_out_comparison(plant, {"bt": bt.rom}, sc, self_check=-2, **kw)
+
+
 def test_held_out_against_a_reference_plant(coarse):
     """``reference``: the truth of a comparison.  The same plant as reference gives exactly
     the comparison without one and a zero plant-vs-reference error; the plant at half its

@@ -607,13 +607,16 @@ def default_scenarios(plant, t_final=2000.0):
 
 def held_out_text(e):
     """Strings of one model's held-out entry: NRMSE in percent ("-" when not compared), the
-    cost ratio ("-" unless both runs were complete) and a note when a run ended early."""
+    cost ratio ("-" unless both runs were complete), a note when a run ended early and the
+    hub rates' self-check (``self``: the run against itself at more substeps, "-" without)."""
     pct = lambda v: "-" if v is None else f"{100 * v:.1f} %"  # noqa: E731
     cost = e.get("cost_ratio")
     note = "" if e.get("complete", True) else \
         f" (compared to {e.get('compared_until_s', 0):.0f} s: a run ended early)"
     hz = (e.get("rates_horizon_s") or {}).get("2pct")
-    return {"rates": pct(e["nrmse_rates"]), "nutation": pct(e["nrmse_nutation"]),
+    sc = e.get("self_check")
+    return {"self": "-" if not sc else f"{pct(sc['nrmse_rates'])} at {sc['substeps']} substeps",
+            "rates": pct(e["nrmse_rates"]), "nutation": pct(e["nrmse_nutation"]),
             "tips": pct(e["nrmse_tips"]), "cost": "-" if cost is None else f"{cost:.2g}x",
             "within_2pct": "-" if hz is None else (
                 "whole run" if hz >= e.get("compared_until_s", np.inf) else
@@ -622,7 +625,8 @@ def held_out_text(e):
 
 
 def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, cache=None,
-                        executor=None, progress=True, repeats=1, reference=None):
+                        executor=None, progress=True, repeats=1, reference=None,
+                        self_check=4):
     """Full plant vs reduced models on scenarios the reduction did not see.
 
     Parameters
@@ -645,6 +649,13 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
         sail's 0.5 s step moves the hub rates by 2-4 % after small pulses and nutations, by
         10-20 % at 0.1 N m and 5 deg; README).  Its runs are what the reduced models and
         ``plant`` are compared against; the cost ratios stay against ``plant``.
+    self_check : int or None
+        Each reduced run is repeated at this many times the substeps it took (default 4;
+        None or 0: not), and the run is reported against that one (``self_check``): where a
+        reduced model's own trajectory moves with its time step, as the full plant's does
+        after the 0.1 N m pulses (session 17: the default model's hub rates at 4x its RK4
+        substeps move by 13-21 % there, < 0.01 % after a 0.01 N m pulse), no step makes the
+        comparison a measure of the model.
 
     Returns
     -------
@@ -660,12 +671,15 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
         compiling run is done before and reported as ``prepare_s``), status
         and the cost ratio (None unless both ran the whole horizon); with ``reference``,
         ``reference``: its wall time, status and the same NRMSE / horizon entry for ``plant``
-        against it (``plant_vs_reference``);
+        against it (``plant_vs_reference``); per ROM ``self_check``: ``substeps`` of the
+        repeated run and the same NRMSE / horizon entry of the run against it (None when the
+        model's scheme has no ``with_substeps``);
         ``series``: time series for plots (``full``: the truth; ``plant`` beside it when a
         reference is given).
     """
     from ..simulation import simulate
     repeats = positive_int("repeats", repeats)
+    self_check = positive_int("self_check", self_check) if self_check else None
     scenarios = default_scenarios(plant, t_final) if scenarios is None else scenarios
     taken = sorted({"t", "full", "plant", "reference"} & set(roms))
     if taken:
@@ -738,10 +752,28 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
                             "status": int(res.status), "message": res.message,
                             "substeps": res.info.get("substeps"),
                             "substep_retries": res.info.get("substep_retries", 0),
-                            "nrmse": m["nrmse"]}
+                            "nrmse": m["nrmse"],
+                            "self_check": _self_check(rom, res, self_check, t_final, dt,
+                                                      x0, useq, ri, full_len)}
             series[name][label] = yr
         report[name] = entry
     return {"scenarios": report, "series": series, "outputs": COMPARED}
+
+
+def _self_check(rom, res, factor, t_final, dt, x0, useq, ri, full_len):
+    """A reduced run against the same model at ``factor`` times its substeps (None when not
+    asked, or when the model's scheme cannot be refined)."""
+    from ..simulation import simulate
+    scheme = getattr(rom, "integrator_hint", None)
+    used = res.info.get("substeps")
+    if not factor or not used or not hasattr(scheme, "with_substeps"):
+        return None
+    fine = simulate(rom, t_final, dt=dt, x0=rom.reduce_state(x0), u=useq,
+                    integrator=scheme.with_substeps(factor * int(used)))
+    m = _held_out_metrics(fine.t, res.y[:, ri], fine.y[:, ri], dt, full_len)
+    return {"substeps": factor * int(used), "status": int(fine.status),
+            **{k: m[k] for k in ("nrmse_rates", "nrmse_nutation", "nrmse_tips",
+                                 "rates_horizon_s", "compared_until_s", "complete")}}
 
 
 def _check_reference(plant, reference):
