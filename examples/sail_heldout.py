@@ -2,7 +2,8 @@
 
 Run:  python examples/sail_heldout.py [--mesh 2] [--t-final 2000] [--balanced 6 12]
       [--pod 6 12 24] [--frame film|hub] [--ecsw 12 (hub frame only)]
-      [--membrane linear|relaxed|nonlinear] [--json FILE] [--figure FILE]
+      [--membrane linear|relaxed|nonlinear] [--srp-triangles ecsw|all] [--json FILE]
+      [--figure FILE]
 
 Builds the sail (``mesh.n`` = --mesh; solar pressure on, Sun 17 deg off the spin axis,
 reflectivity-control strips 1.5 m wide so the models carry refl1..refl4), reduces it
@@ -44,6 +45,9 @@ ap.add_argument("--membrane", choices=("linear", "relaxed", "nonlinear"), defaul
                      "linearized plus the relaxed-membrane closure (the model file's default "
                      "since session 15) or nonlinear, hyper-reduced by ECSW (what solar "
                      "pressure needs)")
+ap.add_argument("--srp-triangles", choices=("ecsw", "all"), default="ecsw",
+                help="film frame: the solar pressure on an ECSW's few triangles (default, "
+                     "since session 17) or on every triangle")
 ap.add_argument("--cache", default=None)
 ap.add_argument("--serial", action="store_true", help="one process (default: a local pool)")
 ap.add_argument("--json", default=str(ROOT / "docs/results/sail_heldout.json"))
@@ -58,7 +62,7 @@ plant = sailctrl.load_model("ikaros", **{"mesh.n": args.mesh, "srp.enabled": Tru
                                          "srp.sun_direction": [0.3, 0.0, 0.954]})
 executor = "serial" if args.serial else None
 kw = dict(t_train=args.t_train, magnitude=0.05, cache=args.cache, executor=executor,
-          progress=True, frame=args.frame)
+          progress=True, frame=args.frame, hyper_srp=args.srp_triangles == "ecsw")
 if args.membrane != "linear" and args.frame != "film":
     ap.error(f"--membrane {args.membrane} needs --frame film")
 if args.membrane == "relaxed":
@@ -83,7 +87,7 @@ for method, orders in (("balanced", args.balanced), ("pod", args.pod)):
         label = f"{method[:3]}{order}"
         roms[label] = red.rom
         builds[label] = {"wall_s": time.perf_counter() - t0, "timings": red.timings,
-                         "cache": red.cache, "ecsw": red.info.get("ecsw"),
+                         "cache": red.cache, "ecsw": red.info.get("ecsw"), "srp_ecsw": red.info.get("srp_ecsw"),
                          "hsv": None if red.hsv is None else
                          [float(v) for v in red.hsv[:order + 4]]}
 mid = args.ecsw

@@ -168,3 +168,80 @@ def test_solar_pressure_needs_the_nonlinear_membrane(tmp_path):
     assert e["lin"]["complete"] and e["nl"]["complete"]
     assert e["nl"]["nrmse_rates"] <= 0.015
     assert e["lin"]["nrmse_rates"] >= 0.04
+
+
+def test_hyper_reduced_solar_pressure_matches_the_full_load(model):
+    """Truths for the pressure's ECSW (sailctrl.reduction.srp_hyper): (1) the per-triangle
+    contributions summed over all triangles are the film-frame model's own pressure torque and
+    generalized force (the model with every triangle: its rates change with the reflectivity
+    inputs by the contributions' change, to 1e-8 / 1e-7); (2) all triangles at weight 1 through
+    ``SRPLoad.subset`` give the plant's nodal force exactly; (3) the ECSW's few triangles
+    reproduce the sum on its training samples within its tolerance, and the hyper-reduced
+    model's pressure terms follow the full model's at other film states and sun angles to a
+    few times that."""
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).parent))
+    from test_film_frame import _shapes
+    from sailctrl.reduction.film_frame import FilmFrameModel, film_frame_basis, film_reference
+    from sailctrl.reduction.srp_hyper import srp_contributions, srp_ecsw
+    plant, _, rho_eq, m_node, _ = model
+    s, srp = plant.structure, plant.srp
+    hub = hub_nodes(s)
+    om = _equilibrium_frame(plant, hub)[1]
+    film, _, r = film_reference(rho_eq, hub, m_node)
+    Phi = film_frame_basis(_shapes(plant, 4), r, film, m_node)
+    # (2) the subset of everything is the load itself
+    q = rho_eq.reshape(-1) + Phi @ np.array([0.01, -0.02, 0.005, 0.01])
+    allw = srp.subset(np.arange(len(srp.conn)), np.ones(len(srp.conn)))
+    np.testing.assert_allclose(allw.force(q, [1.0, 0, 0.5, 0]), srp.force(q, [1.0, 0, 0.5, 0]),
+                               rtol=1e-14, atol=1e-20)
+    rng = np.random.default_rng(3)
+
+    def sample():
+        a = rng.uniform(0, 2 * np.pi)
+        sun = np.array([0.3 * np.cos(a), 0.3 * np.sin(a), 0.954])
+        return (rng.normal(0, 0.02, 3), rng.normal(0, 0.01, 4), sun / np.linalg.norm(sun))
+    train = [sample() for _ in range(40)]
+    full = FilmFrameModel(plant, Phi, rho_eq, om)
+    V = full.V                                      # the model's own shapes (re-orthonormalized)
+    hy = srp_ecsw(srp, rho_eq, hub, m_node, V, train, tol=2e-3)
+    assert 0 < hy.n_selected < hy.n_elements == len(srp.conn) and hy.residual <= 2e-3
+    assert np.all(hy.weights > 0)
+    hyp = FilmFrameModel(plant, Phi, rho_eq, om, srp_hyper=hy)
+    np.testing.assert_array_equal(hyp.V, V)
+
+    def pressure_rates(rom, g, eta, sun, u_rcd):
+        # the state whose hub attitude turns the inertial sunlight into `sun`
+        z = rom.z_eq.copy()
+        axis = np.cross(srp.sun, sun)
+        ang = np.arcsin(np.linalg.norm(axis))
+        z[:4] = np.r_[np.cos(ang / 2), -np.sin(ang / 2) * axis / max(np.linalg.norm(axis), 1e-300)]
+        z[7:10], z[10:14] = g, eta
+        zd = lambda u: np.asarray(rom.f(z, np.r_[0.0, 0.0, 0.0, u])).ravel()  # noqa: E731
+        return zd(u_rcd) - zd(np.zeros(4)), z
+    # (1) the contributions of a control change are the full model's change
+    g, eta, sun = train[0]
+    dz, z = pressure_rates(full, g, eta, sun, [1.0, 1.0, 1.0, 1.0])
+    Rb = quat_to_matrix(z[:4])
+    G1 = srp_contributions(srp, rho_eq, hub, m_node, V, [(g, eta, Rb.T @ srp.sun)],
+                           controls=(0.0, 1.0)).reshape(2, -1, len(srp.conn)).sum(axis=2)
+    dG = G1[1] - G1[0]                              # (torque (3), Q on (g, eta) (7))
+    assert np.linalg.norm(dG[:3]) > 0
+    # the model's accelerations: mass matrix x state rates = forces (the kernel's, per input)
+    zs = ca.SX.sym("z", full.nstates)
+    Jh = ca.Function("Jh", [zs], [ca.jacobian(full._p_om(zs), zs)])
+    Jp = ca.Function("Jp", [zs], [ca.jacobian(ca.gradient(full._T(zs), zs[14:]), zs)])
+    np.testing.assert_allclose(np.asarray(Jh(z)) @ dz, dG[:3], rtol=0,
+                               atol=1e-8 * np.linalg.norm(dG[:3]))
+    # (the film rotation's column by central differences of the Cayley map: ~1e-10)
+    np.testing.assert_allclose(np.asarray(Jp(z)) @ dz, dG[3:], rtol=0,
+                               atol=1e-7 * np.abs(dG[3:]).max())
+    # (3) held-out states: the hyper-reduced pressure terms against the full ones
+    errs = []
+    for _ in range(10):
+        g, eta, sun = sample()
+        a = pressure_rates(full, g, eta, sun, [1.0, 0.0, 0.5, 1.0])[0]
+        b = pressure_rates(hyp, g, eta, sun, [1.0, 0.0, 0.5, 1.0])[0]
+        errs.append(np.linalg.norm(a - b) / np.linalg.norm(a))
+    assert max(errs) < 2e-2, errs

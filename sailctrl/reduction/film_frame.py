@@ -65,7 +65,7 @@ import numpy as np
 from ..errors import ParameterError, ShapeError
 from .floating import (FloatingFrameModel, _check_groups, _checked_frame_inputs,
                        _generalized_force, _hub_outputs, _hub_torques, _linearized_forces,
-                       _selection, _srp_terms, matrix_to_quat, quat_to_matrix)
+                       _selection, matrix_to_quat, quat_to_matrix)
 from .kinetic import (film_mass_matrix, lagrange_rhs, mass_moments, moment_terms, skew,
                       state_equations)
 
@@ -195,6 +195,9 @@ class FilmFrameModel(FloatingFrameModel):
         equilibrium; default ``("membrane",)`` when the structure has one;
         ``()``: none (the film's groups on ``r + Phi eta``, over ``hyper``'s
         elements and weights when given).
+    srp_hyper : sailctrl.reduction.srp_hyper.SRPHyper, optional
+        With solar pressure on: the few membrane triangles (and weights) the pressure is
+        evaluated on; default all of them.
     potential : callable or None
         An extra conservative potential ``potential(eta)`` of the shape coordinates (a CasADi
         expression of the symbol ``eta``), its gradient subtracted from the shapes'
@@ -219,7 +222,7 @@ class FilmFrameModel(FloatingFrameModel):
 
     def __init__(self, plant, basis, rho_eq, omega_eq, *, hyper=None, node_outputs=(),
                  body=0, equilibrium_correction=True, linear_groups=None, name=None,
-                 potential=None):
+                 potential=None, srp_hyper=None):
         s = plant.structure
         Phi, rho_eq, hub = _checked_frame_inputs(s, basis, rho_eq, body, "FilmFrameModel")
         nn = s.nnodes
@@ -354,11 +357,28 @@ class FilmFrameModel(FloatingFrameModel):
                                 np.zeros(3 + k))).ravel()
             self.residual_eq = float(np.linalg.norm(r0))
             rhs_xi = rhs_xi - ca.DM(r0)
+        self.srp_hyper = srp_hyper
         if srp is not None:
-            rho = ca.vertcat(*[node_pos(i)[0] for i in range(nn)])
-            tau_srp, fb = _srp_terms(srp, qa, rho, u[nt:] if n_rcd else None, m_node)
-            rhs_om = rhs_om + tau_srp
-            rhs_xi = rhs_xi + ca.jtimes(rho, xi, ca.vec(fb), True)
+            # the pressure on the membrane triangles (all, or an ECSW's few with weights,
+            # sailctrl.reduction.srp_hyper), evaluated on their nodes only; the uniform part
+            # (the mass centre's acceleration, which the frame's origin does not follow)
+            # removed through the craft's first mass moment S_tot
+            sel = (np.arange(len(srp.conn)) if srp_hyper is None
+                   else np.asarray(srp_hyper.elements, dtype=int))
+            nodes = np.unique(srp.conn[sel])
+            sub = srp.subset(sel, None if srp_hyper is None else srp_hyper.weights, nodes)
+            rho_s = ca.vertcat(*[node_pos(int(i))[0] for i in nodes])
+            Rb = quat_to_matrix(qa / ca.norm_2(qa))
+            fb = ca.reshape(sub.casadi_force(rho_s, u[nt:] if n_rcd else None,
+                                             sun=ca.mtimes(Rb.T, ca.DM(srp.sun))), 3, len(nodes))
+            F_srp, c_m = ca.sum2(fb), S_tot / Mt
+            rh = ca.reshape(rho_s, 3, len(nodes))
+            tau_srp = ca.sum2(ca.vertcat(rh[1, :] * fb[2, :] - rh[2, :] * fb[1, :],
+                                         rh[2, :] * fb[0, :] - rh[0, :] * fb[2, :],
+                                         rh[0, :] * fb[1, :] - rh[1, :] * fb[0, :]))
+            rhs_om = rhs_om + tau_srp - ca.cross(c_m, F_srp)
+            rhs_xi = rhs_xi + ca.jtimes(rho_s, xi, ca.vec(fb), True) \
+                - ca.jtimes(c_m, xi, F_srp, True)
         mass, D = film_mass_matrix(J_hub, Jf, Af, Sf, S1, Mee, Mf, Mt, c, S_tot, Rf, Bg)
         z, zdot = state_equations(qa, om, xi, xid, rhs_om, rhs_xi, mass, D)
         ys, labels = _hub_outputs(qa, om, p_om, omega_eq)
@@ -444,6 +464,9 @@ class FilmFrameModel(FloatingFrameModel):
                                          else {"kind": type(pot).__name__})
         elif getattr(self, "potential_info", None):     # a loaded model saved again
             info["meta"]["potential"] = self.potential_info
+        hy = getattr(self, "srp_hyper", None)
+        if hy is not None or getattr(self, "srp_hyper_info", None):
+            info["meta"]["srp_hyper"] = hy.describe() if hy is not None else self.srp_hyper_info
         return info
 
     def extra_arrays(self):
@@ -461,5 +484,7 @@ class FilmFrameModel(FloatingFrameModel):
         # the potential is in the saved function; its description (not the callable) is kept
         obj.potential = None
         obj.potential_info = info.get("meta", {}).get("potential")
+        obj.srp_hyper = None                  # the selected triangles are in the saved function
+        obj.srp_hyper_info = info.get("meta", {}).get("srp_hyper")
         obj.integrator_hint = film_scheme("membrane" not in obj.linear_groups)
         return obj

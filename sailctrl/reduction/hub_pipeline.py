@@ -242,6 +242,28 @@ def _equilibrium_frame(plant, hub):
     return rho, om, m_node, R
 
 
+def _srp_hyper(plant, basis, rho_eq, hub, m_node, configs, outputs, tol):
+    """:func:`~sailctrl.reduction.srp_hyper.srp_ecsw` of a plant's solar pressure on hub-frame
+    configurations (rows of ``configs``) with the plant's outputs in them (the hub
+    quaternion gives the sunlight in the hub frame)."""
+    from .film_frame import _cayley_vector, film_frame_basis, film_frame_fit, film_reference
+    from .floating import quat_to_matrix
+    from .srp_hyper import srp_ecsw
+    film, c, r = film_reference(rho_eq, hub, m_node)
+    Phi_f = film_frame_basis(basis, r, film, m_node)
+    mq = np.repeat(m_node, 3)
+    qi = [plant.output_labels.index(f"q{i}") for i in range(4)]
+    samples = []
+    for rho, y in zip(configs, outputs):
+        R, sf = film_frame_fit(rho.reshape(-1, 3), r, film, m_node, c)
+        d = sf - r
+        d[hub] = 0.0
+        q = np.asarray(y, dtype=float)[qi]
+        Rb = np.asarray(quat_to_matrix(q / np.linalg.norm(q)), dtype=float)
+        samples.append((_cayley_vector(R), Phi_f.T @ (mq * d.reshape(-1)), Rb.T @ plant.srp.sun))
+    return srp_ecsw(plant.srp, rho_eq, hub, m_node, Phi_f, samples, tol=tol)
+
+
 def _tip_outputs(plant, rho_eq, hub):
     geo = getattr(plant, "geometry", None)
     if geo is None or not hasattr(geo, "tip"):
@@ -263,7 +285,8 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
                         magnitude=None, n_obs=None, obs_scale=0.02, t_obs=None,
                         hyper_tol=2e-3, hyper=True, n_snapshots=80, cache=None,
                         executor=None, progress=True, run_budget_s=None, frame="film",
-                        linear_groups=None, closure=None, closure_alpha=None):
+                        linear_groups=None, closure=None, closure_alpha=None,
+                        hyper_srp=True):
     """Reduce a spinning finite-element plant in its hub frame (see module docstring).
 
     Parameters
@@ -300,6 +323,12 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         Hyper-reduce the elastic forces (default True) by ECSW; False keeps every
         element.  Film frame: only the film-internal groups left nonlinear are
         sampled (the membrane with ``linear_groups=()``); the tethers stay whole.
+    hyper_srp : bool
+        With solar pressure on, film frame: the pressure's triangles sampled by ECSW at
+        ``hyper_tol`` (default True, whatever ``hyper`` says; :mod:`sailctrl.reduction.srp_hyper`,
+        ``info["srp_ecsw"]``; default mesh: 44 of 844 triangles, 0.65-0.85 s -> 0.10-0.15 s
+        per 2000 s run, hub rates within 0.1 % of the whole load's after a 0.1 N m pulse
+        about x, 0.65 % with petal 1's devices diffuse).  False: every triangle.
     n_snapshots : int
         Configurations (body frame; film frame for film-frame models) the ECSW
         is trained on.
@@ -535,6 +564,13 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
                       groups=sampled)
             info["ecsw"] = {"selected": hy.n_selected, "elements": hy.n_elements,
                             "residual": hy.residual, "tol": hyper_tol, "groups": sampled}
+    srp_hy = None
+    if hyper_srp and frame == "film" and getattr(plant, "srp", None) is not None:
+        # the pressure's triangles, sampled on the same configurations and the sunlight
+        # the hub saw in them (sailctrl.reduction.srp_hyper)
+        srp_hy = _srp_hyper(plant, basis, rho_eq, hub, m_node, np.vstack(Rhos)[pick],
+                            np.vstack([r["y"] for r in runs])[pick], hyper_tol)
+        info["srp_ecsw"] = srp_hy.describe()
     timings["ecsw_s"] = time.perf_counter() - t0
 
     # 5. the model --------------------------------------------------------------------------
@@ -542,7 +578,7 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     if frame == "film":
         from .film_frame import FilmFrameModel
         args = (plant, basis, rho_eq, omega_eq)
-        kw = dict(linear_groups=linear_groups, hyper=hy,
+        kw = dict(linear_groups=linear_groups, hyper=hy, srp_hyper=srp_hy,
                   node_outputs=_tip_outputs(plant, rho_eq, hub),
                   name=f"{plant.name}_film{method[:3]}{order}")
         rom = FilmFrameModel(*args, **kw)
@@ -654,8 +690,8 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
         None or 0: not), and the run is reported against that one (``self_check``): where a
         reduced model's own trajectory moves with its time step, as the full plant's does
         after the 0.1 N m pulses (session 17: the default model's hub rates at 4x its RK4
-        substeps move by 13-21 % there, < 0.01 % after a 0.01 N m pulse), no step makes the
-        comparison a measure of the model.
+        substeps move by 10-24 % there and 21 % at 5 deg, 0.001 % after a 0.01 N m pulse),
+        no step makes the comparison a measure of the model.
 
     Returns
     -------

@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import ParameterError, ShapeError
+
 __all__ = ["srp_triangle_force", "SRPLoad", "rcd_element_sets"]
 
 R_OFF = 0.3
@@ -55,9 +57,15 @@ def srp_triangle_force(B, x0, x1, x2, sun, P, r, sp, Bf, Bb, ef, eb, c=0.0, r_of
 class SRPLoad:
     """Numeric SRP nodal forces of the membrane triangles of a structure."""
 
-    def __init__(self, conn, nnodes, cfg, control_sets=()):
+    def __init__(self, conn, nnodes, cfg, control_sets=(), weights=None):
         self.conn = np.asarray(conn, dtype=int)
         self.nnodes = nnodes
+        self.cfg = cfg
+        # per-triangle weights (ECSW: a few triangles standing for all; default 1 each)
+        self.weights = None if weights is None else np.asarray(weights, dtype=float)
+        if self.weights is not None and self.weights.shape != (len(self.conn),):
+            raise ShapeError(f"weights must have one entry per triangle ({len(self.conn)}), "
+                             f"got shape {self.weights.shape}")
         s = np.asarray(cfg["sun_direction"], dtype=float)
         self.sun = s / np.linalg.norm(s)
         self.par = (cfg["pressure"], cfg["reflectivity"], cfg["specular"], cfg["B_front"],
@@ -65,6 +73,36 @@ class SRPLoad:
         self.r_off = float(cfg.get("reflectivity_off", R_OFF))
         # control_sets: list of element-index arrays, one per control input
         self.sets = [np.asarray(c, dtype=int) for c in control_sets]
+
+    def subset(self, elements, weights, nodes=None):
+        """The load of the triangles ``elements`` (indices into ``conn``), each counted
+        ``weights`` times; with ``nodes`` (sorted node indices covering them) on those nodes
+        alone, numbered 0.. in that order.  Control sets are kept per input (possibly
+        empty)."""
+        elements = np.asarray(elements, dtype=int)
+        conn = self.conn[elements]
+        nn = self.nnodes
+        if nodes is not None:
+            nodes = np.asarray(nodes, dtype=int)
+            conn = np.searchsorted(nodes, conn)
+            if not np.array_equal(nodes[conn], self.conn[elements]):
+                raise ParameterError("nodes must cover the selected triangles' nodes")
+            nn = len(nodes)
+        pos = {int(e): i for i, e in enumerate(elements)}
+        sets = [np.array([pos[int(e)] for e in idx if int(e) in pos], dtype=int)
+                for idx in self.sets]
+        return SRPLoad(conn, nn, self.cfg, sets, weights=weights)
+
+    def element_forces(self, q, sun=None, c=0.0):
+        """Unlumped force (nel x 3) on each triangle at positions ``q`` (sunlight ``sun`` in
+        the coordinates of ``q``, default the inertial one; control values ``c`` per
+        triangle or one for all), weights not applied."""
+        from ..fem.backend import NUMPY
+        X = np.asarray(q).reshape(-1, 3)
+        x = [[X[self.conn[:, a], d] for d in range(3)] for a in range(3)]
+        sun = self.sun if sun is None else np.asarray(sun, dtype=float)
+        return np.stack(srp_triangle_force(NUMPY, *x, sun, *self.par, c=c, r_off=self.r_off),
+                        axis=1)
 
     def element_control(self, u_rcd):
         c = np.zeros(len(self.conn))
@@ -78,6 +116,8 @@ class SRPLoad:
         x = [[X[self.conn[:, a], d] for d in range(3)] for a in range(3)]
         c = self.element_control(u_rcd) if len(self.sets) else 0.0
         F = srp_triangle_force(NUMPY, *x, self.sun, *self.par, c=c, r_off=self.r_off)
+        if self.weights is not None:
+            F = [v * self.weights for v in F]
         f = np.zeros((self.nnodes, 3))
         for d in range(3):
             for a in range(3):
@@ -114,6 +154,8 @@ class SRPLoad:
         else:
             c = ca.DM.zeros(1, len(self.conn))
         fe_all = fun(Xe, c, sun_all)
+        if self.weights is not None:
+            fe_all = fe_all * ca.repmat(ca.DM(self.weights).T, fe_all.size1(), 1)
         dofs = (self.conn[:, :, None] * 3 + np.arange(3)[None, None, :]).reshape(len(self.conn), -1)
         A = sps.csc_matrix((np.ones(dofs.size), (dofs.ravel(), np.arange(dofs.size))),
                            shape=(3 * self.nnodes, dofs.size))
