@@ -257,6 +257,30 @@ def test_sailctrl_reduce_names_a_bad_truth_step(tmp_path):
 
 
 @pytest.mark.slow
+def test_sailctrl_reduce_with_solar_pressure_runs_the_reflectivity_pattern(tmp_path):
+    """The issue's fifth held-out run from the command line: the coarse sail with solar
+    pressure and reflectivity devices (``--set srp...``).  Truth: the full plant over 200 s
+    with petal 1's devices diffuse - the 6-shape model within 3 % (measured 1.1 %), its own run
+    at 4x the substeps within 1e-3 of it (measured 3e-5, a smooth run); the pressure is
+    hyper-reduced (39 of 84 triangles measured), the saved model carries refl1..refl4."""
+    out = tmp_path / "rom"
+    cmd = [sys.executable, "-m", "sailctrl", "reduce", "ikaros", "--set", "mesh.n=2",
+           "--set", "srp.enabled=true", "--set", "srp.rcd_width=1.5",
+           "--set", "srp.sun_direction=[0.3, 0.0, 0.954]", "--order", "6", "--t-final", "60",
+           "--held-out-t-final", "200", "--out", str(out), "--quiet"]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=1200)
+    assert res.returncode == 0, res.stderr[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
+    hy = summary["info"]["srp_ecsw"]
+    assert 0 < hy["selected"] < hy["elements"] == 84 and hy["residual"] <= 2e-3
+    e = summary["held_out"]["scenarios"]["reflectivity_refl1"]["balanced 6"]
+    assert e["complete"] and e["nrmse_rates"] <= 0.03
+    assert e["self_check"]["nrmse_rates"] <= 1e-3
+    rom = sailctrl.load_rom(out)
+    assert rom.input_labels == ["tx", "ty", "tz", "refl1", "refl2", "refl3", "refl4"]
+
+
+@pytest.mark.slow
 def test_sailctrl_run_writes_one_report(tmp_path):
     """``sailctrl run``: reduce the coarse sail (held-out hub rates within 2 % of the full
     plant), export its C, run the LQG designed on the reduced model and the rate-feedback
