@@ -163,8 +163,10 @@ def test_solar_pressure_needs_the_nonlinear_membrane(tmp_path):
     nl = hub_frame_reduction(plant, 24, method="pod", linear_groups=(), hyper=True, **kw)
     sc = [{"name": "p", "type": "pulse", "axis": 0, "torque": 0.01, "t_on": 10.0,
            "t_off": 20.0}]
+    # (no self-check: it would rerun the nonlinear model at 4x its many substeps, minutes)
     e = held_out_comparison(plant, {"lin": lin.rom, "nl": nl.rom}, sc, t_final=600.0,
-                            cache=tmp_path, executor="serial", progress=False)["scenarios"]["p"]
+                            cache=tmp_path, executor="serial", progress=False,
+                            self_check=None)["scenarios"]["p"]
     assert e["lin"]["complete"] and e["nl"]["complete"]
     assert e["nl"]["nrmse_rates"] <= 0.015
     assert e["lin"]["nrmse_rates"] >= 0.04
