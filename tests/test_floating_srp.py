@@ -176,11 +176,12 @@ def test_hyper_reduced_solar_pressure_matches_the_full_load(model):
     """Truths for the pressure's ECSW (sailctrl.reduction.srp_hyper): (1) the per-triangle
     contributions summed over all triangles are the film-frame model's own pressure torque and
     generalized force (the model with every triangle: its rates change with the reflectivity
-    inputs by the contributions' change, to 1e-8 / 1e-7); (2) all triangles at weight 1 through
-    ``SRPLoad.subset`` give the plant's nodal force exactly; (3) the ECSW's few triangles
-    reproduce the sum on its training samples within its tolerance, and the hyper-reduced
-    model's pressure terms follow the full model's at other film states and sun angles to a
-    few times that."""
+    inputs, each device set alone, by the contributions' change, to 1e-8 / 1e-7); (2) all
+    triangles at weight 1 through ``SRPLoad.subset`` give the plant's nodal force exactly;
+    (3) the ECSW's few triangles (32 of 84 here)
+    reproduce the sum on its training samples within its tolerance, keep triangles of every
+    device set, and the hyper-reduced model's pressure terms (one set switched, or several)
+    follow the full model's at other film states and sun angles within 5e-3 (measured 3e-4)."""
     import sys
     from pathlib import Path
     sys.path.insert(0, str(Path(__file__).parent))
@@ -212,6 +213,13 @@ def test_hyper_reduced_solar_pressure_matches_the_full_load(model):
     assert np.all(hy.weights > 0)
     hyp = FilmFrameModel(plant, Phi, rho_eq, om, srp_hyper=hy)
     np.testing.assert_array_equal(hyp.V, V)
+    # a subset of a weighted load keeps its weights; a loose fit that drops a device set
+    # (its input would act on nothing) is refused
+    half = allw.subset(np.arange(len(srp.conn)), np.full(len(srp.conn), 0.5))
+    np.testing.assert_allclose(half.force(q), 0.5 * srp.force(q), rtol=1e-14, atol=1e-20)
+    from sailctrl.errors import ParameterError
+    with pytest.raises(ParameterError, match="no triangle of device set"):
+        srp_ecsw(srp, rho_eq, hub, m_node, V, train[:3], tol=0.99)
 
     def pressure_rates(rom, g, eta, sun, u_rcd):
         # the state whose hub attitude turns the inertial sunlight into `sun`
@@ -222,28 +230,33 @@ def test_hyper_reduced_solar_pressure_matches_the_full_load(model):
         z[7:10], z[10:14] = g, eta
         zd = lambda u: np.asarray(rom.f(z, np.r_[0.0, 0.0, 0.0, u])).ravel()  # noqa: E731
         return zd(u_rcd) - zd(np.zeros(4)), z
-    # (1) the contributions of a control change are the full model's change
+    # (1) the contributions of each device set's switch are the full model's change
     g, eta, sun = train[0]
-    dz, z = pressure_rates(full, g, eta, sun, [1.0, 1.0, 1.0, 1.0])
-    Rb = quat_to_matrix(z[:4])
-    G1 = srp_contributions(srp, rho_eq, hub, m_node, V, [(g, eta, Rb.T @ srp.sun)],
-                           controls=(0.0, 1.0)).reshape(2, -1, len(srp.conn)).sum(axis=2)
-    dG = G1[1] - G1[0]                              # (torque (3), Q on (g, eta) (7))
-    assert np.linalg.norm(dG[:3]) > 0
-    # the model's accelerations: mass matrix x state rates = forces (the kernel's, per input)
     zs = ca.SX.sym("z", full.nstates)
     Jh = ca.Function("Jh", [zs], [ca.jacobian(full._p_om(zs), zs)])
     Jp = ca.Function("Jp", [zs], [ca.jacobian(ca.gradient(full._T(zs), zs[14:]), zs)])
-    np.testing.assert_allclose(np.asarray(Jh(z)) @ dz, dG[:3], rtol=0,
-                               atol=1e-8 * np.linalg.norm(dG[:3]))
-    # (the film rotation's column by central differences of the Cayley map: ~1e-10)
-    np.testing.assert_allclose(np.asarray(Jp(z)) @ dz, dG[3:], rtol=0,
-                               atol=1e-7 * np.abs(dG[3:]).max())
+    for kset in range(4):
+        u_rcd = np.eye(4)[kset]
+        dz, z = pressure_rates(full, g, eta, sun, u_rcd)
+        Rb = quat_to_matrix(z[:4])
+        G1 = srp_contributions(srp, rho_eq, hub, m_node, V, [(g, eta, Rb.T @ srp.sun)],
+                               controls=(1.0,)).reshape(5, -1, len(srp.conn)).sum(axis=2)
+        dG = G1[1 + kset] - G1[0]                   # (torque (3), Q on (g, eta) (7))
+        assert np.linalg.norm(dG[:3]) > 0
+        # the model's momentum rates: the kernel's forces, per input
+        np.testing.assert_allclose(np.asarray(Jh(z)) @ dz, dG[:3], rtol=0,
+                                   atol=1e-8 * np.linalg.norm(dG[:3]))
+        # (the film rotation's column by central differences of the Cayley map: ~1e-10)
+        np.testing.assert_allclose(np.asarray(Jp(z)) @ dz, dG[3:], rtol=0,
+                                   atol=1e-7 * np.abs(dG[3:]).max())
+    # every device set keeps triangles (its input acts)
+    assert all(np.isin(idx, hy.elements).any() for idx in srp.sets)
     # (3) held-out states: the hyper-reduced pressure terms against the full ones
     errs = []
-    for _ in range(10):
-        g, eta, sun = sample()
-        a = pressure_rates(full, g, eta, sun, [1.0, 0.0, 0.5, 1.0])[0]
-        b = pressure_rates(hyp, g, eta, sun, [1.0, 0.0, 0.5, 1.0])[0]
-        errs.append(np.linalg.norm(a - b) / np.linalg.norm(a))
-    assert max(errs) < 2e-2, errs
+    for u_rcd in ([1.0, 0.0, 0.5, 1.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.7]):
+        for _ in range(4):
+            g, eta, sun = sample()
+            a = pressure_rates(full, g, eta, sun, u_rcd)[0]
+            b = pressure_rates(hyp, g, eta, sun, u_rcd)[0]
+            errs.append(np.linalg.norm(a - b) / np.linalg.norm(a))
+    assert max(errs) < 5e-3, errs

@@ -8,7 +8,8 @@ one part of the model whose cost still grew with the mesh.  Here a few triangles
 non-negative weights stand for all of them (energy-conserving sampling and weighting,
 :func:`~sailctrl.reduction.hyper.sparse_nnls`), trained on what the model needs of the load:
 for film configurations ``(g, eta)`` and body-frame sunlight directions of the training runs,
-at control values 0, 1/2 and 1 of the reflectivity devices, the torque about the hub-frame
+with the reflectivity devices off and each device set alone at 1/2 and 1 (so that every
+set's own torque is kept, not only all sets' together), the torque about the hub-frame
 origin and the generalized force on ``(g, eta)``, each with the uniform part (the mass
 centre's acceleration, which the frame's origin does not follow) removed::
 
@@ -33,8 +34,8 @@ from .hyper import sparse_nnls
 __all__ = ["SRPHyper", "srp_contributions", "srp_ecsw"]
 
 #: control values of the reflectivity devices the weights are trained at (the kernel is
-#: quadratic in the control value)
-CONTROLS = (0.0, 0.5, 1.0)
+#: quadratic in the control value): all devices at 0, then each device set alone at these
+CONTROLS = (0.5, 1.0)
 
 
 @dataclass
@@ -99,10 +100,13 @@ def srp_contributions(srp, rho_eq, hub, m_node, Phi, samples, controls=CONTROLS)
     samples : sequence of (g, eta, sun)
         Film rotation (Cayley vector), shape coordinates and the unit sunlight direction in
         the hub frame.
+    controls : sequence of float
+        Control values at which each of the load's device sets is switched alone (besides
+        all devices off).
 
     Returns
     -------
-    G : ndarray (len(samples) * len(controls) * (6 + k), nel)
+    G : ndarray (len(samples) * (1 + len(controls) * n_sets) * (6 + k), nel)
     """
     from .film_frame import cayley, film_reference
     nn = len(m_node)
@@ -115,9 +119,13 @@ def srp_contributions(srp, rho_eq, hub, m_node, Phi, samples, controls=CONTROLS)
     in_film = np.isin(np.arange(nn), film)
     conn = srp.conn
     nel = len(conn)
-    rcd = np.zeros(nel, dtype=bool)
+    # device patterns: all off, then each set alone at each control value
+    patterns = [np.zeros(nel)]
     for idx in srp.sets:
-        rcd[idx] = True
+        for cv in controls:
+            c_el = np.zeros(nel)
+            c_el[idx] = float(cv)
+            patterns.append(c_el)
     Mt = m_node.sum()
     rows = []
     for g, eta, sun in samples:
@@ -135,8 +143,8 @@ def srp_contributions(srp, rho_eq, hub, m_node, Phi, samples, controls=CONTROLS)
         J[~in_film] = 0.0
         c_m = m_node @ rho / Mt
         J_cm = np.einsum("i,iaj->aj", m_node, J) / Mt
-        for cv in controls:
-            F = srp.element_forces(rho, sun=sun, c=np.where(rcd, cv, 0.0))      # (nel, 3)
+        for c_el in patterns:
+            F = srp.element_forces(rho, sun=sun, c=c_el)                           # (nel, 3)
             tau = (np.cross(rho[conn[:, 0]], F) + np.cross(rho[conn[:, 1]], F)
                    + np.cross(rho[conn[:, 2]], F)) / 3.0 - np.cross(c_m, F)
             Jsum = (J[conn[:, 0]] + J[conn[:, 1]] + J[conn[:, 2]]) / 3.0           # (nel, 3, 3+k)
@@ -149,7 +157,8 @@ def srp_ecsw(srp, rho_eq, hub, m_node, Phi, samples, tol=2e-3, controls=CONTROLS
     """:class:`SRPHyper` for the pressure load of a film-frame model: the fewest triangles
     with non-negative weights whose contributions (:func:`srp_contributions`) sum to the full
     load's on ``samples`` within ``tol`` (relative; each of the ``6 + k`` components scaled
-    by its RMS over the samples, so the torque and the shapes' forces count alike)."""
+    by its RMS over the samples, so the torque and the shapes' forces count alike).
+    ParameterError when a device set keeps no triangle (its input would do nothing)."""
     if not tol > 0:
         raise ParameterError(f"tol must be > 0, got {tol!r}")
     if len(samples) < 1:
@@ -158,9 +167,16 @@ def srp_ecsw(srp, rho_eq, hub, m_node, Phi, samples, tol=2e-3, controls=CONTROLS
     ncomp = 6 + np.asarray(Phi).shape[1]
     b = G.sum(axis=1)
     scale = np.sqrt(np.mean(b.reshape(-1, ncomp) ** 2, axis=0))
-    scale = np.where(scale > 0, scale, 1.0)
+    # a component that vanishes (to round-off, by symmetry) is not fitted to its round-off
+    scale = np.where(scale > 1e-9 * scale.max(), scale, max(scale.max(), 1e-300))
     Gs = G / np.tile(scale, len(b) // ncomp)[:, None]
     w, res = sparse_nnls(Gs, Gs.sum(axis=1), tol=tol)
     sel = np.nonzero(w > 0)[0]
+    empty = [k + 1 for k, idx in enumerate(srp.sets) if not np.isin(idx, sel).any()]
+    if empty:
+        raise ParameterError(f"srp_ecsw: no triangle of device set(s) {empty} was selected "
+                             f"(residual {res:.2g}); their inputs would act on nothing - give "
+                             "a smaller tol or train on more samples")
     return SRPHyper(sel, w[sel], res, len(srp.conn), float(tol),
-                    {"samples": int(len(samples)), "controls": list(controls)})
+                    {"samples": int(len(samples)), "controls": list(controls),
+                     "patterns": 1 + len(controls) * len(srp.sets)})

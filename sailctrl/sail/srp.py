@@ -84,10 +84,13 @@ class SRPLoad:
         nn = self.nnodes
         if nodes is not None:
             nodes = np.asarray(nodes, dtype=int)
-            conn = np.searchsorted(nodes, conn)
-            if not np.array_equal(nodes[conn], self.conn[elements]):
+            conn = np.minimum(np.searchsorted(nodes, conn), len(nodes) - 1)
+            if not len(nodes) or not np.array_equal(nodes[conn], self.conn[elements]):
                 raise ParameterError("nodes must cover the selected triangles' nodes")
             nn = len(nodes)
+        if self.weights is not None:            # a weighted load's subset keeps its weights
+            weights = self.weights[elements] * (1.0 if weights is None
+                                                else np.asarray(weights, dtype=float))
         pos = {int(e): i for i, e in enumerate(elements)}
         sets = [np.array([pos[int(e)] for e in idx if int(e) in pos], dtype=int)
                 for idx in self.sets]
@@ -105,7 +108,15 @@ class SRPLoad:
                         axis=1)
 
     def element_control(self, u_rcd):
+        """Control value per triangle of the inputs ``u_rcd`` (one per device set; none: all
+        devices off)."""
         c = np.zeros(len(self.conn))
+        u_rcd = np.atleast_1d(np.asarray(u_rcd, dtype=float))
+        if len(u_rcd) == 0:
+            return c
+        if len(u_rcd) != len(self.sets):
+            raise ShapeError(f"u_rcd must have one value per device set ({len(self.sets)}), "
+                             f"got {len(u_rcd)}")
         for k, idx in enumerate(self.sets):
             c[idx] = np.clip(u_rcd[k], 0.0, 1.0)
         return c
