@@ -262,7 +262,7 @@ def test_sailctrl_reduce_with_solar_pressure_runs_the_reflectivity_pattern(tmp_p
     pressure and reflectivity devices (``--set srp...``).  Truth: the full plant over 200 s
     with petal 1's devices diffuse - the 6-shape model within 3 % (measured 1.1 %), its own run
     at 4x the substeps within 1e-3 of it (measured 3e-5, a smooth run); the pressure is
-    hyper-reduced (39 of 84 triangles measured), the saved model carries refl1..refl4."""
+    hyper-reduced (fewer than the 84 triangles), the saved model carries refl1..refl4."""
     out = tmp_path / "rom"
     cmd = [sys.executable, "-m", "sailctrl", "reduce", "ikaros", "--set", "mesh.n=2",
            "--set", "srp.enabled=true", "--set", "srp.rcd_width=1.5",

@@ -326,9 +326,10 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     hyper_srp : bool
         With solar pressure on, film frame: the pressure's triangles sampled by ECSW at
         ``hyper_tol`` (default True, whatever ``hyper`` says; :mod:`sailctrl.reduction.srp_hyper`,
-        ``info["srp_ecsw"]``; default mesh: 44 of 844 triangles, 0.65-0.85 s -> 0.10-0.15 s
-        per 2000 s run, hub rates within 0.1 % of the whole load's after a 0.1 N m pulse
-        about x, 0.65 % with petal 1's devices diffuse).  False: every triangle.
+        ``info["srp_ecsw"]``; default mesh: 34 of 844 triangles, 0.65 s -> 0.085 s per
+        2000 s run, hub-rate NRMSE against the plant as with every triangle: 40.2 % after a
+        0.1 N m pulse about x, 17.1 % with petal 1's devices diffuse).  False: every
+        triangle.
     n_snapshots : int
         Configurations (body frame; film frame for film-frame models) the ECSW
         is trained on.
