@@ -50,9 +50,8 @@ ap.add_argument("--membrane", choices=("linear", "relaxed", "nonlinear"), defaul
                 help="the model file's reduction.membrane (default: the file's)")
 ap.add_argument("--truth-dt", type=float, default=None,
                 help="run the full plant of the comparison at this energy-momentum step (s; "
-                     "default the model file's max_step, 0.25 since session 17: converged to "
-                     "0.35-0.8 %% on the default sail) - the reduction is built from the "
-                     "default plant either way")
+                     "default the model file's, 0.5; 0.25 is converged to 0.35-0.8 %% on the "
+                     "default sail) - the reduction is built from the default plant either way")
 ap.add_argument("--c", action="store_true",
                 help="also export the C model, check it against Python and time one right-hand "
                      "side of the compiled library (gcc -O2, portable; a few minutes of gcc)")

@@ -351,6 +351,11 @@ class EnergyMomentumIntegrator:
             return self._advance(q, v, t + 0.5 * h, 0.5 * h, u, depth + 1, acc)
 
     # -- trajectories -----------------------------------------------------------------------
+    def substeps(self, dt):
+        """Equal steps that cover a sample interval ``dt``: ``ceil(dt / max_step)`` (1 without
+        ``max_step``)."""
+        return 1 if self.max_step is None else max(1, int(np.ceil(dt / self.max_step - 1e-9)))
+
     def integrate(self, x0, t_final, dt, u=None, t0=0.0, raise_errors=True, run=""):
         """Integrate from ``x0`` over ``[t0, t0 + t_final]`` with samples every ``dt``.
 
@@ -399,7 +404,7 @@ class EnergyMomentumIntegrator:
         stats0 = dict(self.stats)
         status, message = "success", f"{nsteps} samples of {dt:g} s"
         bound = self.divergence * self.L
-        nsub = 1 if self.max_step is None else max(1, int(np.ceil(dt / self.max_step - 1e-9)))
+        nsub = self.substeps(dt)
         hs = dt / nsub
         for k in range(nsteps):
             if ufun is not None:

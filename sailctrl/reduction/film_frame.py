@@ -65,7 +65,8 @@ import numpy as np
 from ..errors import ParameterError, ShapeError
 from .floating import (FloatingFrameModel, _check_groups, _checked_frame_inputs,
                        _generalized_force, _hub_outputs, _hub_torques, _linearized_forces,
-                       _selection, matrix_to_quat, quat_to_matrix)
+                       _moment_sum, _selection, _srp_body_force, matrix_to_quat,
+                       quat_to_matrix)
 from .kinetic import (film_mass_matrix, lagrange_rhs, mass_moments, moment_terms, skew,
                       state_equations)
 
@@ -368,15 +369,9 @@ class FilmFrameModel(FloatingFrameModel):
             nodes = np.unique(srp.conn[sel])
             sub = srp.subset(sel, None if srp_hyper is None else srp_hyper.weights, nodes)
             rho_s = ca.vertcat(*[node_pos(int(i))[0] for i in nodes])
-            Rb = quat_to_matrix(qa / ca.norm_2(qa))
-            fb = ca.reshape(sub.casadi_force(rho_s, u[nt:] if n_rcd else None,
-                                             sun=ca.mtimes(Rb.T, ca.DM(srp.sun))), 3, len(nodes))
+            fb = _srp_body_force(sub, qa, rho_s, u[nt:] if n_rcd else None)
             F_srp, c_m = ca.sum2(fb), S_tot / Mt
-            rh = ca.reshape(rho_s, 3, len(nodes))
-            tau_srp = ca.sum2(ca.vertcat(rh[1, :] * fb[2, :] - rh[2, :] * fb[1, :],
-                                         rh[2, :] * fb[0, :] - rh[0, :] * fb[2, :],
-                                         rh[0, :] * fb[1, :] - rh[1, :] * fb[0, :]))
-            rhs_om = rhs_om + tau_srp - ca.cross(c_m, F_srp)
+            rhs_om = rhs_om + _moment_sum(rho_s, fb) - ca.cross(c_m, F_srp)
             rhs_xi = rhs_xi + ca.jtimes(rho_s, xi, ca.vec(fb), True) \
                 - ca.jtimes(c_m, xi, F_srp, True)
         mass, D = film_mass_matrix(J_hub, Jf, Af, Sf, S1, Mee, Mf, Mt, c, S_tot, Rf, Bg)

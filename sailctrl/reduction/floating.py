@@ -174,20 +174,31 @@ def _hub_torques(structure, body, model):
     return axes
 
 
+def _srp_body_force(srp, qa, rho, u_rcd):
+    """Solar-pressure nodal forces (3 x ``srp.nnodes``, SX) on body-frame positions ``rho``
+    of the load's nodes, the sunlight turned into the body frame by the quaternion ``qa``."""
+    Rb = quat_to_matrix(qa / ca.norm_2(qa))
+    return ca.reshape(srp.casadi_force(rho, u_rcd, sun=ca.mtimes(Rb.T, ca.DM(srp.sun))),
+                      3, srp.nnodes)
+
+
+def _moment_sum(rho, f):
+    """``sum_i rho_i x f_i`` of nodal positions ``rho`` (3 n, stacked) and forces ``f``
+    (3 x n), SX."""
+    rh = ca.reshape(rho, 3, f.size2())
+    return ca.sum2(ca.vertcat(rh[1, :] * f[2, :] - rh[2, :] * f[1, :],
+                              rh[2, :] * f[0, :] - rh[0, :] * f[2, :],
+                              rh[0, :] * f[1, :] - rh[1, :] * f[0, :]))
+
+
 def _srp_terms(srp, qa, rho, u_rcd, m_node):
     """Solar pressure (and reflectivity control) on body-frame nodal positions ``rho`` (SX,
     3 nnodes), the sunlight turned into the body frame: ``(torque about the origin, forces
     (3 x nnodes))``, the uniform part (the mass centre's acceleration) removed, as the frame
     origin's motion is eliminated."""
-    nn = len(m_node)
-    Rb = quat_to_matrix(qa / ca.norm_2(qa))
-    fb = ca.reshape(srp.casadi_force(rho, u_rcd, sun=ca.mtimes(Rb.T, ca.DM(srp.sun))), 3, nn)
+    fb = _srp_body_force(srp, qa, rho, u_rcd)
     fb = fb - ca.mtimes(ca.sum2(fb), ca.DM(m_node / m_node.sum()).T)
-    rh = ca.reshape(rho, 3, nn)
-    tau = ca.sum2(ca.vertcat(rh[1, :] * fb[2, :] - rh[2, :] * fb[1, :],
-                             rh[2, :] * fb[0, :] - rh[0, :] * fb[2, :],
-                             rh[0, :] * fb[1, :] - rh[1, :] * fb[0, :]))
-    return tau, fb
+    return _moment_sum(rho, fb), fb
 
 
 def _hub_outputs(qa, om, p_om, omega_eq):

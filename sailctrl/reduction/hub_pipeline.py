@@ -805,8 +805,9 @@ def _self_check(rom, res, factor, t_final, dt, x0, useq, ri, full_len):
     used = res.info.get("substeps")
     if not factor or not used or not hasattr(scheme, "with_substeps"):
         return None
+    # simulate(substeps=) runs the model's own scheme (scheme.with_substeps) at those substeps
     fine = simulate(rom, t_final, dt=dt, x0=rom.reduce_state(x0), u=useq,
-                    integrator=scheme.with_substeps(factor * int(used)))
+                    substeps=factor * int(used))
     m = _held_out_metrics(fine.t, res.y[:, ri], fine.y[:, ri], dt, full_len)
     return {"substeps": factor * int(used), "status": int(fine.status),
             **{k: m[k] for k in ("nrmse_rates", "nrmse_nutation", "nrmse_tips",

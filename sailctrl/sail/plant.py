@@ -671,7 +671,7 @@ class SailPlant(FEPlant):
         X, U, t = X[:last], U[:last], t[:last]
         Y = self.outputs(X, U) if last else np.zeros((0, len(OUTPUTS)))
         per_sample = float(iters[:max(last - 1, 1)].mean()) if nsteps else 0.0
-        substeps = 1 if integ.max_step is None else max(1, int(np.ceil(dt / integ.max_step - 1e-9)))
+        substeps = integ.substeps(dt)
         info = {"method": "energy-momentum (implicit midpoint, strain-space discrete gradient)",
                 "dt": dt, "max_step": integ.max_step, "substeps": substeps, "tol": integ.tol, "wall_s": wall,
                 "newton_iterations": int(iters.sum()),

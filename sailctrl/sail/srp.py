@@ -94,7 +94,9 @@ class SRPLoad:
         pos = {int(e): i for i, e in enumerate(elements)}
         sets = [np.array([pos[int(e)] for e in idx if int(e) in pos], dtype=int)
                 for idx in self.sets]
-        return SRPLoad(conn, nn, self.cfg, sets, weights=weights)
+        out = SRPLoad(conn, nn, self.cfg, sets, weights=weights)
+        out.sun = self.sun.copy()                # the load's own sunlight, as it is now
+        return out
 
     def element_forces(self, q, sun=None, c=0.0):
         """Unlumped force (nel x 3) on each triangle at positions ``q`` (sunlight ``sun`` in
@@ -122,17 +124,13 @@ class SRPLoad:
         return c
 
     def force(self, q, u_rcd=()):
-        from ..fem.backend import NUMPY
-        X = np.asarray(q).reshape(-1, 3)
-        x = [[X[self.conn[:, a], d] for d in range(3)] for a in range(3)]
-        c = self.element_control(u_rcd) if len(self.sets) else 0.0
-        F = srp_triangle_force(NUMPY, *x, self.sun, *self.par, c=c, r_off=self.r_off)
+        F = self.element_forces(q, c=self.element_control(u_rcd) if len(self.sets) else 0.0)
         if self.weights is not None:
-            F = [v * self.weights for v in F]
+            F = F * self.weights[:, None]
         f = np.zeros((self.nnodes, 3))
         for d in range(3):
             for a in range(3):
-                f[:, d] += np.bincount(self.conn[:, a], F[d] / 3.0, minlength=self.nnodes)
+                f[:, d] += np.bincount(self.conn[:, a], F[:, d] / 3.0, minlength=self.nnodes)
         return f.reshape(-1)
 
     def casadi_force(self, q, u_rcd=None, sun=None):
