@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 
 from .errors import ModelFileError
 from .modelfile import apply_overrides, read_toml, validate
 
-__all__ = ["load_model", "model_path", "builtin_models", "register_kind"]
+__all__ = ["load_model", "model_path", "builtin_models", "register_kind", "merge_tables",
+           "read_model_file"]
 
 def _data_dir(name):
     """``models/`` of a source checkout, else the copy an installed package carries."""
@@ -62,18 +64,66 @@ def model_path(name):
         f"model {str(name)!r} is neither a file nor a built-in model; built-in: {builtin_models()}")
 
 
+def merge_tables(base, child):
+    """``base`` with ``child`` laid over it: tables merged key by key (recursively), every
+    other value (numbers, strings, arrays, arrays of tables) replaced whole."""
+    out = copy.deepcopy(base)
+    for key, value in child.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = merge_tables(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def read_model_file(path, _chain=()):
+    """Read a model file, resolving ``extends``; return ``(data, source)``.
+
+    A top-level ``extends = "ikaros"`` (a built-in name, or a path relative to the file)
+    reads that file first and lays this one over it (:func:`merge_tables`): a benchmark that
+    differs from a sail by a few keys names only those.  ``source`` names the chain
+    (``"models/ikaros_srp.toml (extends models/ikaros.toml)"``) for error messages.
+    """
+    path = Path(path)
+    data = read_toml(path)
+    if "extends" not in data:
+        return data, str(path)
+    base = data.pop("extends")
+    if not isinstance(base, str) or not base.strip():
+        raise ModelFileError(f"{path}: extends: must be a built-in model name or a path to a "
+                             f"model file, got {base!r}")
+    if base.endswith(".toml") or "/" in base:            # a path, relative to this file
+        base_path = path.parent / base                   # (an absolute base stays itself)
+        if not base_path.is_file():
+            raise ModelFileError(f"{path}: extends: model file {str(base_path)!r} does not "
+                                 "exist")
+    else:
+        try:
+            base_path = model_path(base)
+        except ModelFileError as exc:
+            raise ModelFileError(f"{path}: extends: {exc}") from None
+    chain = (*_chain, path.resolve())
+    if base_path.resolve() in chain:
+        names = " -> ".join(str(c.name) for c in (*chain, base_path.resolve()))
+        raise ModelFileError(f"{path}: extends: the files extend each other in a cycle "
+                             f"({names})")
+    base_data, base_source = read_model_file(base_path, chain)
+    return merge_tables(base_data, data), f"{path} (extends {base_source})"
+
+
 def load_config(name, **overrides):
     """Read, override and validate a model file; return ``(config, path)``."""
     if not _BUILTIN_REGISTERED:   # not "if not _KINDS": importing sailctrl.fem registers kinds too
         _register_builtin()
     path = model_path(name)
-    data = read_toml(path)
-    data = apply_overrides(data, overrides, source=str(path))
+    data, source = read_model_file(path)
+    data = apply_overrides(data, overrides, source=source)
     kind = data.get("kind")
     if kind not in _KINDS:
-        raise ModelFileError(f"{path}: kind: unknown model kind {kind!r}; known: {sorted(_KINDS)}")
+        raise ModelFileError(f"{source}: kind: unknown model kind {kind!r}; known: "
+                             f"{sorted(_KINDS)}")
     schema, _ = _KINDS[kind]
-    return validate(data, schema, source=str(path)), path
+    return validate(data, schema, source=source), path
 
 
 def load_model(name, **overrides):

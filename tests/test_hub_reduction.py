@@ -259,14 +259,14 @@ def test_sailctrl_reduce_names_a_bad_truth_step(tmp_path):
 @pytest.mark.slow
 def test_sailctrl_reduce_with_solar_pressure_runs_the_reflectivity_pattern(tmp_path):
     """The issue's fifth held-out run from the command line: the coarse sail with solar
-    pressure and reflectivity devices (``--set srp...``).  Truth: the full plant over 200 s
+    pressure and reflectivity devices (``models/ikaros_srp.toml``, which extends the default
+    sail; ``--set mesh.n=2``).  Truth: the full plant over 200 s
     with petal 1's devices diffuse - the 6-shape model within 3 % (measured 1.1 %), its own run
     at 4x the substeps within 1e-3 of it (measured 3e-5, a smooth run); the pressure is
     hyper-reduced (fewer than the 84 triangles), the saved model carries refl1..refl4."""
     out = tmp_path / "rom"
-    cmd = [sys.executable, "-m", "sailctrl", "reduce", "ikaros", "--set", "mesh.n=2",
-           "--set", "srp.enabled=true", "--set", "srp.rcd_width=1.5",
-           "--set", "srp.sun_direction=[0.3, 0.0, 0.954]", "--order", "6", "--t-final", "60",
+    cmd = [sys.executable, "-m", "sailctrl", "reduce", "ikaros_srp", "--set", "mesh.n=2",
+           "--order", "6", "--t-final", "60",
            "--held-out-t-final", "200", "--out", str(out), "--quiet"]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=1200)
     assert res.returncode == 0, res.stderr[-2000:]
