@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 import sailctrl
-from sailctrl.reduction.hub_pipeline import (COMPARED, held_out_comparison,
+from sailctrl.pipeline import nrmse
+from sailctrl.reduction.hub_pipeline import (COMPARED, held_out_comparison, held_out_text,
                                               hub_frame_reduction)
 from sailctrl.runcache import RunCache, run_cached
 
@@ -123,6 +124,13 @@ def test_held_out_nutation_against_the_full_plant(coarse):
         assert e[label]["compared_until_s"] == 40.0 and e[label]["cost_ratio"] > 0
         assert e[label]["nrmse_rates"] <= 0.12
         assert e[label]["nrmse_tips"] <= 0.12
+        # the console's per-axis hub rates: each axis' NRMSE recomputed from the series, the
+        # worst of them the entry's nrmse_rates
+        ser = cmp["series"]["nut"]
+        axes = nrmse(ser[label][:, :3], ser["full"][:, :3])
+        assert np.max(axes) == pytest.approx(e[label]["nrmse_rates"], rel=1e-12)
+        assert held_out_text(e[label])["rates_axes"] == \
+            "wx / wy / wz " + " / ".join(f"{100 * v:.1f}" for v in axes) + " %"
 
 
 def test_held_out_self_check_is_the_run_against_itself_at_more_substeps(coarse):

@@ -643,17 +643,23 @@ def default_scenarios(plant, t_final=2000.0):
 
 
 def held_out_text(e):
-    """Strings of one model's held-out entry: NRMSE in percent ("-" when not compared), the
-    cost ratio ("-" unless both runs were complete), a note when a run ended early and the
-    hub rates' self-check (``self``: the run against itself at more substeps, "-" without)."""
+    """Strings of one model's held-out entry: NRMSE in percent ("-" when not compared; the hub
+    rates' worst axis and, ``rates_axes``, each axis), the cost ratio ("-" unless both runs
+    were complete), a note when a run ended early and the hub rates' self-check (``self``: the
+    run against itself at more substeps, "-" without)."""
     pct = lambda v: "-" if v is None else f"{100 * v:.1f} %"  # noqa: E731
     cost = e.get("cost_ratio")
     note = "" if e.get("complete", True) else \
         f" (compared to {e.get('compared_until_s', 0):.0f} s: a run ended early)"
     hz = (e.get("rates_horizon_s") or {}).get("2pct")
     sc = e.get("self_check")
+    axes = [(e.get("nrmse") or {}).get(c) for c in COMPARED[:3]]
     return {"self": "-" if not sc else f"{pct(sc['nrmse_rates'])} at {sc['substeps']} substeps",
             "rates": pct(e["nrmse_rates"]), "nutation": pct(e["nrmse_nutation"]),
+            # per axis: the worst is often wz, whose range (the spin-rate ripple, ~1e-4 rad/s
+            # on the default sail) is a fraction of the transverse rates'
+            "rates_axes": "-" if None in axes else
+            "wx / wy / wz " + " / ".join(f"{100 * v:.1f}" for v in axes) + " %",
             "tips": pct(e["nrmse_tips"]), "cost": "-" if cost is None else f"{cost:.2g}x",
             "within_2pct": "-" if hz is None else (
                 "whole run" if hz >= e.get("compared_until_s", np.inf) else
