@@ -255,3 +255,41 @@ def test_radial_twist_mode_hand_solution_matches_the_modal_analysis():
     k = int(np.argmax(content))
     assert content[k] > 0.9
     assert md.frequencies[k] == pytest.approx(w, rel=0.01)
+
+
+def test_center_pretension_is_carried_and_stiffens_the_twist_as_by_hand():
+    """``tethers.center_pretension``: the rest length that makes the cable kernel carry the
+    tension at the reference length (hand: ``EA e l / L0`` with the Green strain), and at the
+    spinning equilibrium the twist mode's hand solution (geometric stiffness from each tether's
+    own tension) still matches the modal analysis, at a frequency raised by the tension (coarse
+    sail, 0.3 N: tensions 0.2996-0.3027 N at the equilibrium instead of 0.0056-0.0229 N, twist
+    0.2125 rad/s by hand and 0.21255 in the modes, instead of 0.0463; the lowest mode is then
+    another one, 0.1205).  0 leaves the plant as it was."""
+    from sailctrl.errors import ModelFileError
+    from sailctrl.fem import TrussGroup
+    from sailctrl.sail.builder import pretensioned_length
+    from sailctrl.sail.modes import spinning_modes
+    L = np.array([0.5, 0.7544728, 1.3])
+    L0 = pretensioned_length(L, 100.0, 0.3)
+    X = np.zeros((6, 3))
+    X[1::2, 0] = L
+    cab = TrussGroup(np.arange(6).reshape(3, 2), 3, X, 100.0, rest_length=L0, cable=True)
+    np.testing.assert_allclose(cab.axial_force(X.reshape(-1)), 0.3, rtol=1e-12)
+    e = (L ** 2 - L0 ** 2) / (2 * L0 ** 2)
+    np.testing.assert_allclose(100.0 * e * L / L0, 0.3, rtol=1e-12)
+
+    base = sailctrl.load_model("ikaros", **{"mesh.n": 2})
+    zero = sailctrl.load_model("ikaros", **{"mesh.n": 2, "tethers.center_pretension": 0.0})
+    np.testing.assert_array_equal(zero.x_eq, base.x_eq)
+    p = sailctrl.load_model("ikaros", **{"mesh.n": 2, "tethers.center_pretension": 0.3})
+    cab, idx = _center_tethers(p)
+    T = cab.axial_force(p.x_eq[:p.ndof])[idx]
+    T0 = base.structure.group("cable").axial_force(base.x_eq[:base.ndof])[idx]
+    assert np.all(T > 3 * T0.max()) and np.all(T < 0.3 * 1.05)
+    w, _, _ = twist_hand_solution(p, 5.0)
+    w0, _, _ = twist_hand_solution(base, 5.0)
+    md = spinning_modes(p, n_modes=6)
+    assert np.min(np.abs(md.frequencies - w)) <= 0.01 * w
+    assert w > 1.5 * w0
+    with pytest.raises(ModelFileError, match="tethers.center_pretension"):
+        sailctrl.load_model("ikaros", **{"mesh.n": 2, "tethers.center_pretension": -0.1})

@@ -55,6 +55,12 @@ __all__ = ["HubFrameReduction", "hub_frame_reduction", "held_out_comparison", "f
 COMPARED = ["wx", "wy", "wz", "nutation", "tip1_w", "tip2_w", "tip3_w", "tip4_w"]
 
 
+#: Model-file keys added after runs were cached, with the default at which a plant is the plant
+#: of before (:func:`plant_digest` leaves them out there): ``simulation.max_step`` (session 17)
+#: and ``tethers.center_pretension`` (session 18).
+LATER_KEYS = {("simulation", "max_step"): None, ("tethers", "center_pretension"): 0.0}
+
+
 def plant_digest(plant):
     """Identity of a plant for run keys: its validated configuration, class and the
     integrator's :data:`~sailctrl.integrate.energy_momentum.REVISION`."""
@@ -63,10 +69,12 @@ def plant_digest(plant):
     if isinstance(cfg, dict):
         # how a plant is reduced is not the plant: runs keep their key across reduction settings
         cfg = {k: v for k, v in cfg.items() if k != "reduction"}
-        sim = cfg.get("simulation")
-        if isinstance(sim, dict) and sim.get("max_step", 0) is None:
-            # an unset max_step (session 17's key) leaves the keys of earlier runs as they were
-            cfg["simulation"] = {k: v for k, v in sim.items() if k != "max_step"}
+        for (table, key), default in LATER_KEYS.items():
+            sub = cfg.get(table)
+            if isinstance(sub, dict) and key in sub and sub[key] == default \
+                    and (default is not None or sub[key] is None):
+                # a key added after runs were cached, at its default: earlier runs keep their key
+                cfg[table] = {k: v for k, v in sub.items() if k != key}
     text = json.dumps({"class": type(plant).__name__, "config": cfg, "integrator": REVISION},
                       sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]

@@ -96,6 +96,23 @@ def _inertia(v):
     return None
 
 
+def pretensioned_length(length, EA, tension):
+    """Rest length of a cable of length ``length`` that carries ``tension`` (N) at that length.
+
+    The cable kernel's force at length ``l`` is ``EA e l / L0`` with the Green strain
+    ``e = (l^2 - L0^2) / (2 L0^2)`` (:class:`~sailctrl.fem.TrussGroup`), so ``x = L0 / l``
+    solves ``(2 tension / EA) x^3 + x^2 - 1 = 0`` (one root in (0, 1]; Newton from 1, monotone).
+    """
+    a = 2.0 * float(tension) / float(EA)
+    x = 1.0
+    for _ in range(60):
+        step = (a * x ** 3 + x * x - 1.0) / (3.0 * a * x * x + 2.0 * x)
+        x -= step
+        if abs(step) < 1e-16:
+            break
+    return np.asarray(length, dtype=float) * x
+
+
 def _unit3(v):
     if not (isinstance(v, list) and len(v) == 3 and all(isinstance(c, (int, float)) for c in v)):
         return f"must be a list of 3 numbers, got {v!r}"
@@ -172,6 +189,10 @@ SCHEMA = {
         "center_anchor_z": Field(float, default=0.0, nonnegative=True,
                                  doc="anchor height off the sail plane, m, alternating +/- "
                                      "along a petal's tethers (0 = in the plane)"),
+        "center_pretension": Field(float, default=0.0, nonnegative=True,
+                                   doc="tension of a center tether in the reference geometry, "
+                                       "N: its rest length is shortened to carry it there "
+                                       "(0 = unstretched; the equilibrium redistributes it)"),
         "tip_length": Field(float, default=1.0, positive=True, doc="tip tether length, m"),
         "tip_EA": Field(float, default=100.0, positive=True,
                         doc="axial stiffness of a tip tether, N"),
@@ -349,7 +370,11 @@ def sail_spec(cfg, source="<solar_sail>"):
          "density": br["areal_density"] / br["thickness"], "wrinkling": mb["wrinkling"],
          "damping": mb["damping"]},
         {"type": "cable", "name": "center_tether", "nodes": geo.center_tethers.tolist(),
-         "EA": te["center_EA"], "damping": te["center_damping"]},
+         "EA": te["center_EA"], "damping": te["center_damping"],
+         **({"rest_length": pretensioned_length(
+             np.linalg.norm(geo.X[geo.center_tethers[:, 1]] - geo.X[geo.center_tethers[:, 0]],
+                            axis=1), te["center_EA"], te["center_pretension"]).tolist()}
+            if te["center_pretension"] > 0 else {})},
         {"type": "cable", "name": "tip_tether", "nodes": geo.tip_tethers.tolist(),
          "EA": te["tip_EA"], "damping": te["tip_damping"]},
     ]
