@@ -70,3 +70,22 @@ def test_extends_errors_name_the_file_and_the_key(tmp_path):
     f = write("child.toml", 'extends = "base.toml"\n')
     with pytest.raises(ModelFileError, match=r"child\.toml \(extends .*base\.toml\).*lenght"):
         load_config(f)
+
+
+def test_run_keys_ignore_keys_added_later_at_their_default():
+    """The run cache's plant key (``plant_digest``) is the validated configuration without the
+    keys added after runs were cached, where they sit at their default (``LATER_KEYS``): the same
+    plant keeps its cached runs, another plant gets other keys."""
+    from sailctrl.reduction.hub_pipeline import LATER_KEYS, plant_digest
+    coarse = {"mesh.n": 2}
+    base = sailctrl.load_model("ikaros", **coarse)
+    assert {("simulation", "max_step"), ("tethers", "center_pretension")} <= set(LATER_KEYS)
+    for (table, key), default in LATER_KEYS.items():
+        assert base.config[table][key] == default
+    same = sailctrl.load_model("ikaros", **coarse, **{"tethers.center_pretension": 0.0})
+    assert plant_digest(same) == plant_digest(base)
+    other = [sailctrl.load_model("ikaros", **coarse, **{"tethers.center_pretension": 0.3}),
+             sailctrl.load_model("ikaros", **coarse, **{"simulation.max_step": 0.25}),
+             sailctrl.load_model("ikaros", **coarse, **{"tethers.center_damping": 4.0})]
+    keys = {plant_digest(p) for p in other} | {plant_digest(base)}
+    assert len(keys) == 4
