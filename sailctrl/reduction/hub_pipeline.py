@@ -71,8 +71,7 @@ def plant_digest(plant):
         cfg = {k: v for k, v in cfg.items() if k != "reduction"}
         for (table, key), default in LATER_KEYS.items():
             sub = cfg.get(table)
-            if isinstance(sub, dict) and key in sub and sub[key] == default \
-                    and (default is not None or sub[key] is None):
+            if isinstance(sub, dict) and key in sub and sub[key] == default:
                 # a key added after runs were cached, at its default: earlier runs keep their key
                 cfg[table] = {k: v for k, v in sub.items() if k != key}
     text = json.dumps({"class": type(plant).__name__, "config": cfg, "integrator": REVISION},
