@@ -12,12 +12,15 @@ compression: where they go slack the dynamics are non-smooth).  Hub-rate NRMSE (
 axis) over the whole run and how long it stays within 2 %.
 
 Session 18 (README "Where the reduced model holds"): the center tethers carry 0.0036-0.026 N
-at the spinning equilibrium and first go slack between 0.02 and 0.05 N m and between 0.5
-and 1 deg; that is where the model's error and its own step sensitivity leave the 2 % band.
+at the spinning equilibrium and first go slack between 0.03 and 0.05 N m and between 0.5
+and 1 deg; from there the plant's and the model's runs stop being determinate (the model's
+own error leaves 2 % earlier: 12 % at 0.02 N m, 42 % at 0.5 deg, README).
+``--model models/ikaros_taut.toml`` (tethers pretensioned): ``results/validity_taut.json``.
 
-Run: ``OMP_NUM_THREADS=1 python benchmarks/validity.py [--tethers] [--out FILE]`` (~40 min on 2
-cores with an empty cache; plant runs cached in ``$SAILCTRL_CACHE/runs``, the tether runs are
-not).  Result: ``benchmarks/results/validity.json``, figure ``docs/figures/validity.png``.
+Run: ``OMP_NUM_THREADS=1 python benchmarks/validity.py [--model FILE] [--tethers] [--out FILE]``
+(~40 min on 2 cores with an empty cache; plant runs cached in ``$SAILCTRL_CACHE/runs``, the
+tether runs are not).  Result: ``benchmarks/results/validity.json``, figure
+``docs/figures/validity.png``.
 """
 
 from __future__ import annotations
