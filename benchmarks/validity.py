@@ -54,8 +54,7 @@ def tether_stats(model, scenario, t_final):
     warnings.simplefilter("ignore")
     plant = sailctrl.load_model(model)
     cables = plant.structure.group("cable")
-    center = [i for i, lab in enumerate(cables.labels) if "center" in str(lab)] \
-        or list(range(cables.nel - 4))         # the builder's order: center, then tip tethers
+    center = [i for i, lab in enumerate(cables.labels) if lab.startswith("center_tether")]
     pulse = None
     if scenario["type"] == "pulse":
         pulse = (scenario["axis"], scenario["torque"], scenario["t_on"], scenario["t_off"])
@@ -135,7 +134,7 @@ def main(argv=None):
     if args.tethers:
         with ProcessPoolExecutor(2) as ex:
             futs = [ex.submit(tether_stats, args.model, sc, args.t_final) for sc in scs]
-            tethers = {f.result()["name"]: f.result() for f in futs}
+            tethers = {r["name"]: r for r in (f.result() for f in futs)}
     rows = []
     for sc in scs:
         e = cmp["scenarios"][sc["name"]]

@@ -37,7 +37,7 @@ from ..errors import (ConvergenceError, ParameterError, ShapeError, TrajectoryDi
                       positive_int)
 from ..fem.structure import Assembler
 
-__all__ = ["EnergyMomentumIntegrator", "EMMResult", "REVISION"]
+__all__ = ["EnergyMomentumIntegrator", "EMMResult", "REVISION", "sample_substeps"]
 
 #: Revision of the step's equations; part of the cache keys of full-order runs, so a change
 #: that alters trajectories (not only speed) invalidates runs cached by an older one.
@@ -99,6 +99,12 @@ class _NewtonFailure(Exception):
     def __init__(self, reason, residual, q1, info):
         super().__init__(reason)
         self.reason, self.residual, self.q1, self.info = reason, residual, q1, info
+
+
+def sample_substeps(dt, max_step):
+    """Equal steps of at most ``max_step`` that cover a sample interval ``dt``:
+    ``ceil(dt / max_step)`` (1 without ``max_step``)."""
+    return 1 if max_step is None else max(1, int(np.ceil(dt / max_step - 1e-9)))
 
 
 class EnergyMomentumIntegrator:
@@ -352,9 +358,8 @@ class EnergyMomentumIntegrator:
 
     # -- trajectories -----------------------------------------------------------------------
     def substeps(self, dt):
-        """Equal steps that cover a sample interval ``dt``: ``ceil(dt / max_step)`` (1 without
-        ``max_step``)."""
-        return 1 if self.max_step is None else max(1, int(np.ceil(dt / self.max_step - 1e-9)))
+        """Equal steps that cover a sample interval ``dt`` (:func:`sample_substeps`)."""
+        return sample_substeps(dt, self.max_step)
 
     def integrate(self, x0, t_final, dt, u=None, t0=0.0, raise_errors=True, run=""):
         """Integrate from ``x0`` over ``[t0, t0 + t_final]`` with samples every ``dt``.

@@ -50,6 +50,7 @@ import time
 import numpy as np
 
 from ..errors import ConvergenceError, ParameterError, ShapeError
+from ..integrate.energy_momentum import sample_substeps
 from ..systems import check_vector
 from .mechanical import mechanical_projection
 from .rom import ReducedModel
@@ -279,7 +280,7 @@ class ReducedEMM(ReducedModel):
         U = np.zeros((nsteps + 1, m))
         Z[0] = z0
         r, s = z0[:k].copy(), z0[k:].copy()
-        nsub = 1 if self.max_step is None else max(1, int(np.ceil(dt / self.max_step - 1e-9)))
+        nsub = sample_substeps(dt, self.max_step)
         hs = dt / nsub
         acc = None
         stats0 = dict(self.stats)

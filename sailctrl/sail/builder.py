@@ -360,6 +360,12 @@ def sail_spec(cfg, source="<solar_sail>"):
         raise ModelFileError(f"{source}: hub.anchor_mass: the anchors' inertia leaves the hub "
                              f"cluster a non-physical inertia {ev.tolist()}; lower hub.anchor_mass")
     kpen = cfg["penalty"]["stiffness"] or 1e3 * mb["E"] * mb["thickness"]
+    center = {"type": "cable", "name": "center_tether", "nodes": geo.center_tethers.tolist(),
+              "EA": te["center_EA"], "damping": te["center_damping"]}
+    if te["center_pretension"] > 0:         # 0: no rest_length, the reference is unstretched
+        d = geo.X[geo.center_tethers[:, 1]] - geo.X[geo.center_tethers[:, 0]]
+        center["rest_length"] = pretensioned_length(np.linalg.norm(d, axis=1), te["center_EA"],
+                                                    te["center_pretension"]).tolist()
     elements = [
         {"type": "membrane", "name": "petal", "nodes": geo.petal_tri.tolist(), "E": mb["E"],
          "nu": mb["nu"], "thickness": mb["thickness"],
@@ -369,12 +375,7 @@ def sail_spec(cfg, source="<solar_sail>"):
          "nu": mb["nu"], "thickness": br["thickness"],
          "density": br["areal_density"] / br["thickness"], "wrinkling": mb["wrinkling"],
          "damping": mb["damping"]},
-        {"type": "cable", "name": "center_tether", "nodes": geo.center_tethers.tolist(),
-         "EA": te["center_EA"], "damping": te["center_damping"],
-         **({"rest_length": pretensioned_length(
-             np.linalg.norm(geo.X[geo.center_tethers[:, 1]] - geo.X[geo.center_tethers[:, 0]],
-                            axis=1), te["center_EA"], te["center_pretension"]).tolist()}
-            if te["center_pretension"] > 0 else {})},
+        center,
         {"type": "cable", "name": "tip_tether", "nodes": geo.tip_tethers.tolist(),
          "EA": te["tip_EA"], "damping": te["tip_damping"]},
     ]
