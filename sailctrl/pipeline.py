@@ -108,7 +108,14 @@ def oscillation_mismatch(t, y, y_ref, *, window, t_start=0.0):
         window; NaN for a window that holds no sample), ``crossing_t`` (the reference's upward mean crossings, s) and
         ``lag`` (how much later ``y`` crosses upward than ``y_ref`` at the same
         crossing, s; positive: ``y`` is slow), paired in order over the crossings
-        both have.
+        both have; ``period_ref`` (s) and ``frequency_error`` (``y``'s mean frequency over
+        the reference's, minus one; each mean frequency is its crossings' count less one over
+        the time from its first to its last, so it needs no pairing), NaN with fewer than
+        three crossings in either.  Over ``N`` periods a ``frequency_error`` ``e`` alone drifts
+        the phase by ``phi = 2 pi N e`` and gives an NRMSE of ``phi / (2 sqrt 6)`` (the
+        error's RMS ``A phi / sqrt 6`` over the range ``2 A``): 2 % over 2000 s of a 47 s
+        nutation is ``e = 3.7e-4``, so a hub-rate target over a long run is a frequency
+        target.
 
     Raises
     ------
@@ -148,8 +155,13 @@ def oscillation_mismatch(t, y, y_ref, *, window, t_start=0.0):
         return t[i] - d[i] * (t[i + 1] - t[i]) / (d[i + 1] - d[i])
     c, c_ref = crossings(y), crossings(y_ref)
     n = min(len(c), len(c_ref))
+
+    def mean_period(v):
+        return (v[-1] - v[0]) / (len(v) - 1) if len(v) >= 3 else np.nan
+    p, p_ref = mean_period(c), mean_period(c_ref)
     return {"window_start": starts, "ptp": np.array(ptp), "ptp_ref": np.array(ptp_ref),
-            "crossing_t": c_ref[:n], "lag": c[:n] - c_ref[:n]}
+            "crossing_t": c_ref[:n], "lag": c[:n] - c_ref[:n], "period_ref": float(p_ref),
+            "frequency_error": float(p_ref / p - 1.0)}
 
 
 def impulse_comparison(full, roms, *, magnitude, t_impulse, t_start, t_end, dt, input_index=0):

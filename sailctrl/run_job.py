@@ -191,14 +191,15 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
              f"Reduced model: {rom.nstates} states ({red['saved']['order']} flexible, "
              f"{red['saved']['method']}), built in {t_red:.0f} s.", "",
              "| held-out scenario | model | NRMSE hub rates | rates within 2 % for | nutation | "
-             "tips | cost ratio | its own rates at more substeps |",
-             "|---|---|---|---|---|---|---|---|"]
+             "tips | nutation frequency vs plant | cost ratio | its own rates at more substeps |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for name, sc in red["held_out"]["scenarios"].items():
         for label, e in sc.items():
             if isinstance(e, dict):
                 r = held_out_text(e)
                 lines.append(f"| {name} | {label} | {r['rates']}{r['note']} | "
-                             f"{r['within_2pct']} | {r['nutation']} | {r['tips']} | {r['cost']} | "
+                             f"{r['within_2pct']} | {r['nutation']} | {r['tips']} | "
+                             f"{r['frequency']} | {r['cost']} | "
                              f"{r['self']} |")
     ctext = ("generated in c/, not compiled (sailctrl run --check-c, or sailctrl export)"
              if c_err is None else f"max |C - Python| = {c_err:.2g}, {us:.1f} us per "

@@ -16,8 +16,8 @@ import pytest
 
 import sailctrl
 from sailctrl.pipeline import nrmse
-from sailctrl.reduction.hub_pipeline import (COMPARED, held_out_comparison, held_out_text,
-                                              hub_frame_reduction)
+from sailctrl.reduction.hub_pipeline import (COMPARED, _frequency_metrics, held_out_comparison,
+                                             held_out_text, hub_frame_reduction)
 from sailctrl.runcache import RunCache, run_cached
 
 
@@ -131,6 +131,30 @@ def test_held_out_nutation_against_the_full_plant(coarse):
         assert np.max(axes) == pytest.approx(e[label]["nrmse_rates"], rel=1e-12)
         assert held_out_text(e[label])["rates_axes"] == \
             "wx / wy / wz " + " / ".join(f"{100 * v:.1f}" for v in axes) + " %"
+        # the nutation frequency entry is that of the series (None: 40 s hold too few periods)
+        assert e[label]["frequency"] == _frequency_metrics(ser["t"], ser[label], ser["full"])
+
+
+def test_frequency_metrics_pick_the_swinging_rate_and_recover_the_error():
+    """Synthetic hub rates (the COMPARED columns): wy swings 3x wx, the model's nutation 0.1 %
+    fast.  Truth: the entry is wy's, the error 1e-3 (to 1e-6), the period 47 s; a model that
+    went NaN, or a run too short for three oscillations after 30 s, has none."""
+    t = np.arange(0.0, 2000.0 + 1e-9, 1.0)
+    w = 2 * np.pi / 47.0
+    ref = np.zeros((len(t), len(COMPARED)))
+    ref[:, 0], ref[:, 1] = 0.001 * np.cos(w * t), 0.003 * np.sin(w * t)
+    y = ref.copy()
+    y[:, 0], y[:, 1] = 0.001 * np.cos(w * 1.001 * t), 0.003 * np.sin(w * 1.001 * t)
+    fr = _frequency_metrics(t, y, ref)
+    assert fr["output"] == "wy"
+    assert fr["frequency_error"] == pytest.approx(1e-3, abs=1e-6)
+    assert fr["period_ref_s"] == pytest.approx(47.0, rel=1e-5)
+    assert "+0.100 % (wy, period 47.0 s)" == held_out_text(
+        {"nrmse_rates": 0.0, "nrmse_nutation": 0.0, "nrmse_tips": 0.0, "frequency": fr})["frequency"]
+    bad = y.copy()
+    bad[500:, 1] = np.nan
+    assert _frequency_metrics(t, bad, ref) is None
+    assert _frequency_metrics(t[:100], y[:100], ref[:100]) is None
 
 
 def test_held_out_self_check_is_the_run_against_itself_at_more_substeps(coarse):

@@ -94,6 +94,9 @@ def test_oscillation_mismatch_separates_amplitude_and_phase():
     assert np.allclose(out["ptp_ref"], 6.0, rtol=1e-4)
     assert np.allclose(out["ptp"], 4.8, rtol=1e-3)
     assert np.allclose(out["window_start"], 150.0 * np.arange(12))
+    # the mean frequencies: y's is w1, 0.2 % below the reference's; the reference's period 75 s
+    assert out["period_ref"] == pytest.approx(75.0, rel=1e-6)
+    assert out["frequency_error"] == pytest.approx(-2e-3, abs=1e-6)
     with pytest.raises(ShapeError, match="one length"):
         oscillation_mismatch(t, y[:-1], ref, window=150.0)
     with pytest.raises(ShapeError, match="increasing"):
@@ -150,3 +153,23 @@ def test_nrmse_horizon_is_where_a_growing_error_reaches_the_tolerance():
     yn = ref.copy()
     yn[t >= 150.0, 1] = np.nan
     assert nrmse_horizon(t, yn, ref) == 150.0
+
+
+def test_frequency_error_is_the_phase_drift_of_a_long_nrmse():
+    """A 47 s oscillation over 2000 s (1 s samples, issue 5's held-out runs): the frequency
+    error ``e`` is recovered to 1e-6, and the NRMSE of the two runs is the phase drift's
+    ``phi / (2 sqrt 6)``, ``phi = 2 pi e t_final / P`` (analytic: the error ``A phi(t)
+    cos(w t)`` with ``phi`` growing linearly has RMS ``A phi / sqrt 6`` over the range
+    ``2 A``), to 2 % of itself; fewer than three crossings give NaN."""
+    P = 47.0
+    w = 2 * np.pi / P
+    t = np.arange(0.0, 2000.0 + 1e-9, 1.0)
+    for e in (1e-4, 3.7e-4, -1e-3):
+        ref, y = 0.01 * np.sin(w * t), 0.01 * np.sin(w * (1 + e) * t)
+        out = oscillation_mismatch(t, y, ref, window=500.0)
+        assert out["frequency_error"] == pytest.approx(e, abs=1e-6)
+        assert out["period_ref"] == pytest.approx(P, rel=1e-5)
+        phi = 2 * np.pi * abs(e) * 2000.0 / P
+        assert nrmse(y, ref) == pytest.approx(phi / (2 * np.sqrt(6)), rel=0.02)
+    short = oscillation_mismatch(t[:80], y[:80], ref[:80], window=50.0)
+    assert np.isnan(short["frequency_error"]) and np.isnan(short["period_ref"])

@@ -661,6 +661,7 @@ def held_out_text(e):
     hz = (e.get("rates_horizon_s") or {}).get("2pct")
     sc = e.get("self_check")
     axes = [(e.get("nrmse") or {}).get(c) for c in COMPARED[:3]]
+    fr = e.get("frequency")
     return {"self": "-" if not sc else f"{pct(sc['nrmse_rates'])} at {sc['substeps']} substeps",
             "rates": pct(e["nrmse_rates"]), "nutation": pct(e["nrmse_nutation"]),
             # per axis: the worst is often wz, whose range (the spin-rate ripple, ~1e-4 rad/s
@@ -668,6 +669,12 @@ def held_out_text(e):
             "rates_axes": "-" if None in axes else
             "wx / wy / wz " + " / ".join(f"{100 * v:.1f}" for v in axes) + " %",
             "tips": pct(e["nrmse_tips"]), "cost": "-" if cost is None else f"{cost:.2g}x",
+            # the nutation's mean frequency against the truth's: over a long run the
+            # hub-rate NRMSE is mostly this error's phase drift (2 % over 2000 s of a 47 s
+            # nutation at 3.7e-4; sailctrl.pipeline.oscillation_mismatch)
+            "frequency": "-" if not fr else
+            f"{100 * fr['frequency_error']:+.3f} % ({fr['output']}, period "
+            f"{fr['period_ref_s']:.1f} s)",
             "within_2pct": "-" if hz is None else (
                 "whole run" if hz >= e.get("compared_until_s", np.inf) else
                 f"{hz:.0f} s" if hz > 100.0 else "< 100 s"),
@@ -802,7 +809,7 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
                             "status": int(res.status), "message": res.message,
                             "substeps": res.info.get("substeps"),
                             "substep_retries": res.info.get("substep_retries", 0),
-                            "nrmse": m["nrmse"],
+                            "nrmse": m["nrmse"], "frequency": m["frequency"],
                             "self_check": _self_check(rom, res, self_check, t_final, dt,
                                                       x0, useq, ri, full_len)}
             series[name][label] = yr
@@ -888,4 +895,25 @@ def _held_out_metrics(t, y, y_ref, dt, full_len):
             "nrmse_tips": val(np.max(e[4:])), "rates_horizon_s": hz,
             "compared_until_s": float((n - 1) * dt),
             "complete": bool(n == full_len and len(y) == full_len),
-            "nrmse": dict(zip(COMPARED, [val(v) for v in e]))}
+            "nrmse": dict(zip(COMPARED, [val(v) for v in e])),
+            "frequency": _frequency_metrics(t[:n], y[:n], y_ref[:n]) if n >= 10 else None}
+
+
+def _frequency_metrics(t, y, y_ref, t_start=30.0):
+    """The nutation's mean frequency against the reference's, on the transverse hub rate
+    (wx or wy) with the larger reference range, from ``t_start`` on (after the held-out
+    pulses): ``{"output", "period_ref_s", "frequency_error"}``
+    (:func:`sailctrl.pipeline.oscillation_mismatch`); None when fewer than three
+    oscillations are seen or an output is not finite."""
+    from ..pipeline import oscillation_mismatch
+    late = t >= t_start
+    if np.count_nonzero(late) < 10 or not (np.all(np.isfinite(y[late, :2]))
+                                           and np.all(np.isfinite(y_ref[late, :2]))):
+        return None
+    j = int(np.argmax(np.ptp(y_ref[late, :2], axis=0)))
+    o = oscillation_mismatch(t, y[:, j], y_ref[:, j], window=t[-1] - t[0] + 1.0,
+                             t_start=t_start)
+    if not np.isfinite(o["frequency_error"]):
+        return None
+    return {"output": COMPARED[j], "period_ref_s": o["period_ref"],
+            "frequency_error": o["frequency_error"]}
