@@ -80,7 +80,7 @@ def plot(rows, path):
     groups = {}
     for r in rows:
         groups.setdefault(r["group"], []).append(r)
-    fig, axs = plt.subplots(2, len(groups), figsize=(4.2 * len(groups), 6.4), squeeze=False)
+    fig, axs = plt.subplots(3, len(groups), figsize=(4.2 * len(groups), 9.4), squeeze=False)
     for j, (g, rs) in enumerate(groups.items()):
         a = [r["amplitude"] for r in rs]
         ax = axs[0, j]
@@ -98,8 +98,19 @@ def plot(rows, path):
         ax = axs[1, j]
         ax.plot(a, [r["model_horizon_2pct_s"] for r in rs], "o-", label="reduced model")
         ax.plot(a, [r["plant_horizon_2pct_s"] for r in rs], "^:", label="plant (0.5 s)")
-        ax.set_xlabel("pulse torque, N m (10 s)" if "pulse" in g else "initial nutation, deg")
         ax.set_ylabel("within 2 % of the truth until, s")
+        ax.legend(fontsize=7)
+        # the backbone: the nutation's period against amplitude, the model's from its
+        # frequency error (2 % over 2000 s is a frequency error of a few 1e-4:
+        # sailctrl.pipeline.oscillation_mismatch)
+        ax = axs[2, j]
+        per = lambda r, k: (np.nan if r["period_truth_s"] is None or r.get(k) is None  # noqa: E731
+                            else r["period_truth_s"] / (1.0 + r[k]))
+        ax.plot(a, [r["period_truth_s"] or np.nan for r in rs], "k.-", label="truth")
+        ax.plot(a, [per(r, "frequency_error_model") for r in rs], "o-", label="reduced model")
+        ax.plot(a, [per(r, "frequency_error_plant") for r in rs], "^:", label="plant (0.5 s)")
+        ax.set_xlabel("pulse torque, N m (10 s)" if "pulse" in g else "initial nutation, deg")
+        ax.set_ylabel("nutation period (transverse hub rate), s")
         ax.legend(fontsize=7)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -130,7 +141,19 @@ def main(argv=None):
     scs = scenarios(args.torques, args.axes, args.nutations)
     cmp = held_out_comparison(plant, {label: red.rom}, scs, t_final=args.t_final, dt=1.0,
                               cache=cache, progress=True, reference=truth)
-    tethers = {}
+    tethers, carried, carried_eq = {}, {}, None
+    if not args.tethers and Path(args.out).exists():
+        # the tether pass is slow and not cached: keep its numbers from the last result for
+        # the same model, truth and horizon (said so in the result)
+        import json
+        old = json.loads(Path(args.out).read_text())
+        if (old.get("model"), old.get("truth_step_s"), old.get("t_final_s")) == \
+                (args.model, args.truth_step, args.t_final):
+            carried = {r["name"]: r for r in old.get("rows", []) if "slack_fraction" in r}
+            carried_eq = old.get("tension_eq_N")
+            if carried:
+                print(f"tether tensions of {len(carried)} runs carried over from {args.out} "
+                      f"(--tethers recomputes them)")
     if args.tethers:
         with ProcessPoolExecutor(2) as ex:
             futs = [ex.submit(tether_stats, args.model, sc, args.t_final) for sc in scs]
@@ -144,22 +167,31 @@ def main(argv=None):
                "model_horizon_2pct_s": m["rates_horizon_s"]["2pct"],
                "self_check": (m.get("self_check") or {}).get("nrmse_rates"),
                "plant": p["nrmse_rates"], "plant_horizon_2pct_s": p["rates_horizon_s"]["2pct"],
-               "cost_ratio": m.get("cost_ratio")}
-        if sc["name"] in tethers:
-            t = tethers[sc["name"]]
+               "cost_ratio": m.get("cost_ratio"),
+               # the nutation's mean frequency against the truth's (held-out "frequency")
+               "period_truth_s": (m.get("frequency") or {}).get("period_ref_s"),
+               "frequency_error_model": (m.get("frequency") or {}).get("frequency_error"),
+               "frequency_error_plant": (p.get("frequency") or {}).get("frequency_error")}
+        t = tethers.get(sc["name"]) or carried.get(sc["name"])
+        if t:
             row.update(tension_min_N=t["tension_min_N"], slack_fraction=t["slack_fraction"],
                        tethers_ever_slack=t["tethers_ever_slack"])
         rows.append(row)
         pct = (lambda v: "   -  " if v is None else f"{100 * v:6.2f}")  # noqa: E731
+        fpct = (lambda v: "-" if v is None else f"{100 * v:+.3f}")  # noqa: E731
         print(f"{sc['name']:22s} model {pct(row['model'])} % (2 % until "
               f"{row['model_horizon_2pct_s']:6.0f} s)  self {pct(row['self_check'])} %  plant "
-              f"{pct(row['plant'])} % (until {row['plant_horizon_2pct_s']:6.0f} s)"
+              f"{pct(row['plant'])} % (until {row['plant_horizon_2pct_s']:6.0f} s)  frequency "
+              f"model {fpct(row['frequency_error_model'])} % plant "
+              f"{fpct(row['frequency_error_plant'])} % (period {row['period_truth_s'] or 0:.1f} s)"
               + (f"  tension min {row['tension_min_N']:.4f} N, slack "
                  f"{100 * row['slack_fraction']:.2f} % ({row['tethers_ever_slack']} tethers)"
                  if "slack_fraction" in row else ""), flush=True)
     write_result({"model": args.model, "reduced_model": label, "truth_step_s": args.truth_step,
                   "t_final_s": args.t_final, "closure": red.info.get("closure", {}).get("alpha"),
-                  "tension_eq_N": next(iter(tethers.values()))["tension_eq_N"] if tethers else None,
+                  "tension_eq_N": next(iter(tethers.values()))["tension_eq_N"] if tethers else
+                  carried_eq,
+                  "tethers_carried_over": bool(carried and not tethers),
                   "rows": rows}, args.out)
     plot(rows, Path(args.figure))
 
