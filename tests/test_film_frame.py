@@ -16,6 +16,13 @@ from sailctrl.reduction.hub_pipeline import (held_out_comparison,
                                               hub_frame_reduction)
 
 UNDAMPED = {"mesh.n": 2, "membrane.damping": 0.0, "tethers.center_damping": 0.0}
+TAUT = {"tethers.center_pretension": 0.5}
+
+
+def _center_tethers(s):
+    """The cable group and the mask of its center (hub-film) tethers."""
+    cab = s.group("cable")
+    return cab, np.array([lab.startswith("center") for lab in cab.labels])
 
 
 @pytest.fixture(scope="module")
@@ -85,20 +92,26 @@ def test_state_maps_and_the_kinetic_energy_are_the_structures(setup):
     np.testing.assert_allclose(ze[4:], rom.z_eq[4:], atol=1e-8)
 
 
-@pytest.mark.parametrize("linear", [(), ("membrane",)])
-def test_undamped_model_keeps_energy_and_angular_momentum(linear):
+@pytest.mark.parametrize("linear, tethers", [((), False), (("membrane",), False),
+                                             (("membrane",), True)])
+def test_undamped_model_keeps_energy_and_angular_momentum(linear, tethers):
     """Undamped film and tethers, 2 deg nutation, 20 s.  Energy ``T + V`` (``V``: the
     structure's strain energy on the reconstructed nodes; for a linearized membrane its
-    projected ``f0 . eta + eta K eta / 2``) is kept to 1e-6 of the kinetic energy.  Angular
-    momentum is conserved by the equations; what is lost is the midpoint rule's second-order
-    error: it falls >= 15x when the step falls 5x (measured 2.3e-6 -> 8.8e-8 relative)."""
+    projected ``f0 . eta + eta K eta / 2``; for linearized center tethers, on a sail whose
+    tethers are pretensioned to 0.5 N, ``-Q0 . xi + xi K xi / 2`` with ``xi = (g, eta)``) is
+    kept to 1e-6 of the kinetic energy.  Angular momentum is conserved by the equations; what
+    is lost is the midpoint rule's second-order error: it falls >= 15x when the step falls 5x
+    (measured 2.3e-6 -> 8.8e-8 relative)."""
     from sailctrl.integrate_batch import ImplicitMidpoint
-    plant = sailctrl.load_model("ikaros", **UNDAMPED)
+    plant = sailctrl.load_model("ikaros", **UNDAMPED, **(TAUT if tethers else {}))
     s = plant.structure
-    rom = FilmFrameModel(plant, _shapes(plant, 6), *_eq(plant), linear_groups=linear)
+    rom = FilmFrameModel(plant, _shapes(plant, 6), *_eq(plant), linear_groups=linear,
+                         linear_tethers=tethers)
     assert (rom.linear_terms is None) == (not linear)
+    assert (rom.tether_terms is None) == (not tethers)
     z0 = rom.reduce_state(plant.initial_state(nutation_deg=2.0))
     k = rom.k
+    cab, center = _center_tethers(s)
 
     def energy(z):
         q = rom.reconstruct(z)[:s.ndof]
@@ -107,6 +120,11 @@ def test_undamped_model_keeps_energy_and_angular_momentum(linear):
             eta = z[10:10 + k]
             lt = rom.linear_terms
             V += lt["f0"] @ eta + 0.5 * eta @ lt["K"] @ eta
+        if tethers:
+            xi = z[7:10 + k]
+            tt = rom.tether_terms
+            V += -np.sum(cab.energy(cab.strain(cab.gather(q)))[center]) \
+                + tt["f0"] @ xi + 0.5 * xi @ tt["K"] @ xi
         return rom.kinetic_energy(z) + V
 
     drift = []
@@ -425,3 +443,74 @@ def test_model_file_chooses_the_membrane_and_names_a_typo():
     assert red.info["ecsw"]["groups"] == ["membrane"]
     with pytest.raises(ModelFileError, match="reduction.membrane"):
         sailctrl.load_model("ikaros", **{"mesh.n": 2, "reduction.membrane": "nonlinaer"})
+
+
+def test_model_file_chooses_linearized_tethers_and_names_a_typo(tmp_path):
+    """``reduction.tethers = "linear"`` (``models/ikaros_taut.toml``) makes the film-frame
+    reduction linearize the center tethers: the model is the one built with
+    ``linear_tethers=True`` (its tether terms are the tangent's, saved and reloaded with the
+    flag); False given overrides the file; the hub frame refuses them; a misspelt value fails
+    on load naming the key."""
+    from sailctrl.errors import ModelFileError
+    plant = sailctrl.load_model("ikaros", **{"mesh.n": 2, "reduction.tethers": "linear"}, **TAUT)
+    kw = dict(method="pod", t_train=20.0, magnitude=0.05, executor="serial", progress=False)
+    red = hub_frame_reduction(plant, 4, **kw)
+    assert red.info["linear_tethers"] and red.rom.linear_tethers
+    assert red.rom.tether_terms["K"].shape == (3 + 4, 3 + 4)
+    assert "linearized tethers" in red.rom.notes[-1]
+    red.rom.save(tmp_path / "rom")
+    back = sailctrl.load_rom(tmp_path / "rom")
+    assert back.linear_tethers
+    z = red.rom.z_eq.copy()
+    z[10:14] = 0.01
+    np.testing.assert_allclose(np.asarray(back.f(z, np.zeros(3))).ravel(),
+                               np.asarray(red.rom.f(z, np.zeros(3))).ravel(), rtol=0, atol=1e-12)
+    off = hub_frame_reduction(plant, 4, linear_tethers=False, **kw)
+    assert not off.info["linear_tethers"] and off.rom.tether_terms is None
+    with pytest.raises(ParameterError, match="linear_tethers"):
+        hub_frame_reduction(plant, 4, frame="hub", linear_tethers=True, **kw)
+    with pytest.raises(ParameterError, match="linear_tethers"):
+        hub_frame_reduction(plant, 4, linear_tethers="linear", **kw)
+    with pytest.raises(ModelFileError, match="reduction.tethers"):
+        sailctrl.load_model("ikaros", **{"mesh.n": 2, "reduction.tethers": "linaer"})
+    # the taut model file says so
+    assert sailctrl.load_model("ikaros_taut").config["reduction"]["tethers"] == "linear"
+
+
+def test_linearized_tethers_are_the_tangent_of_the_exact_ones():
+    """``linear_tethers`` on a sail whose center tethers are pretensioned (0.5 N; coarse mesh),
+    against the same model with their exact kernel.  Truth: the exact model's generalized
+    forces on ``(g, eta)``.  At the equilibrium they are equal; the change to a state 1e-6
+    times a finite one (film turned, in- and out-of-plane shapes, all rates) agrees to first
+    order (1e-6 relative; measured 2.6e-9), the damping part included (1e-3); the stiffness
+    ``K`` in ``xi = (g, eta)`` is symmetric (it is the Hessian of the tethers' energy, to 1e-8
+    of its size); and at the finite state (film turned ~3 deg, shapes at 0.02) the two differ
+    by more than 0.1 % of the whole change, the membrane's included (measured 0.59 %: the exact
+    kernel's second-order stretch, which the linearization drops)."""
+    plant = sailctrl.load_model("ikaros", **{"mesh.n": 2}, **TAUT)
+    args = (plant, _mixed_basis(plant), *_eq(plant))
+    kw = dict(equilibrium_correction=False, linear_groups=())
+    ex = FilmFrameModel(*args, **kw)
+    lt = FilmFrameModel(*args, linear_tethers=True, **kw)
+    assert ex.tether_terms is None and lt.linear_tethers and not ex.linear_tethers
+    K = lt.tether_terms["K"]
+    assert np.max(np.abs(K - K.T)) <= 1e-8 * np.max(np.abs(K))
+    z0 = lt.z_eq.copy()
+    np.testing.assert_allclose(_generalized_force(lt, z0)[1], _generalized_force(ex, z0)[1],
+                               rtol=0, atol=1e-10 * np.max(np.abs(_generalized_force(ex, z0)[1])))
+    k = lt.k
+    for scale, agree in ((1e-6, True), (1.0, False)):
+        z = z0.copy()
+        z[7:] = _state(lt, scale)[7:]
+        dl = _generalized_force(lt, z)[1] - _generalized_force(lt, z0)[1]
+        de = _generalized_force(ex, z)[1] - _generalized_force(ex, z0)[1]
+        rel = np.max(np.abs(dl - de)) / np.max(np.abs(de))
+        assert (rel <= 1e-6) if agree else (rel >= 1e-3), (scale, rel)
+    zr = z0.copy()
+    zr[13 + k:] = _state(lt, 1e-6)[13 + k:]                     # rates only: the damping
+    cl = _generalized_force(lt, zr)[1] - _generalized_force(lt, z0)[1]
+    ce = _generalized_force(ex, zr)[1] - _generalized_force(ex, z0)[1]
+    assert np.max(np.abs(ce)) > 0
+    assert np.max(np.abs(cl - ce)) <= 1e-3 * np.max(np.abs(ce))
+    with pytest.raises(ParameterError, match="linear_tethers"):
+        FilmFrameModel(*args, linear_tethers="yes", **kw)

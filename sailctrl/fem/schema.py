@@ -28,6 +28,10 @@ REDUCTION = {
                           "about the equilibrium, linearized plus the part of its cubic and "
                           "quartic energy the plant keeps (relaxed), or nonlinear and "
                           "hyper-reduced by ECSW (with solar pressure on)"),
+    "tethers": Field(str, default="nonlinear", choices=("nonlinear", "linear"),
+                     doc="film-frame reduced models of hub plants: the elements between hub "
+                         "and film (center tethers) with their exact kernel, or linearized "
+                         "about the equilibrium (for taut, pretensioned tethers)"),
 }
 IMPULSE = {
     "time": Field(float, default=0.0, nonnegative=True, doc="impulse time, s"),

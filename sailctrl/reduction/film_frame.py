@@ -199,6 +199,15 @@ class FilmFrameModel(FloatingFrameModel):
     srp_hyper : sailctrl.reduction.srp_hyper.SRPHyper, optional
         With solar pressure on: the few membrane triangles (and weights) the pressure is
         evaluated on; default all of them.
+    linear_tethers : bool
+        The elements between hub and film (the center tethers) taken as their tangent
+        about the equilibrium in ``(g, eta)`` (``tether_terms``: force, stiffness and damping)
+        instead of their exact kernel on the exact hub-frame positions (default False).  For
+        tethers that stay taut (pretensioned): a linear basis moves the film's inner edge
+        along straight lines, so the exact kernel stretches the tethers at second order where
+        the plant's film moves in, and the model's nutation stiffens with amplitude far more
+        than the plant's (README "Pretensioned center tethers").  Not for tethers that go
+        slack (their tangent carries compression).
     potential : callable or None
         An extra conservative potential ``potential(eta)`` of the shape coordinates (a CasADi
         expression of the symbol ``eta``), its gradient subtracted from the shapes'
@@ -207,7 +216,10 @@ class FilmFrameModel(FloatingFrameModel):
 
     Attributes (besides those below): ``linear_terms`` -- ``{"f0", "K", "C"}``, the
     linearized groups' projected force, stiffness and damping (their energy is
-    ``f0 . eta + eta K eta / 2``), or None.
+    ``f0 . eta + eta K eta / 2``), or None; ``tether_terms`` -- with ``linear_tethers``,
+    ``{"f0", "K", "C"}``: the hub-film elements' projected internal force at the equilibrium
+    and their stiffness and damping in ``xi = (g, eta)`` (energy ``f0 . xi + xi K xi / 2``),
+    else None.
 
     Attributes
     ----------
@@ -223,7 +235,7 @@ class FilmFrameModel(FloatingFrameModel):
 
     def __init__(self, plant, basis, rho_eq, omega_eq, *, hyper=None, node_outputs=(),
                  body=0, equilibrium_correction=True, linear_groups=None, name=None,
-                 potential=None, srp_hyper=None):
+                 potential=None, srp_hyper=None, linear_tethers=False):
         s = plant.structure
         Phi, rho_eq, hub = _checked_frame_inputs(s, basis, rho_eq, body, "FilmFrameModel")
         nn = s.nnodes
@@ -295,6 +307,12 @@ class FilmFrameModel(FloatingFrameModel):
         r_flat = r.reshape(-1)
         Q_eta = _generalized_force(s, Phi, r_flat, eta, etad, internal)
         self.linear_terms = None
+        self.tether_terms = None
+        if not isinstance(linear_tethers, (bool, np.bool_)):
+            raise ParameterError(f"linear_tethers must be True or False, got {linear_tethers!r}")
+        if linear_tethers and not mixed:
+            raise ParameterError("linear_tethers: the structure has no elements between hub and "
+                                 "film (center tethers) to linearize")
         if linear_groups:
             f0, Kq, Cq = _linearized_forces(s, Phi, r_flat, linear_groups)
             self.linear_terms = {"f0": f0, "K": Kq, "C": Cq}
@@ -346,7 +364,19 @@ class FilmFrameModel(FloatingFrameModel):
                 fl = ca.mtimes(Rf.T, fn)                         # film axes
                 q_rot = q_rot + ca.cross(film_coord(nd), fl)
                 q_eta = q_eta + ca.mtimes(ca.DM(Phin[nd].T), fl)
-            Q = Q - ca.vertcat(ca.mtimes(Bg.T, q_rot), q_eta)
+            Qm = ca.vertcat(ca.mtimes(Bg.T, q_rot), q_eta)
+            if linear_tethers:
+                # their tangent about the equilibrium: Qm = dV/dxi exactly (virtual work of
+                # the internal forces), so its Jacobian in xi is V's Hessian and the linear
+                # force derives from V's quadratic expansion (conservative; the damping part
+                # dissipates)
+                q0, jx, jv = ca.Function("tethers_tangent", [xi, xid],
+                                         [Qm, ca.jacobian(Qm, xi), ca.jacobian(Qm, xid)])(
+                    np.zeros(3 + k), np.zeros(3 + k))
+                Qm = q0 + ca.mtimes(jx, xi) + ca.mtimes(jv, xid)
+                self.tether_terms = {"f0": np.asarray(q0).ravel(), "K": np.asarray(jx),
+                                     "C": np.asarray(jv)}
+            Q = Q - Qm
         tau = 0
         for ax, uj in zip(torques, ca.vertsplit(u)[:nt]):
             tau = tau + ca.DM(ax) * uj
@@ -399,6 +429,7 @@ class FilmFrameModel(FloatingFrameModel):
         self.film = film
         self.c = c
         self.linear_groups = linear_groups
+        self.linear_tethers = bool(linear_tethers)
 
     # -- state maps -----------------------------------------------------------------------------
     def _r(self):
@@ -452,7 +483,8 @@ class FilmFrameModel(FloatingFrameModel):
         info = super().describe()
         info["class"] = "film_frame"
         info["meta"] = {"residual_eq": self.residual_eq, "k": self.k,
-                        "linear_groups": list(self.linear_groups)}
+                        "linear_groups": list(self.linear_groups),
+                        "linear_tethers": bool(self.linear_tethers)}
         pot = getattr(self, "potential", None)
         if pot is not None:
             info["meta"]["potential"] = (pot.describe() if hasattr(pot, "describe")
@@ -476,6 +508,7 @@ class FilmFrameModel(FloatingFrameModel):
         obj.c = np.asarray(arrays["c"], dtype=float)
         obj.film = np.asarray(arrays["film"]).astype(int)
         obj.linear_groups = tuple(info.get("meta", {}).get("linear_groups", ()))
+        obj.linear_tethers = bool(info.get("meta", {}).get("linear_tethers", False))
         # the potential is in the saved function; its description (not the callable) is kept
         obj.potential = None
         obj.potential_info = info.get("meta", {}).get("potential")

@@ -293,7 +293,7 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
                         hyper_tol=2e-3, hyper=True, n_snapshots=80, cache=None,
                         executor=None, progress=True, run_budget_s=None, frame="film",
                         linear_groups=None, closure=None, closure_alpha=None,
-                        hyper_srp=True):
+                        hyper_srp=True, linear_tethers=None):
     """Reduce a spinning finite-element plant in its hub frame (see module docstring).
 
     Parameters
@@ -386,6 +386,15 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         file's).  The fit explains little of the projected membrane force and moves with the
         training runs' integration step (README "Time step").
 
+    linear_tethers : bool, optional
+        Film frame: the elements between hub and film (the center tethers) taken as their
+        tangent about the equilibrium (:class:`~sailctrl.reduction.film_frame.FilmFrameModel`);
+        default the model file's ``reduction.tethers = "linear"``, else False (their exact
+        kernel).  For taut (pretensioned) tethers, where the exact kernel on a linear basis
+        stiffens the nutation with amplitude far beyond the plant (``models/ikaros_taut.toml``:
+        hub-rate wx / wy NRMSE after a 0.1 N m pulse 39 % -> 7 %); not for tethers that go
+        slack (the default sail: 0.9 % -> 18 % at 0.01 N m).
+
     Returns
     -------
     HubFrameReduction
@@ -397,6 +406,12 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         raise ParameterError(f"frame must be 'film' or 'hub', got {frame!r}")
     if frame == "hub" and linear_groups:
         raise ParameterError("linear_groups: only the film frame (frame='film') linearizes groups")
+    if linear_tethers is not None and not isinstance(linear_tethers, (bool, np.bool_)):
+        raise ParameterError(f"linear_tethers must be True, False or None, got "
+                             f"{linear_tethers!r}")
+    if frame == "hub" and linear_tethers:
+        raise ParameterError("linear_tethers: only the film frame (frame='film') linearizes "
+                             "the tethers")
     s = plant.structure
     if s.dim != 3 or not s.rigid_bodies:
         raise ParameterError("plant must be a 3-D finite-element plant with a rigid hub")
@@ -405,6 +420,8 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     t_train = float(red.get("t_final", 400.0) if t_train is None else t_train)
     dt = float(red.get("dt", 1.0) if dt is None else dt)
     magnitude = float((red.get("magnitudes") or [1.0])[0] if magnitude is None else magnitude)
+    if linear_tethers is None:
+        linear_tethers = frame == "film" and red.get("tethers") == "linear"
     lg_from_file = linear_groups is None and frame == "film" and red.get("membrane") == "nonlinear"
     if lg_from_file:
         linear_groups = ()                   # the model file's choice (reduction.membrane)
@@ -587,6 +604,7 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         from .film_frame import FilmFrameModel
         args = (plant, basis, rho_eq, omega_eq)
         kw = dict(linear_groups=linear_groups, hyper=hy, srp_hyper=srp_hy,
+                  linear_tethers=bool(linear_tethers),
                   node_outputs=_tip_outputs(plant, rho_eq, hub),
                   name=f"{plant.name}_film{method[:3]}{order}")
         rom = FilmFrameModel(*args, **kw)
@@ -614,6 +632,7 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
             timings["closure_s"] = time.perf_counter() - t1
         rom.method = f"film_frame_{method}"
         info["linear_groups"] = list(rom.linear_groups)
+        info["linear_tethers"] = rom.linear_tethers
     else:
         rom = FloatingFrameModel(plant, basis, rho_eq, omega_eq, hyper=hy,
                                  node_outputs=_tip_outputs(plant, rho_eq, hub),
@@ -624,7 +643,8 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
                      f"{len(scen)} training runs of {t_train:g} s"
                      + (f", ECSW {hy.n_selected}/{hy.n_elements} elements" if hy else "")
                      + (f", relaxed membrane (alpha {info['closure']['alpha']:.3g})"
-                        if info.get("closure", {}).get("applied") else ""))
+                        if info.get("closure", {}).get("applied") else "")
+                     + (", linearized tethers" if info.get("linear_tethers") else ""))
     timings["model_s"] = time.perf_counter() - t0
     info["residual_eq"] = rom.residual_eq
     return HubFrameReduction(rom=rom, method=method, order=basis.shape[1], pod_sv=sv,
