@@ -81,6 +81,8 @@ def _cmd_reduce_hub(args, plant):
         print(f"membrane: linearized + relaxed closure, alpha {cl['alpha']:.3g}"
               if cl.get("applied") else f"membrane: linearized (closure not applied: "
               f"{cl.get('reason')})")
+    if sv.get("linear_tethers"):
+        print("center tethers: linearized about the equilibrium (reduction.tethers)")
     if summary["hsv_normalized"]:
         norm = summary["hsv_normalized"]
         print("normalized Hankel values: " + ", ".join(f"{v:.4f}" for v in norm[:6]) + " ...")
