@@ -385,7 +385,6 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         ``info["closure"]["alpha_fitted"]``); needs the relaxed closure (given or the model
         file's).  The fit explains little of the projected membrane force and moves with the
         training runs' integration step (README "Time step").
-
     linear_tethers : bool, optional
         Film frame: the elements between hub and film (the center tethers) taken as their
         tangent about the equilibrium (:class:`~sailctrl.reduction.film_frame.FilmFrameModel`);
