@@ -201,6 +201,9 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
                              f"{r['within_2pct']} | {r['nutation']} | {r['tips']} | "
                              f"{r['frequency']} | {r['cost']} | "
                              f"{r['self']} |")
+    lines.append("")
+    lines.append("(nutation frequency: the model's mean frequency of the transverse hub rate against "
+                 "the plant's; \"-\" where the run holds fewer than three periods after 30 s.)")
     ctext = ("generated in c/, not compiled (sailctrl run --check-c, or sailctrl export)"
              if c_err is None else f"max |C - Python| = {c_err:.2g}, {us:.1f} us per "
                                    "right-hand side")

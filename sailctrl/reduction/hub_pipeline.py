@@ -671,8 +671,9 @@ def default_scenarios(plant, t_final=2000.0):
 def held_out_text(e):
     """Strings of one model's held-out entry: NRMSE in percent ("-" when not compared; the hub
     rates' worst axis and, ``rates_axes``, each axis), the cost ratio ("-" unless both runs
-    were complete), a note when a run ended early and the hub rates' self-check (``self``: the
-    run against itself at more substeps, "-" without)."""
+    were complete), a note when a run ended early, the hub rates' self-check (``self``: the
+    run against itself at more substeps, "-" without) and the nutation's frequency error
+    (``frequency``; "-" where the run holds fewer than three periods after 30 s)."""
     pct = lambda v: "-" if v is None else f"{100 * v:.1f} %"  # noqa: E731
     cost = e.get("cost_ratio")
     note = "" if e.get("complete", True) else \
