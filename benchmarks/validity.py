@@ -9,7 +9,9 @@ numbers per run beside the model's error: the plant at its own 0.5 s step agains
 own trajectory move with its step?), and, with ``--tethers``, the center tethers' least
 tension and the fraction of 1 s samples at which one is slack in the plant (cables carry no
 compression: where they go slack the dynamics are non-smooth).  Hub-rate NRMSE (worst
-axis) over the whole run and how long it stays within 2 %.
+axis) over the whole run and how long it stays within 2 %, and (session 19) the nutation's
+mean frequency against the truth's, for the model and the plant at its own step, drawn as the
+nutation period against amplitude (the figure's third row).
 
 Session 18 (README "Where the reduced model holds"): the center tethers carry 0.0036-0.026 N
 at the spinning equilibrium and first go slack between 0.03 and 0.05 N m and between 0.5
@@ -26,6 +28,7 @@ tether runs are not).  Result: ``benchmarks/results/validity.json``, figure
 from __future__ import annotations
 
 import argparse
+import json
 import warnings
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -145,7 +148,6 @@ def main(argv=None):
     if not args.tethers and Path(args.out).exists():
         # the tether pass is slow and not cached: keep its numbers from the last result for
         # the same model, truth and horizon (said so in the result)
-        import json
         old = json.loads(Path(args.out).read_text())
         if (old.get("model"), old.get("truth_step_s"), old.get("t_final_s")) == \
                 (args.model, args.truth_step, args.t_final):
