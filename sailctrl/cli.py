@@ -54,7 +54,7 @@ def _executor(args):
 
 def _cmd_reduce_hub(args, plant):
     from .reduction.hub_job import _step_of, hub_reduce_job
-    from .reduction.hub_pipeline import held_out_text
+    from .reduction.held_out import held_out_text
     if args.tol is not None:
         raise SystemExit("sailctrl reduce: --tol is not supported for hub-frame models; give --order")
     reference = None

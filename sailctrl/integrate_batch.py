@@ -268,7 +268,7 @@ class CasadiRK:
 
     def with_substeps(self, substeps):
         """The same scheme at ``substeps`` fixed substeps per sample (a self-check of a run:
-        :func:`~sailctrl.reduction.hub_pipeline.held_out_comparison`)."""
+        :func:`~sailctrl.reduction.held_out.held_out_comparison`)."""
         return CasadiRK(self.method, positive_int("substeps", substeps), self.compile,
                         self.target)
 

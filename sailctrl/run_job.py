@@ -93,7 +93,7 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
         raise ParameterError(f"nutation_t_final must be >= 0 s, got {nutation_t_final!r}")
     from .export.codegen import check_c, export_c
     from .models import load_model
-    from .reduction.hub_pipeline import held_out_text
+    from .reduction.held_out import held_out_text
     from .reduction.hub_job import hub_reduce_job
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -21,7 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ParameterError
-from .hub_pipeline import COMPARED, default_scenarios, held_out_comparison, hub_frame_reduction
+from .held_out import default_scenarios, held_out_comparison
+from .hub_pipeline import COMPARED, hub_frame_reduction
 
 __all__ = ["hub_reduce_job", "is_hub_plant"]
 
@@ -119,7 +120,7 @@ def hub_reduce_job(plant, out, *, order=None, method="balanced", compare_orders=
         ``simulation.t_final``).
     scenarios : list of dict, optional
         Held-out scenarios (default
-        :func:`~sailctrl.reduction.hub_pipeline.default_scenarios`).
+        :func:`~sailctrl.reduction.held_out.default_scenarios`).
     hyper : bool
         ECSW hyper-reduction of the elastic forces (default False: on the sail's bases ECSW
         keeps 3-7 elements and shifts the frequencies, NRMSE ~50 %; README).
@@ -131,7 +132,7 @@ def hub_reduce_job(plant, out, *, order=None, method="balanced", compare_orders=
     reference : plant, optional
         The held-out runs' truth when ``plant``'s own step is not converged: the same model
         at a finer step (``sailctrl reduce --truth-dt``); see
-        :func:`~sailctrl.reduction.hub_pipeline.held_out_comparison`.
+        :func:`~sailctrl.reduction.held_out.held_out_comparison`.
 
     Returns
     -------
