@@ -17,3 +17,10 @@ def random_stable(n, m, p, seed, margin=0.5):
 def rods5():
     import sailctrl
     return sailctrl.load_model("rods5")
+
+
+def center_tethers(structure):
+    """The sail's cable group and the indices of its center (hub-film) tethers in it."""
+    cab = structure.group("cable")
+    return cab, np.array([i for i, lab in enumerate(cab.labels)
+                          if lab.startswith("center_tether")], dtype=int)

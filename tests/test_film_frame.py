@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import sailctrl
+from conftest import center_tethers
 from sailctrl.errors import ParameterError, ShapeError
 from sailctrl.reduction.film_frame import FilmFrameModel, cayley, cayley_rate_matrix
 from sailctrl.reduction.hub_pipeline import (held_out_comparison,
@@ -17,12 +18,6 @@ from sailctrl.reduction.hub_pipeline import (held_out_comparison,
 
 UNDAMPED = {"mesh.n": 2, "membrane.damping": 0.0, "tethers.center_damping": 0.0}
 TAUT = {"tethers.center_pretension": 0.5}
-
-
-def _center_tethers(s):
-    """The cable group and the mask of its center (hub-film) tethers."""
-    cab = s.group("cable")
-    return cab, np.array([lab.startswith("center") for lab in cab.labels])
 
 
 @pytest.fixture(scope="module")
@@ -111,7 +106,7 @@ def test_undamped_model_keeps_energy_and_angular_momentum(linear, tethers):
     assert (rom.tether_terms is None) == (not tethers)
     z0 = rom.reduce_state(plant.initial_state(nutation_deg=2.0))
     k = rom.k
-    cab, center = _center_tethers(s)
+    cab, center = center_tethers(s)
 
     def energy(z):
         q = rom.reconstruct(z)[:s.ndof]

@@ -22,14 +22,9 @@ import pytest
 from scipy.optimize import curve_fit
 
 import sailctrl
+from conftest import center_tethers
 
 EZ = np.array([0.0, 0.0, 1.0])
-
-
-def _center_tethers(p):
-    cab = p.structure.group("cable")
-    idx = [i for i, lab in enumerate(cab.labels) if lab.startswith("center_tether")]
-    return cab, idx
 
 
 def test_anchor_angle_turns_anchors_in_mirror_pairs():
@@ -39,7 +34,7 @@ def test_anchor_angle_turns_anchors_in_mirror_pairs():
         p = sailctrl.load_model("ikaros", **{"mesh.n": 2, "tethers.center_anchor_angle": ang,
                                              "tethers.center_anchor_z": 0.3 if ang else 0.0})
         X = p.structure.X
-        cab, idx = _center_tethers(p)
+        cab, idx = center_tethers(p.structure)
         turns = []
         for i in idx:
             node, anchor = cab.conn[i]
@@ -58,7 +53,7 @@ def test_anchor_angle_turns_anchors_in_mirror_pairs():
     p1 = sailctrl.load_model("ikaros", **{"mesh.n": 2, "tethers.center_anchor_angle": 20.0})
     X1 = p1.x_eq[:p1.ndof].reshape(-1, 3)
     hc = X1[p1.structure.node_labels.index("hub_c")]
-    cab, idx = _center_tethers(p1)
+    cab, idx = center_tethers(p1.structure)
     EA = np.broadcast_to(cab.EA, (cab.nel,))
     tz, scale = 0.0, 0.0
     for i in idx:
@@ -77,7 +72,7 @@ def twist_hand_solution(p, c):
     s = p.structure
     X = p.x_eq[:p.ndof].reshape(-1, 3)
     hc = X[s.node_labels.index("hub_c")]
-    cab, idx = _center_tethers(p)
+    cab, idx = center_tethers(p.structure)
     EA = np.broadcast_to(cab.EA, (cab.nel,))
     k = ct = 0.0
     for i in idx:
@@ -282,7 +277,7 @@ def test_center_pretension_is_carried_and_stiffens_the_twist_as_by_hand():
     zero = sailctrl.load_model("ikaros", **{"mesh.n": 2, "tethers.center_pretension": 0.0})
     np.testing.assert_array_equal(zero.x_eq, base.x_eq)
     p = sailctrl.load_model("ikaros", **{"mesh.n": 2, "tethers.center_pretension": 0.3})
-    cab, idx = _center_tethers(p)
+    cab, idx = center_tethers(p.structure)
     T = cab.axial_force(p.x_eq[:p.ndof])[idx]
     T0 = base.structure.group("cable").axial_force(base.x_eq[:base.ndof])[idx]
     assert np.all(T > 3 * T0.max()) and np.all(T < 0.3 * 1.05)
