@@ -16,8 +16,9 @@ import pytest
 
 import sailctrl
 from sailctrl.pipeline import nrmse
-from sailctrl.reduction.hub_pipeline import (COMPARED, _frequency_metrics, held_out_comparison,
-                                             held_out_text, hub_frame_reduction)
+from sailctrl.reduction.held_out import _frequency_metrics
+from sailctrl.reduction.hub_pipeline import (COMPARED, held_out_comparison, held_out_text,
+                                             hub_frame_reduction)
 from sailctrl.runcache import RunCache, run_cached
 
 

@@ -654,9 +654,9 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
                              info=info)
 
 
-#: Names that moved to :mod:`sailctrl.reduction.held_out` (session 19), still importable here.
-_HELD_OUT = ("default_scenarios", "held_out_comparison", "held_out_text", "_held_out_metrics",
-             "_frequency_metrics", "_self_check", "_check_reference", "_config_differences")
+#: Public names that moved to :mod:`sailctrl.reduction.held_out` (session 19), still
+#: importable here.
+_HELD_OUT = ("default_scenarios", "held_out_comparison", "held_out_text")
 
 
 def __getattr__(name):
