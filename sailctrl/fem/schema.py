@@ -32,6 +32,13 @@ REDUCTION = {
                      doc="film-frame reduced models of hub plants: the elements between hub "
                          "and film (center tethers) with their exact kernel, or linearized "
                          "about the equilibrium (for taut, pretensioned tethers)"),
+    "manifold": Field(str, default="linear", choices=("linear", "quadratic"),
+                      doc="film-frame reduced models of hub plants: the shapes on a linear "
+                          "basis, or on a quadratic manifold fitted to the training runs "
+                          "(second-order in-plane motion)"),
+    "manifold_ridge": Field(float, default=1e-2, nonnegative=True,
+                            doc="Tikhonov weight of the quadratic manifold's fit (relative "
+                                "to the largest eigenvalue of its Gram matrix)"),
 }
 IMPULSE = {
     "time": Field(float, default=0.0, nonnegative=True, doc="impulse time, s"),

@@ -67,6 +67,7 @@ from .floating import (FloatingFrameModel, _check_groups, _checked_frame_inputs,
                        _generalized_force, _hub_outputs, _hub_torques, _linearized_forces,
                        _moment_sum, _selection, _srp_body_force, matrix_to_quat,
                        quat_to_matrix)
+from .manifold import quadratic_jacobian, quadratic_monomials
 from .kinetic import (film_mass_matrix, lagrange_rhs, mass_moments, moment_terms, skew,
                       state_equations)
 
@@ -180,6 +181,27 @@ def film_frame_basis(basis, r, film, m_node):
     return np.where(sq[:, None] > 0, Q / np.where(sq > 0, sq, 1.0)[:, None], 0.0)
 
 
+def _checked_quadratic(quadratic, Phi, r, film, m_node):
+    """The second-order shapes ``Psi2`` (ndof x k (k + 1) / 2) of a quadratic manifold, made
+    mass-orthogonal to ``Phi`` and to the film's rigid rotations, hub rows zero; an empty
+    ``(ndof, 0)`` array for ``None``."""
+    ndof, k = Phi.shape
+    if quadratic is None:
+        return np.zeros((ndof, 0))
+    P = np.asarray(quadratic, dtype=float)
+    p = k * (k + 1) // 2
+    if P.shape != (ndof, p):
+        raise ShapeError(f"quadratic must have shape ({ndof}, {p}) (one column per product "
+                         f"eta_j eta_l, j <= l, of the {k} shapes), got {P.shape}")
+    if not np.all(np.isfinite(P)):
+        raise ParameterError("quadratic: non-finite entries")
+    mq = np.repeat(m_node, 3)
+    F = np.hstack([Phi, film_rotation_fields(r, film, len(m_node))])
+    P = P - F @ np.linalg.solve(F.T @ (mq[:, None] * F), F.T @ (mq[:, None] * P))
+    P[np.repeat(~np.isin(np.arange(len(m_node)), film), 3)] = 0.0
+    return P
+
+
 class FilmFrameModel(FloatingFrameModel):
     """Hub-frame reduced model with an exact film rotation (see module docstring).
 
@@ -208,6 +230,16 @@ class FilmFrameModel(FloatingFrameModel):
         the plant's film moves in, and the model's nutation stiffens with amplitude far more
         than the plant's (README "Pretensioned center tethers").  Not for tethers that go
         slack (their tangent carries compression).
+    quadratic : array_like (ndof, k (k + 1) / 2), optional
+        Second-order shapes ``Psi2`` of a quadratic manifold (:mod:`sailctrl.reduction.manifold`):
+        the film nodes at ``r + Phi eta + Psi2 q(eta)``, ``q`` the products ``eta_j eta_l``
+        (``j <= l``, :func:`~sailctrl.reduction.manifold.quadratic_monomials`), made
+        mass-orthogonal to ``Phi`` and the film's rigid rotations (so ``eta = W^T d`` stays
+        exact).  The kinetic energy (its mass moments, quartic in ``eta``), the elements
+        evaluated in the film frame and the center tethers then see the second-order motion;
+        linearized groups keep their energy to second order in ``eta``
+        (``f0 . (Phi eta + Psi2 q) + eta K eta / 2``).  The shapes' block of the mass matrix
+        then depends on ``eta``.  Default None: a linear basis.
     potential : callable or None
         An extra conservative potential ``potential(eta)`` of the shape coordinates (a CasADi
         expression of the symbol ``eta``), its gradient subtracted from the shapes'
@@ -216,7 +248,9 @@ class FilmFrameModel(FloatingFrameModel):
 
     Attributes (besides those below): ``linear_terms`` -- ``{"f0", "K", "C"}``, the
     linearized groups' projected force, stiffness and damping (their energy is
-    ``f0 . eta + eta K eta / 2``), or None; ``tether_terms`` -- with ``linear_tethers``,
+    ``f0 . mu + mu K mu / 2`` with ``mu = eta``, or ``(eta, q(eta))`` on a quadratic
+    manifold, where K and C are zero outside the ``eta`` block), or None; ``quadratic`` --
+    ``Psi2`` as used (or None); ``tether_terms`` -- with ``linear_tethers``,
     ``{"f0", "K", "C"}``: the hub-film elements' projected internal force at the equilibrium
     and their stiffness and damping in ``xi = (g, eta)`` (energy ``f0 . xi + xi K xi / 2``),
     else None.
@@ -235,7 +269,7 @@ class FilmFrameModel(FloatingFrameModel):
 
     def __init__(self, plant, basis, rho_eq, omega_eq, *, hyper=None, node_outputs=(),
                  body=0, equilibrium_correction=True, linear_groups=None, name=None,
-                 potential=None, srp_hyper=None, linear_tethers=False):
+                 potential=None, srp_hyper=None, linear_tethers=False, quadratic=None):
         s = plant.structure
         Phi, rho_eq, hub = _checked_frame_inputs(s, basis, rho_eq, body, "FilmFrameModel")
         nn = s.nnodes
@@ -250,10 +284,16 @@ class FilmFrameModel(FloatingFrameModel):
         # film-frame shapes: rigid film rotations removed, mass-orthonormal
         Phi = film_frame_basis(Phi, r, film, m_node)
         k = Phi.shape[1]
-        Phin = Phi.reshape(nn, 3, k)
+        Psi2 = _checked_quadratic(quadratic, Phi, r, film, m_node)
+        # the shapes' positions are linear in mu = (eta, q(eta)): the augmented basis
+        # Psi = [Phi, Psi2] (Psi2 empty on a linear basis)
+        Psi = np.hstack([Phi, Psi2])
+        kk = Psi.shape[1]
+        Psin = Psi.reshape(nn, 3, kk)
         mf = np.where(np.isin(np.arange(nn), film), m_node, 0.0)
-        moments = mass_moments(mf, r, Phin)          # the film's, in the film frame (about c)
-        Mee = Phi.T @ (mq[:, None] * Phi)
+        moments = mass_moments(mf, r, Psin)          # the film's, in the film frame (about c)
+        Mpp = Psi.T @ (mq[:, None] * Psi)
+        Mee = Mpp[:k, :k]
         rh = rho_eq[hub]
         mh = m_node[hub]
         J_hub = np.eye(3) * np.einsum("i,id,id->", mh, rh, rh) - np.einsum("i,id,ie->de", mh, rh, rh)
@@ -273,12 +313,18 @@ class FilmFrameModel(FloatingFrameModel):
         Bg = cayley_rate_matrix(g)
         om_f = ca.mtimes(Bg, gd)
         Om = ca.mtimes(Rf.T, om) + om_f
-        Jf, Af, Sf = moment_terms(moments, eta)
+        if kk > k:
+            mu = ca.vertcat(eta, quadratic_monomials(eta))
+            Dm = ca.jacobian(mu, eta)                 # kk x k, d mu / d eta
+            mud = ca.mtimes(Dm, etad)
+        else:
+            mu, Dm, mud = eta, None, etad
+        Jf, Af, Sf = moment_terms(moments, mu)
         S1 = moments[1]
-        hrel, Sfd = ca.mtimes(Af, etad), ca.mtimes(ca.DM(S1), etad)
+        hrel, Sfd = ca.mtimes(Af, mud), ca.mtimes(ca.DM(S1), mud)
         a = ca.mtimes(Rf.T, ca.cross(om, ca.DM(c)))
         T_film = 0.5 * ca.dot(Om, ca.mtimes(Jf, Om)) + ca.dot(Om, hrel) \
-            + 0.5 * ca.dot(etad, ca.mtimes(ca.DM(Mee), etad)) + 0.5 * Mf * ca.dot(a, a) \
+            + 0.5 * ca.dot(mud, ca.mtimes(ca.DM(Mpp), mud)) + 0.5 * Mf * ca.dot(a, a) \
             + ca.dot(a, ca.cross(Om, Sf) + Sfd)
         S_tot = ca.DM(S_hub) + Mf * ca.DM(c) + ca.mtimes(Rf, Sf)
         corr = ca.cross(om, S_tot) + ca.mtimes(Rf, ca.cross(om_f, Sf) + Sfd)
@@ -305,7 +351,8 @@ class FilmFrameModel(FloatingFrameModel):
                 raise ParameterError(f"linear_groups: group {grp.name!r} has elements that touch "
                                      "the hub; only groups inside the film can be linearized")
         r_flat = r.reshape(-1)
-        Q_eta = _generalized_force(s, Phi, r_flat, eta, etad, internal)
+        # generalized forces in mu, taken to eta by Dm^T (virtual work) at the end
+        Q_eta = _generalized_force(s, Psi, r_flat, mu, mud, internal) + ca.DM.zeros(kk)
         self.linear_terms = None
         self.tether_terms = None
         if not isinstance(linear_tethers, (bool, np.bool_)):
@@ -314,9 +361,17 @@ class FilmFrameModel(FloatingFrameModel):
             raise ParameterError("linear_tethers: the structure has no elements between hub and "
                                  "film (center tethers) to linearize")
         if linear_groups:
-            f0, Kq, Cq = _linearized_forces(s, Phi, r_flat, linear_groups)
+            f0, Kq, Cq = _linearized_forces(s, Psi, r_flat, linear_groups)
+            # on a quadratic manifold the linearized groups keep their energy to second order
+            # in eta, f0 . (Phi eta + Psi2 q) + eta K eta / 2: the terms of K and C in Psi2
+            # (cubic, quartic) would need the elements' higher derivatives, which cancel them
+            # for an in-plane motion that keeps the film unstretched (measured with them, taut
+            # sail: 48 % instead of 3.8 % after a 0.01 N m pulse)
+            Kq[k:, :] = Kq[:, k:] = Cq[k:, :] = Cq[:, k:] = 0.0
             self.linear_terms = {"f0": f0, "K": Kq, "C": Cq}
-            Q_eta = Q_eta - ca.DM(f0) - ca.mtimes(ca.DM(Kq), eta) - ca.mtimes(ca.DM(Cq), etad)
+            Q_eta = Q_eta - ca.DM(f0) - ca.mtimes(ca.DM(Kq), mu) - ca.mtimes(ca.DM(Cq), mud)
+        if Dm is not None:
+            Q_eta = ca.mtimes(Dm.T, Q_eta)
         self.potential = potential
         if potential is not None:
             if not callable(potential):
@@ -330,9 +385,9 @@ class FilmFrameModel(FloatingFrameModel):
         film_coords = {}
 
         def film_coord(i):
-            """Film-frame position ``s_i = r_i + Phi_i eta`` of film node ``i`` (formed once)."""
+            """Film-frame position ``s_i = r_i + Psi_i mu`` of film node ``i`` (formed once)."""
             if i not in film_coords:
-                film_coords[i] = ca.DM(r[i]) + ca.mtimes(ca.DM(Phin[i]), eta)
+                film_coords[i] = ca.DM(r[i]) + ca.mtimes(ca.DM(Psin[i]), mu)
             return film_coords[i]
 
         def node_pos(i):
@@ -340,9 +395,9 @@ class FilmFrameModel(FloatingFrameModel):
                 return ca.DM(rho_eq[i]), ca.DM.zeros(3)
             si = film_coord(i)
             return (ca.DM(c) + ca.mtimes(Rf, si),
-                    ca.mtimes(Rf, ca.cross(om_f, si) + ca.mtimes(ca.DM(Phin[i]), etad)))
+                    ca.mtimes(Rf, ca.cross(om_f, si) + ca.mtimes(ca.DM(Psin[i]), mud)))
         # hub-film elements: -J^T f by the virtual displacement of a film node,
-        # d rho_i = R_f (B dg x s_i + Phi_i d eta), summed per node
+        # d rho_i = R_f (B dg x s_i + Psi_i Dm d eta), summed per node
         node_force = {}
         for grp, idx, w in mixed:
             Xs, Vs = [], []
@@ -363,7 +418,9 @@ class FilmFrameModel(FloatingFrameModel):
             for nd, fn in node_force.items():
                 fl = ca.mtimes(Rf.T, fn)                         # film axes
                 q_rot = q_rot + ca.cross(film_coord(nd), fl)
-                q_eta = q_eta + ca.mtimes(ca.DM(Phin[nd].T), fl)
+                q_eta = q_eta + ca.mtimes(ca.DM(Psin[nd].T), fl)
+            if Dm is not None:
+                q_eta = ca.mtimes(Dm.T, q_eta)
             Qm = ca.vertcat(ca.mtimes(Bg.T, q_rot), q_eta)
             if linear_tethers:
                 # their tangent about the equilibrium: Qm = dV/dxi exactly (virtual work of
@@ -404,7 +461,14 @@ class FilmFrameModel(FloatingFrameModel):
             rhs_om = rhs_om + _moment_sum(rho_s, fb) - ca.cross(c_m, F_srp)
             rhs_xi = rhs_xi + ca.jtimes(rho_s, xi, ca.vec(fb), True) \
                 - ca.jtimes(c_m, xi, F_srp, True)
-        mass, D = film_mass_matrix(J_hub, Jf, Af, Sf, S1, Mee, Mf, Mt, c, S_tot, Rf, Bg)
+        if Dm is None:
+            mass, D = film_mass_matrix(J_hub, Jf, Af, Sf, S1, Mee, Mf, Mt, c, S_tot, Rf, Bg)
+        else:
+            # the velocity maps through Dm: eta-dependent shapes' block, Cholesky of it all
+            mass, D = film_mass_matrix(J_hub, Jf, ca.mtimes(Af, Dm), Sf,
+                                       ca.mtimes(ca.DM(S1), Dm),
+                                       ca.mtimes(Dm.T, ca.mtimes(ca.DM(Mpp), Dm)), Mf, Mt, c,
+                                       S_tot, Rf, Bg)
         z, zdot = state_equations(qa, om, xi, xid, rhs_om, rhs_xi, mass, D)
         ys, labels = _hub_outputs(qa, om, p_om, omega_eq)
         for label, node, axis, offset in node_outputs:
@@ -430,6 +494,7 @@ class FilmFrameModel(FloatingFrameModel):
         self.c = c
         self.linear_groups = linear_groups
         self.linear_tethers = bool(linear_tethers)
+        self.quadratic = Psi2 if Psi2.shape[1] else None
 
     # -- state maps -----------------------------------------------------------------------------
     def _r(self):
@@ -445,11 +510,11 @@ class FilmFrameModel(FloatingFrameModel):
         Rf, sf = film_frame_fit(rho, r, self.film, self.m_node, self.c)
         d = sf - r
         d[self.hub] = 0.0
-        eta = self.W.T @ d.reshape(-1)
-        # R_f^T rho_dot_i = omega_f x s_i + Phi_i eta_dot: weighted least squares
+        eta = self.W.T @ d.reshape(-1)        # exact on a quadratic manifold too (Psi2 _|_ V)
+        # R_f^T rho_dot_i = omega_f x s_i + P_i(eta) eta_dot: weighted least squares
         f = self.film
         Vf = (rhod @ Rf)[f]
-        Phin = self.V.reshape(-1, 3, k)[f]
+        Phin = self._tangent(eta).reshape(-1, 3, k)[f]
         w = np.sqrt(np.repeat(self.m_node[f], 3))
         Am = np.concatenate([-skew(sf[f]), Phin], axis=2)
         sol = np.linalg.lstsq(Am.reshape(-1, 3 + k) * w[:, None], Vf.reshape(-1) * w,
@@ -470,13 +535,22 @@ class FilmFrameModel(FloatingFrameModel):
         gd, etad = z[10 + k:13 + k], z[13 + k:]
         Rf = cayley(gv)
         om_f = cayley_rate_matrix(gv) @ gd
-        sf = self._r() + (self.V @ eta).reshape(-1, 3)
+        disp = self.V @ eta
+        if getattr(self, "quadratic", None) is not None:
+            disp = disp + self.quadratic @ quadratic_monomials(eta)
+        sf = self._r() + disp.reshape(-1, 3)
         rho = self.rho_eq.copy()
         rho[self.film] = self.c + sf[self.film] @ Rf.T
         rhod = np.zeros_like(rho)
         rhod[self.film] = (np.cross(om_f, sf[self.film])
-                           + (self.V @ etad).reshape(-1, 3)[self.film]) @ Rf.T
+                           + (self._tangent(eta) @ etad).reshape(-1, 3)[self.film]) @ Rf.T
         return self._inertial_state(quat_to_matrix(q), om, rho, rhod)
+
+    def _tangent(self, eta):
+        """``d s / d eta`` (ndof x k): ``V``, plus ``Psi2 dq/deta`` on a quadratic manifold."""
+        if getattr(self, "quadratic", None) is None:
+            return self.V
+        return self.V + self.quadratic @ quadratic_jacobian(eta)
 
     # -- persistence ------------------------------------------------------------------------
     def describe(self):
@@ -484,7 +558,8 @@ class FilmFrameModel(FloatingFrameModel):
         info["class"] = "film_frame"
         info["meta"] = {"residual_eq": self.residual_eq, "k": self.k,
                         "linear_groups": list(self.linear_groups),
-                        "linear_tethers": bool(self.linear_tethers)}
+                        "linear_tethers": bool(self.linear_tethers),
+                        "quadratic": getattr(self, "quadratic", None) is not None}
         pot = getattr(self, "potential", None)
         if pot is not None:
             info["meta"]["potential"] = (pot.describe() if hasattr(pot, "describe")
@@ -499,6 +574,8 @@ class FilmFrameModel(FloatingFrameModel):
     def extra_arrays(self):
         out = super().extra_arrays()
         out.update(c=self.c, film=np.asarray(self.film, dtype=float))
+        if getattr(self, "quadratic", None) is not None:
+            out["quadratic"] = self.quadratic
         return out
 
     @classmethod
@@ -509,6 +586,8 @@ class FilmFrameModel(FloatingFrameModel):
         obj.film = np.asarray(arrays["film"]).astype(int)
         obj.linear_groups = tuple(info.get("meta", {}).get("linear_groups", ()))
         obj.linear_tethers = bool(info.get("meta", {}).get("linear_tethers", False))
+        q = arrays.get("quadratic")
+        obj.quadratic = None if q is None else np.asarray(q, dtype=float)
         # the potential is in the saved function; its description (not the callable) is kept
         obj.potential = None
         obj.potential_info = info.get("meta", {}).get("potential")

@@ -294,7 +294,8 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
                         hyper_tol=2e-3, hyper=True, n_snapshots=80, cache=None,
                         executor=None, progress=True, run_budget_s=None, frame="film",
                         linear_groups=None, closure=None, closure_alpha=None,
-                        hyper_srp=True, linear_tethers=None):
+                        hyper_srp=True, linear_tethers=None, manifold=None,
+                        manifold_ridge=None):
     """Reduce a spinning finite-element plant in its hub frame (see module docstring).
 
     Parameters
@@ -394,6 +395,16 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         stiffens the nutation with amplitude far beyond the plant (``models/ikaros_taut.toml``:
         hub-rate wx / wy NRMSE after a 0.1 N m pulse 39 % -> 7 %); not for tethers that go
         slack (the default sail: 0.9 % -> 18 % at 0.01 N m).
+    manifold : {"linear", "quadratic"}, optional
+        Film frame: the shapes on a linear basis, or on a quadratic manifold whose
+        second-order (in-plane) shapes are fitted to the training runs' even response
+        (:func:`~sailctrl.reduction.manifold.fit_quadratic_manifold`, ``info["manifold"]``);
+        default the model file's ``reduction.manifold``, else "linear".  Measured in the
+        README ("A quadratic manifold"): on the default sail it moves the error at 0.05 N m
+        from 38 % to 9 % and costs a little at the smallest amplitudes.
+    manifold_ridge : float, optional
+        The fit's Tikhonov weight (default the model file's ``reduction.manifold_ridge``, else
+        :data:`~sailctrl.reduction.manifold.DEFAULT_RIDGE`).
 
     Returns
     -------
@@ -412,6 +423,14 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     if frame == "hub" and linear_tethers:
         raise ParameterError("linear_tethers: only the film frame (frame='film') linearizes "
                              "the tethers")
+    if manifold not in (None, "linear", "quadratic"):
+        raise ParameterError(f"manifold must be 'linear' or 'quadratic', got {manifold!r}")
+    if frame == "hub" and manifold == "quadratic":
+        raise ParameterError("manifold='quadratic': only the film frame (frame='film') has "
+                             "a quadratic manifold")
+    if manifold_ridge is not None and not (isinstance(manifold_ridge, (int, float))
+                                           and manifold_ridge >= 0):
+        raise ParameterError(f"manifold_ridge must be a number >= 0, got {manifold_ridge!r}")
     s = plant.structure
     if s.dim != 3 or not s.rigid_bodies:
         raise ParameterError("plant must be a 3-D finite-element plant with a rigid hub")
@@ -422,6 +441,12 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     magnitude = float((red.get("magnitudes") or [1.0])[0] if magnitude is None else magnitude)
     if linear_tethers is None:
         linear_tethers = frame == "film" and red.get("tethers") == "linear"
+    if manifold is None:
+        manifold = "quadratic" if frame == "film" and red.get("manifold") == "quadratic" \
+            else "linear"
+    if manifold_ridge is None:
+        from .manifold import DEFAULT_RIDGE
+        manifold_ridge = float(red.get("manifold_ridge", DEFAULT_RIDGE))
     lg_from_file = linear_groups is None and frame == "film" and red.get("membrane") == "nonlinear"
     if lg_from_file:
         linear_groups = ()                   # the model file's choice (reduction.membrane)
@@ -619,20 +644,29 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
             warnings.warn(f"reduction.membrane = 'relaxed' not applied: {skip[0]}",
                           ClosureWarning, stacklevel=2)
             info["closure"] = {"kind": "relaxed_membrane", "applied": False, "reason": skip[1]}
-        elif closure == "relaxed":
+        pot = None
+        if closure == "relaxed" and not skip:
+            # fitted on the linear basis (its polynomial is the membrane's along Phi eta)
             t1 = time.perf_counter()
             pot = relaxed_membrane(rom, s, D, alpha=closure_alpha)
             info["closure"] = pot.describe()
             if pot.info["applied"]:
-                rom = FilmFrameModel(*args, potential=pot, **kw)
+                if manifold != "quadratic":          # else built once, below
+                    rom = FilmFrameModel(*args, potential=pot, **kw)
             else:
-                warnings.warn(f"closure='relaxed' not applied: {pot.info['reason']}; the "
-                              "model keeps the linearized membrane", ClosureWarning,
+                pot = None
+                warnings.warn(f"closure='relaxed' not applied: {info['closure']['reason']}; "
+                              "the model keeps the linearized membrane", ClosureWarning,
                               stacklevel=2)
             timings["closure_s"] = time.perf_counter() - t1
+        if manifold == "quadratic":
+            psi2, info["manifold"] = _quadratic_shapes(rom, s, runs, D, omega_eq,
+                                                       manifold_ridge)
+            rom = FilmFrameModel(*args, potential=pot, quadratic=psi2, **kw)
         rom.method = f"film_frame_{method}"
         info["linear_groups"] = list(rom.linear_groups)
         info["linear_tethers"] = rom.linear_tethers
+        info.setdefault("manifold", {"kind": "linear"})
     else:
         rom = FloatingFrameModel(plant, basis, rho_eq, omega_eq, hyper=hy,
                                  node_outputs=_tip_outputs(plant, rho_eq, hub),
@@ -644,7 +678,9 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
                      + (f", ECSW {hy.n_selected}/{hy.n_elements} elements" if hy else "")
                      + (f", relaxed membrane (alpha {info['closure']['alpha']:.3g})"
                         if info.get("closure", {}).get("applied") else "")
-                     + (", linearized tethers" if info.get("linear_tethers") else ""))
+                     + (", linearized tethers" if info.get("linear_tethers") else "")
+                     + (f", quadratic manifold (ridge {manifold_ridge:g})"
+                        if manifold == "quadratic" else ""))
     timings["model_s"] = time.perf_counter() - t0
     info["residual_eq"] = rom.residual_eq
     return HubFrameReduction(rom=rom, method=method, order=basis.shape[1], pod_sv=sv,
@@ -652,6 +688,23 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
                              cache={"hits": cache.hits, "misses": cache.misses,
                                     "directory": None if cache.dir is None else str(cache.dir)},
                              info=info)
+
+
+def _quadratic_shapes(rom, structure, runs, D, omega_eq, ridge):
+    """Second-order shapes of a quadratic manifold for a film-frame model ``rom`` from the
+    training runs (``+-`` pairs per input, their film-frame snapshots stacked in ``D``),
+    in the film's plane (normal: the spin axis); ``(Psi2, info)``."""
+    from .film_frame import film_reference, film_rotation_fields
+    from .manifold import fit_quadratic_manifold
+    n = len(runs[0]["t"])
+    pairs = [(D[2 * i * n:(2 * i + 1) * n], D[(2 * i + 1) * n:(2 * i + 2) * n])
+             for i in range(len(runs) // 2)]
+    film, _, r = film_reference(rom.rho_eq, rom.hub, rom.m_node)
+    psi2, fit = fit_quadratic_manifold(
+        pairs, rom.V, np.repeat(rom.m_node, 3),
+        rotations=film_rotation_fields(r, film, structure.nnodes), ridge=ridge,
+        normal=np.asarray(omega_eq, dtype=float))
+    return psi2, {"kind": "quadratic", "ridge": ridge, **fit}
 
 
 #: Public names that moved to :mod:`sailctrl.reduction.held_out` (session 19), still

@@ -102,6 +102,8 @@ def film_mass_matrix(J_hub, Jf, Af, Sf, S1, Mee, Mf, Mt, c, S_tot, Rf, B):
     modal mass less their share of the frame origin's motion; ``R_f`` is orthogonal).
     Returns ``(M, D)``: ``M`` ``(6 + k, 6 + k)`` SX, ``D`` its constant block (numpy)."""
     M = _film_mass_terms(J_hub, Jf, Af, Sf, S1, Mee, Mf, Mt, c, S_tot, Rf, B)
+    if _symbolic(S1) or _symbolic(Mee):
+        return M, None          # a quadratic manifold: the shapes' block depends on eta
     D = np.asarray(Mee, dtype=float) - S1.T @ S1 / Mt
     return ca.blockcat(M[:6, :6], M[:6, 6:], M[6:, :6], ca.DM(D)), D
 
@@ -120,11 +122,13 @@ def _film_mass_terms(J_hub, Jf, Af, Sf, S1, Mee, Mf, Mt, c, S_tot, Rf, B):
         Kc = [-[S_tot]x, -Rf [Sf]x B, Rf S1],
 
     so its Hessian in ``v`` is the sum of the products below (``(n, n)`` SX, n = 6 + k).
+    ``S1`` and ``Mee`` may be symbolic (a quadratic manifold's ``S1 dq/deta`` and
+    ``dq/deta^T Mee dq/deta``, :mod:`sailctrl.reduction.manifold`).
     """
     k = S1.shape[1]
     Z3k = ca.SX(3, k)
     Z33 = ca.SX(3, 3)
-    S1d = ca.DM(S1)
+    S1d = S1 if _symbolic(S1) else ca.DM(S1)
     L = ca.horzcat(Rf.T, B, Z3k)
     Ca = ca.horzcat(-ca.mtimes(Rf.T, ca.DM(skew(c))), Z33, Z3k)
     Se = ca.horzcat(Z33, Z33, S1d)
@@ -135,10 +139,14 @@ def _film_mass_terms(J_hub, Jf, Af, Sf, S1, Mee, Mf, Mt, c, S_tot, Rf, B):
     Mv = (ca.diagcat(ca.DM(J_hub), ca.SX(3 + k, 3 + k))
           + ca.mtimes(L.T, ca.mtimes(Jf, L))
           + ca.horzcat(ca.SX(6 + k, 6), LA) + ca.vertcat(ca.SX(6, 6 + k), LA.T)
-          + ca.diagcat(ca.SX(6, 6), ca.DM(Mee))
+          + ca.diagcat(ca.SX(6, 6), Mee if _symbolic(Mee) else ca.DM(Mee))
           + Mf * ca.mtimes(Ca.T, Ca) + cross_a + cross_a.T
           - ca.mtimes(Kc.T, Kc) / Mt)
     return Mv
+
+
+def _symbolic(a):
+    return isinstance(a, (ca.SX, ca.MX))
 
 
 def lagrange_rhs(T, om, q, qd, p_om, p_q, tau, Q):

@@ -1,0 +1,138 @@
+"""Quadratic manifolds for the film-frame reduced models.
+
+Why (issue 5, sessions 17-19): a linear basis moves every film node along a straight line,
+``s = r + Phi eta``.  The film's out-of-plane motion shortens it in its plane at second
+order (a node held by a taut tether swings on a sphere about the anchor, so it moves
+inward by ``w^2 / (2 L)``); on a linear basis it cannot, so whatever is evaluated exactly on
+the basis -- the center tethers' kernel, the membrane's quartic -- is stretched at second
+order and the model's nutation stiffens with amplitude far beyond the plant's.  A quadratic
+manifold adds the second-order motion as a function of the shapes' coordinates::
+
+    s_i = r_i + Phi_i eta + Psi_i q(eta),   q(eta) = (eta_j eta_l, j <= l),
+
+with ``Psi`` (``ndof x k (k + 1) / 2``) mass-orthogonal to ``Phi`` and to the film's rigid
+rotations, so ``eta = W^T (s - r)`` still holds exactly and the film frame stays the same.
+
+:func:`quadratic_monomials` is ``q`` (numpy and CasADi, ``np.triu_indices`` order);
+:func:`fit_quadratic_manifold` fits ``Psi`` to training runs that come in ``+-`` pairs (the
+same input with both signs): the pair's even part ``(d+ + d-) / 2`` holds only the
+even orders of the response, and its part outside ``Phi`` is regressed on ``q`` of the odd
+part's coordinates ``(eta+ - eta-) / 2`` (linear least squares, one solve per snapshot set).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from ..errors import ParameterError, ShapeError
+
+__all__ = ["DEFAULT_RIDGE", "fit_quadratic_manifold", "quadratic_monomials",
+           "quadratic_jacobian"]
+
+#: Default Tikhonov weight of :func:`fit_quadratic_manifold` (see README "A quadratic manifold").
+DEFAULT_RIDGE = 1e-2
+
+
+def quadratic_monomials(eta):
+    """``q(eta)``: the ``k (k + 1) / 2`` products ``eta_j eta_l`` (``j <= l``, the order of
+    ``np.triu_indices(k)``); ``eta`` a CasADi column or a numpy array (last axis ``k``)."""
+    if isinstance(eta, (ca.SX, ca.MX)):
+        k = eta.size1()
+        ju, lu = np.triu_indices(k)
+        return ca.vertcat(*[eta[int(j)] * eta[int(l)] for j, l in zip(ju, lu)])
+    eta = np.asarray(eta, dtype=float)
+    ju, lu = np.triu_indices(eta.shape[-1])
+    return eta[..., ju] * eta[..., lu]
+
+
+def quadratic_jacobian(eta):
+    """``dq/deta`` (``k (k + 1) / 2 x k``) of :func:`quadratic_monomials` at a numpy ``eta``."""
+    eta = np.asarray(eta, dtype=float)
+    k = eta.size
+    ju, lu = np.triu_indices(k)
+    J = np.zeros((ju.size, k))
+    rows = np.arange(ju.size)
+    np.add.at(J, (rows, ju), eta[lu])
+    np.add.at(J, (rows, lu), eta[ju])
+    return J
+
+
+def _project_out(P, F, mq):
+    """``P`` less its mass-weighted projection on the columns of ``F``."""
+    G = F.T @ (mq[:, None] * F)
+    return P - F @ np.linalg.solve(G, F.T @ (mq[:, None] * P))
+
+
+def fit_quadratic_manifold(pairs, Phi, mq, rotations=None, ridge=DEFAULT_RIDGE, normal=None):
+    """Second-order shapes ``Psi`` of a quadratic manifold from ``+-`` pairs of runs.
+
+    Parameters
+    ----------
+    pairs : sequence of (ndarray, ndarray)
+        Film-frame displacement snapshots ``(d+, d-)`` of runs whose inputs differ only in
+        sign, each ``(S_i, ndof)`` with equal sample times.
+    Phi : ndarray (ndof, k)
+        The first-order shapes, mass-orthonormal (``Phi^T M Phi = I``).
+    mq : ndarray (ndof,)
+        Nodal masses per degree of freedom (the mass inner product).
+    rotations : ndarray (ndof, 3), optional
+        Fields ``Psi`` must be mass-orthogonal to besides ``Phi`` (the film's rigid rotations).
+    ridge : float
+        Tikhonov weight relative to the largest eigenvalue of the monomials' Gram matrix
+        (default :data:`DEFAULT_RIDGE`).  It shrinks the coefficients of the products the
+        training runs hardly excite, whose fit is the noise of the dynamic (not slaved) part
+        of the even response.
+    normal : array_like (3,), optional
+        Keep only the in-plane part of ``Psi`` (each node's component along ``normal``
+        removed, before the projections): the film's second-order kinematics -- the
+        shortening of a deflected film -- is in its plane, while the even response's
+        out-of-plane part is dynamic.
+
+    Returns
+    -------
+    Psi : ndarray (ndof, k (k + 1) / 2)
+    info : dict
+        ``explained`` (fraction of the even parts' mass-weighted energy outside ``Phi`` that
+        ``Psi q`` reproduces), ``even_to_odd`` (rms even part over rms odd part),
+        ``snapshots``.
+    """
+    Phi = np.asarray(Phi, dtype=float)
+    mq = np.asarray(mq, dtype=float)
+    if Phi.ndim != 2 or mq.shape != (Phi.shape[0],):
+        raise ShapeError(f"Phi must be (ndof, k) and mq (ndof,), got {Phi.shape} and {mq.shape}")
+    if not pairs:
+        raise ParameterError("pairs: at least one (+, -) pair of runs is needed")
+    if not ridge >= 0:
+        raise ParameterError(f"ridge must be >= 0, got {ridge!r}")
+    E, Q, odd_e = [], [], 0.0
+    for n, (dp, dm) in enumerate(pairs):
+        dp, dm = np.asarray(dp, dtype=float), np.asarray(dm, dtype=float)
+        if dp.shape != dm.shape or dp.ndim != 2 or dp.shape[1] != Phi.shape[0]:
+            raise ShapeError(f"pairs[{n}]: both runs must be (S, {Phi.shape[0]}), got "
+                             f"{dp.shape} and {dm.shape}")
+        odd, even = (dp - dm) / 2, (dp + dm) / 2
+        eta = odd @ (mq[:, None] * Phi)
+        E.append(even - (even @ (mq[:, None] * Phi)) @ Phi.T)
+        Q.append(quadratic_monomials(eta))
+        odd_e += float(np.sum(mq * odd ** 2))
+    E, Q = np.vstack(E), np.vstack(Q)
+    G = Q.T @ Q
+    lam = ridge * max(np.linalg.eigvalsh(G).max(), 1e-300)
+    Psi = np.linalg.solve(G + lam * np.eye(G.shape[0]), Q.T @ E).T
+    if normal is not None:
+        nv = np.asarray(normal, dtype=float)
+        if nv.shape != (3,) or not np.linalg.norm(nv) > 0:
+            raise ShapeError(f"normal must be a non-zero 3-vector, got {normal!r}")
+        nv = nv / np.linalg.norm(nv)
+        P3 = Psi.reshape(-1, 3, Psi.shape[1])
+        Psi = (P3 - nv[None, :, None] * np.einsum("d,ndp->np", nv, P3)[:, None, :]).reshape(
+            Psi.shape)
+    F = Phi if rotations is None else np.hstack([Phi, np.asarray(rotations, dtype=float)])
+    Psi = _project_out(Psi, F, mq)
+    res = E - Q @ Psi.T
+    e_even = float(np.sum(mq * E ** 2))
+    info = {"explained": 1.0 - float(np.sum(mq * res ** 2)) / e_even if e_even > 0 else 0.0,
+            "even_to_odd": float(np.sqrt(e_even / odd_e)) if odd_e > 0 else 0.0,
+            "snapshots": int(E.shape[0])}
+    return Psi, info

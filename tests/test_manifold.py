@@ -1,0 +1,235 @@
+"""Quadratic manifolds of the film-frame reduced models (issue 5, session 20).
+
+Truths: a planted quadratic map recovered from synthetic +- pairs; the finite-element
+structure's kinetic energy, angular momentum and internal forces on reconstructed states
+(coarse mesh, 249 DOF); conservation of energy and angular momentum without damping.
+"""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import sailctrl
+from sailctrl.errors import ModelFileError, ParameterError, ShapeError
+from sailctrl.reduction.film_frame import FilmFrameModel
+from sailctrl.reduction.manifold import (fit_quadratic_manifold, quadratic_jacobian,
+                                         quadratic_monomials)
+from test_film_frame import (UNDAMPED, _eq, _generalized_force, _mixed_basis, _shapes,
+                             _state, flexible_jacobian)
+
+
+def test_monomials_and_their_jacobian():
+    """``q(eta)``: the products ``eta_j eta_l`` (j <= l) in numpy and CasADi alike; its
+    Jacobian against central differences."""
+    rng = np.random.default_rng(0)
+    eta = rng.standard_normal(4)
+    q = quadratic_monomials(eta)
+    assert q.shape == (10,)
+    ju, lu = np.triu_indices(4)
+    np.testing.assert_allclose(q, eta[ju] * eta[lu], rtol=1e-15)
+    e = ca.SX.sym("e", 4)
+    qs = ca.Function("q", [e], [quadratic_monomials(e), ca.jacobian(quadratic_monomials(e), e)])
+    qv, Jv = qs(eta)
+    np.testing.assert_allclose(np.asarray(qv).ravel(), q, rtol=1e-15)
+    np.testing.assert_allclose(np.asarray(Jv), quadratic_jacobian(eta), rtol=1e-15)
+    h = 1e-6
+    fd = np.column_stack([(quadratic_monomials(eta + h * d) - quadratic_monomials(eta - h * d))
+                          / (2 * h) for d in np.eye(4)])
+    np.testing.assert_allclose(quadratic_jacobian(eta), fd, atol=1e-9)
+
+
+def _planted(rng, ndof=60, k=3):
+    mq = rng.uniform(0.5, 2.0, ndof)
+    Phi, _ = np.linalg.qr(rng.standard_normal((ndof, k)) * np.sqrt(mq)[:, None])
+    Phi = Phi / np.sqrt(mq)[:, None]                             # Phi^T M Phi = I
+    Psi = rng.standard_normal((ndof, k * (k + 1) // 2))
+    Psi -= Phi @ (Phi.T @ (mq[:, None] * Psi))                   # M-orthogonal to Phi
+    X = rng.standard_normal(ndof)                                # a truncated linear mode
+    X -= Phi @ (Phi.T @ (mq * X))
+    return mq, Phi, Psi, X
+
+
+def test_fit_recovers_a_planted_quadratic_manifold():
+    """Runs ``d = +-(Phi a + X c) + Psi q(a)`` (``X`` a linear mode outside the basis, ``a``
+    and ``c`` signals): the +- pairs' even part isolates ``Psi q(a)``, so the fit recovers
+    ``Psi`` to rounding without a ridge and explains all the even part; an even response
+    along ``Phi`` does not disturb it.  Bad input is named."""
+    rng = np.random.default_rng(1)
+    mq, Phi, Psi, X = _planted(rng)
+    t = np.linspace(0, 60, 200)
+    pairs = []
+    for w in (0.3, 0.7, 1.3):
+        a = 0.1 * np.column_stack([np.sin(w * t), np.cos(1.7 * w * t), np.sin(0.4 * w * t + 1)])
+        c = 0.05 * np.sin(2.3 * w * t)
+        lin = a @ Phi.T + c[:, None] * X[None]
+        even = quadratic_monomials(a) @ Psi.T + 0.01 * np.cos(t)[:, None] * Phi[:, 0][None]
+        pairs.append((lin + even, -lin + even))
+    fit, info = fit_quadratic_manifold(pairs, Phi, mq, ridge=0.0)
+    np.testing.assert_allclose(fit, Psi, atol=1e-9 * np.abs(Psi).max())
+    assert info["explained"] == pytest.approx(1.0, abs=1e-12)
+    assert info["snapshots"] == 600
+    # a ridge shrinks the fit, and the in-plane option removes a direction before projecting
+    shrunk, info2 = fit_quadratic_manifold(pairs, Phi, mq, ridge=1e-1)
+    assert np.linalg.norm(shrunk) < np.linalg.norm(fit) and info2["explained"] < 1.0
+    with pytest.raises(ShapeError, match=r"pairs\[1\]"):
+        fit_quadratic_manifold([pairs[0], (pairs[1][0], pairs[1][1][:-1])], Phi, mq)
+    with pytest.raises(ParameterError, match="ridge"):
+        fit_quadratic_manifold(pairs, Phi, mq, ridge=-1.0)
+    with pytest.raises(ParameterError, match="pairs"):
+        fit_quadratic_manifold([], Phi, mq)
+    with pytest.raises(ShapeError, match="mq"):
+        fit_quadratic_manifold(pairs[:1], Phi, mq[:30])
+    with pytest.raises(ShapeError, match="normal"):
+        fit_quadratic_manifold(pairs, Phi, mq, normal=[0, 0])
+
+
+def _in_plane_quadratic(plant, k, scale):
+    """Smooth in-plane second-order shapes of the film (one per product of k shapes)."""
+    from sailctrl.reduction.floating import hub_nodes
+    s = plant.structure
+    rng = np.random.default_rng(5)
+    X = np.asarray(s.X, dtype=float).reshape(-1, 3)
+    film = np.setdiff1d(np.arange(s.nnodes), hub_nodes(s))
+    x, y = X[film, 0] / 10, X[film, 1] / 10
+    fields = np.stack([x, y, x * x, x * y, y * y])
+    P = np.zeros((s.ndof, k * (k + 1) // 2))
+    for p in range(P.shape[1]):
+        cx, cy = scale * rng.standard_normal((2, len(fields)))
+        P[film * 3, p] = cx @ fields
+        P[film * 3 + 1, p] = cy @ fields
+    return P
+
+
+@pytest.fixture(scope="module")
+def coarse():
+    return sailctrl.load_model("ikaros", **{"mesh.n": 2})
+
+
+def test_state_maps_energy_momentum_and_forces_on_a_quadratic_manifold(coarse):
+    """Film turned 6 deg, shapes and all rates non-zero, second-order shapes of up to ~1 cm:
+    reconstruct then reduce is the identity; the nodes sit at ``r + Phi eta + Psi2 q(eta)``;
+    the model's kinetic energy and angular momentum are the structure's on the
+    reconstructed nodes; its generalized forces on (g, eta) are the virtual work
+    ``-J^T f_int`` of the structure's internal forces (every element nonlinear, J the
+    finite-difference Jacobian of ``reconstruct``), elastic and damping."""
+    plant = coarse
+    s = plant.structure
+    basis = _mixed_basis(plant)
+    k = basis.shape[1]
+    psi2 = _in_plane_quadratic(plant, k, 0.5)
+    rom = FilmFrameModel(plant, basis, *_eq(plant), equilibrium_correction=False,
+                         linear_groups=(), quadratic=psi2)
+    lin = FilmFrameModel(plant, basis, *_eq(plant), equilibrium_correction=False,
+                         linear_groups=())
+    assert rom.quadratic.shape == psi2.shape
+    z = _state(rom)
+    x = rom.reconstruct(z)
+    np.testing.assert_allclose(rom.reduce_state(x), z, atol=1e-10)
+    nd = s.ndof
+    # the quadratic part moved the nodes (relative to the linear-basis model's)
+    moved = np.abs(x[:nd] - lin.reconstruct(z)[:nd]).max()
+    assert moved > 1e-3
+    T_full = s.kinetic_energy(x[nd:])
+    assert rom.kinetic_energy(z) == pytest.approx(T_full, rel=1e-11)
+    H = s.angular_momentum(x)
+    np.testing.assert_allclose(rom.angular_momentum(z), H, rtol=1e-11,
+                               atol=1e-11 * np.linalg.norm(H))
+    q_om, Qm = _generalized_force(rom, z)
+    assert np.max(np.abs(q_om)) <= 1e-11
+    J = flexible_jacobian(rom, z, lambda zz: rom.reconstruct(zz)[:nd])
+    Qt = -J.T @ s.internal_force(x[:nd], x[nd:])
+    assert np.max(np.abs(Qm - Qt)) <= 1e-6 * np.max(np.abs(Qt))
+    # linearized: the same model to first order (the equilibrium's tangent is unchanged)
+    A_q = np.asarray(FilmFrameModel(plant, _shapes(plant, 6), *_eq(plant),
+                                    quadratic=_in_plane_quadratic(plant, 6, 0.5))
+                     .linearize_matrices()[0])
+    A_l = np.asarray(FilmFrameModel(plant, _shapes(plant, 6), *_eq(plant))
+                     .linearize_matrices()[0])
+    np.testing.assert_allclose(A_q, A_l, atol=1e-8 * np.abs(A_l).max())
+
+
+def test_undamped_quadratic_model_keeps_energy_and_angular_momentum():
+    """Undamped film and tethers, linearized membrane (its second-order energy
+    ``f0 . mu + eta K eta / 2``, ``mu = (eta, q(eta))``), in-plane second-order shapes, 2 deg
+    nutation, 20 s: ``T + V`` kept to 1e-6 of T, angular momentum to the midpoint rule's
+    second-order error (falls >= 15x when the step falls 5x)."""
+    from sailctrl.integrate_batch import ImplicitMidpoint
+    plant = sailctrl.load_model("ikaros", **UNDAMPED)
+    s = plant.structure
+    rom = FilmFrameModel(plant, _shapes(plant, 6), *_eq(plant),
+                         quadratic=_in_plane_quadratic(plant, 6, 0.5))
+    k = rom.k
+    lt = rom.linear_terms
+    assert lt["K"].shape == (k + 21, k + 21) and not np.any(lt["K"][k:]) \
+        and not np.any(lt["C"][:, k:])
+    z0 = rom.reduce_state(plant.initial_state(nutation_deg=2.0))
+
+    def energy(z):
+        q = rom.reconstruct(z)[:s.ndof]
+        eta = z[10:10 + k]
+        mu = np.concatenate([eta, quadratic_monomials(eta)])
+        V = sum(g.strain_energy(q) for g in s.groups if g.name != "membrane")
+        return rom.kinetic_energy(z) + V + lt["f0"] @ mu + 0.5 * mu @ lt["K"] @ mu
+
+    drift = []
+    for dt in (0.25, 0.05):
+        r = sailctrl.simulate(rom, 20.0, dt=dt, x0=z0, integrator=ImplicitMidpoint(2))
+        assert r.status == 0
+        H = np.array([rom.angular_momentum(z) for z in r.x])
+        drift.append(np.max(np.abs(H - H[0])) / np.linalg.norm(H[0]))
+        E = np.array([energy(z) for z in r.x])
+        assert np.max(np.abs(E - E[0])) <= 1e-6 * rom.kinetic_energy(z0)
+    assert drift[0] / drift[1] >= 15.0
+
+
+def test_bad_quadratic_shapes_are_named(coarse):
+    plant = coarse
+    basis = _shapes(plant, 4)
+    with pytest.raises(ShapeError, match=r"quadratic must have shape \(\d+, 10\)"):
+        FilmFrameModel(plant, basis, *_eq(plant), quadratic=np.zeros((plant.structure.ndof, 9)))
+    bad = np.zeros((plant.structure.ndof, 10))
+    bad[0, 0] = np.nan
+    with pytest.raises(ParameterError, match="quadratic: non-finite"):
+        FilmFrameModel(plant, basis, *_eq(plant), quadratic=bad)
+
+
+def test_reduction_on_a_quadratic_manifold_fits_saves_and_reloads(coarse, tmp_path):
+    """``hub_frame_reduction(manifold="quadratic")`` (or the model file's
+    ``reduction.manifold``): the fit's numbers in ``info["manifold"]``, in-plane shapes
+    (their component along the spin axis is only what the projections put back, < 10 % of
+    the in-plane one), the linear-basis model's linearization, and the saved model
+    reloads with its manifold (same right-hand side and reconstruction).  Bad values named."""
+    kw = dict(method="pod", t_train=20.0, magnitude=0.05, executor="serial", progress=False,
+              cache=tmp_path / "runs")
+    plant = sailctrl.load_model("ikaros", **{"mesh.n": 2, "reduction.manifold": "quadratic"})
+    from sailctrl.reduction.hub_pipeline import hub_frame_reduction
+    red = hub_frame_reduction(plant, 4, **kw)
+    m = red.info["manifold"]
+    assert m["kind"] == "quadratic" and m["ridge"] == 1e-2
+    assert 0 < m["explained"] <= 1 and m["even_to_odd"] > 0
+    P = red.rom.quadratic.reshape(-1, 3, 10)
+    assert np.linalg.norm(P[:, 2]) < 0.1 * np.linalg.norm(P[:, :2])
+    assert "quadratic manifold" in red.rom.notes[-1]
+    lin = hub_frame_reduction(plant, 4, manifold="linear", **kw)
+    assert lin.info["manifold"] == {"kind": "linear"} and lin.rom.quadratic is None
+    # (up to the equilibrium's residual force working through Psi2: 5e-7 relative here)
+    A_l = np.asarray(lin.rom.linearize_matrices()[0])
+    np.testing.assert_allclose(np.asarray(red.rom.linearize_matrices()[0]), A_l, rtol=1e-5,
+                               atol=1e-9 * np.abs(A_l).max())
+    red.rom.save(tmp_path / "rom")
+    back = sailctrl.load_rom(tmp_path / "rom")
+    np.testing.assert_array_equal(back.quadratic, red.rom.quadratic)
+    z = red.rom.z_eq.copy()
+    z[10:14] = 0.05
+    np.testing.assert_allclose(back.reconstruct(z), red.rom.reconstruct(z), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(np.asarray(back.f(z, np.zeros(3))).ravel(),
+                               np.asarray(red.rom.f(z, np.zeros(3))).ravel(), rtol=0,
+                               atol=1e-12)
+    with pytest.raises(ParameterError, match="manifold must be"):
+        hub_frame_reduction(plant, 4, manifold="cubic", **kw)
+    with pytest.raises(ParameterError, match="manifold='quadratic'"):
+        hub_frame_reduction(plant, 4, frame="hub", manifold="quadratic", **kw)
+    with pytest.raises(ParameterError, match="manifold_ridge"):
+        hub_frame_reduction(plant, 4, manifold_ridge=-1.0, **kw)
+    with pytest.raises(ModelFileError, match="reduction.manifold"):
+        sailctrl.load_model("ikaros", **{"mesh.n": 2, "reduction.manifold": "quadratc"})
