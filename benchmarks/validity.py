@@ -19,6 +19,9 @@ and 1 deg; from there the plant's and the model's runs stop being determinate (t
 own error leaves 2 % earlier: 12 % at 0.02 N m, 42 % at 0.5 deg, README).
 ``--model models/ikaros_taut.toml`` (tethers pretensioned): ``results/validity_taut.json``.
 
+Session 20: ``--manifold quadratic [--manifold-ridge R]`` sweeps the reduced model on a
+quadratic manifold (``results/validity_quadratic.json``, README "A quadratic manifold").
+
 Run: ``OMP_NUM_THREADS=1 python benchmarks/validity.py [--model FILE] [--tethers] [--out FILE]``
 (~40 min on 2 cores with an empty cache; plant runs cached in ``$SAILCTRL_CACHE/runs``, the
 tether runs are not).  Result: ``benchmarks/results/validity.json``, figure
@@ -132,6 +135,10 @@ def main(argv=None):
     ap.add_argument("--t-final", type=float, default=2000.0)
     ap.add_argument("--tethers", action="store_true",
                     help="also run the plant with every state kept for the tether tensions")
+    ap.add_argument("--manifold", choices=["linear", "quadratic"], default=None,
+                    help="the reduced model's manifold (default the model file's)")
+    ap.add_argument("--manifold-ridge", type=float, default=None,
+                    help="the quadratic manifold's fit ridge (default the model file's)")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "validity.json"))
     ap.add_argument("--figure", default=str(ROOT / "docs" / "figures" / "validity.png"))
     args = ap.parse_args(argv)
@@ -139,8 +146,10 @@ def main(argv=None):
     plant = sailctrl.load_model(args.model)
     truth = sailctrl.load_model(args.model, **{"simulation.dt": args.truth_step,
                                                "simulation.tol": 1e-8})
-    red = hub_frame_reduction(plant, cache=cache, progress=True)
-    label = f"{red.method} {red.order}"
+    red = hub_frame_reduction(plant, cache=cache, progress=True, manifold=args.manifold,
+                              manifold_ridge=args.manifold_ridge)
+    label = f"{red.method} {red.order}" + (", quadratic manifold"
+                                           if red.info["manifold"]["kind"] == "quadratic" else "")
     scs = scenarios(args.torques, args.axes, args.nutations)
     cmp = held_out_comparison(plant, {label: red.rom}, scs, t_final=args.t_final, dt=1.0,
                               cache=cache, progress=True, reference=truth)
@@ -191,6 +200,7 @@ def main(argv=None):
                  if "slack_fraction" in row else ""), flush=True)
     write_result({"model": args.model, "reduced_model": label, "truth_step_s": args.truth_step,
                   "t_final_s": args.t_final, "closure": red.info.get("closure", {}).get("alpha"),
+                  "manifold": red.info["manifold"],
                   "tension_eq_N": next(iter(tethers.values()))["tension_eq_N"] if tethers else
                   carried_eq,
                   "tethers_carried_over": bool(carried and not tethers),

@@ -83,6 +83,11 @@ def _cmd_reduce_hub(args, plant):
               f"{cl.get('reason')})")
     if sv.get("linear_tethers"):
         print("center tethers: linearized about the equilibrium (reduction.tethers)")
+    man = sv.get("manifold") or {}
+    if man.get("kind") == "quadratic":
+        print(f"quadratic manifold (reduction.manifold): in-plane second-order shapes fitted to "
+              f"the training runs' even response, {100 * man['explained']:.1f} % of it "
+              f"explained (ridge {man['ridge']:g})")
     if summary["hsv_normalized"]:
         norm = summary["hsv_normalized"]
         print("normalized Hankel values: " + ", ".join(f"{v:.4f}" for v in norm[:6]) + " ...")

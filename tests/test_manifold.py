@@ -83,6 +83,32 @@ def test_fit_recovers_a_planted_quadratic_manifold():
         fit_quadratic_manifold(pairs, Phi, mq, normal=[0, 0])
 
 
+def test_in_plane_fit_keeps_the_in_plane_part():
+    """Out-of-plane shapes ``Phi`` (z rows only), a planted map with an in-plane part ``P``
+    and an out-of-plane part ``Z`` (mass-orthogonal to ``Phi``): with ``normal = z`` the fit
+    returns ``P`` (to rounding), without it ``P + Z``."""
+    rng = np.random.default_rng(2)
+    n, k = 30, 2
+    mq = np.repeat(rng.uniform(0.5, 2.0, n), 3)
+    zr = np.arange(n) * 3 + 2
+    Phi = np.zeros((3 * n, k))
+    Qz, _ = np.linalg.qr(rng.standard_normal((n, k)) * np.sqrt(mq[zr])[:, None])
+    Phi[zr] = Qz / np.sqrt(mq[zr])[:, None]
+    P = rng.standard_normal((3 * n, 3))
+    P[zr] = 0.0
+    Z = np.zeros((3 * n, 3))
+    Z[zr] = rng.standard_normal((n, 3))
+    Z -= Phi @ (Phi.T @ (mq[:, None] * Z))
+    t = np.linspace(0, 50, 150)
+    a = 0.1 * np.column_stack([np.sin(0.5 * t), np.cos(0.9 * t + 0.3)])
+    even = quadratic_monomials(a) @ (P + Z).T
+    pairs = [(a @ Phi.T + even, -a @ Phi.T + even)]
+    fit_in, _ = fit_quadratic_manifold(pairs, Phi, mq, ridge=0.0, normal=[0, 0, 2.0])
+    np.testing.assert_allclose(fit_in, P, atol=1e-9 * np.abs(P).max())
+    fit_all, _ = fit_quadratic_manifold(pairs, Phi, mq, ridge=0.0)
+    np.testing.assert_allclose(fit_all, P + Z, atol=1e-9 * np.abs(P).max())
+
+
 def _in_plane_quadratic(plant, k, scale):
     """Smooth in-plane second-order shapes of the film (one per product of k shapes)."""
     from sailctrl.reduction.floating import hub_nodes

@@ -171,7 +171,8 @@ def hub_reduce_job(plant, out, *, order=None, method="balanced", compare_orders=
         "model": saved.rom.model_file, "full_states": plant.nstates, "dof": plant.structure.ndof,
         "saved": {"method": saved.method, "order": saved.order, "nstates": saved.rom.nstates,
                   "ecsw": saved.info.get("ecsw"), "closure": saved.info.get("closure"),
-                  "linear_tethers": bool(saved.info.get("linear_tethers", False))},
+                  "linear_tethers": bool(saved.info.get("linear_tethers", False)),
+                  "manifold": saved.info.get("manifold", {"kind": "linear"})},
         "hsv": None if red_b.hsv is None else red_b.hsv.tolist(),
         "hsv_normalized": None if red_b.hsv is None else (red_b.hsv / red_b.hsv.sum()).tolist(),
         "pod_energy_not_captured": (1 - np.cumsum(red_b.pod_sv ** 2)

@@ -84,10 +84,11 @@ def fit_quadratic_manifold(pairs, Phi, mq, rotations=None, ridge=DEFAULT_RIDGE, 
         training runs hardly excite, whose fit is the noise of the dynamic (not slaved) part
         of the even response.
     normal : array_like (3,), optional
-        Keep only the in-plane part of ``Psi`` (each node's component along ``normal``
-        removed, before the projections): the film's second-order kinematics -- the
-        shortening of a deflected film -- is in its plane, while the even response's
-        out-of-plane part is dynamic.
+        Keep only the in-plane part of ``Psi``: projected, then each node's component along
+        ``normal`` removed, then projected again (what the projections put back along
+        ``normal`` stays).  The film's second-order kinematics -- the shortening of a
+        deflected film -- is in its plane, while the even response's out-of-plane part is
+        dynamic.
 
     Returns
     -------
@@ -120,7 +121,9 @@ def fit_quadratic_manifold(pairs, Phi, mq, rotations=None, ridge=DEFAULT_RIDGE, 
     G = Q.T @ Q
     lam = ridge * max(np.linalg.eigvalsh(G).max(), 1e-300)
     Psi = np.linalg.solve(G + lam * np.eye(G.shape[0]), Q.T @ E).T
+    F = Phi if rotations is None else np.hstack([Phi, np.asarray(rotations, dtype=float)])
     if normal is not None:
+        Psi = _project_out(Psi, F, mq)
         nv = np.asarray(normal, dtype=float)
         if nv.shape != (3,) or not np.linalg.norm(nv) > 0:
             raise ShapeError(f"normal must be a non-zero 3-vector, got {normal!r}")
@@ -128,7 +131,6 @@ def fit_quadratic_manifold(pairs, Phi, mq, rotations=None, ridge=DEFAULT_RIDGE, 
         P3 = Psi.reshape(-1, 3, Psi.shape[1])
         Psi = (P3 - nv[None, :, None] * np.einsum("d,ndp->np", nv, P3)[:, None, :]).reshape(
             Psi.shape)
-    F = Phi if rotations is None else np.hstack([Phi, np.asarray(rotations, dtype=float)])
     Psi = _project_out(Psi, F, mq)
     res = E - Q @ Psi.T
     e_even = float(np.sum(mq * E ** 2))
