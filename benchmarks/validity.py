@@ -19,7 +19,7 @@ and 1 deg; from there the plant's and the model's runs stop being determinate (t
 own error leaves 2 % earlier: 12 % at 0.02 N m, 42 % at 0.5 deg, README).
 ``--model models/ikaros_taut.toml`` (tethers pretensioned): ``results/validity_taut.json``.
 
-Session 20: ``--manifold quadratic [--manifold-ridge R]`` sweeps the reduced model on a
+Session 20: ``--manifold quadratic [--manifold-ridge R] [--manifold-rank N]`` sweeps the reduced model on a
 quadratic manifold (``results/validity_quadratic.json``, README "A quadratic manifold").
 
 Run: ``OMP_NUM_THREADS=1 python benchmarks/validity.py [--model FILE] [--tethers] [--out FILE]``
@@ -139,6 +139,8 @@ def main(argv=None):
                     help="the reduced model's manifold (default the model file's)")
     ap.add_argument("--manifold-ridge", type=float, default=None,
                     help="the quadratic manifold's fit ridge (default the model file's)")
+    ap.add_argument("--manifold-rank", type=int, default=None,
+                    help="second-order shapes kept (default the model file's)")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "validity.json"))
     ap.add_argument("--figure", default=str(ROOT / "docs" / "figures" / "validity.png"))
     args = ap.parse_args(argv)
@@ -147,7 +149,8 @@ def main(argv=None):
     truth = sailctrl.load_model(args.model, **{"simulation.dt": args.truth_step,
                                                "simulation.tol": 1e-8})
     red = hub_frame_reduction(plant, cache=cache, progress=True, manifold=args.manifold,
-                              manifold_ridge=args.manifold_ridge)
+                              manifold_ridge=args.manifold_ridge,
+                              manifold_rank=args.manifold_rank)
     label = f"{red.method} {red.order}" + (", quadratic manifold"
                                            if red.info["manifold"]["kind"] == "quadratic" else "")
     scs = scenarios(args.torques, args.axes, args.nutations)

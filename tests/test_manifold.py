@@ -57,18 +57,30 @@ def test_fit_recovers_a_planted_quadratic_manifold():
     rng = np.random.default_rng(1)
     mq, Phi, Psi, X = _planted(rng)
     t = np.linspace(0, 60, 200)
-    pairs = []
+    pairs, signals = [], []
     for w in (0.3, 0.7, 1.3):
         a = 0.1 * np.column_stack([np.sin(w * t), np.cos(1.7 * w * t), np.sin(0.4 * w * t + 1)])
         c = 0.05 * np.sin(2.3 * w * t)
         lin = a @ Phi.T + c[:, None] * X[None]
         even = quadratic_monomials(a) @ Psi.T + 0.01 * np.cos(t)[:, None] * Phi[:, 0][None]
         pairs.append((lin + even, -lin + even))
+        signals.append(a)
     fit, info = fit_quadratic_manifold(pairs, Phi, mq, ridge=0.0)
     np.testing.assert_allclose(fit, Psi, atol=1e-9 * np.abs(Psi).max())
     assert info["explained"] == pytest.approx(1.0, abs=1e-12)
     assert info["snapshots"] == 600
-    # a ridge shrinks the fit, and the in-plane option removes a direction before projecting
+    assert info["rank"] == 6 and info["singular_values"][0] == 1.0
+    # rank: the leading mass-weighted directions (a planted rank-1 map comes back whole)
+    Psi1 = np.outer(Psi[:, 0], [1.0, -2.0, 0.5, 3.0, 1.0, -1.0])
+    pairs1 = [(dp - quadratic_monomials(a) @ Psi.T + quadratic_monomials(a) @ Psi1.T,
+               dm - quadratic_monomials(a) @ Psi.T + quadratic_monomials(a) @ Psi1.T)
+              for (dp, dm), a in zip(pairs, signals)]
+    fit1, info1 = fit_quadratic_manifold(pairs1, Phi, mq, ridge=0.0, rank=1)
+    np.testing.assert_allclose(fit1, Psi1, atol=1e-9 * np.abs(Psi1).max())
+    assert info1["rank"] == 1 and info1["singular_values"][1] < 1e-9
+    with pytest.raises(ParameterError, match=r"rank must be an integer in \[1, 6\]"):
+        fit_quadratic_manifold(pairs, Phi, mq, rank=7)
+    # a ridge shrinks the fit
     shrunk, info2 = fit_quadratic_manifold(pairs, Phi, mq, ridge=1e-1)
     assert np.linalg.norm(shrunk) < np.linalg.norm(fit) and info2["explained"] < 1.0
     with pytest.raises(ShapeError, match=r"pairs\[1\]"):
@@ -186,14 +198,16 @@ def test_undamped_quadratic_model_keeps_energy_and_angular_momentum():
                          quadratic=_in_plane_quadratic(plant, 6, 0.5))
     k = rom.k
     lt = rom.linear_terms
-    assert lt["K"].shape == (k + 21, k + 21) and not np.any(lt["K"][k:]) \
+    n_mu = rom.manifold_coordinates(np.zeros(k)).size           # k + rank(Psi2)
+    assert k < n_mu <= k + 21
+    assert lt["K"].shape == (n_mu, n_mu) and not np.any(lt["K"][k:]) \
         and not np.any(lt["C"][:, k:])
     z0 = rom.reduce_state(plant.initial_state(nutation_deg=2.0))
 
     def energy(z):
         q = rom.reconstruct(z)[:s.ndof]
         eta = z[10:10 + k]
-        mu = np.concatenate([eta, quadratic_monomials(eta)])
+        mu = rom.manifold_coordinates(eta)
         V = sum(g.strain_energy(q) for g in s.groups if g.name != "membrane")
         return rom.kinetic_energy(z) + V + lt["f0"] @ mu + 0.5 * mu @ lt["K"] @ mu
 
@@ -232,8 +246,12 @@ def test_reduction_on_a_quadratic_manifold_fits_saves_and_reloads(coarse, tmp_pa
     red = hub_frame_reduction(plant, 4, **kw)
     m = red.info["manifold"]
     assert m["kind"] == "quadratic" and m["ridge"] == 1e-2
-    assert 0 < m["explained"] <= 1 and m["even_to_odd"] > 0
-    P = red.rom.quadratic.reshape(-1, 3, 10)
+    assert 0 < m["explained"] <= 1 and m["even_to_odd"] > 0 and m["rank"] == 2
+    # rank 2 (the default): the model's kinetic terms carry 4 + 2 coordinates
+    assert red.rom.manifold_coordinates(np.ones(4)).size == 6
+    Pq = red.rom.quadratic
+    assert np.linalg.matrix_rank(Pq, tol=1e-12 * np.abs(Pq).max()) == 2
+    P = Pq.reshape(-1, 3, 10)
     assert np.linalg.norm(P[:, 2]) < 0.1 * np.linalg.norm(P[:, :2])
     assert "quadratic manifold" in red.rom.notes[-1]
     lin = hub_frame_reduction(plant, 4, manifold="linear", **kw)
@@ -255,6 +273,8 @@ def test_reduction_on_a_quadratic_manifold_fits_saves_and_reloads(coarse, tmp_pa
         hub_frame_reduction(plant, 4, manifold="cubic", **kw)
     with pytest.raises(ParameterError, match="manifold='quadratic'"):
         hub_frame_reduction(plant, 4, frame="hub", manifold="quadratic", **kw)
+    with pytest.raises(ParameterError, match="manifold_rank"):
+        hub_frame_reduction(plant, 4, manifold_rank=11, **kw)
     with pytest.raises(ParameterError, match="manifold_ridge"):
         hub_frame_reduction(plant, 4, manifold_ridge=-1.0, **kw)
     with pytest.raises(ModelFileError, match="reduction.manifold"):

@@ -39,6 +39,8 @@ REDUCTION = {
     "manifold_ridge": Field(float, default=1e-2, nonnegative=True,
                             doc="Tikhonov weight of the quadratic manifold's fit (relative "
                                 "to the largest eigenvalue of its Gram matrix)"),
+    "manifold_rank": Field(int, default=2, minimum=1,
+                           doc="second-order shapes the quadratic manifold keeps"),
 }
 IMPULSE = {
     "time": Field(float, default=0.0, nonnegative=True, doc="impulse time, s"),

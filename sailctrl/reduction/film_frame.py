@@ -181,6 +181,18 @@ def film_frame_basis(basis, r, film, m_node):
     return np.where(sq[:, None] > 0, Q / np.where(sq > 0, sq, 1.0)[:, None], 0.0)
 
 
+def _low_rank(P, mq, rtol=1e-10):
+    """``(U, B)`` with ``P = U B`` to rounding: the mass-weighted SVD of ``P`` (ndof x p) cut
+    at ``rtol`` of its largest singular value; ``U`` mass-orthonormal (ndof x rank)."""
+    if P.shape[1] == 0:
+        return P, np.zeros((0, 0))
+    sq = np.sqrt(mq)
+    Us, S, Vt = np.linalg.svd(sq[:, None] * P, full_matrices=False)
+    rank = int(np.sum(S > rtol * S[0])) if S[0] > 0 else 0
+    U = np.where(sq[:, None] > 0, Us[:, :rank] / np.where(sq > 0, sq, 1.0)[:, None], 0.0)
+    return U, S[:rank, None] * Vt[:rank]
+
+
 def _checked_quadratic(quadratic, Phi, r, film, m_node):
     """The second-order shapes ``Psi2`` (ndof x k (k + 1) / 2) of a quadratic manifold, made
     mass-orthogonal to ``Phi`` and to the film's rigid rotations, hub rows zero; an empty
@@ -248,8 +260,9 @@ class FilmFrameModel(FloatingFrameModel):
 
     Attributes (besides those below): ``linear_terms`` -- ``{"f0", "K", "C"}``, the
     linearized groups' projected force, stiffness and damping (their energy is
-    ``f0 . mu + mu K mu / 2`` with ``mu = eta``, or ``(eta, q(eta))`` on a quadratic
-    manifold, where K and C are zero outside the ``eta`` block), or None; ``quadratic`` --
+    ``f0 . mu + mu K mu / 2`` with ``mu`` = :meth:`manifold_coordinates`, ``eta`` or on a
+    quadratic manifold ``(eta, B q(eta))``, where K and C are zero outside the ``eta``
+    block), or None; ``quadratic`` --
     ``Psi2`` as used (or None); ``tether_terms`` -- with ``linear_tethers``,
     ``{"f0", "K", "C"}``: the hub-film elements' projected internal force at the equilibrium
     and their stiffness and damping in ``xi = (g, eta)`` (energy ``f0 . xi + xi K xi / 2``),
@@ -285,9 +298,11 @@ class FilmFrameModel(FloatingFrameModel):
         Phi = film_frame_basis(Phi, r, film, m_node)
         k = Phi.shape[1]
         Psi2 = _checked_quadratic(quadratic, Phi, r, film, m_node)
-        # the shapes' positions are linear in mu = (eta, q(eta)): the augmented basis
-        # Psi = [Phi, Psi2] (Psi2 empty on a linear basis)
-        Psi = np.hstack([Phi, Psi2])
+        # the shapes' positions are linear in mu = (eta, B q(eta)), Psi2 = U B its exact
+        # low-rank factorization (mass-weighted SVD): the augmented basis Psi = [Phi, U]
+        # (U empty on a linear basis), k + rank(Psi2) coordinates in the kinetic terms
+        U, Bq = _low_rank(Psi2, mq)
+        Psi = np.hstack([Phi, U])
         kk = Psi.shape[1]
         Psin = Psi.reshape(nn, 3, kk)
         mf = np.where(np.isin(np.arange(nn), film), m_node, 0.0)
@@ -314,7 +329,7 @@ class FilmFrameModel(FloatingFrameModel):
         om_f = ca.mtimes(Bg, gd)
         Om = ca.mtimes(Rf.T, om) + om_f
         if kk > k:
-            mu = ca.vertcat(eta, quadratic_monomials(eta))
+            mu = ca.vertcat(eta, ca.mtimes(ca.DM(Bq), quadratic_monomials(eta)))
             Dm = ca.jacobian(mu, eta)                 # kk x k, d mu / d eta
             mud = ca.mtimes(Dm, etad)
         else:
@@ -495,6 +510,7 @@ class FilmFrameModel(FloatingFrameModel):
         self.linear_groups = linear_groups
         self.linear_tethers = bool(linear_tethers)
         self.quadratic = Psi2 if Psi2.shape[1] else None
+        self._mu_map = Bq
 
     # -- state maps -----------------------------------------------------------------------------
     def _r(self):
@@ -545,6 +561,16 @@ class FilmFrameModel(FloatingFrameModel):
         rhod[self.film] = (np.cross(om_f, sf[self.film])
                            + (self._tangent(eta) @ etad).reshape(-1, 3)[self.film]) @ Rf.T
         return self._inertial_state(quat_to_matrix(q), om, rho, rhod)
+
+    def manifold_coordinates(self, eta):
+        """``mu``: the coordinates the kinetic and linearized terms are written in -- ``eta``,
+        and on a quadratic manifold ``(eta, B q(eta))`` with ``Psi2 = U B`` (``U`` the
+        mass-orthonormal range of ``Psi2``)."""
+        eta = np.asarray(eta, dtype=float)
+        B = getattr(self, "_mu_map", None)
+        if B is None or not B.size:
+            return eta
+        return np.concatenate([eta, B @ quadratic_monomials(eta)])
 
     def _tangent(self, eta):
         """``d s / d eta`` (ndof x k): ``V``, plus ``Psi2 dq/deta`` on a quadratic manifold."""

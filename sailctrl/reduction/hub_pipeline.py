@@ -295,7 +295,7 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
                         executor=None, progress=True, run_budget_s=None, frame="film",
                         linear_groups=None, closure=None, closure_alpha=None,
                         hyper_srp=True, linear_tethers=None, manifold=None,
-                        manifold_ridge=None):
+                        manifold_ridge=None, manifold_rank=None):
     """Reduce a spinning finite-element plant in its hub frame (see module docstring).
 
     Parameters
@@ -405,6 +405,9 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     manifold_ridge : float, optional
         The fit's Tikhonov weight (default the model file's ``reduction.manifold_ridge``, else
         :data:`~sailctrl.reduction.manifold.DEFAULT_RIDGE`).
+    manifold_rank : int, optional
+        The second-order shapes kept (default the model file's ``reduction.manifold_rank``,
+        else :data:`~sailctrl.reduction.manifold.DEFAULT_RANK`).
 
     Returns
     -------
@@ -447,6 +450,13 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     if manifold_ridge is None:
         from .manifold import DEFAULT_RIDGE
         manifold_ridge = float(red.get("manifold_ridge", DEFAULT_RIDGE))
+    if manifold_rank is None:
+        from .manifold import DEFAULT_RANK
+        manifold_rank = red.get("manifold_rank", DEFAULT_RANK)
+    if manifold == "quadratic" and not (isinstance(manifold_rank, (int, np.integer))
+                                        and 1 <= manifold_rank <= order * (order + 1) // 2):
+        raise ParameterError(f"manifold_rank must be an integer in [1, {order * (order + 1) // 2}]"
+                             f" for order {order}, got {manifold_rank!r}")
     lg_from_file = linear_groups is None and frame == "film" and red.get("membrane") == "nonlinear"
     if lg_from_file:
         linear_groups = ()                   # the model file's choice (reduction.membrane)
@@ -661,7 +671,7 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
             timings["closure_s"] = time.perf_counter() - t1
         if manifold == "quadratic":
             psi2, info["manifold"] = _quadratic_shapes(rom, s, runs, D, omega_eq,
-                                                       manifold_ridge)
+                                                       manifold_ridge, int(manifold_rank))
             rom = FilmFrameModel(*args, potential=pot, quadratic=psi2, **kw)
         rom.method = f"film_frame_{method}"
         info["linear_groups"] = list(rom.linear_groups)
@@ -679,7 +689,8 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
                      + (f", relaxed membrane (alpha {info['closure']['alpha']:.3g})"
                         if info.get("closure", {}).get("applied") else "")
                      + (", linearized tethers" if info.get("linear_tethers") else "")
-                     + (f", quadratic manifold (ridge {manifold_ridge:g})"
+                     + (f", quadratic manifold (ridge {manifold_ridge:g}, rank "
+                        f"{manifold_rank})"
                         if manifold == "quadratic" else ""))
     timings["model_s"] = time.perf_counter() - t0
     info["residual_eq"] = rom.residual_eq
@@ -690,7 +701,7 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
                              info=info)
 
 
-def _quadratic_shapes(rom, structure, runs, D, omega_eq, ridge):
+def _quadratic_shapes(rom, structure, runs, D, omega_eq, ridge, rank):
     """Second-order shapes of a quadratic manifold for a film-frame model ``rom`` from the
     training runs (``+-`` pairs per input, their film-frame snapshots stacked in ``D``),
     in the film's plane (normal: the spin axis); ``(Psi2, info)``."""
@@ -703,7 +714,7 @@ def _quadratic_shapes(rom, structure, runs, D, omega_eq, ridge):
     psi2, fit = fit_quadratic_manifold(
         pairs, rom.V, np.repeat(rom.m_node, 3),
         rotations=film_rotation_fields(r, film, structure.nnodes), ridge=ridge,
-        normal=np.asarray(omega_eq, dtype=float))
+        normal=np.asarray(omega_eq, dtype=float), rank=rank)
     return psi2, {"kind": "quadratic", "ridge": ridge, **fit}
 
 

@@ -27,11 +27,13 @@ import numpy as np
 
 from ..errors import ParameterError, ShapeError
 
-__all__ = ["DEFAULT_RIDGE", "fit_quadratic_manifold", "quadratic_monomials",
+__all__ = ["DEFAULT_RANK", "DEFAULT_RIDGE", "fit_quadratic_manifold", "quadratic_monomials",
            "quadratic_jacobian"]
 
 #: Default Tikhonov weight of :func:`fit_quadratic_manifold` (see README "A quadratic manifold").
 DEFAULT_RIDGE = 1e-2
+#: Default number of second-order shapes the reduction keeps (README "A quadratic manifold").
+DEFAULT_RANK = 2
 
 
 def quadratic_monomials(eta):
@@ -64,7 +66,8 @@ def _project_out(P, F, mq):
     return P - F @ np.linalg.solve(G, F.T @ (mq[:, None] * P))
 
 
-def fit_quadratic_manifold(pairs, Phi, mq, rotations=None, ridge=DEFAULT_RIDGE, normal=None):
+def fit_quadratic_manifold(pairs, Phi, mq, rotations=None, ridge=DEFAULT_RIDGE, normal=None,
+                           rank=None):
     """Second-order shapes ``Psi`` of a quadratic manifold from ``+-`` pairs of runs.
 
     Parameters
@@ -89,6 +92,9 @@ def fit_quadratic_manifold(pairs, Phi, mq, rotations=None, ridge=DEFAULT_RIDGE, 
         ``normal`` stays).  The film's second-order kinematics -- the shortening of a
         deflected film -- is in its plane, while the even response's out-of-plane part is
         dynamic.
+    rank : int, optional
+        Keep the ``rank`` leading directions of ``Psi`` (mass-weighted SVD): the model's
+        kinetic terms then carry ``k + rank`` coordinates instead of ``k (k + 3) / 2``.
 
     Returns
     -------
@@ -96,7 +102,8 @@ def fit_quadratic_manifold(pairs, Phi, mq, rotations=None, ridge=DEFAULT_RIDGE, 
     info : dict
         ``explained`` (fraction of the even parts' mass-weighted energy outside ``Phi`` that
         ``Psi q`` reproduces), ``even_to_odd`` (rms even part over rms odd part),
-        ``snapshots``.
+        ``snapshots``, ``singular_values`` (of the mass-weighted ``Psi`` before any
+        truncation, over the largest), ``rank``.
     """
     Phi = np.asarray(Phi, dtype=float)
     mq = np.asarray(mq, dtype=float)
@@ -106,6 +113,9 @@ def fit_quadratic_manifold(pairs, Phi, mq, rotations=None, ridge=DEFAULT_RIDGE, 
         raise ParameterError("pairs: at least one (+, -) pair of runs is needed")
     if not ridge >= 0:
         raise ParameterError(f"ridge must be >= 0, got {ridge!r}")
+    p = Phi.shape[1] * (Phi.shape[1] + 1) // 2
+    if rank is not None and not (isinstance(rank, (int, np.integer)) and 1 <= rank <= p):
+        raise ParameterError(f"rank must be an integer in [1, {p}], got {rank!r}")
     E, Q, odd_e = [], [], 0.0
     for n, (dp, dm) in enumerate(pairs):
         dp, dm = np.asarray(dp, dtype=float), np.asarray(dm, dtype=float)
@@ -132,9 +142,15 @@ def fit_quadratic_manifold(pairs, Phi, mq, rotations=None, ridge=DEFAULT_RIDGE, 
         Psi = (P3 - nv[None, :, None] * np.einsum("d,ndp->np", nv, P3)[:, None, :]).reshape(
             Psi.shape)
     Psi = _project_out(Psi, F, mq)
+    sq = np.sqrt(mq)
+    Us, S, Vt = np.linalg.svd(sq[:, None] * Psi, full_matrices=False)
+    if rank is not None:
+        Psi = (Us[:, :rank] * S[:rank]) @ Vt[:rank] / np.where(sq > 0, sq, 1.0)[:, None]
     res = E - Q @ Psi.T
     e_even = float(np.sum(mq * E ** 2))
     info = {"explained": 1.0 - float(np.sum(mq * res ** 2)) / e_even if e_even > 0 else 0.0,
             "even_to_odd": float(np.sqrt(e_even / odd_e)) if odd_e > 0 else 0.0,
-            "snapshots": int(E.shape[0])}
+            "snapshots": int(E.shape[0]),
+            "singular_values": (S / S[0]).tolist() if S.size and S[0] > 0 else [],
+            "rank": int(p if rank is None else rank)}
     return Psi, info
