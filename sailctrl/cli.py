@@ -87,7 +87,7 @@ def _cmd_reduce_hub(args, plant):
     if man.get("kind") == "quadratic":
         print(f"quadratic manifold (reduction.manifold): in-plane second-order shapes fitted to "
               f"the training runs' even response, {100 * man['explained']:.1f} % of it "
-              f"explained (ridge {man['ridge']:g})")
+              f"explained (ridge {man['ridge']:g}, {man['rank']} second-order shapes)")
     if summary["hsv_normalized"]:
         norm = summary["hsv_normalized"]
         print("normalized Hankel values: " + ", ".join(f"{v:.4f}" for v in norm[:6]) + " ...")
