@@ -263,6 +263,8 @@ def test_reduction_on_a_quadratic_manifold_fits_saves_and_reloads(coarse, tmp_pa
     red.rom.save(tmp_path / "rom")
     back = sailctrl.load_rom(tmp_path / "rom")
     np.testing.assert_array_equal(back.quadratic, red.rom.quadratic)
+    np.testing.assert_allclose(back.manifold_coordinates(np.ones(4)),
+                               red.rom.manifold_coordinates(np.ones(4)), rtol=1e-12)
     z = red.rom.z_eq.copy()
     z[10:14] = 0.05
     np.testing.assert_allclose(back.reconstruct(z), red.rom.reconstruct(z), rtol=0, atol=1e-14)

@@ -614,6 +614,8 @@ class FilmFrameModel(FloatingFrameModel):
         obj.linear_tethers = bool(info.get("meta", {}).get("linear_tethers", False))
         q = arrays.get("quadratic")
         obj.quadratic = None if q is None else np.asarray(q, dtype=float)
+        obj._mu_map = None if q is None else _low_rank(obj.quadratic,
+                                                       np.repeat(obj.m_node, 3))[1]
         # the potential is in the saved function; its description (not the callable) is kept
         obj.potential = None
         obj.potential_info = info.get("meta", {}).get("potential")

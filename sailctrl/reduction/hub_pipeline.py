@@ -400,8 +400,9 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         second-order (in-plane) shapes are fitted to the training runs' even response
         (:func:`~sailctrl.reduction.manifold.fit_quadratic_manifold`, ``info["manifold"]``);
         default the model file's ``reduction.manifold``, else "linear".  Measured in the
-        README ("A quadratic manifold"): on the default sail it moves the error at 0.05 N m
-        from 38 % to 9 % and costs a little at the smallest amplitudes.
+        README ("A quadratic manifold"): on the default sail it moves the hub-rate error
+        after 0.05 N m pulses about x / y from 38 / 30 % to 11 / 10 %, doubles it at 0.01 N m
+        (0.9 -> 1.9 %) and costs 1.4x the instructions.
     manifold_ridge : float, optional
         The fit's Tikhonov weight (default the model file's ``reduction.manifold_ridge``, else
         :data:`~sailctrl.reduction.manifold.DEFAULT_RIDGE`).
