@@ -87,22 +87,27 @@ def test_state_maps_and_the_kinetic_energy_are_the_structures(setup):
     np.testing.assert_allclose(ze[4:], rom.z_eq[4:], atol=1e-8)
 
 
-@pytest.mark.parametrize("linear, tethers", [((), False), (("membrane",), False),
-                                             (("membrane",), True)])
-def test_undamped_model_keeps_energy_and_angular_momentum(linear, tethers):
+@pytest.mark.parametrize("linear, tethers, quadratic", [
+    ((), False, False), (("membrane",), False, False), (("membrane",), True, False),
+    (("membrane",), False, True)])
+def test_undamped_model_keeps_energy_and_angular_momentum(linear, tethers, quadratic):
     """Undamped film and tethers, 2 deg nutation, 20 s.  Energy ``T + V`` (``V``: the
     structure's strain energy on the reconstructed nodes; for a linearized membrane its
     projected ``f0 . eta + eta K eta / 2``; for linearized center tethers, on a sail whose
-    tethers are pretensioned to 0.5 N, ``-Q0 . xi + xi K xi / 2`` with ``xi = (g, eta)``) is
-    kept to 1e-6 of the kinetic energy.  Angular momentum is conserved by the equations; what
+    tethers are pretensioned to 0.5 N, ``-Q0 . xi + xi K xi / 2`` with ``xi = (g, eta)``; on a
+    quadratic manifold (smooth in-plane second-order shapes) the membrane's second-order
+    energy ``f0 . mu + eta K eta / 2``, ``mu = (eta, B q(eta))``) is kept to 1e-6 of the
+    kinetic energy.  Angular momentum is conserved by the equations; what
     is lost is the midpoint rule's second-order error: it falls >= 15x when the step falls 5x
     (measured 2.3e-6 -> 8.8e-8 relative)."""
     from sailctrl.integrate_batch import ImplicitMidpoint
     plant = sailctrl.load_model("ikaros", **UNDAMPED, **(TAUT if tethers else {}))
     s = plant.structure
     rom = FilmFrameModel(plant, _shapes(plant, 6), *_eq(plant), linear_groups=linear,
-                         linear_tethers=tethers)
+                         linear_tethers=tethers,
+                         quadratic=_in_plane_quadratic(plant, 6, 0.5) if quadratic else None)
     assert (rom.linear_terms is None) == (not linear)
+    assert (rom.quadratic is None) == (not quadratic)
     assert (rom.tether_terms is None) == (not tethers)
     z0 = rom.reduce_state(plant.initial_state(nutation_deg=2.0))
     k = rom.k
@@ -112,9 +117,9 @@ def test_undamped_model_keeps_energy_and_angular_momentum(linear, tethers):
         q = rom.reconstruct(z)[:s.ndof]
         V = sum(g.strain_energy(q) for g in s.groups if g.name not in linear)
         if linear:
-            eta = z[10:10 + k]
+            mu = rom.manifold_coordinates(z[10:10 + k])
             lt = rom.linear_terms
-            V += lt["f0"] @ eta + 0.5 * eta @ lt["K"] @ eta
+            V += lt["f0"] @ mu + 0.5 * mu @ lt["K"] @ mu
         if tethers:
             xi = z[7:10 + k]
             tt = rom.tether_terms
@@ -154,6 +159,23 @@ def _shapes(plant, k):
     for j, p in enumerate(polys):
         B[film * 3 + 2, j] = p
     return B
+
+
+def _in_plane_quadratic(plant, k, scale):
+    """Smooth in-plane second-order shapes of the film (one per product of k shapes)."""
+    from sailctrl.reduction.floating import hub_nodes
+    s = plant.structure
+    rng = np.random.default_rng(5)
+    X = np.asarray(s.X, dtype=float).reshape(-1, 3)
+    film = np.setdiff1d(np.arange(s.nnodes), hub_nodes(s))
+    x, y = X[film, 0] / 10, X[film, 1] / 10
+    fields = np.stack([x, y, x * x, x * y, y * y])
+    P = np.zeros((s.ndof, k * (k + 1) // 2))
+    for p in range(P.shape[1]):
+        cx, cy = scale * rng.standard_normal((2, len(fields)))
+        P[film * 3, p] = cx @ fields
+        P[film * 3 + 1, p] = cy @ fields
+    return P
 
 
 def test_film_frame_tracks_the_full_plant_where_the_hub_frame_locks(setup):

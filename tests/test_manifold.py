@@ -2,7 +2,8 @@
 
 Truths: a planted quadratic map recovered from synthetic +- pairs; the finite-element
 structure's kinetic energy, angular momentum and internal forces on reconstructed states
-(coarse mesh, 249 DOF); conservation of energy and angular momentum without damping.
+(coarse mesh, 249 DOF).  Conservation of energy and angular momentum without damping on a
+quadratic manifold: ``tests/test_film_frame.py::test_undamped_model_keeps_energy_and_angular_momentum``.
 """
 
 import casadi as ca
@@ -14,8 +15,8 @@ from sailctrl.errors import ModelFileError, ParameterError, ShapeError
 from sailctrl.reduction.film_frame import FilmFrameModel
 from sailctrl.reduction.manifold import (fit_quadratic_manifold, quadratic_jacobian,
                                          quadratic_monomials)
-from test_film_frame import (UNDAMPED, _eq, _generalized_force, _mixed_basis, _shapes,
-                             _state, flexible_jacobian)
+from test_film_frame import (_eq, _generalized_force, _in_plane_quadratic, _mixed_basis,
+                             _shapes, _state, flexible_jacobian)
 
 
 def test_monomials_and_their_jacobian():
@@ -121,23 +122,6 @@ def test_in_plane_fit_keeps_the_in_plane_part():
     np.testing.assert_allclose(fit_all, P + Z, atol=1e-9 * np.abs(P).max())
 
 
-def _in_plane_quadratic(plant, k, scale):
-    """Smooth in-plane second-order shapes of the film (one per product of k shapes)."""
-    from sailctrl.reduction.floating import hub_nodes
-    s = plant.structure
-    rng = np.random.default_rng(5)
-    X = np.asarray(s.X, dtype=float).reshape(-1, 3)
-    film = np.setdiff1d(np.arange(s.nnodes), hub_nodes(s))
-    x, y = X[film, 0] / 10, X[film, 1] / 10
-    fields = np.stack([x, y, x * x, x * y, y * y])
-    P = np.zeros((s.ndof, k * (k + 1) // 2))
-    for p in range(P.shape[1]):
-        cx, cy = scale * rng.standard_normal((2, len(fields)))
-        P[film * 3, p] = cx @ fields
-        P[film * 3 + 1, p] = cy @ fields
-    return P
-
-
 @pytest.fixture(scope="module")
 def coarse():
     return sailctrl.load_model("ikaros", **{"mesh.n": 2})
@@ -184,42 +168,6 @@ def test_state_maps_energy_momentum_and_forces_on_a_quadratic_manifold(coarse):
     A_l = np.asarray(FilmFrameModel(plant, _shapes(plant, 6), *_eq(plant))
                      .linearize_matrices()[0])
     np.testing.assert_allclose(A_q, A_l, atol=1e-8 * np.abs(A_l).max())
-
-
-def test_undamped_quadratic_model_keeps_energy_and_angular_momentum():
-    """Undamped film and tethers, linearized membrane (its second-order energy
-    ``f0 . mu + eta K eta / 2``, ``mu = (eta, q(eta))``), in-plane second-order shapes, 2 deg
-    nutation, 20 s: ``T + V`` kept to 1e-6 of T, angular momentum to the midpoint rule's
-    second-order error (falls >= 15x when the step falls 5x)."""
-    from sailctrl.integrate_batch import ImplicitMidpoint
-    plant = sailctrl.load_model("ikaros", **UNDAMPED)
-    s = plant.structure
-    rom = FilmFrameModel(plant, _shapes(plant, 6), *_eq(plant),
-                         quadratic=_in_plane_quadratic(plant, 6, 0.5))
-    k = rom.k
-    lt = rom.linear_terms
-    n_mu = rom.manifold_coordinates(np.zeros(k)).size           # k + rank(Psi2)
-    assert k < n_mu <= k + 21
-    assert lt["K"].shape == (n_mu, n_mu) and not np.any(lt["K"][k:]) \
-        and not np.any(lt["C"][:, k:])
-    z0 = rom.reduce_state(plant.initial_state(nutation_deg=2.0))
-
-    def energy(z):
-        q = rom.reconstruct(z)[:s.ndof]
-        eta = z[10:10 + k]
-        mu = rom.manifold_coordinates(eta)
-        V = sum(g.strain_energy(q) for g in s.groups if g.name != "membrane")
-        return rom.kinetic_energy(z) + V + lt["f0"] @ mu + 0.5 * mu @ lt["K"] @ mu
-
-    drift = []
-    for dt in (0.25, 0.05):
-        r = sailctrl.simulate(rom, 20.0, dt=dt, x0=z0, integrator=ImplicitMidpoint(2))
-        assert r.status == 0
-        H = np.array([rom.angular_momentum(z) for z in r.x])
-        drift.append(np.max(np.abs(H - H[0])) / np.linalg.norm(H[0]))
-        E = np.array([energy(z) for z in r.x])
-        assert np.max(np.abs(E - E[0])) <= 1e-6 * rom.kinetic_energy(z0)
-    assert drift[0] / drift[1] >= 15.0
 
 
 def test_bad_quadratic_shapes_are_named(coarse):
