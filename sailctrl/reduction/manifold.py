@@ -18,6 +18,13 @@ rotations, so ``eta = W^T (s - r)`` still holds exactly and the film frame stays
 same input with both signs): the pair's even part ``(d+ + d-) / 2`` holds only the
 even orders of the response, and its part outside ``Phi`` is regressed on ``q`` of the odd
 part's coordinates ``(eta+ - eta-) / 2`` (linear least squares, one solve per snapshot set).
+
+Measured (session 20, README "A quadratic manifold"; in-plane, ridge 1e-2, rank 2): on the
+default sail the model follows the plant's nutation backbone to 0.1 N m and 1 deg (frequency
+within 0.36 %) and its hub-rate error falls 2-4x from 0.02 N m and 0.5 deg on, but doubles at
+0.01 N m (0.9 -> 1.9 %); on the taut sail the linearized tethers stay better.  The fit moves
+with its details (ridge, the order of the in-plane cut), so it is an option
+(``reduction.manifold = "quadratic"``), not a default.
 """
 
 from __future__ import annotations
