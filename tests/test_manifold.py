@@ -129,8 +129,8 @@ def coarse():
 
 def test_state_maps_energy_momentum_and_forces_on_a_quadratic_manifold(coarse):
     """Film turned 6 deg, shapes and all rates non-zero, second-order shapes of up to ~1 cm:
-    reconstruct then reduce is the identity; the nodes sit at ``r + Phi eta + Psi2 q(eta)``;
-    the model's kinetic energy and angular momentum are the structure's on the
+    reconstruct then reduce is the identity; the second-order shapes move the nodes (by more
+    than 1 mm against the same state on the linear basis); the model's kinetic energy and angular momentum are the structure's on the
     reconstructed nodes; its generalized forces on (g, eta) are the virtual work
     ``-J^T f_int`` of the structure's internal forces (every element nonlinear, J the
     finite-difference Jacobian of ``reconstruct``), elastic and damping."""
