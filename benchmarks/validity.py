@@ -19,8 +19,9 @@ and 1 deg; from there the plant's and the model's runs stop being determinate (t
 own error leaves 2 % earlier: 12 % at 0.02 N m, 42 % at 0.5 deg, README).
 ``--model models/ikaros_taut.toml`` (tethers pretensioned): ``results/validity_taut.json``.
 
-Session 20: ``--manifold quadratic [--manifold-ridge R] [--manifold-rank N]`` sweeps the reduced model on a
-quadratic manifold (``results/validity_quadratic.json``, README "A quadratic manifold").
+Session 20: ``--manifold quadratic [--manifold-ridge R] [--manifold-rank N]`` sweeps the
+reduced model on a quadratic manifold (``results/validity_quadratic.json``, README "A quadratic
+manifold").
 
 Run: ``OMP_NUM_THREADS=1 python benchmarks/validity.py [--model FILE] [--tethers] [--out FILE]``
 (~40 min on 2 cores with an empty cache; plant runs cached in ``$SAILCTRL_CACHE/runs``, the

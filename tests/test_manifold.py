@@ -3,7 +3,8 @@
 Truths: a planted quadratic map recovered from synthetic +- pairs; the finite-element
 structure's kinetic energy, angular momentum and internal forces on reconstructed states
 (coarse mesh, 249 DOF).  Conservation of energy and angular momentum without damping on a
-quadratic manifold: ``tests/test_film_frame.py::test_undamped_model_keeps_energy_and_angular_momentum``.
+quadratic manifold: ``tests/test_film_frame.py``,
+``test_undamped_model_keeps_energy_and_angular_momentum``.
 """
 
 import casadi as ca
@@ -130,8 +131,8 @@ def coarse():
 def test_state_maps_energy_momentum_and_forces_on_a_quadratic_manifold(coarse):
     """Film turned 6 deg, shapes and all rates non-zero, second-order shapes of up to ~1 cm:
     reconstruct then reduce is the identity; the second-order shapes move the nodes (by more
-    than 1 mm against the same state on the linear basis); the model's kinetic energy and angular momentum are the structure's on the
-    reconstructed nodes; its generalized forces on (g, eta) are the virtual work
+    than 1 mm against the same state on the linear basis); the model's kinetic energy and
+    angular momentum are the structure's on the reconstructed nodes; its generalized forces on (g, eta) are the virtual work
     ``-J^T f_int`` of the structure's internal forces (every element nonlinear, J the
     finite-difference Jacobian of ``reconstruct``), elastic and damping."""
     plant = coarse

@@ -67,7 +67,7 @@ from .floating import (FloatingFrameModel, _check_groups, _checked_frame_inputs,
                        _generalized_force, _hub_outputs, _hub_torques, _linearized_forces,
                        _moment_sum, _selection, _srp_body_force, matrix_to_quat,
                        quat_to_matrix)
-from .manifold import quadratic_jacobian, quadratic_monomials
+from .manifold import mass_projected_out, mass_svd, quadratic_jacobian, quadratic_monomials
 from .kinetic import (film_mass_matrix, lagrange_rhs, mass_moments, moment_terms, skew,
                       state_equations)
 
@@ -171,7 +171,7 @@ def film_frame_basis(basis, r, film, m_node):
     nn = len(m_node)
     mq = np.repeat(m_node, 3)
     F = film_rotation_fields(r, film, nn)
-    Phi = basis - F @ np.linalg.solve(F.T @ (mq[:, None] * F), F.T @ (mq[:, None] * basis))
+    Phi = mass_projected_out(basis, F, mq)
     sq = np.sqrt(mq)
     Q, rr = np.linalg.qr(sq[:, None] * Phi)
     d = np.abs(np.diag(rr))
@@ -186,11 +186,9 @@ def _low_rank(P, mq, rtol=1e-10):
     at ``rtol`` of its largest singular value; ``U`` mass-orthonormal (ndof x rank)."""
     if P.shape[1] == 0:
         return P, np.zeros((0, 0))
-    sq = np.sqrt(mq)
-    Us, S, Vt = np.linalg.svd(sq[:, None] * P, full_matrices=False)
+    U, S, Vt = mass_svd(P, mq)
     rank = int(np.sum(S > rtol * S[0])) if S[0] > 0 else 0
-    U = np.where(sq[:, None] > 0, Us[:, :rank] / np.where(sq > 0, sq, 1.0)[:, None], 0.0)
-    return U, S[:rank, None] * Vt[:rank]
+    return U[:, :rank], S[:rank, None] * Vt[:rank]
 
 
 def _checked_quadratic(quadratic, Phi, r, film, m_node):
@@ -209,7 +207,7 @@ def _checked_quadratic(quadratic, Phi, r, film, m_node):
         raise ParameterError("quadratic: non-finite entries")
     mq = np.repeat(m_node, 3)
     F = np.hstack([Phi, film_rotation_fields(r, film, len(m_node))])
-    P = P - F @ np.linalg.solve(F.T @ (mq[:, None] * F), F.T @ (mq[:, None] * P))
+    P = mass_projected_out(P, F, mq)
     P[np.repeat(~np.isin(np.arange(len(m_node)), film), 3)] = 0.0
     return P
 

@@ -454,10 +454,11 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     if manifold_rank is None:
         from .manifold import DEFAULT_RANK
         manifold_rank = red.get("manifold_rank", DEFAULT_RANK)
+    n_products = order * (order + 1) // 2
     if manifold == "quadratic" and not (isinstance(manifold_rank, (int, np.integer))
-                                        and 1 <= manifold_rank <= order * (order + 1) // 2):
-        raise ParameterError(f"manifold_rank must be an integer in [1, {order * (order + 1) // 2}]"
-                             f" for order {order}, got {manifold_rank!r}")
+                                        and 1 <= manifold_rank <= n_products):
+        raise ParameterError(f"manifold_rank must be an integer in [1, {n_products}] for order "
+                             f"{order}, got {manifold_rank!r}")
     lg_from_file = linear_groups is None and frame == "film" and red.get("membrane") == "nonlinear"
     if lg_from_file:
         linear_groups = ()                   # the model file's choice (reduction.membrane)

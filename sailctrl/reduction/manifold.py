@@ -34,8 +34,8 @@ import numpy as np
 
 from ..errors import ParameterError, ShapeError
 
-__all__ = ["DEFAULT_RANK", "DEFAULT_RIDGE", "fit_quadratic_manifold", "quadratic_monomials",
-           "quadratic_jacobian"]
+__all__ = ["DEFAULT_RANK", "DEFAULT_RIDGE", "fit_quadratic_manifold", "mass_projected_out",
+           "mass_svd", "quadratic_monomials", "quadratic_jacobian"]
 
 #: Default Tikhonov weight of :func:`fit_quadratic_manifold` (see README "A quadratic manifold").
 DEFAULT_RIDGE = 1e-2
@@ -67,10 +67,19 @@ def quadratic_jacobian(eta):
     return J
 
 
-def _project_out(P, F, mq):
-    """``P`` less its mass-weighted projection on the columns of ``F``."""
+def mass_projected_out(P, F, mq):
+    """``P`` less its projection on the columns of ``F`` in the mass inner product
+    (``mq`` the masses per degree of freedom)."""
     G = F.T @ (mq[:, None] * F)
     return P - F @ np.linalg.solve(G, F.T @ (mq[:, None] * P))
+
+
+def mass_svd(P, mq):
+    """``(U, s, Vt)`` with ``P = U diag(s) Vt``: the SVD of ``sqrt(M) P``, ``U`` taken back
+    to displacements (mass-orthonormal columns; zero on massless rows)."""
+    sq = np.sqrt(mq)
+    Us, s, Vt = np.linalg.svd(sq[:, None] * P, full_matrices=False)
+    return np.where(sq[:, None] > 0, Us / np.where(sq > 0, sq, 1.0)[:, None], 0.0), s, Vt
 
 
 def fit_quadratic_manifold(pairs, Phi, mq, rotations=None, ridge=DEFAULT_RIDGE, normal=None,
@@ -120,6 +129,11 @@ def fit_quadratic_manifold(pairs, Phi, mq, rotations=None, ridge=DEFAULT_RIDGE, 
         raise ParameterError("pairs: at least one (+, -) pair of runs is needed")
     if not ridge >= 0:
         raise ParameterError(f"ridge must be >= 0, got {ridge!r}")
+    if normal is not None:
+        nv = np.asarray(normal, dtype=float)
+        if nv.shape != (3,) or not np.linalg.norm(nv) > 0:
+            raise ShapeError(f"normal must be a non-zero 3-vector, got {normal!r}")
+        nv = nv / np.linalg.norm(nv)
     p = Phi.shape[1] * (Phi.shape[1] + 1) // 2
     if rank is not None and not (isinstance(rank, (int, np.integer)) and 1 <= rank <= p):
         raise ParameterError(f"rank must be an integer in [1, {p}], got {rank!r}")
@@ -140,19 +154,14 @@ def fit_quadratic_manifold(pairs, Phi, mq, rotations=None, ridge=DEFAULT_RIDGE, 
     Psi = np.linalg.solve(G + lam * np.eye(G.shape[0]), Q.T @ E).T
     F = Phi if rotations is None else np.hstack([Phi, np.asarray(rotations, dtype=float)])
     if normal is not None:
-        Psi = _project_out(Psi, F, mq)
-        nv = np.asarray(normal, dtype=float)
-        if nv.shape != (3,) or not np.linalg.norm(nv) > 0:
-            raise ShapeError(f"normal must be a non-zero 3-vector, got {normal!r}")
-        nv = nv / np.linalg.norm(nv)
+        Psi = mass_projected_out(Psi, F, mq)
         P3 = Psi.reshape(-1, 3, Psi.shape[1])
         Psi = (P3 - nv[None, :, None] * np.einsum("d,ndp->np", nv, P3)[:, None, :]).reshape(
             Psi.shape)
-    Psi = _project_out(Psi, F, mq)
-    sq = np.sqrt(mq)
-    Us, S, Vt = np.linalg.svd(sq[:, None] * Psi, full_matrices=False)
+    Psi = mass_projected_out(Psi, F, mq)
+    U, S, Vt = mass_svd(Psi, mq)
     if rank is not None:
-        Psi = (Us[:, :rank] * S[:rank]) @ Vt[:rank] / np.where(sq > 0, sq, 1.0)[:, None]
+        Psi = (U[:, :rank] * S[:rank]) @ Vt[:rank]
     res = E - Q @ Psi.T
     e_even = float(np.sum(mq * E ** 2))
     info = {"explained": 1.0 - float(np.sum(mq * res ** 2)) / e_even if e_even > 0 else 0.0,
