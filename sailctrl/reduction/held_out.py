@@ -3,7 +3,7 @@
 :func:`held_out_comparison` runs scenarios the reduction never saw (:func:`default_scenarios`:
 issue 5's torque pulses, 5 deg nutation and reflectivity pattern) on the full plant (cached,
 in parallel) and on each reduced model, and reports per model the output NRMSE of
-:data:`~sailctrl.reduction.hub_pipeline.COMPARED`, how long the hub rates stay within 2 % / 5 %,
+:data:`~sailctrl.reduction.hub_runs.COMPARED`, how long the hub rates stay within 2 % / 5 %,
 the nutation's mean frequency against the truth's, the wall-time ratio and the model's run
 against itself at more substeps; :func:`held_out_text` formats an entry for the console and
 the reports.  (Split out of :mod:`sailctrl.reduction.hub_pipeline`, which re-exports these
@@ -19,7 +19,7 @@ import numpy as np
 
 from ..errors import ParameterError, positive_int
 from ..runcache import RunCache, run_cached
-from .hub_pipeline import COMPARED, _input, _task, full_run, plant_digest
+from .hub_runs import COMPARED, _input, _task, full_run, plant_digest
 
 __all__ = ["default_scenarios", "held_out_comparison", "held_out_text"]
 

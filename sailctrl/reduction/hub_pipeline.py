@@ -27,16 +27,17 @@ plant with a rigid hub and hub-torque inputs (the IKAROS-class sail):
 
 Every full-order run is cached on disk (:mod:`sailctrl.runcache`) as it
 finishes; runs go to local processes by default or to any executor (a
-``dask.distributed`` cluster's).  :func:`~sailctrl.reduction.held_out.held_out_comparison`
-(module :mod:`sailctrl.reduction.held_out`, its names still importable from here) runs
-scenarios that the reduction never saw on both models and reports output NRMSE and
-wall-time ratios.
+``dask.distributed`` cluster's).  The runs and their frames are in
+:mod:`sailctrl.reduction.hub_runs`, the stages 1-4 (and the quadratic manifold's fit) in
+:mod:`sailctrl.reduction.hub_stages`; this module resolves the options, strings the stages
+together and builds the model (step 5).  :func:`~sailctrl.reduction.held_out.held_out_comparison`
+(module :mod:`sailctrl.reduction.held_out`) runs scenarios that the reduction never saw on
+both models and reports output NRMSE and wall-time ratios.  The public names of the three
+modules stay importable from here.
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -44,158 +45,21 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ClosureWarning, OrderError, ParameterError
-from ..gramians import _trapezoid_weights
-from ..runcache import RunCache, array_digest, run_cached
+from ..runcache import RunCache
 from .closure import MAX_SHAPES, given_alpha, relaxed_membrane
-from .floating import FloatingFrameModel, hub_frame, hub_nodes
+from .floating import FloatingFrameModel, hub_nodes
+# the runs, the stages and the held-out checks live in their own modules; their public names
+# stay importable from here
+from .held_out import default_scenarios, held_out_comparison, held_out_text
+from .hub_runs import (COMPARED, LATER_KEYS, body_frame_displacements, film_frame_displacements,
+                       full_run, plant_digest, scenario_initial_state)
+from .hub_stages import (_equilibrium_frame, _tip_outputs, balanced_basis, hyper_reduce,
+                         pod_basis, quadratic_shapes, training_snapshots)
 
-__all__ = ["HubFrameReduction", "hub_frame_reduction", "full_run",
-           "body_frame_displacements", "film_frame_displacements", "plant_digest", "scenario_initial_state"]
-
-#: outputs compared between the full plant and the hub-frame model
-COMPARED = ["wx", "wy", "wz", "nutation", "tip1_w", "tip2_w", "tip3_w", "tip4_w"]
-
-
-#: Model-file keys added after runs were cached, with the default at which a plant is the plant
-#: of before (:func:`plant_digest` leaves them out there): ``simulation.max_step`` (session 17)
-#: and ``tethers.center_pretension`` (session 18).
-LATER_KEYS = {("simulation", "max_step"): None, ("tethers", "center_pretension"): 0.0}
-
-
-def plant_digest(plant):
-    """Identity of a plant for run keys: its validated configuration, class and the
-    integrator's :data:`~sailctrl.integrate.energy_momentum.REVISION`."""
-    from ..integrate.energy_momentum import REVISION
-    cfg = getattr(plant, "config", None)
-    if isinstance(cfg, dict):
-        # how a plant is reduced is not the plant: runs keep their key across reduction settings
-        cfg = {k: v for k, v in cfg.items() if k != "reduction"}
-        for (table, key), default in LATER_KEYS.items():
-            sub = cfg.get(table)
-            if isinstance(sub, dict) and key in sub and sub[key] == default:
-                # a key added after runs were cached, at its default: earlier runs keep their key
-                cfg[table] = {k: v for k, v in sub.items() if k != key}
-    text = json.dumps({"class": type(plant).__name__, "config": cfg, "integrator": REVISION},
-                      sort_keys=True, default=str)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
-def _input(plant, pulse, m):
-    """Zero-order-hold input function of a torque pulse ``(axis, torque, t_on, t_off)``."""
-    if pulse is None:
-        return None
-    axis, torque, t_on, t_off = pulse
-
-    def u(t, y):
-        out = np.zeros(m)
-        if t_on - 1e-9 <= t < t_off - 1e-9:
-            out[int(axis)] = torque
-        return out
-    return u
-
-
-def full_run(plant, x0, t_final, dt, pulse=None, stride=1, budget=None):
-    """One run of the full plant (top level, so process pools can pickle it).
-
-    ``budget``: wall-clock seconds after which an energy-momentum run stops
-    (status -1; the result is marked transient, so the run cache redoes it).
-    Returns a dict: ``t``, ``y`` (every sample), ``x`` (every ``stride``-th
-    sample), ``wall_s``, ``status`` and ``message``.
-    """
-    from ..simulation import simulate
-    t0 = time.perf_counter()
-    integ = getattr(plant, "integrator", None) if budget is not None else None
-    if not hasattr(integ, "deadline"):             # no budget, or a plant without one
-        integ = None
-    if integ is not None:
-        integ.deadline = t0 + float(budget)
-    try:
-        res = simulate(plant, t_final, dt=dt, x0=x0, u=_input(plant, pulse, plant.ninputs))
-    finally:
-        if integ is not None:
-            integ.deadline = None
-    wall = time.perf_counter() - t0
-    return {"t": res.t, "y": res.y, "x": res.x[::stride], "x_stride": np.array(stride),
-            "wall_s": np.array(wall), "status": np.array(res.status),
-            "message": np.array(res.message[:2000]),
-            "_transient": np.array("wall-clock budget" in res.message)}
-
-
-def body_frame_displacements(X, rho_eq, hub, m_node):
-    """Hub-frame nodal displacements ``rho - rho_eq`` of full states (rows of ``X``).
-
-    Returns ``(D, rho)``: ``D`` (S x ndof) with the hub rows exactly zero
-    and the body-frame configurations ``rho`` (S x ndof).
-    """
-    X = np.atleast_2d(np.asarray(X, dtype=float))
-    nd = rho_eq.size
-    D = np.empty((X.shape[0], nd))
-    Rh = np.empty_like(D)
-    for s, x in enumerate(X):
-        P, V = x[:nd].reshape(-1, 3), x[nd:].reshape(-1, 3)
-        R, x_o, _, _ = hub_frame(P[hub], V[hub], rho_eq[hub], m_node[hub])
-        rho = (P - x_o) @ R
-        Rh[s] = rho.reshape(-1)
-        d = rho - rho_eq
-        d[hub] = 0.0
-        D[s] = d.reshape(-1)
-    return D, Rh
-
-
-def film_frame_displacements(X, rho_eq, hub, m_node):
-    """Film-frame nodal displacements of full states (rows of ``X``): each sample taken to
-    the hub frame, then the film's rigid rotation about its mass centre removed
-    (:func:`~sailctrl.reduction.film_frame.film_frame_fit`).
-
-    Returns ``(D, rho, angles)``: ``D`` (S x ndof, hub rows zero), the hub-frame
-    configurations ``rho`` (S x ndof) and the film's tilt against the hub (rad, S).
-    """
-    from .film_frame import film_frame_fit, film_reference
-    Dh, Rh = body_frame_displacements(X, rho_eq, hub, m_node)
-    film, c, r = film_reference(rho_eq, hub, m_node)
-    D = np.empty_like(Dh)
-    ang = np.empty(len(Dh))
-    for i, rho in enumerate(Rh):
-        R, s = film_frame_fit(rho.reshape(-1, 3), r, film, m_node, c)
-        d = s - r
-        d[hub] = 0.0
-        D[i] = d.reshape(-1)
-        ang[i] = np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))
-    return D, Rh, ang
-
-
-def scenario_initial_state(plant, scenario):
-    """Initial full state of a scenario dict (``impulse``, ``pulse``, ``nutation``, ``mode``)."""
-    kind = scenario.get("type")
-    x_eq = np.asarray(plant.x_eq, dtype=float)
-    if kind == "impulse":
-        du = np.zeros(plant.ninputs)
-        du[int(scenario["axis"])] = float(scenario["magnitude"])
-        return plant.impulse_state(x_eq, du)       # a velocity jump M^-1 B du
-    if kind == "pulse":
-        return x_eq.copy()
-    if kind == "nutation":
-        return plant.initial_state(nutation_deg=float(scenario["deg"]))
-    if kind == "mode":
-        x0 = x_eq.copy()
-        x0[:plant.structure.ndof] += np.asarray(scenario["_dx"], dtype=float)
-        return x0
-    raise ParameterError(f"scenario type must be 'impulse', 'pulse', 'nutation' or 'mode', got "
-                         f"{kind!r} in {scenario!r}")
-
-
-def _task(plant, digest, scenario, t_final, dt, stride, budget=None):
-    spec = {"plant": digest, "scenario": {k: v for k, v in scenario.items() if k != "_dx"},
-            "t_final": float(t_final), "dt": float(dt), "stride": int(stride)}
-    if "_dx" in scenario:
-        spec["dx"] = array_digest(scenario["_dx"])
-    pulse = None
-    if scenario.get("type") == "pulse":
-        value = scenario["value"] if "value" in scenario else scenario["torque"]
-        pulse = (scenario["axis"], value, scenario["t_on"], scenario["t_off"])
-    return spec, (plant, scenario_initial_state(plant, scenario), t_final, dt, pulse, stride,
-                  budget)
-
+__all__ = ["HubFrameReduction", "hub_frame_reduction", "COMPARED", "LATER_KEYS", "full_run",
+           "body_frame_displacements", "film_frame_displacements", "plant_digest",
+           "scenario_initial_state", "default_scenarios", "held_out_comparison",
+           "held_out_text", "_equilibrium_frame"]
 
 @dataclass
 class HubFrameReduction:
@@ -235,58 +99,6 @@ class HubFrameReduction:
     status: int = 0
     message: str = "ok"
     info: dict = field(default_factory=dict)
-
-
-def _equilibrium_frame(plant, hub):
-    s = plant.structure
-    nd = s.ndof
-    m_node = np.asarray(s.mass, dtype=float).reshape(-1, 3)[:, 0]
-    x = np.asarray(plant.x_eq, dtype=float)
-    P, V = x[:nd].reshape(-1, 3), x[nd:].reshape(-1, 3)
-    ref = np.asarray(s.X, dtype=float)[hub]
-    R, x_o, v_o, om = hub_frame(P[hub], V[hub], ref, m_node[hub])
-    rho = (P - x_o) @ R
-    rho[hub] = ref                           # the hub is the frame (rigid to the links' stretch)
-    return rho, om, m_node, R
-
-
-def _srp_hyper(plant, basis, rho_eq, hub, m_node, configs, outputs, tol):
-    """:func:`~sailctrl.reduction.srp_hyper.srp_ecsw` of a plant's solar pressure on hub-frame
-    configurations (rows of ``configs``) with the plant's outputs in them (the hub
-    quaternion gives the sunlight in the hub frame)."""
-    from .film_frame import _cayley_vector, film_frame_basis, film_frame_fit, film_reference
-    from .floating import quat_to_matrix
-    from .srp_hyper import srp_ecsw
-    film, c, r = film_reference(rho_eq, hub, m_node)
-    Phi_f = film_frame_basis(basis, r, film, m_node)
-    mq = np.repeat(m_node, 3)
-    qi = [plant.output_labels.index(f"q{i}") for i in range(4)]
-    samples = []
-    for rho, y in zip(configs, outputs):
-        R, sf = film_frame_fit(rho.reshape(-1, 3), r, film, m_node, c)
-        d = sf - r
-        d[hub] = 0.0
-        q = np.asarray(y, dtype=float)[qi]
-        Rb = np.asarray(quat_to_matrix(q / np.linalg.norm(q)), dtype=float)
-        samples.append((_cayley_vector(R), Phi_f.T @ (mq * d.reshape(-1)), Rb.T @ plant.srp.sun))
-    return srp_ecsw(plant.srp, rho_eq, hub, m_node, Phi_f, samples, tol=tol)
-
-
-def _tip_outputs(plant, rho_eq, hub):
-    geo = getattr(plant, "geometry", None)
-    if geo is None or not hasattr(geo, "tip"):
-        return []
-    centre = plant.structure.rigid_bodies[0].centre_node
-    return [(f"tip{i + 1}_w", int(n), (0.0, 0.0, 1.0), float(rho_eq[centre, 2]))
-            for i, n in enumerate(geo.tip)]
-
-
-def _mass_orthonormal(B, mq):
-    """Columns of ``B`` made orthonormal in the mass inner product (``B^T M B = I``)."""
-    sq = np.sqrt(mq)
-    Q, r = np.linalg.qr(sq[:, None] * B)
-    keep = np.abs(np.diag(r)) > 1e-12 * np.abs(np.diag(r)).max()
-    return Q[:, keep] / sq[:, None]
 
 
 def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, dt=None,
@@ -414,7 +226,6 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     -------
     HubFrameReduction
     """
-    from .hyper import ecsw
     if method not in ("balanced", "pod"):
         raise ParameterError(f"method must be 'balanced' or 'pod', got {method!r}")
     if frame not in ("film", "hub"):
@@ -498,41 +309,18 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
 
     # 1. training runs ------------------------------------------------------------------
     t0 = time.perf_counter()
-    # hub torques only: reflectivity inputs (solar pressure, ~1e-4 N m) enter the model
-    # through the projected SRP kernel; their responses would not register in the snapshots
-    scen = [{"type": "impulse", "axis": i, "magnitude": sg * magnitude}
-            for i in range(s.ninputs) for sg in (1.0, -1.0)]
-    runs = run_cached(full_run, [_task(plant, digest, sc, t_train, dt, 1, run_budget_s)
-                                 for sc in scen], cache, executor, progress, "training runs")
+    runs, D, Rhos, tilt = training_snapshots(plant, digest, magnitude, t_train, dt, frame,
+                                             rho_eq, hub, m_node, cache, executor, progress,
+                                             run_budget_s)
     timings["training_runs_s"] = time.perf_counter() - t0
-    bad = [sc for sc, r in zip(scen, runs) if int(r["status"]) != 0]
-    if bad:
-        raise ParameterError(f"training run {bad[0]} failed: {runs[scen.index(bad[0])]['message']}")
-    Ds, Rhos, tilt = [], [], []
-    for r in runs:
-        if frame == "film":
-            D, Rh, ang = film_frame_displacements(r["x"], rho_eq, hub, m_node)
-            tilt.append(ang.max())
-        else:
-            D, Rh = body_frame_displacements(r["x"], rho_eq, hub, m_node)
-        Ds.append(D)
-        Rhos.append(Rh)
-    D = np.vstack(Ds)
 
     # 2. POD ------------------------------------------------------------------------------
     t0 = time.perf_counter()
-    sq = np.sqrt(mq)
-    U, sv, _ = np.linalg.svd((D * sq).T, full_matrices=False)
-    rank = int(np.sum(sv > 1e-10 * sv[0])) if sv.size and sv[0] > 0 else 0
-    if rank < order:
-        raise OrderError(f"order {order} exceeds the rank {rank} of the training snapshots; "
-                         "lower order or add training runs")
-    Phi_all = U[:, :rank] / sq[:, None]                     # Phi^T M Phi = I
-    Phi_all[(np.array(hub)[:, None] * 3 + np.arange(3)).ravel()] = 0.0
+    Phi_all, sv, rank = pod_basis(D, mq, hub, order)
     timings["pod_s"] = time.perf_counter() - t0
 
     hsv = None
-    info = {"dof": s.ndof, "training_runs": len(scen), "t_train": t_train, "dt": dt,
+    info = {"dof": s.ndof, "training_runs": len(runs), "t_train": t_train, "dt": dt,
             "magnitude": magnitude, "pod_rank": rank, "omega_eq": omega_eq.tolist(),
             "frame": frame}
     if tilt:
@@ -541,98 +329,22 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         basis = Phi_all[:, :order]
     else:
         # 3. gramians in the POD subspace ------------------------------------------------
-        n_obs = int(min(2 * order, rank) if n_obs is None else n_obs)
-        if not order <= n_obs <= rank:
-            raise OrderError(f"n_obs must be between order ({order}) and the POD rank ({rank}), "
-                             f"got {n_obs}")
-        t_obs = float(t_train / 2 if t_obs is None else t_obs)
-        Phi = Phi_all[:, :n_obs]
-        A = (D * mq) @ Phi                                   # modal displacements, S x n_obs
-        W_t = np.concatenate([_trapezoid_weights(len(runs[0]["t"]), dt)] * len(runs))
-        Wc = (A * W_t[:, None]).T @ A / (2 * magnitude ** 2)   # 2 rotations (+-)
-        yi = [plant.output_labels.index(c) for c in COMPARED if c in plant.output_labels]
-        Ytr = np.vstack([r["y"][:, yi] for r in runs])
-        y_scale = np.sqrt(np.mean((Ytr - Ytr.mean(0)) ** 2, axis=0))
-        y_scale[y_scale == 0] = 1.0
-        t0 = time.perf_counter()
-        obs = []
-        cj = []
-        a_rms = np.sqrt(np.mean(A ** 2, axis=0))
-        for j in range(n_obs):
-            shape = Phi[:, j].reshape(-1, 3)
-            c = obs_scale * float(a_rms[j])
-            cj.append(c)
-            for sg in (1.0, -1.0):
-                dx = (sg * c * shape @ R_eq.T).reshape(-1)     # body-frame shape, inertial axes
-                obs.append({"type": "mode", "index": j, "sign": sg, "scale": c, "_dx": dx})
-        oruns = run_cached(full_run, [_task(plant, digest, sc, t_obs, dt, 10 ** 9, run_budget_s)
-                                      for sc in obs], cache, executor, progress,
-                           "observability runs")
-        bad = [j for j, r in enumerate(oruns) if int(r["status"]) != 0]
-        if bad:
-            sc = obs[bad[0]]
-            raise ParameterError(
-                f"observability run along POD shape {sc['index'] + 1} (sign {sc['sign']:+g}, "
-                f"scale {sc['scale']:.3g}) failed: {oruns[bad[0]]['message']}; lower obs_scale "
-                f"or n_obs, or give the runs more time (run_budget_s)")
-        timings["observability_runs_s"] = time.perf_counter() - t0
-        y_eq = np.asarray(plant.outputs(plant.x_eq))[yi]
-        wo_t = _trapezoid_weights(len(oruns[0]["t"]), dt)
-        Wo = np.zeros((n_obs, n_obs))
-        Z = []
-        for j in range(n_obs):
-            # +- pair: the difference halves the even (quadratic) part of the response
-            yp = (oruns[2 * j]["y"][:, yi] - y_eq) / y_scale
-            ym = (oruns[2 * j + 1]["y"][:, yi] - y_eq) / y_scale
-            Z.append((yp, ym))
-        for i in range(n_obs):
-            for j in range(i, n_obs):
-                v = sum(float(np.sum(wo_t[:, None] * Z[i][k] * Z[j][k])) for k in (0, 1))
-                Wo[i, j] = Wo[j, i] = v / (2 * cj[i] * cj[j])
-        Lc = np.linalg.cholesky(Wc + 1e-14 * np.trace(Wc) * np.eye(n_obs))
-        ew, ev = np.linalg.eigh(Wo)
-        Lo = ev * np.sqrt(np.clip(ew, 0, None))
-        Uh, hs, Vh = np.linalg.svd(Lo.T @ Lc)
-        hsv = hs
-        T = Lc @ Vh.T[:, :order] / np.sqrt(np.where(hs[:order] > 0, hs[:order], 1.0))
-        basis = _mass_orthonormal(Phi @ T, mq)
-        info.update(n_obs=n_obs, t_obs=t_obs, obs_scale=obs_scale,
-                    obs_perturbation_max_m=[float(c * np.max(np.linalg.norm(
-                        Phi[:, j].reshape(-1, 3), axis=1))) for j, c in enumerate(cj)],
-                    output_scales=dict(zip([plant.output_labels[i] for i in yi],
-                                           y_scale.tolist())))
+        basis, hsv, obs_info, timings["observability_runs_s"] = balanced_basis(
+            plant, digest, runs, D, Phi_all, order, mq, R_eq,
+            n_obs=int(min(2 * order, rank) if n_obs is None else n_obs),
+            t_obs=float(t_train / 2 if t_obs is None else t_obs), dt=dt, magnitude=magnitude,
+            obs_scale=obs_scale, cache=cache, executor=executor, progress=progress,
+            run_budget_s=run_budget_s)
+        info.update(obs_info)
     basis[(np.array(hub)[:, None] * 3 + np.arange(3)).ravel()] = 0.0
 
     # 4. hyper-reduction --------------------------------------------------------------------
-    hy = None
     t0 = time.perf_counter()
-    # the ECSW's training configurations: n_snapshots evenly over all training samples
-    pick = np.linspace(0, len(D) - 1, min(n_snapshots, len(D))).round().astype(int)
-    if hyper and frame == "hub":
-        hy = ecsw(s, basis, np.vstack(Rhos)[pick].T, tol=hyper_tol)
-        info["ecsw"] = {"selected": hy.n_selected, "elements": hy.n_elements,
-                        "residual": hy.residual, "tol": hyper_tol}
-    elif hyper and frame == "film":
-        # the film-internal groups left nonlinear (the membrane, with linear_groups=()) are
-        # sampled on film-frame configurations with the film-frame shapes; the tethers stay whole
-        from .film_frame import default_linear_groups, film_frame_basis, film_reference
-        lin = default_linear_groups(s) if linear_groups is None else tuple(linear_groups)
-        film, _, r = film_reference(rho_eq, hub, m_node)
-        in_film = np.isin(np.arange(s.nnodes), film)
-        sampled = [g.name for g in s.groups if g.name not in lin and in_film[g.conn].all()]
-        if sampled:
-            Phi_f = film_frame_basis(basis, r, film, m_node)
-            hy = ecsw(s, Phi_f, r.reshape(-1)[:, None] + D[pick].T, tol=hyper_tol,
-                      groups=sampled)
-            info["ecsw"] = {"selected": hy.n_selected, "elements": hy.n_elements,
-                            "residual": hy.residual, "tol": hyper_tol, "groups": sampled}
-    srp_hy = None
-    if hyper_srp and frame == "film" and getattr(plant, "srp", None) is not None:
-        # the pressure's triangles, sampled on the same configurations and the sunlight
-        # the hub saw in them (sailctrl.reduction.srp_hyper)
-        srp_hy = _srp_hyper(plant, basis, rho_eq, hub, m_node, np.vstack(Rhos)[pick],
-                            np.vstack([r["y"] for r in runs])[pick], hyper_tol)
-        info["srp_ecsw"] = srp_hy.describe()
+    hy, srp_hy, hyper_info = hyper_reduce(
+        plant, basis, D, Rhos, runs, rho_eq, hub, m_node, frame=frame, hyper=hyper,
+        hyper_srp=hyper_srp, linear_groups=linear_groups, hyper_tol=hyper_tol,
+        n_snapshots=n_snapshots)
+    info.update(hyper_info)
     timings["ecsw_s"] = time.perf_counter() - t0
 
     # 5. the model --------------------------------------------------------------------------
@@ -672,8 +384,8 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
                               stacklevel=2)
             timings["closure_s"] = time.perf_counter() - t1
         if manifold == "quadratic":
-            psi2, info["manifold"] = _quadratic_shapes(rom, s, runs, D, omega_eq,
-                                                       manifold_ridge, int(manifold_rank))
+            psi2, info["manifold"] = quadratic_shapes(rom, s, runs, D, omega_eq,
+                                                      manifold_ridge, int(manifold_rank))
             rom = FilmFrameModel(*args, potential=pot, quadratic=psi2, **kw)
         rom.method = f"film_frame_{method}"
         info["linear_groups"] = list(rom.linear_groups)
@@ -686,7 +398,7 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         rom.method = f"hub_frame_{method}"
     rom.hsv = hsv
     rom.notes.append(f"{frame}-frame {method} reduction, {order} flexible shapes, "
-                     f"{len(scen)} training runs of {t_train:g} s"
+                     f"{len(runs)} training runs of {t_train:g} s"
                      + (f", ECSW {hy.n_selected}/{hy.n_elements} elements" if hy else "")
                      + (f", relaxed membrane (alpha {info['closure']['alpha']:.3g})"
                         if info.get("closure", {}).get("applied") else "")
@@ -701,33 +413,3 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
                              cache={"hits": cache.hits, "misses": cache.misses,
                                     "directory": None if cache.dir is None else str(cache.dir)},
                              info=info)
-
-
-def _quadratic_shapes(rom, structure, runs, D, omega_eq, ridge, rank):
-    """Second-order shapes of a quadratic manifold for a film-frame model ``rom`` from the
-    training runs (``+-`` pairs per input, their film-frame snapshots stacked in ``D``),
-    in the film's plane (normal: the spin axis); ``(Psi2, info)``."""
-    from .film_frame import film_reference, film_rotation_fields
-    from .manifold import fit_quadratic_manifold
-    n = len(runs[0]["t"])
-    pairs = [(D[2 * i * n:(2 * i + 1) * n], D[(2 * i + 1) * n:(2 * i + 2) * n])
-             for i in range(len(runs) // 2)]
-    film, _, r = film_reference(rom.rho_eq, rom.hub, rom.m_node)
-    psi2, fit = fit_quadratic_manifold(
-        pairs, rom.V, np.repeat(rom.m_node, 3),
-        rotations=film_rotation_fields(r, film, structure.nnodes), ridge=ridge,
-        normal=np.asarray(omega_eq, dtype=float), rank=rank)
-    return psi2, {"kind": "quadratic", "ridge": ridge, **fit}
-
-
-#: Public names that moved to :mod:`sailctrl.reduction.held_out` (session 19), still
-#: importable here.
-_HELD_OUT = ("default_scenarios", "held_out_comparison", "held_out_text")
-
-
-def __getattr__(name):
-    # a lazy re-export: held_out imports this module, so it cannot be imported at the top
-    if name in _HELD_OUT:
-        from . import held_out
-        return getattr(held_out, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
