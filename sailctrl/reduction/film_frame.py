@@ -55,6 +55,9 @@ right-hand side (the linear model: 55k) and ~10x the wall time.
 
 Angular momentum ``R dT/domega`` is conserved without input (the potential
 depends on hub-frame positions only); energy without damping.
+
+The frame's geometry (the Cayley rotation, the Kabsch fit, the film-frame shapes) is in
+:mod:`sailctrl.reduction.film_geometry`; its public names are importable from here too.
 """
 
 from __future__ import annotations
@@ -63,13 +66,16 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ParameterError, ShapeError
+from .film_geometry import (_cayley_vector, _checked_quadratic, _low_rank, cayley,
+                            cayley_rate_matrix, film_frame_basis, film_frame_fit, film_reference,
+                            film_rotation_fields)
 from .floating import (FloatingFrameModel, _check_groups, _checked_frame_inputs,
                        _generalized_force, _hub_outputs, _hub_torques, _linearized_forces,
                        _moment_sum, _selection, _srp_body_force, matrix_to_quat,
                        quat_to_matrix)
-from .manifold import mass_projected_out, mass_svd, quadratic_jacobian, quadratic_monomials
 from .kinetic import (film_mass_matrix, lagrange_rhs, mass_moments, moment_terms, skew,
                       state_equations)
+from .manifold import quadratic_jacobian, quadratic_monomials
 
 __all__ = ["FilmFrameModel", "cayley", "cayley_rate_matrix", "default_linear_groups",
            "film_frame_basis", "film_frame_fit", "film_reference", "film_rotation_fields"]
@@ -94,55 +100,6 @@ def film_scheme(nonlinear_membrane=False):
     return CasadiRK("rk4", target=0.2 if nonlinear_membrane else 1.5)
 
 
-def cayley(g):
-    """Rotation (film axes -> hub axes) of a Cayley-Gibbs-Rodrigues vector ``g`` (numpy or
-    CasADi): ``((1 - g.g) I + 2 g g^T + 2 [g]x) / (1 + g.g)``; ``g = tan(angle / 2) axis``."""
-    if isinstance(g, (ca.SX, ca.MX)):
-        n = ca.dot(g, g)
-        return ((1 - n) * ca.DM.eye(3) + 2 * ca.mtimes(g, g.T) + 2 * skew(g)) / (1 + n)
-    g = np.asarray(g, dtype=float)
-    n = g @ g
-    return ((1 - n) * np.eye(3) + 2 * np.outer(g, g) + 2 * skew(g)) / (1 + n)
-
-
-def cayley_rate_matrix(g):
-    """``B(g)`` with ``omega_f = B(g) g_dot`` (film-axes angular velocity of ``cayley(g)``):
-    ``2 (I - [g]x) / (1 + g.g)``."""
-    if isinstance(g, (ca.SX, ca.MX)):
-        return 2 * (ca.DM.eye(3) - skew(g)) / (1 + ca.dot(g, g))
-    g = np.asarray(g, dtype=float)
-    return 2 * (np.eye(3) - skew(g)) / (1 + g @ g)
-
-
-def _cayley_vector(R):
-    """Inverse of :func:`cayley`: ``vee(R - R^T) / (1 + tr R)``."""
-    return np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / (1 + np.trace(R))
-
-
-def film_rotation_fields(r, film, nnodes):
-    """``(3 nnodes, 3)`` infinitesimal rotations ``e_a x r_i`` of the film nodes (0 elsewhere)."""
-    F = np.zeros((nnodes, 3, 3))
-    for a in range(3):
-        e = np.zeros(3)
-        e[a] = 1.0
-        F[film, :, a] = np.cross(e, r[film])
-    return F.reshape(-1, 3)
-
-
-def film_frame_fit(rho, r, film, m_node, c):
-    """Film rotation ``R_f`` and film-frame positions ``s = R_f^T (rho - c)`` of hub-frame
-    positions ``rho`` (nnodes x 3): the mass-weighted Kabsch fit of the film nodes about
-    their centroids to the equilibrium film ``r``."""
-    w = m_node[film]
-    P, Q = rho[film], r[film]
-    cp, cq = w @ P / w.sum(), w @ Q / w.sum()
-    H = ((P - cp) * w[:, None]).T @ (Q - cq)
-    U, _, Vt = np.linalg.svd(H)
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
-    R = U @ D @ Vt
-    return R, (rho - c) @ R
-
-
 def default_linear_groups(structure):
     """The groups a film-frame model linearizes by default: the membrane, when there is one."""
     return tuple(g.name for g in structure.groups if g.name == "membrane")
@@ -151,65 +108,6 @@ def default_linear_groups(structure):
 def _nonlinear_membrane(groups, linear_groups):
     """True when a membrane group of the structure is not among the linearized ones."""
     return any(g.name == "membrane" and g.name not in linear_groups for g in groups)
-
-
-def film_reference(rho_eq, hub, m_node):
-    """``(film, c, r)``: the film's nodes (all but the hub's), their mass centre ``c`` at the
-    equilibrium and the equilibrium film about it, ``r = rho_eq - c`` (zero on the hub)."""
-    nn = len(m_node)
-    film = np.setdiff1d(np.arange(nn), hub)
-    c = m_node[film] @ rho_eq[film] / m_node[film].sum()
-    r = rho_eq - c
-    r[hub] = 0.0
-    return film, c, r
-
-
-def film_frame_basis(basis, r, film, m_node):
-    """Film-frame shapes of a displacement basis: the film's rigid rotations (about ``c``)
-    projected out, then mass-orthonormal (``Phi^T M Phi = I``); ShapeError when the columns
-    are dependent after that (a column was a rigid rotation of the film)."""
-    nn = len(m_node)
-    mq = np.repeat(m_node, 3)
-    F = film_rotation_fields(r, film, nn)
-    Phi = mass_projected_out(basis, F, mq)
-    sq = np.sqrt(mq)
-    Q, rr = np.linalg.qr(sq[:, None] * Phi)
-    d = np.abs(np.diag(rr))
-    if d.size == 0 or np.any(d <= 1e-9 * max(d.max(), 1e-300)):
-        raise ShapeError("basis: after removing the film's rigid rotations its columns are "
-                         "linearly dependent (a column was a rigid rotation of the film?)")
-    return np.where(sq[:, None] > 0, Q / np.where(sq > 0, sq, 1.0)[:, None], 0.0)
-
-
-def _low_rank(P, mq, rtol=1e-10):
-    """``(U, B)`` with ``P = U B`` to rounding: the mass-weighted SVD of ``P`` (ndof x p) cut
-    at ``rtol`` of its largest singular value; ``U`` mass-orthonormal (ndof x rank)."""
-    if P.shape[1] == 0:
-        return P, np.zeros((0, 0))
-    U, S, Vt = mass_svd(P, mq)
-    rank = int(np.sum(S > rtol * S[0])) if S[0] > 0 else 0
-    return U[:, :rank], S[:rank, None] * Vt[:rank]
-
-
-def _checked_quadratic(quadratic, Phi, r, film, m_node):
-    """The second-order shapes ``Psi2`` (ndof x k (k + 1) / 2) of a quadratic manifold, made
-    mass-orthogonal to ``Phi`` and to the film's rigid rotations, hub rows zero; an empty
-    ``(ndof, 0)`` array for ``None``."""
-    ndof, k = Phi.shape
-    if quadratic is None:
-        return np.zeros((ndof, 0))
-    P = np.asarray(quadratic, dtype=float)
-    p = k * (k + 1) // 2
-    if P.shape != (ndof, p):
-        raise ShapeError(f"quadratic must have shape ({ndof}, {p}) (one column per product "
-                         f"eta_j eta_l, j <= l, of the {k} shapes), got {P.shape}")
-    if not np.all(np.isfinite(P)):
-        raise ParameterError("quadratic: non-finite entries")
-    mq = np.repeat(m_node, 3)
-    F = np.hstack([Phi, film_rotation_fields(r, film, len(m_node))])
-    P = mass_projected_out(P, F, mq)
-    P[np.repeat(~np.isin(np.arange(len(m_node)), film), 3)] = 0.0
-    return P
 
 
 class FilmFrameModel(FloatingFrameModel):
