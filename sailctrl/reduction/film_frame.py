@@ -69,10 +69,10 @@ from ..errors import ParameterError, ShapeError
 from .film_geometry import (_cayley_vector, _checked_quadratic, _low_rank, cayley,
                             cayley_rate_matrix, film_frame_basis, film_frame_fit, film_reference,
                             film_rotation_fields)
-from .floating import (FloatingFrameModel, _check_groups, _checked_frame_inputs,
-                       _generalized_force, _hub_outputs, _hub_torques, _linearized_forces,
-                       _moment_sum, _selection, _srp_body_force, matrix_to_quat,
-                       quat_to_matrix)
+from .floating import FloatingFrameModel
+from .frame_terms import (_check_groups, _checked_frame_inputs, _generalized_force,
+                          _hub_outputs, _hub_torques, _linearized_forces, _moment_sum,
+                          _selection, _srp_body_force, matrix_to_quat, quat_to_matrix)
 from .kinetic import (film_mass_matrix, lagrange_rhs, mass_moments, moment_terms, skew,
                       state_equations)
 from .manifold import quadratic_jacobian, quadratic_monomials

@@ -32,7 +32,7 @@ Two scenarios are provided.
   deployed structure is started from the folded positions (membrane
   compressed, hence slack in the tension-field model; tethers slack) in
   rigid rotation at the initial rate and released; the plant's
-  energy-momentum integrator (:class:`~sailctrl.sail.plant.SailIntegrator`)
+  energy-momentum integrator (:class:`~sailctrl.sail.integrator.SailIntegrator`)
   carries it while the sail flies open.  Angular momentum is conserved to
   round-off, but the Newton iteration meets the membrane and tethers
   snapping taut on almost every step (damped-Newton fallbacks and step
@@ -57,7 +57,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ParameterError
-from .plant import hub_rotation_from_nodes
+from .kinematics import hub_rotation_from_nodes
 from ..fem.files import SCHEMA as STRUCTURE_SCHEMA
 from ..fem.files import structure_from_spec
 from ..modelfile import validate
@@ -395,7 +395,7 @@ def deployment_release(plant_or_config, initial_rpm=10.0, *, fold=0.35, t_final=
         the series ends at the last good sample and ``info["message"]`` says why.
     """
     from .builder import build_structure
-    from .plant import SailIntegrator
+    from .integrator import SailIntegrator
     cfg = copy.deepcopy(_config(plant_or_config))
     initial_rpm = float(initial_rpm)
     if not (np.isfinite(initial_rpm) and initial_rpm > 0):

@@ -32,7 +32,7 @@ from ..control.linear import RATES, NONSMOOTH, SpinLinearization, skew
 from ..errors import ParameterError
 from ..plants.rigid import quat_multiply
 from .modes import damping_matrix, spin_cross_matrix
-from .plant import angular_momentum_expr
+from .kinematics import angular_momentum_expr
 
 __all__ = ["LinearizedSpinningPlant", "linearized_plant"]
 

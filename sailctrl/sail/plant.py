@@ -34,6 +34,9 @@ symbolic plant agree; :meth:`SailPlant.outputs` evaluates them on rows):
 ``Omega e_z x r``); ``u_eq = 0``.  With a product of inertia the hub spins
 slightly tilted at equilibrium: its spin axis is tilted from body z by
 ``plant.meta["equilibrium"]["hub_tilt_rad"]`` (1.04 deg for the default sail).
+
+The plant's integrator is :class:`~sailctrl.sail.integrator.SailIntegrator`; the hub's
+attitude and the angular momentum from nodal states are in :mod:`sailctrl.sail.kinematics`.
 """
 
 from __future__ import annotations
@@ -50,11 +53,13 @@ from ..fem.membrane import membrane_energy, membrane_strain
 from ..fem.plant import FEPlant
 from ..fem.schema import integration_step
 from ..fem.truss import truss_energy, truss_strain
-from ..integrate.energy_momentum import EnergyMomentumIntegrator, _NewtonFailure
 from ..systems import SymbolicSystem, check_vector
-from .equilibrium import _rotate
+from .integrator import SailIntegrator
+from .kinematics import (_quat_from_R, _rotation_expr, angular_momentum_expr,
+                         hub_rotation_from_nodes)
 
-__all__ = ["SailPlant", "OUTPUTS"]
+__all__ = ["SailPlant", "OUTPUTS", "SailIntegrator", "angular_momentum_expr",
+           "hub_rotation_from_nodes"]
 
 _OUTPUT_CHUNK = 256       # samples per call of the compiled output map
 
@@ -62,167 +67,6 @@ OUTPUTS = ["q0", "q1", "q2", "q3", "wx", "wy", "wz", "nutation",
            "tip1_w", "tip2_w", "tip3_w", "tip4_w", "strain_energy"]
 
 _EQ_CACHE = {}
-
-
-class SailIntegrator(EnergyMomentumIntegrator):
-    """The engine's energy-momentum step with a rigid-rotation predictor (and solar pressure).
-
-    The engine's Newton iteration starts from ``q0 + h v0`` (plus half the last
-    acceleration): for a sail turning 6 deg per step that straight-line guess
-    stretches the hub's penalty links by ~1e-3, and Newton spends five or six
-    iterations turning the craft back.  Here the guess is the rigid motion of
-    the whole craft (angular velocity ``I^-1 H`` about the mass centre, applied
-    exactly) plus the deformation velocity: the same equations and fixed point,
-    about half the iterations.
-
-    Once a step of the same size has been taken from the previous state, the
-    deformation is extrapolated instead (linearly, in the frame turning with the
-    craft): ``r1 = 2 r0 - Rh r-1`` with ``r`` the positions about the mass centre
-    and ``Rh`` the rigid rotation over the step.  The midpoint rule's velocities
-    of the stiff, light film nodes alternate from step to step, so ``h vdef``
-    carries that noise into the guess; positions do not.  The film works at
-    strains of ~1e-6, so a guess off by microns puts hundreds of triangles in
-    the wrong taut/wrinkled/slack state and Newton cycles; the extrapolated
-    guess cut the Newton iterations per step from 12.4 to 7.3 and the wall time
-    2.7x (default mesh, 300 s, 1 deg nutation; same trajectory to the tolerance).
-
-    Solar pressure (when on) is added at the midpoint; its dependence on the
-    configuration is left out of the Newton matrix (forces ~1e-4 N against
-    element stiffnesses of 1e4 N/m).
-    """
-
-    def __init__(self, structure, srp=None, rigid_nodes=None, **kw):
-        super().__init__(structure, **kw)
-        self.srp = srp
-        # hub torques, then one reflectivity control per device set
-        self.ninputs = structure.ninputs + (len(srp.sets) if srp is not None else 0)
-        self._m = structure.node_mass
-        self._M = float(np.sum(self._m))
-        self._rigid = None if rigid_nodes is None else np.asarray(rigid_nodes, dtype=int)
-        #: extrapolate the deformation from the last step (False: rigid motion + h vdef only)
-        self.extrapolate = True
-        #: residual evaluations the damped-Newton fallback may spend before the step is cut
-        self.damped_budget = 100
-        #: ``(h, q_start, q_end)`` of the last accepted step (for the extrapolated guess)
-        self._last = None
-
-    @staticmethod
-    def _rigid_motion(X, V, m, h):
-        """Positions after ``h`` of the rigid motion that best fits nodes ``X, V``.
-
-        Angular velocity ``I^-1 H`` about the mass centre (applied as an exact
-        rotation), translation by the mass centre's velocity; returns the
-        predicted positions, the velocity left over (deformation), the mass
-        centre and the rotation vector ``h w`` of the step.
-        """
-        M = float(np.sum(m))
-        c = m @ X / M
-        vc = m @ V / M
-        r = X - c
-        H = np.sum(np.cross(r, m[:, None] * (V - vc)), axis=0)
-        I = np.eye(3) * np.sum(m * np.sum(r * r, 1)) - np.einsum("i,ij,ik->jk", m, r, r)
-        w = np.linalg.solve(I, H)
-        vdef = V - vc - np.cross(w, r)
-        return c + vc * h + _rotate(r, h * w), vdef, c, h * w
-
-    def _predict(self, q0, v0, h):
-        X = q0.reshape(-1, 3)
-        V = v0.reshape(-1, 3)
-        P, vdef, c, wh = self._rigid_motion(X, V, self._m, h)
-        last = self._last
-        if (self.extrapolate and last is not None and last[0] == h
-                and np.array_equal(last[2], q0)):
-            # extrapolate the deformation in the turning frame: r1 = 2 r0 - Rh r-1
-            Xp = last[1].reshape(-1, 3)
-            cp = self._m @ Xp / self._M
-            P = P + _rotate(X - c - _rotate(Xp - cp, wh), wh)
-        else:
-            P = P + h * vdef
-        if self._rigid is not None:
-            # the hub and its anchors move as one rigid body of their own (the craft's mean
-            # rotation differs from the hub's by the nutation wobble): predict them exactly so
-            # the stiff links start unstretched.
-            i = self._rigid
-            P[i] = self._rigid_motion(X[i], V[i], self._m[i], h)[0]
-        return P.reshape(-1)
-
-    def step(self, q0, v0, h, u, q_guess=None):
-        guess = self._predict(q0, v0, h)
-        try:
-            out = super().step(q0, v0, h, u, guess)
-        except _NewtonFailure:
-            self.stats["damped"] = self.stats.get("damped", 0) + 1
-            out = self._damped_step(q0, v0, h, u, guess)
-        self._last = (h, q0.copy(), out[0].copy())
-        return out
-
-    def _damped_step(self, q0, v0, h, u, guess):
-        """Newton with a backtracking line search on the residual, for regime-switch cycling.
-
-        When cables go slack/taut or triangles switch between taut, wrinkled
-        and slack during the iteration, plain Newton on the piecewise-smooth
-        residual can cycle (physics.md section 10).  This fallback takes the
-        same Newton direction (the engine's residual and Newton matrix) but
-        halves the step until ``max |R| h^2/(2m)`` decreases; it accepts at the
-        engine's tolerance, or at ten times it once the iteration stagnates.
-        It gives up (and the engine cuts the step as usual) when ten halvings
-        find no decrease or after ``damped_budget`` residual evaluations: a
-        fallback that fails used to spend ~440 (60 iterations of 10-halving
-        searches) before the cut that saved the step anyway - 28 % of a 200 s
-        run's residual evaluations on two steps of the default sail.  The budget
-        is 100, not less: at 40, steps the fallback would have rescued were cut
-        instead, and the coarse V-tether sail's 5 deg rate-feedback run (0.5 s
-        steps) no longer settled below 0.1 deg within 1000 s, while 100, 200 or
-        no budget all settle at 680 s, as does the run at 0.25 s steps (677 s,
-        no fallbacks): the halved steps after a cut are not the better answer.
-        """
-        s = self.s
-        scale = h * h / (2.0 * s.mass)
-        atol = self.tol * self.L
-        q1 = guess.copy()
-        caches = [{} for _ in s.groups]
-        R, parts, info = self._residual(q0, v0, q1, h, u, caches)
-        res = float(np.max(np.abs(R * scale)))
-        best = res
-        stall = 0
-        evals = 1
-        for it in range(1, 61):
-            if res <= atol or (stall >= 4 and res <= 10 * atol):
-                v1 = 2.0 * (q1 - q0) / h - v0
-                for gi in info:
-                    self.stats["gonzalez"] += int(np.count_nonzero(gi["gonzalez"]))
-                    self.stats["switches"] += int(np.count_nonzero(gi["regime0"] != gi["regime1"]))
-                return q1, v1, it, info
-            try:
-                dq = self._factor_parts(parts).solve(-R)
-            except RuntimeError:
-                break
-            alpha = 1.0
-            for _ in range(10):
-                qt = q1 + alpha * dq
-                Rt, pt, it_info = self._residual(q0, v0, qt, h, u, caches)
-                evals += 1
-                rt = float(np.max(np.abs(Rt * scale)))
-                if np.isfinite(rt) and rt < res:
-                    break
-                alpha *= 0.5
-            else:
-                raise _NewtonFailure("the damped Newton fallback's line search found no "
-                                     "decrease", res, q1, info)
-            if evals > self.damped_budget:
-                raise _NewtonFailure(f"no convergence of the damped Newton fallback within "
-                                     f"{self.damped_budget} residual evaluations", res, q1, info)
-            q1, R, parts, info, res = qt, Rt, pt, it_info, rt
-            stall = stall + 1 if res > 0.5 * best else 0
-            best = min(best, res)
-        raise _NewtonFailure("no convergence of the damped Newton fallback", res, q1, info)
-
-    def _residual(self, q0, v0, q1, h, u, caches):
-        nt = self.s.ninputs
-        R, parts, info = super()._residual(q0, v0, q1, h, u[:nt], caches)
-        if self.srp is not None:
-            R = R - self.srp.force(0.5 * (q0 + q1), u[nt:])
-        return R, parts, info
 
 
 def _rcd_sets(config, geometry, source):
@@ -236,63 +80,6 @@ def _rcd_sets(config, geometry, source):
         raise ModelFileError(f"{source}: srp.rcd_width: reflectivity-control devices act through "
                              f"solar pressure; set srp.enabled = true (or rcd_width = 0)")
     return rcd_element_sets(geometry, width, source)
-
-
-def hub_rotation_from_nodes(hub, P):
-    """Rotation body -> inertial of a rigid cluster ``hub`` from nodal positions ``P`` (n x 3).
-
-    The cluster's three axis-node pairs, normalized and fitted to their reference
-    directions (``hub.axes_ref``) by an SVD (the nearest rotation).
-    """
-    P = np.asarray(P, dtype=float).reshape(-1, 3)
-    D = np.stack([P[hub.rim_nodes[2 * i]] - P[hub.rim_nodes[2 * i + 1]] for i in range(3)],
-                 axis=1)
-    D /= np.linalg.norm(D, axis=0)
-    U, _, Vt = np.linalg.svd(D @ hub.axes_ref.T)
-    return U @ Vt
-
-
-def _rotation_expr(Q, body):
-    rim = body.rim_nodes
-    cols = []
-    for i in range(3):
-        d = Q[:, rim[2 * i]] - Q[:, rim[2 * i + 1]]
-        cols.append(d)
-    return cols
-
-
-def _quat_from_R(R):
-    """Hamilton quaternion (scalar first, q0 >= 0) of a rotation matrix (CasADi, Shepperd)."""
-    tr = R[0, 0] + R[1, 1] + R[2, 2]
-    eps = 1e-300
-    # four candidates, pick the best conditioned
-    s0 = ca.sqrt(ca.fmax(1 + tr, eps)) * 2
-    qa = ca.vertcat(0.25 * s0, (R[2, 1] - R[1, 2]) / s0, (R[0, 2] - R[2, 0]) / s0,
-                    (R[1, 0] - R[0, 1]) / s0)
-    s1 = ca.sqrt(ca.fmax(1 + R[0, 0] - R[1, 1] - R[2, 2], eps)) * 2
-    qb = ca.vertcat((R[2, 1] - R[1, 2]) / s1, 0.25 * s1, (R[0, 1] + R[1, 0]) / s1,
-                    (R[0, 2] + R[2, 0]) / s1)
-    s2 = ca.sqrt(ca.fmax(1 - R[0, 0] + R[1, 1] - R[2, 2], eps)) * 2
-    qc = ca.vertcat((R[0, 2] - R[2, 0]) / s2, (R[0, 1] + R[1, 0]) / s2, 0.25 * s2,
-                    (R[1, 2] + R[2, 1]) / s2)
-    s3 = ca.sqrt(ca.fmax(1 - R[0, 0] - R[1, 1] + R[2, 2], eps)) * 2
-    qd = ca.vertcat((R[1, 0] - R[0, 1]) / s3, (R[0, 2] + R[2, 0]) / s3,
-                    (R[1, 2] + R[2, 1]) / s3, 0.25 * s3)
-    m = ca.fmax(ca.fmax(tr, R[0, 0]), ca.fmax(R[1, 1], R[2, 2]))
-    q = ca.if_else(tr >= m, qa, ca.if_else(R[0, 0] >= m, qb, ca.if_else(R[1, 1] >= m, qc, qd)))
-    q = q / ca.norm_2(q)
-    return ca.if_else(q[0] < 0, -q, q)
-
-
-def angular_momentum_expr(Q, V, node_mass):
-    """Angular momentum about the mass centre (CasADi) of nodal positions and velocities
-    ``Q``, ``V`` (3 x nnodes): ``sum m_i (q_i - c) x v_i``."""
-    m = ca.DM(np.asarray(node_mass, float).reshape(1, -1))
-    c = ca.mtimes(Q, m.T) / float(np.sum(node_mass))
-    r = Q - ca.repmat(c, 1, Q.size2())
-    return ca.vertcat(ca.mtimes(r[1, :] * V[2, :] - r[2, :] * V[1, :], m.T),
-                      ca.mtimes(r[2, :] * V[0, :] - r[0, :] * V[2, :], m.T),
-                      ca.mtimes(r[0, :] * V[1, :] - r[1, :] * V[0, :], m.T))
 
 
 class SailPlant(FEPlant):
