@@ -43,7 +43,7 @@ from _results import write_result
 from sailctrl.compile import cache_dir
 from sailctrl.pipeline import nrmse, oscillation_mismatch
 from sailctrl.reduction.floating import hub_nodes
-from sailctrl.reduction.hub_pipeline import (_equilibrium_frame, default_scenarios,
+from sailctrl.reduction.hub_pipeline import (default_scenarios, equilibrium_frame,
                                              film_frame_displacements, full_run,
                                              held_out_comparison, hub_frame_reduction)
 from sailctrl.sail.modes import spinning_modes
@@ -138,7 +138,7 @@ if args.variants:
 # which plant modes take the energy: film-frame displacements on the spinning modes
 s = base.structure
 hub = hub_nodes(s)
-rho_eq, _, m_node, R_eq = _equilibrium_frame(base, hub)
+rho_eq, _, m_node, R_eq = equilibrium_frame(base, hub)
 modes = spinning_modes(base, n_modes=12)
 r = full_run(base, base.x_eq, T, 1.0, pulse=(0, tq, 10.0, 20.0), stride=5)
 D, _, _ = film_frame_displacements(r["x"], rho_eq, hub, m_node)

@@ -141,8 +141,8 @@ def test_undamped_model_keeps_energy_and_angular_momentum(linear, tethers, quadr
 
 def _eq(plant):
     from sailctrl.reduction.floating import hub_nodes
-    from sailctrl.reduction.hub_pipeline import _equilibrium_frame
-    rho_eq, omega_eq, _, _ = _equilibrium_frame(plant, hub_nodes(plant.structure))
+    from sailctrl.reduction.hub_pipeline import equilibrium_frame
+    rho_eq, omega_eq, _, _ = equilibrium_frame(plant, hub_nodes(plant.structure))
     return rho_eq, omega_eq
 
 

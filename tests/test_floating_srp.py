@@ -12,7 +12,7 @@ import pytest
 
 import sailctrl
 from sailctrl.reduction.floating import FloatingFrameModel, hub_nodes, quat_to_matrix
-from sailctrl.reduction.hub_pipeline import _equilibrium_frame
+from sailctrl.reduction.hub_pipeline import equilibrium_frame
 
 
 @pytest.fixture(scope="module")
@@ -22,7 +22,7 @@ def model():
                                              "srp.sun_direction": [0.3, 0.0, 0.954]})
     s = plant.structure
     hub = hub_nodes(s)
-    rho, om, m_node, _ = _equilibrium_frame(plant, hub)
+    rho, om, m_node, _ = equilibrium_frame(plant, hub)
     # four shapes: out-of-plane and radial motion of two petal nodes (hub rows zero)
     Phi = np.zeros((s.ndof, 4))
     nodes = plant.geometry.petal_index[0][2, 2], plant.geometry.petal_index[1][1, 3]
@@ -98,7 +98,7 @@ def test_film_frame_srp_torque_and_generalized_forces_match_the_kernel(model):
     plant, _, rho_eq, m_node, _ = model
     s = plant.structure
     hub = hub_nodes(s)
-    rom = FilmFrameModel(plant, _shapes(plant, 4), rho_eq, _equilibrium_frame(plant, hub)[1])
+    rom = FilmFrameModel(plant, _shapes(plant, 4), rho_eq, equilibrium_frame(plant, hub)[1])
     k, nd = rom.k, s.ndof
     z = rom.z_eq.copy()
     z[:4] = [np.cos(0.25), np.sin(0.25), 0, 0]
@@ -191,7 +191,7 @@ def test_hyper_reduced_solar_pressure_matches_the_full_load(model):
     plant, _, rho_eq, m_node, _ = model
     s, srp = plant.structure, plant.srp
     hub = hub_nodes(s)
-    om = _equilibrium_frame(plant, hub)[1]
+    om = equilibrium_frame(plant, hub)[1]
     film, _, r = film_reference(rho_eq, hub, m_node)
     Phi = film_frame_basis(_shapes(plant, 4), r, film, m_node)
     # (2) the subset of everything is the load itself

@@ -21,12 +21,15 @@ from .floating import hub_frame
 from .hub_runs import (COMPARED, _task, body_frame_displacements, film_frame_displacements,
                        full_run)
 
-__all__ = ["training_snapshots", "pod_basis", "balanced_basis", "hyper_reduce",
-           "quadratic_shapes"]
+__all__ = ["equilibrium_frame", "training_snapshots", "pod_basis", "balanced_basis",
+           "hyper_reduce", "quadratic_shapes"]
 
 
-def _equilibrium_frame(plant, hub):
-    """Hub-frame equilibrium of a plant: ``(rho_eq, omega_eq, m_node, R_eq)``."""
+def equilibrium_frame(plant, hub):
+    """Hub-frame equilibrium of a plant: ``(rho_eq, omega_eq, m_node, R_eq)`` -- the nodes in the
+    hub frame (the hub's at their reference positions), the body rates, the nodal masses and
+    the hub's rotation (body -> inertial) at ``plant.x_eq``; ``hub`` the hub's nodes
+    (:func:`~sailctrl.reduction.floating.hub_nodes`)."""
     s = plant.structure
     nd = s.ndof
     m_node = np.asarray(s.mass, dtype=float).reshape(-1, 3)[:, 0]
@@ -37,6 +40,9 @@ def _equilibrium_frame(plant, hub):
     rho = (P - x_o) @ R
     rho[hub] = ref                           # the hub is the frame (rigid to the links' stretch)
     return rho, om, m_node, R
+
+
+_equilibrium_frame = equilibrium_frame       # its name before session 21
 
 
 def training_snapshots(plant, digest, magnitude, t_train, dt, frame, rho_eq, hub, m_node,
