@@ -246,8 +246,8 @@ class SailGeometry:
     """Node positions, triangles, tethers and labels of the sail (no hub cluster)."""
 
     def __init__(self, cfg, source="<solar_sail>"):
-        sl, mb, br, me, hub, te = (cfg["sail"], cfg["membrane"], cfg["bridge"], cfg["mesh"],
-                                   cfg["hub"], cfg["tethers"])
+        sl, br, me, hub, te = (cfg["sail"], cfg["bridge"], cfg["mesh"], cfg["hub"],
+                               cfg["tethers"])
         n = me["n"]
         m = 2 * n
         a, b = 0.5 * sl["opening"], 0.5 * sl["side"]
