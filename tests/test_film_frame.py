@@ -109,6 +109,14 @@ def test_undamped_model_keeps_energy_and_angular_momentum(linear, tethers, quadr
     assert (rom.linear_terms is None) == (not linear)
     assert (rom.quadratic is None) == (not quadratic)
     assert (rom.tether_terms is None) == (not tethers)
+    if quadratic:
+        # the linearized membrane's terms in mu = (eta, B q(eta)), k + rank(Psi2) coordinates,
+        # K and C zero outside the eta block (its energy kept to second order in eta)
+        n_mu = rom.manifold_coordinates(np.zeros(rom.k)).size
+        lt = rom.linear_terms
+        assert rom.k < n_mu <= rom.k + 21
+        assert lt["K"].shape == (n_mu, n_mu) and not np.any(lt["K"][rom.k:]) \
+            and not np.any(lt["C"][:, rom.k:])
     z0 = rom.reduce_state(plant.initial_state(nutation_deg=2.0))
     k = rom.k
     cab, center = center_tethers(s)

@@ -53,13 +53,13 @@ from .floating import FloatingFrameModel, hub_nodes
 from .held_out import default_scenarios, held_out_comparison, held_out_text
 from .hub_runs import (COMPARED, LATER_KEYS, body_frame_displacements, film_frame_displacements,
                        full_run, plant_digest, scenario_initial_state)
-from .hub_stages import (_equilibrium_frame, _tip_outputs, balanced_basis, equilibrium_frame,
-                         hyper_reduce, pod_basis, quadratic_shapes, training_snapshots)
+from .hub_stages import (_tip_outputs, balanced_basis, equilibrium_frame, hyper_reduce,
+                         pod_basis, quadratic_shapes, training_snapshots)
 
 __all__ = ["HubFrameReduction", "hub_frame_reduction", "COMPARED", "LATER_KEYS", "full_run",
            "body_frame_displacements", "film_frame_displacements", "plant_digest",
            "scenario_initial_state", "default_scenarios", "held_out_comparison",
-           "held_out_text", "equilibrium_frame", "_equilibrium_frame"]
+           "held_out_text", "equilibrium_frame"]
 
 @dataclass
 class HubFrameReduction:

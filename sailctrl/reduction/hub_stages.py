@@ -42,9 +42,6 @@ def equilibrium_frame(plant, hub):
     return rho, om, m_node, R
 
 
-_equilibrium_frame = equilibrium_frame       # its name before session 21
-
-
 def training_snapshots(plant, digest, magnitude, t_train, dt, frame, rho_eq, hub, m_node,
                        cache, executor, progress, run_budget_s):
     """The training runs (a torque impulse ``+-magnitude`` about each hub axis) and their
