@@ -222,6 +222,11 @@ def as_symbolic(sys, *, required=False):
 
 
 def _as_sx(value, n):
+    if isinstance(value, (ca.SX, ca.DM)):
+        # a CasADi vector (``A @ x + B @ u`` on SX symbols): numpy cannot take it apart
+        if value.numel() != n or (value.numel() and min(value.shape) > 1):
+            return None
+        return ca.SX(ca.reshape(value, n, 1)) if n else ca.SX.zeros(0)
     arr = np.asarray(value, dtype=object).reshape(-1)
     if arr.size != n:
         return None
@@ -248,7 +253,9 @@ def _trace(sys, npoints=3, rtol=1e-10):
         try:
             ca.GlobalOptions.setNumpyMode(trial)
             xdot = _as_sx(sys.updfcn(0.0, x, u, params), n)
-            y = _as_sx(sys.outfcn(0.0, x, u, params), sys.noutputs) if sys.outfcn else None
+            # no output function: python-control's default output, the state itself
+            y = _as_sx(sys.outfcn(0.0, x, u, params), sys.noutputs) if sys.outfcn else \
+                (x if sys.noutputs == n else None)
             break
         except Exception:  # noqa: BLE001 - any failure means "not traceable this way"
             xdot = y = None

@@ -31,6 +31,40 @@ def test_numpy_written_nlsys_is_traced_and_reduced():
     np.testing.assert_allclose(np.asarray(xdot).ravel(), rom.dynamics(0, z, u), atol=1e-12)
 
 
+def test_matrix_written_nlsys_and_default_output_are_traced():
+    """``A @ x + B @ u`` on CasADi symbols returns a CasADi vector (not a list): traced, and
+    its Hankel values are the Lyapunov ones (to the empirical gramians' time step).  A system
+    without an output function (python-control's default: the state) is traced with
+    ``y = x``."""
+    from scipy.linalg import solve_continuous_lyapunov
+    A = np.array([[0.0, 1.0], [-4.0, -0.5]])
+    B = np.array([[0.0], [1.0]])
+    C = np.array([[1.0, 0.5]])
+    lin = ct.nlsys(lambda t, x, u, p: A @ x + B @ u, lambda t, x, u, p: C @ x, states=2,
+                   inputs=1, outputs=1, name="lin")
+    assert sailctrl.is_symbolic(sailctrl.as_symbolic(lin))
+    rom = sailctrl.balanced_truncation(lin, order=2, t_final=60.0, dt=0.01, executor="serial",
+                                       progress=False)
+    Wc = solve_continuous_lyapunov(A, -B @ B.T)
+    Wo = solve_continuous_lyapunov(A.T, -C.T @ C)
+    hsv = np.sqrt(np.sort(np.linalg.eigvals(Wc @ Wo).real)[::-1])
+    np.testing.assert_allclose(rom.hsv, hsv, rtol=1e-3)
+    free = ct.nlsys(lambda t, x, u, p: -x + u[0], None, states=3, inputs=1, name="free")
+    sym = sailctrl.as_symbolic(free)
+    assert sailctrl.is_symbolic(sym)
+    x = np.array([1.0, -2.0, 0.5])
+    np.testing.assert_allclose(sym.dynamics(0, x, [2.0]), [1.0, 4.0, 1.5])
+    np.testing.assert_allclose(sym.output(0, x, [2.0]), x)
+
+
+def test_balanced_truncation_names_a_gramian_not_computed():
+    sys_ = pendulum(lambda t, x, u, p: np.array([x[1], -np.sin(x[0]) - 0.3 * x[1] + u[0]]))
+    g = sailctrl.empirical_gramians(sys_, t_final=5.0, dt=0.01, executor="serial",
+                                    progress=False, which="wc")
+    with pytest.raises(sailctrl.errors.ParameterError, match="gramians.wo is None.*which"):
+        sailctrl.balanced_truncation(sys_, order=1, gramians=g)
+
+
 def test_untraceable_nlsys_gets_a_clear_error():
     sys_ = pendulum(lambda t, x, u, p: [x[1], -math.sin(x[0]) + u[0]])
     assert sailctrl.as_symbolic(sys_) is sys_          # numeric algorithms still take it

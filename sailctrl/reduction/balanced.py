@@ -156,6 +156,10 @@ class BalancedTruncationReductor:
                                  f"got {type(g).__name__}")
         n = self.n
         for name, M in (("gramians.wc", wc), ("gramians.wo", wo)):
+            if M is None:
+                raise ParameterError(f"{name} is None: balanced truncation needs both "
+                                     f"gramians (computed with which='wc' or 'wo'? use "
+                                     f"which='both')")
             if np.shape(M) != (n, n):
                 raise ShapeError(f"{name} must have shape ({n}, {n}), got {np.shape(M)}")
         return g if hasattr(g, "wc") else _Pair(np.asarray(wc, float), np.asarray(wo, float))
