@@ -21,6 +21,8 @@ __all__ = [
     "ConvergenceError",
     "RomFileError",
     "NotSymbolicError",
+    "ClosureWarning",
+    "EquilibriumWarning",
     "positive_int",
     "finite_number",
 ]
@@ -86,6 +88,11 @@ class NotSymbolicError(SailctrlError, TypeError):
 class ClosureWarning(UserWarning):
     """A requested model closure was not applied (its fit is not trustworthy); the model is
     built without it and says why."""
+
+
+class EquilibriumWarning(UserWarning):
+    """A structure's reference configuration is not an equilibrium and no static
+    equilibrium was found: its ``x_eq`` is the reference configuration."""
 
 
 def positive_int(name, value):

@@ -250,6 +250,14 @@ def empirical_gramians(sys, t_final=400.0, dt=0.05, magnitudes=(0.4,), rotations
         raise ParameterError(f"sys must be continuous-time, got dt={sys.dt}")
     sym = sys if is_symbolic(sys) else None
     n, m = sys.nstates, sys.ninputs
+    if m == 0 and which != "wo":
+        raise ParameterError(f"sys {sys.name!r} has no inputs: the controllability gramian "
+                             f"needs at least one (which={which!r}; which='wo' computes the "
+                             f"observability gramian alone)")
+    if sys.noutputs == 0 and which != "wc":
+        raise ParameterError(f"sys {sys.name!r} has no outputs: the observability gramian "
+                             f"needs at least one (which={which!r}; which='wc' computes the "
+                             f"controllability gramian alone)")
     x_op, u_op = operating_point(sys)
     x_eq = check_vector(x_op if x_eq is None else x_eq, n, "x_eq")
     u_eq = check_vector(u_op if u_eq is None else u_eq, m, "u_eq")

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import copy
 import difflib
+import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -84,7 +86,8 @@ def read_toml(path):
 def apply_overrides(data, overrides, source="<overrides>"):
     """Return a deep copy of ``data`` with dotted-key overrides applied.
 
-    ``{"rods.mass": 2.0}`` sets ``data["rods"]["mass"]``.  Overrides are
+    ``{"rods.mass": 2.0}`` sets ``data["rods"]["mass"]``; an array of tables is indexed as
+    the validation messages name it, ``{"element[0].EA": 2e3}``.  Overrides are
     validated with the rest of the file afterwards, so an unknown key is
     reported by :func:`validate`.
     """
@@ -93,7 +96,23 @@ def apply_overrides(data, overrides, source="<overrides>"):
         parts = key.split(".")
         node = out
         for part in parts[:-1]:
+            m = re.fullmatch(r"(.+)\[(\d+)\]", part)
+            if m:
+                name, i = m.group(1), int(m.group(2))
+                seq = node.get(name)
+                if not isinstance(seq, list) or not all(isinstance(e, dict) for e in seq):
+                    raise ModelFileError(f"{source}: override {key!r}: {name!r} is not an "
+                                         f"array of tables ([[{name}]])")
+                if i >= len(seq):
+                    raise ModelFileError(f"{source}: override {key!r}: {name!r} has "
+                                         f"{len(seq)} entries (indices 0..{len(seq) - 1}), "
+                                         f"got [{i}]")
+                node = seq[i]
+                continue
             nxt = node.setdefault(part, {})
+            if isinstance(nxt, list):
+                raise ModelFileError(f"{source}: override {key!r}: {part!r} is an array of "
+                                     f"tables; index it, e.g. '{part}[0]'")
             if not isinstance(nxt, dict):
                 raise ModelFileError(f"{source}: override {key!r}: {part!r} is not a table")
             node = nxt
@@ -117,6 +136,9 @@ def _check_number(value, spec, where):
             if isinstance(value, list) and ranged:     # a list of numbers with a range
                 raise ModelFileError(f"{where}: expected numbers, got {v!r} in {value!r}")
             continue
+        ranged = spec.positive or spec.nonnegative or spec.minimum is not None
+        if ranged and not math.isfinite(v):
+            raise ModelFileError(f"{where}: must be a finite number, got {v!r}")
         if spec.positive and not v > 0:
             raise ModelFileError(f"{where}: must be > 0, got {v!r}")
         if spec.nonnegative and not v >= 0:

@@ -102,10 +102,22 @@ class SymbolicSystem(ct.NonlinearIOSystem):
 
     # -- python-control callbacks -------------------------------------------------
     def _updfcn(self, t, x, u, params=None):
+        self._check_sizes(x, u)
         return np.asarray(self._f(x, u)).reshape(-1)
 
     def _outfcn(self, t, x, u, params=None):
+        self._check_sizes(x, u)
         return np.asarray(self._h(x, u)).reshape(-1)
+
+    def _check_sizes(self, x, u):
+        # a wrong size would otherwise surface as CasADi's own RuntimeError
+        if np.size(x) != self._f.size1_in(0):
+            raise ShapeError(f"x must have {self._f.size1_in(0)} entries (the state of "
+                             f"{self.name!r}), got shape {np.shape(x)}")
+        if np.size(u) != self._f.size1_in(1) and not (np.size(u) == 0 and
+                                                      self._f.size1_in(1) == 0):
+            raise ShapeError(f"u must have {self._f.size1_in(1)} entries (the inputs of "
+                             f"{self.name!r}), got shape {np.shape(u)}")
 
     # -- symbolic access ------------------------------------------------------------
     @property

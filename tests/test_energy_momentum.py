@@ -171,7 +171,10 @@ def test_simulate_hook_with_feedback_input():
     gain = -0.2
     fb = sailctrl.simulate(plant, 0.1, dt=1e-3, x0=x0, u=lambda t, y: [gain * y[3]])
     assert fb.success
-    assert np.allclose(fb.u[:, 0], gain * fb.y[:, 3])          # zero-order hold of u(t, y)
+    # zero-order hold of u(t, y); the last sample repeats the held input (as the reduced
+    # models' and the sail's runs record it)
+    assert np.allclose(fb.u[:-1, 0], gain * fb.y[:-1, 3])
+    assert fb.u[-1, 0] == fb.u[-2, 0]
     assert not np.allclose(fb.y[-1], free.y[-1])
 
 

@@ -410,9 +410,11 @@ def test_python_control_tools_accept_rom(rods5_lyap):
 
 
 def test_numeric_system_rejected():
-    """Projection needs CasADi expressions: a plain NonlinearIOSystem is refused."""
-    plain = ct.nlsys(lambda t, x, u, params: -x + u, lambda t, x, u, params: x,
-                     states=2, inputs=2, outputs=2)
+    """Projection needs CasADi expressions: a NonlinearIOSystem whose functions do not take
+    symbols (math.tanh calls float() on its argument) is refused."""
+    import math
+    plain = ct.nlsys(lambda t, x, u, params: [-math.tanh(x[0]) + u[0], -x[1] + u[1]],
+                     lambda t, x, u, params: x, states=2, inputs=2, outputs=2)
     with pytest.raises(sailctrl.NotSymbolicError, match="sys must be"):
         sailctrl.galerkin_projection(plain, np.eye(2)[:, :1])
     with pytest.raises(sailctrl.NotSymbolicError):

@@ -77,6 +77,16 @@ def test_api_example_loads(tmp_path):
     ("mass = [0.1, 0.1, 0.1]", "mass = [0.1, 0.1]", "nodes.mass: must have one entry per node (3)"),
     ("nodes = [0]", "nodes = [3]", "constraint[0].nodes: node index 3 out of range 0..2"),
     ("dim = 3", "dim = 4", "dim: must be one of [2, 3], got 4"),
+    ('direction = [1.0, 0.0, 0.0]               # a force, N', 'direction = [0.0, 0.0, 0.0]',
+     "input[0].direction: must be nonzero"),
+    ('quantity = "position"\ndirection = [1.0, 0.0, 0.0]',
+     'quantity = "position"\ndirection = [0.0, 0.0, 0.0]', "output[0].direction: must be nonzero"),
+    ("EA = 1.0e3", "EA = inf", "element[0].EA: must be a finite number, got inf"),
+    ("E = 3.5e9", "E = nan", "element[1].E: must be a finite number, got nan"),
+    ("mass = [0.1, 0.1, 0.1]", "mass = [0.1, inf, 0.1]", "nodes.mass: must be a finite number"),
+    ("EA = 1.0e3", "EA = 1.0e3\nrest_length = inf", "element[0].rest_length: must be a finite"),
+    ("mass = [0.1, 0.1, 0.1]", 'mass = [0.1, 0.1, 0.1]\nlabels = ["a", "b", "a"]',
+     "nodes.labels: must be distinct (they name the states), repeated: ['a']"),
 ])
 def test_bad_values_name_the_key(tmp_path, old, new, message):
     text = API_EXAMPLE.replace("direction = [1.0, 0.0, 0.0]\n[[output]]",
@@ -216,3 +226,116 @@ def test_feplant_pickles():
     assert np.array_equal(plant.dynamics(0, x, [0.1]), clone.dynamics(0, x, [0.1]))
     assert clone.model_file == plant.model_file
     assert np.allclose(clone.free_response(x, 0.01, 1e-3), plant.free_response(x, 0.01, 1e-3))
+
+
+POINT_MASS = """
+kind = "structure"
+dim = 2
+[nodes]
+position = [[0.0, 0.0]]
+mass = [2.0]
+[[input]]
+name = "fx"
+node = 0
+direction = [1.0, 0.0]
+[[output]]
+name = "x"
+node = 0
+quantity = "position"
+direction = [1.0, 0.0]
+"""
+
+
+def test_free_motion_is_not_taken_for_divergence(tmp_path):
+    """A single free node pushed by a constant force, x = F t^2 / (2 m) (1 m after 2 s,
+    far beyond 1000x the one-node structure's size), and a bar drifting 100x its length:
+    both runs complete (the divergence test is about the mass centre)."""
+    plant = sailctrl.load_model(write(tmp_path, POINT_MASS))
+    r = sailctrl.simulate(plant, 2.0, dt=0.01, u=[1.0])
+    assert r.success, r.message
+    np.testing.assert_allclose(r.y[:, 0], r.t ** 2 / 4.0, atol=1e-12)
+    bar = POINT_MASS.replace("[[0.0, 0.0]]", "[[0.0, 0.0], [0.01, 0.0]]").replace(
+        "mass = [2.0]", "mass = [1.0, 1.0]\n[[element]]\ntype = \"truss\"\nnodes = [[0, 1]]\nEA = 1.0")
+    plant = sailctrl.load_model(write(tmp_path, bar, "bar.toml"))
+    x0 = plant.state_from(plant.positions(plant.x_eq), np.tile([1.0, 0.0], (2, 1)))
+    r = sailctrl.simulate(plant, 1.0, dt=0.1, x0=x0)
+    assert r.success, r.message
+    np.testing.assert_allclose(plant.positions(r.x[-1]), [[1.0, 0.0], [1.01, 0.0]], atol=1e-12)
+
+
+def test_feedback_input_is_called_once_per_sample_and_recorded_as_applied(tmp_path):
+    """A stateful u(t, y): one call per step, ``result.u`` the inputs applied (the last
+    sample repeats the held one), and the trajectory that of those inputs (a point mass
+    under piecewise-constant forces, exact)."""
+    plant = sailctrl.load_model(write(tmp_path, POINT_MASS))
+    calls = []
+
+    def counter(t, y):
+        calls.append(t)
+        return [float(len(calls))]
+
+    r = sailctrl.simulate(plant, 0.05, dt=0.01, u=counter)
+    assert len(calls) == 5
+    np.testing.assert_array_equal(r.u[:, 0], [1, 2, 3, 4, 5, 5])
+    x = v = 0.0
+    xs = [0.0]
+    for F in r.u[:-1, 0]:
+        x, v = x + v * 0.01 + 0.5 * F / 2.0 * 0.01 ** 2, v + F / 2.0 * 0.01
+        xs.append(x)
+    np.testing.assert_allclose(r.y[:, 0], xs, atol=1e-15)
+    with pytest.raises(sailctrl.errors.ShapeError, match=r"u\(t, y\) must return 1 finite"):
+        sailctrl.simulate(plant, 0.05, dt=0.01, u=lambda t, y: [1.0, 2.0])
+
+
+def test_structure_without_inputs_has_none(tmp_path):
+    text = POINT_MASS.split("[[input]]")[0] + "[[output]]" + POINT_MASS.split("[[output]]")[1]
+    plant = sailctrl.load_model(write(tmp_path, text))
+    assert plant.ninputs == 0 and plant.input_labels == []
+    A, B, C, D = plant.linearize_matrices()
+    assert B.shape == (4, 0) and D.shape == (1, 0)
+    r = sailctrl.simulate(plant, 0.1, dt=0.01)
+    assert r.success and r.u.shape == (11, 0)
+    with pytest.raises(sailctrl.errors.ParameterError, match="has no inputs"):
+        sailctrl.empirical_gramians(plant, t_final=0.1, dt=0.01, executor="serial",
+                                    progress=False)
+
+
+@pytest.mark.parametrize("fixed", [False, True])
+def test_prestressed_structure_rests_at_its_static_equilibrium(tmp_path, fixed):
+    """A bar of rest length 0.5 between nodes 1 apart: x_eq has them 0.5 apart (free: about
+    their mass centre, 0.25 / 0.75; node 0 fixed: node 1 at 0.5) and no force there."""
+    text = POINT_MASS.replace("[[0.0, 0.0]]", "[[0.0, 0.0], [1.0, 0.0]]").replace(
+        "mass = [2.0]", "mass = [1.0, 1.0]\n[[element]]\ntype = \"truss\"\nnodes = [[0, 1]]\n"
+        "EA = 1.0\nrest_length = 0.5" + ("\n[[constraint]]\ntype = \"fixed\"\nnodes = [0]"
+                                          if fixed else ""))
+    plant = sailctrl.load_model(write(tmp_path, text))
+    X = plant.positions(plant.x_eq)
+    np.testing.assert_allclose(X[:, 0], [0.0, 0.5] if fixed else [0.25, 0.75], atol=1e-6)
+    assert np.linalg.norm(X[1] - X[0]) == pytest.approx(0.5, abs=1e-10)
+    assert np.max(np.abs(plant.dynamics(0, plant.x_eq, plant.u_eq))) < 1e-9
+
+
+def test_overrides_index_arrays_of_tables(tmp_path):
+    """``element[0].EA`` overrides the first element's stiffness (the bar's axial frequency
+    sqrt(EA / (L m_red)) with it), and bad indices name the array's length."""
+    text = POINT_MASS.replace("[[0.0, 0.0]]", "[[0.0, 0.0], [1.0, 0.0]]").replace(
+        "mass = [2.0]", "mass = [1.0, 1.0]\n[[element]]\ntype = \"truss\"\nnodes = [[0, 1]]\n"
+        "EA = 1.0")
+    p = write(tmp_path, text)
+    for EA in (1.0, 9.0):
+        plant = sailctrl.load_model(p, **{"element[0].EA": EA})
+        A = plant.linearize_matrices()[0]
+        w = np.sqrt(np.max(-np.linalg.eigvals(A[4:, :4]).real))
+        assert w == pytest.approx(np.sqrt(EA / 1.0 / 0.5), rel=1e-12)
+    with pytest.raises(ModelFileError, match=r"'element' has 1 entries \(indices 0..0\), got \[2\]"):
+        sailctrl.load_model(p, **{"element[2].EA": 2.0})
+    with pytest.raises(ModelFileError, match="is an array of tables; index it"):
+        sailctrl.load_model(p, **{"element.EA": 2.0})
+
+
+def test_dynamics_names_a_wrong_size(tmp_path):
+    plant = sailctrl.load_model(write(tmp_path, POINT_MASS))
+    with pytest.raises(sailctrl.errors.ShapeError, match=r"u must have 1 entries"):
+        plant.dynamics(0, np.zeros(4), [1.0, 2.0])
+    with pytest.raises(sailctrl.errors.ShapeError, match=r"x must have 4 entries"):
+        plant.output(0, np.zeros(3), [1.0])

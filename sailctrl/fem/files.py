@@ -55,7 +55,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import ModelFileError, ParameterError
+from ..errors import ConvergenceError, EquilibriumWarning, ModelFileError, ParameterError
 from ..modelfile import validate
 from .membrane import MembraneGroup
 from .rigid import RigidBody, rigid_cluster
@@ -126,6 +126,10 @@ def check_spec(cfg, source="<structure>"):
     labels = cfg["nodes"]["labels"]
     if labels is not None and (len(labels) != N or not all(isinstance(s, str) for s in labels)):
         raise _err(source, "nodes.labels", f"must be {N} strings, got {labels!r}")
+    if labels is not None and len(set(labels)) != len(labels):
+        dup = sorted({v for v in labels if labels.count(v) > 1})
+        raise _err(source, "nodes.labels", f"must be distinct (they name the states), "
+                   f"repeated: {dup}")
     out = {"X": X, "N": N, "elements": [], "constraints": [], "rigid": []}
     for k, el in enumerate(cfg["element"]):
         key = f"element[{k}]"
@@ -211,12 +215,18 @@ def check_spec(cfg, source="<structure>"):
             if not inp["node"] < ntotal:
                 raise _err(source, f"{key}.node", f"node index {inp['node']} out of range "
                            f"0..{ntotal - 1}")
-            _vector(inp["direction"], dim, f"{key}.direction", source)
+            d = _vector(inp["direction"], dim, f"{key}.direction", source)
+            if not np.linalg.norm(d) > 0:
+                raise _err(source, f"{key}.direction", f"must be nonzero (force = u * "
+                           f"direction), got {inp['direction']!r}")
     for k, o in enumerate(cfg["output"]):
         if not o["node"] < ntotal:
             raise _err(source, f"output[{k}].node", f"node index {o['node']} out of range "
                        f"0..{ntotal - 1}")
-        _vector(o["direction"], dim, f"output[{k}].direction", source)
+        d = _vector(o["direction"], dim, f"output[{k}].direction", source)
+        if not np.linalg.norm(d) > 0:
+            raise _err(source, f"output[{k}].direction", f"must be nonzero (y = direction . "
+                       f"x), got {o['direction']!r}")
     allnames = [i["name"] for i in cfg["input"]]
     if len(set(allnames)) != len(allnames):
         raise _err(source, "input", f"duplicate input names {allnames}")
@@ -344,7 +354,28 @@ def build(config, source=""):
     s = structure_from_spec(config, source or "<structure>")
     sim = config["simulation"]
     return FEPlant(s, name=config["name"], dt_hint=sim["dt"], meta={"config": config},
-                   spec=config, integrator_options={"tol": sim["tol"], "max_step": integration_step(sim)})
+                   spec=config, integrator_options={"tol": sim["tol"], "max_step": integration_step(sim)},
+                   x_eq=_rest_state(s, source or "<structure>"))
+
+
+def _rest_state(s, source):
+    """The structure's equilibrium at rest: its reference positions, unless prestressed
+    elements (``rest_length``) leave forces there; then the static equilibrium
+    (:func:`~sailctrl.fem.statics.static_equilibrium`), or the reference with an
+    :class:`~sailctrl.errors.EquilibriumWarning` when none is found."""
+    import warnings
+    from .statics import equilibrium_residual, static_equilibrium
+    res, scale = equilibrium_residual(s, s.q_ref)
+    if res <= 1e-10 * scale:
+        return None
+    try:
+        q = static_equilibrium(s)
+    except ConvergenceError as exc:
+        warnings.warn(f"{source}: the reference configuration is not an equilibrium (max |f| = "
+                      f"{res:.3g} N: prestressed elements) and none was found ({exc}); x_eq is "
+                      f"the reference configuration", EquilibriumWarning, stacklevel=3)
+        return None
+    return np.concatenate([q, np.zeros(s.ndof)])
 
 
 def validate_structure(data, source="<structure>"):

@@ -58,7 +58,7 @@ class FEPlant(SymbolicSystem):
         self.integrator_options = dict(integrator_options or {})
         n, m = 2 * s.ndof, s.ninputs
         x = ca.MX.sym("x", n)
-        u = ca.MX.sym("u", max(m, 1) if m == 0 else m)
+        u = ca.MX.sym("u", m)
         q, v = x[:s.ndof], x[s.ndof:]
         f = s.casadi_internal_force(q, v)
         fext = s.casadi_external_force(q, u) if m else 0
@@ -70,7 +70,7 @@ class FEPlant(SymbolicSystem):
         lab = s.node_labels
         states = [f"{lab[i]}_{a}" for i in range(s.nnodes) for a in axes] + \
                  [f"{lab[i]}_v{a}" for i in range(s.nnodes) for a in axes]
-        inputs = [i.name for i in s.inputs] if m else ["none"]
+        inputs = [i.name for i in s.inputs]
         outputs = [o.name for o in s.outputs]
         xe = np.concatenate([s.q_ref, np.zeros(s.ndof)]) if x_eq is None else x_eq
         super().__init__(x, u, xdot, y, states=states, inputs=inputs, outputs=outputs, name=name,
@@ -92,6 +92,12 @@ class FEPlant(SymbolicSystem):
         V = np.zeros_like(P) if velocities is None else np.asarray(velocities, dtype=float)
         if V.shape != P.shape:
             raise ShapeError(f"velocities must have shape ({s.nnodes}, {s.dim}), got {V.shape}")
+        for name, A in (("positions", P), ("velocities", V)):
+            bad = np.argwhere(~np.isfinite(A))
+            if bad.size:
+                i, d = bad[0]
+                raise ShapeError(f"{name} must be finite, got {A[i, d]!r} at node {int(i)} "
+                                 f"({s.node_labels[i]}), component {int(d)}")
         return np.concatenate([P.reshape(-1), V.reshape(-1)])
 
     def _x(self, x):
@@ -188,10 +194,19 @@ class FEPlant(SymbolicSystem):
         x0 = check_vector(x0, self.nstates, "x0")
         s = self.structure
         C, y0 = self._C, self._y0
+        applied = []                      # the callable's inputs, one per sample, as applied
         if s.ninputs == 0:
             uarg = None
         elif callable(u):
-            uarg = lambda t, x: u(t, C @ x + y0)  # noqa: E731
+            m = self.ninputs
+
+            def uarg(t, x):
+                uk = np.asarray(u(t, C @ x + y0), dtype=float).reshape(-1)
+                if uk.shape != (m,) or not np.all(np.isfinite(uk)):
+                    raise ShapeError(f"u(t, y) must return {m} finite values, got {uk!r} at "
+                                     f"t = {t:g} s")
+                applied.append(uk)
+                return uk
         else:
             uarg = self.u_eq if u is None else check_vector(u, self.ninputs, "u")
         res = self.integrator.integrate(x0, t_final, dt, u=uarg, raise_errors=False,
@@ -202,8 +217,10 @@ class FEPlant(SymbolicSystem):
         if s.ninputs == 0:
             U = np.zeros((last, self.ninputs))
         elif callable(u):
-            U = np.array([np.asarray(u(tk, C @ xk + y0), dtype=float).reshape(-1)
-                          for tk, xk in zip(t, X)]).reshape(last, -1)
+            # each sample's applied input (zero-order hold); the last sample, whose input no
+            # step used, repeats the one before it - u is not called again
+            U = np.array(applied[:last] + applied[-1:] * (last - len(applied[:last])),
+                         dtype=float).reshape(last, -1)
         else:
             U = np.tile(uarg, (last, 1))
         Y = X @ C.T + y0 if len(s.outputs) else np.zeros((last, 0))

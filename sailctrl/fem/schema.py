@@ -73,7 +73,9 @@ ELEMENT = {
     "EA": Field(float, default=None, positive=True, doc="axial stiffness, N (truss, cable)"),
     "damping": Field(float, default=None, nonnegative=True,
                      doc="axial damping, N s/m (truss, cable); retardation time, s (membrane: "
-                         "Kelvin-Voigt S_d = damping x D_taut E_dot, zero while slack)"),
+                         "Kelvin-Voigt S_d = damping x diag(D_taut) E_dot - the taut plane-stress "
+                         "moduli's diagonal E / (1 - nu^2) x (1, 1, (1 - nu) / 2) - "
+                         "zero while slack)"),
     "rest_length": Field((float, list), default=None, positive=True,
                          doc="rest length(s), m; default the initial distance"),
     "mass_per_length": Field(float, default=None, nonnegative=True, doc="kg/m (truss, cable)"),
@@ -107,7 +109,8 @@ RIGID = {
 INPUT = {
     "name": Field(str, doc="input label"),
     "node": Field(int, default=None, minimum=0, doc="node of a force input"),
-    "direction": Field(list, default=None, doc="force direction (dim-vector); force = u * direction"),
+    "direction": Field(list, default=None, doc="force direction (dim-vector, nonzero; not "
+                       "normalized: force = u * direction)"),
     "rigid": Field(str, default=None, doc="rigid body of a torque input"),
     "axis": Field(list, default=None, doc="torque axis, body frame (3-D; 2-D: about z)"),
 }
@@ -116,7 +119,8 @@ OUTPUT = {
     "node": Field(int, minimum=0, doc="node index"),
     "quantity": Field(str, default="position", choices=("position", "displacement", "velocity"),
                       doc="y = direction . (x | x - X | v) of the node"),
-    "direction": Field(list, doc="dim-vector"),
+    "direction": Field(list, doc="dim-vector, nonzero; not normalized (y scales with its "
+                       "length)"),
 }
 
 SCHEMA = {

@@ -87,8 +87,8 @@ class Structure:
         bad = np.nonzero(~(m > 0))[0]
         if bad.size:
             raise ShapeError(f"node {int(bad[0])} ({self.node_labels[bad[0]]}) has total mass "
-                             f"{m[bad[0]]!r}; every node needs a positive mass (give it in "
-                             f"nodes.mass or through an element density)")
+                             f"{float(m[bad[0]])!r}; every node needs a positive mass (give it "
+                             f"in nodes.mass or through an element density)")
         self.node_mass = m
         self.mass = np.repeat(m, self.dim)           # diagonal of M, per dof
         self.q_ref = X.reshape(-1).copy()

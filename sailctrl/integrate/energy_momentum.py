@@ -126,8 +126,12 @@ class EnergyMomentumIntegrator:
     max_cuts : int
         Maximum number of successive step halvings on a Newton failure.
     divergence : float
-        A trajectory whose positions leave ``divergence`` times the
-        structure's size from the reference raises TrajectoryDivergedError.
+        A trajectory on which a node gets farther from the structure's mass
+        centre than ``divergence`` times the structure's size (or its
+        reference distance, if larger) raises TrajectoryDivergedError.
+        Measured about the mass centre, so that free motion - a drift, a
+        rigid rotation, a single node pushed by its input - is not taken for
+        divergence.
     max_step : float, optional
         Largest integration step (s); a sample interval ``dt`` longer than
         this is covered by ``ceil(dt / max_step)`` equal sub-steps.
@@ -175,6 +179,13 @@ class EnergyMomentumIntegrator:
         self.stats = {"newton": 0, "cuts": 0, "gonzalez": 0, "switches": 0}
         #: length of the input vector ``u`` (subclasses may add inputs of their own)
         self.ninputs = structure.ninputs
+
+    def _spread(self, q):
+        """Largest distance of a node from the structure's mass centre at positions ``q``."""
+        s = self.s
+        P = np.asarray(q, float).reshape(s.nnodes, s.dim)
+        c = s.node_mass @ P / s.node_mass.sum()
+        return float(np.sqrt(np.max(np.sum((P - c) ** 2, axis=1))))
 
     # -- one step ---------------------------------------------------------------------------
     def _residual(self, q0, v0, q1, h, u, caches):
@@ -408,7 +419,7 @@ class EnergyMomentumIntegrator:
         acc = None
         stats0 = dict(self.stats)
         status, message = "success", f"{nsteps} samples of {dt:g} s"
-        bound = self.divergence * self.L
+        bound = self.divergence * max(self.L, self._spread(s.q_ref))
         nsub = self.substeps(dt)
         hs = dt / nsub
         for k in range(nsteps):
@@ -430,12 +441,13 @@ class EnergyMomentumIntegrator:
                     raise TrajectoryDivergedError(
                         f"{run + ': ' if run else ''}state became non-finite at t = {t[k + 1]:.6g} s",
                         run=run, time=float(t[k + 1]))
-                dev = float(np.max(np.abs(q - s.q_ref)))
+                dev = self._spread(q)
                 if dev > bound:
                     raise TrajectoryDivergedError(
                         f"{run + ': ' if run else ''}trajectory diverged at t = {t[k + 1]:.6g} s: "
-                        f"a node moved {dev:.3g} m from its reference, more than {bound:.3g} m "
-                        f"({self.divergence:g} x the structure size)", run=run, time=float(t[k + 1]))
+                        f"a node is {dev:.3g} m from the structure's mass centre, more than "
+                        f"{bound:.3g} m ({self.divergence:g} x the structure size)", run=run,
+                        time=float(t[k + 1]))
             except (ConvergenceError, TrajectoryDivergedError) as exc:
                 if raise_errors:
                     if isinstance(exc, ConvergenceError) and run:

@@ -1,0 +1,74 @@
+"""Static equilibrium of a finite-element structure at rest (no input).
+
+A structure file's reference configuration is its equilibrium unless elements are
+prestressed (a ``rest_length`` shorter or longer than the nodes' distance); then
+:func:`static_equilibrium` finds the positions where the internal and penalty forces
+vanish, by Newton's method on the strain energy (a minimum: a backtracking line search on
+it, and a small Levenberg shift for the rigid-body and slack-cable directions, so a free
+structure keeps its place and orientation to first order).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from ..errors import ConvergenceError
+
+__all__ = ["static_equilibrium", "equilibrium_residual"]
+
+
+def equilibrium_residual(structure, q):
+    """``max |f_int(q)|`` (elastic + penalty forces at rest, N) and the force scale it is
+    judged against: the reference tangent's largest diagonal entry times the structure's size
+    (N)."""
+    f = structure.internal_force(q)
+    K = structure.tangent(structure.q_ref)
+    L = max(float(np.max(np.ptp(structure.X, axis=0))), 1e-12)
+    scale = max(float(np.max(np.abs(K.diagonal()), initial=0.0)) * L, 1e-300)
+    return float(np.max(np.abs(f), initial=0.0)), scale
+
+
+def static_equilibrium(structure, q0=None, *, rtol=1e-10, max_iter=100):
+    """Positions ``q`` (flat, ``ndof``) where ``f_int(q) = 0``, from ``q0`` (default the
+    reference positions).
+
+    Converged when ``max |f_int| <= rtol * scale`` (:func:`equilibrium_residual`).  Raises
+    :class:`~sailctrl.errors.ConvergenceError` (saying how far it got) otherwise.
+    """
+    s = structure
+    q = np.array(s.q_ref if q0 is None else q0, dtype=float).reshape(-1)
+    res, scale = equilibrium_residual(s, q)
+    tol = rtol * scale
+    n = s.ndof
+    energy = s.strain_energy(q)
+    for it in range(max_iter):
+        f = s.internal_force(q)
+        res = float(np.max(np.abs(f), initial=0.0))
+        if res <= tol:
+            return q
+        K = s.tangent(q)
+        shift = 1e-10 * max(float(np.max(np.abs(K.diagonal()))), 1e-300)
+        for _ in range(8):                    # a larger shift where the matrix is singular
+            try:
+                dq = -spla.spsolve((K + shift * sp.identity(n, format="csc")).tocsc(), f)
+                if np.all(np.isfinite(dq)):
+                    break
+            except RuntimeError:
+                pass
+            shift *= 100.0
+        else:
+            break
+        t, slope = 1.0, float(f @ dq)
+        if slope >= 0:                        # not a descent direction: steepest descent
+            dq, slope = -f / max(float(np.max(np.abs(K.diagonal()))), 1e-300), -float(f @ f)
+        while t > 1e-10:
+            e1 = s.strain_energy(q + t * dq)
+            if e1 <= energy + 1e-4 * t * slope:
+                break
+            t *= 0.5
+        q = q + t * dq
+        energy = s.strain_energy(q)
+    raise ConvergenceError(f"static equilibrium: Newton stopped after {it + 1} iterations "
+                           f"with max |f| = {res:.3g} N (tolerance {tol:.3g} N)")
