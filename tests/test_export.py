@@ -190,6 +190,23 @@ def test_c_export_matches_python(rods5_rom, tmp_path):
 
 
 @needs_gcc
+def test_c_check_counts_a_nan_as_a_mismatch(rods5_rom, tmp_path):
+    """A generated C that returns NaN for an output the Python model has finite is reported
+    as an infinite difference (max() of Python floats would drop the NaN)."""
+    export_c(rods5_rom, tmp_path / "c")
+    src = (tmp_path / "c" / "rom.c").read_text()
+    import re
+    # the y output's first assignment: res[1][0]=...;
+    m = re.search(r"if \(res\[1\]!=0\) res\[1\]\[0\]=([^;]+);", src)
+    assert m, "generated C layout changed"
+    (tmp_path / "c" / "rom.c").write_text(src.replace(m.group(0), "if (res[1]!=0) "
+                                                      "res[1][0]=0.0/0.0;", 1))
+    err, details = check_c(tmp_path / "c", npoints=2, return_details=True)
+    assert err == float("inf") and details["errors"]["y"] == float("inf")
+    assert details["errors"]["xdot"] <= 1e-12
+
+
+@needs_gcc
 def test_c_export_mx_system(tmp_path):
     rom = sailctrl.galerkin_projection(mx_system(), np.eye(4)[:, :3])
     export_c(rom, tmp_path, prefix="mxrom")

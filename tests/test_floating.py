@@ -95,8 +95,17 @@ def test_save_load_and_c_export(setup, tmp_path):
     np.testing.assert_array_equal(back.dynamics(0.0, z, u), small.dynamics(0.0, z, u))
     np.testing.assert_array_equal(back.reduce_state(x0), z)
     np.testing.assert_array_equal(back.angular_momentum(z), small.angular_momentum(z))
-    export_c(small, tmp_path / "c")
+    man = export_c(small, tmp_path / "c")
     assert check_c(tmp_path / "c", small) <= 1e-12
+    # the manifest's equilibrium is the hub's (unit quaternion, equilibrium spin), the test
+    # point its finite values there, x_eq the full equilibrium state
+    np.testing.assert_array_equal(man["equilibrium"]["z_eq"], small.z_eq)
+    assert man["equilibrium"]["z_eq"][:4] == [1.0, 0.0, 0.0, 0.0]
+    assert len(man["equilibrium"]["x_eq"]) == plant.nstates
+    np.testing.assert_allclose(man["equilibrium"]["x_eq"], small.reconstruct(small.z_eq))
+    assert all(v is not None for v in man["test_point"]["y"])
+    np.testing.assert_allclose(man["test_point"]["y"], small.output(0.0, small.z_eq, small.u_eq))
+    assert man["units"]["inputs"]["tx"] == "N m" and man["units"]["outputs"]["wz"] == "rad/s"
 
 
 def test_implicit_midpoint_default_is_second_order_and_keeps_momentum(setup):
