@@ -113,21 +113,34 @@ def _cmd_reduce_hub(args, plant):
           f"held-out plots, {out / 'summary.json'}; full-order runs cached in {out / 'runs'}")
 
 
+def _positive(args, *names):
+    """Refuse a given option that is not a positive finite number (before any work)."""
+    for name in names:
+        v = getattr(args, name.replace("-", "_"))
+        for x in (v if isinstance(v, list) else [v]):
+            if x is not None and not (math.isfinite(x) and x > 0):
+                raise SystemExit(f"sailctrl {args.command}: --{name} must be a positive "
+                                 f"finite number, got {x:g}")
+
+
 def _cmd_reduce(args):
     from .models import load_model
     from .pipeline import reduce_job
     from .reduction.hub_job import is_hub_plant
     if args.order is not None and args.tol is not None:
         raise SystemExit("sailctrl reduce: give --order or --tol, not both")
-    if args.truth_dt is not None and not (math.isfinite(args.truth_dt) and args.truth_dt > 0):
-        raise SystemExit(f"sailctrl reduce: --truth-dt must be a positive step in s, got "
-                         f"{args.truth_dt}")
+    _positive(args, "truth-dt", "tol", "t-final", "dt", "magnitudes", "held-out-t-final")
     plant = load_model(args.model, **_overrides(args.set))
     if is_hub_plant(plant):
         return _cmd_reduce_hub(args, plant)
-    if args.truth_dt is not None:
-        raise SystemExit(f"sailctrl reduce: --truth-dt is for hub-frame models (a spinning "
-                         f"finite-element sail); {args.model} is not one")
+    hub_only = [opt for opt, given in (("--truth-dt", args.truth_dt is not None),
+                                       ("--method", args.method != "balanced"),
+                                       ("--held-out-t-final", args.held_out_t_final is not None),
+                                       ("--ecsw", args.ecsw)) if given]
+    if hub_only:
+        raise SystemExit(f"sailctrl reduce: {', '.join(hub_only)} "
+                         f"{'is' if len(hub_only) == 1 else 'are'} for hub-frame models (a "
+                         f"spinning finite-element sail); {args.model} is not one")
     summary = reduce_job(args.model, args.out, order=args.order, tol=args.tol,
                          overrides=_overrides(args.set), progress=not args.quiet,
                          magnitudes=args.magnitudes, t_final=args.t_final, dt=args.dt)
@@ -149,9 +162,9 @@ def _cmd_simulate(args):
     from .models import load_model
     from .simulation import simulate
     plant = load_model(args.model, **_overrides(args.set))
-    res = simulate(plant, args.t_final, dt=args.dt, progress=not args.quiet)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out.mkdir(parents=True, exist_ok=True)            # --out was checked before the run
+    res = simulate(plant, args.t_final, dt=args.dt, progress=not args.quiet)
     np.savez(out / "simulation.npz", t=res.t, x=res.x, y=res.y, u=res.u,
              state_labels=res.state_labels, output_labels=res.output_labels,
              input_labels=res.input_labels)
@@ -183,6 +196,7 @@ def _cmd_export(args):
 
 def _cmd_run(args):
     from .run_job import run_job
+    _positive(args, "t-held-out")
     rep = run_job(args.out, mesh_n=args.mesh_n, order=args.order, t_held_out=args.t_held_out,
                   check_c_code=args.check_c, progress=not args.quiet, executor=_executor(args),
                   mpc_t_final=args.mpc_t_final, repoint_t_final=args.repoint_t_final,
@@ -303,13 +317,68 @@ def build_parser():
     return p
 
 
+def _out_problem(out):
+    """Why ``--out`` cannot be the output directory (None if it can): checked before any
+    work, without creating anything."""
+    import os
+    p = Path(out)
+    if p.exists():
+        if not p.is_dir():
+            return "exists and is not a directory"
+        return None if os.access(p, os.W_OK | os.X_OK) else "is not writable"
+    parent = p.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        return f"{str(parent)!r} is a file, not a directory"
+    if not os.access(parent, os.W_OK | os.X_OK):
+        return f"cannot be created: {str(parent)!r} is not writable"
+    return None
+
+
+def _remove_if_empty(out):
+    """Remove ``out`` and the empty directories under it when the refused command left
+    nothing in them (``out`` did not exist before)."""
+    p = Path(out)
+    if not p.is_dir():
+        return
+    for d in sorted((q for q in p.rglob("*") if q.is_dir()), key=lambda q: -len(q.parts)):
+        if not any(d.iterdir()):
+            d.rmdir()
+    if not any(p.iterdir()):
+        p.rmdir()
+
+
 def main(argv=None):
     """Entry point of the ``sailctrl`` script."""
     args = build_parser().parse_args(argv)
+    out = getattr(args, "out", None)
+    problem = _out_problem(out) if out else None
+    if problem:
+        print(f"sailctrl {args.command}: error: --out {str(out)!r} {problem}", file=sys.stderr)
+        return 2
+    # the outermost directory of --out that this command would create (removed again if a
+    # refusal leaves it empty)
+    created = None
+    if out and not Path(out).exists():
+        created = Path(out)
+        while not created.parent.exists():
+            created = created.parent
     try:
         args.func(args)
     except SailctrlError as exc:
         print(f"sailctrl {args.command}: error: {exc}", file=sys.stderr)
+        if created is not None:
+            _remove_if_empty(created)
+        return 2
+    except SystemExit as exc:
+        if not isinstance(exc.code, str):
+            raise
+        msg = exc.code.split(": ", 1)[1] if exc.code.startswith("sailctrl") and ": " in \
+            exc.code else exc.code
+        print(f"sailctrl {args.command}: error: {msg}", file=sys.stderr)
+        if created is not None:
+            _remove_if_empty(created)
         return 2
     return 0
 

@@ -71,11 +71,12 @@ class TableList:
     default: list = field(default_factory=list)
 
 
-def read_toml(path):
-    """Read a TOML file; errors name the file and the TOML problem."""
+def read_toml(path, what="model file"):
+    """Read a TOML file; errors name the file (``what``: "model file", "controller file")
+    and the TOML problem."""
     path = Path(path)
     if not path.is_file():
-        raise ModelFileError(f"model file {str(path)!r} does not exist")
+        raise ModelFileError(f"{what} {str(path)!r} does not exist")
     try:
         with open(path, "rb") as fh:
             return tomllib.load(fh)

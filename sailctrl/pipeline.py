@@ -200,8 +200,10 @@ def reduce_job(model, out, *, order=None, tol=None, overrides=None, progress=Tru
     config, path = load_config(model, **(overrides or {}))
     plant = load_model(model, **(overrides or {}))
     red = config.get("reduction", {})
-    opts = dict(t_final=t_final or red.get("t_final", 400.0), dt=dt or red.get("dt", 0.05),
-                magnitudes=magnitudes or red.get("magnitudes", [0.4]),
+    # None means the model file's value; a given 0 is an error of the gramians' (not the default)
+    opts = dict(t_final=red.get("t_final", 400.0) if t_final is None else t_final,
+                dt=red.get("dt", 0.05) if dt is None else dt,
+                magnitudes=red.get("magnitudes", [0.4]) if magnitudes is None else magnitudes,
                 rotations=red.get("rotations", "pm"))
     if order is None and tol is None:
         order = red.get("order", 2)

@@ -60,6 +60,32 @@ def test_cli_reports_bad_input(tmp_path, capsys):
     assert "rods.mas" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("args,message", [
+    (["reduce", "rods5", "--order", "2", "--out", "{f}"], "--out '{f}' exists and is not a directory"),
+    (["reduce", "rods5", "--order", "2", "--out", "{f}/sub"], "is a file, not a directory"),
+    (["simulate", "rods5", "--t-final", "1", "--out", "{f}"], "exists and is not a directory"),
+    (["reduce", "rods5", "--tol", "-1", "--out", "{d}"], "--tol must be a positive finite number, got -1"),
+    (["reduce", "rods5", "--order", "2", "--dt", "0", "--out", "{d}"], "--dt must be a positive"),
+    (["reduce", "rods5", "--order", "2", "--method", "pod", "--out", "{d}"],
+     "--method is for hub-frame models"),
+    (["reduce", "rods5", "--order", "2", "--set", "rodsmass", "--out", "{d}"],
+     "--set expects KEY=VALUE, got 'rodsmass'"),
+    (["reduce", "rods5", "--order", "0", "--out", "{d}"], "order must be between 1 and 10"),
+    (["design", "nonexist", "--out", "{d}"], "controller file 'nonexist' does not exist"),
+    (["run", "--t-held-out", "-1", "--out", "{d}"], "--t-held-out must be a positive"),
+])
+def test_cli_refuses_before_work_and_leaves_nothing(tmp_path, capsys, args, message):
+    """Every refusal: status 2, one 'sailctrl CMD: error:' line naming the option and value,
+    checked before any run, and no --out directory left behind."""
+    f, d = tmp_path / "afile", tmp_path / "new" / "out"
+    f.write_text("x")
+    args = [a.format(f=f, d=d) for a in args]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert f"sailctrl {args[0]}: error:" in err and message.format(f=f) in err, err
+    assert not (tmp_path / "new").exists()
+
+
 def test_python_m_sailctrl_help():
     out = subprocess.run([sys.executable, "-m", "sailctrl", "--help"], capture_output=True,
                          text=True, check=True).stdout

@@ -55,13 +55,14 @@ and ``closed_loop.png``.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import ModelFileError, ParameterError
+from ..errors import ModelFileError, ParameterError, SailctrlError
 from ..modelfile import Field, apply_overrides, read_toml, validate
 from .closed_loop import Actuators, Sensors, run_closed_loop, spin_axis_of
 
@@ -72,10 +73,13 @@ KINDS = ("nutation_rate", "nutation_lqr", "attitude_mpc", "attitude_nmpc")
 
 
 def _axis(v):
-    if not (isinstance(v, list) and len(v) == 3 and all(isinstance(c, (int, float)) for c in v)):
+    if not (isinstance(v, list) and len(v) == 3 and all(
+            isinstance(c, (int, float)) and not isinstance(c, bool) for c in v)):
         return f"must be a list of 3 numbers, got {v!r}"
+    if not np.all(np.isfinite(np.asarray(v, float))):
+        return f"must be finite, got {v!r}"
     if not np.linalg.norm(np.asarray(v, float)) > 0:
-        return "must be a non-zero vector"
+        return f"must be a non-zero vector, got {v!r}"
     return None
 
 
@@ -212,6 +216,21 @@ CONTROLLER_SCHEMA = {
 }
 
 
+@contextlib.contextmanager
+def _naming(cfg, key, value):
+    """Re-raise a library error met while acting on a controller file's ``key`` with the file
+    and the key in front of its message (the same error class)."""
+    try:
+        yield
+    except SailctrlError as exc:
+        msg = f"{cfg['_source']}: {key} = {value!r}: {exc}"
+        try:
+            new = type(exc)(msg)
+        except TypeError:                    # a class with a richer constructor
+            new = ModelFileError(msg)
+        raise new from None
+
+
 def load_controller(path, **overrides):
     """Read, override (dotted keys) and validate a controller file; return the config dict."""
     path = Path(path)
@@ -219,7 +238,7 @@ def load_controller(path, **overrides):
         from ..models import _data_dir
         cand = _data_dir("controllers") / f"{path}.toml"
         path = cand if cand.is_file() else path
-    data = apply_overrides(read_toml(path), overrides, source=str(path))
+    data = apply_overrides(read_toml(path, what="controller file"), overrides, source=str(path))
     cfg = validate(data, CONTROLLER_SCHEMA, source=str(path))
     if cfg["kind"] in ("attitude_mpc", "attitude_nmpc") and cfg["bounds"]["target_axis"] is None:
         raise ModelFileError(f"{path}: bounds.target_axis: missing required key for kind "
@@ -413,12 +432,14 @@ def design_job(controller_file, out, *, overrides=None, progress=False):
     from ..models import load_model
     cfg = load_controller(controller_file, **(overrides or {}))
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    plant = load_model(cfg["plant"]["model"], **cfg["plant"]["overrides"])
+    with _naming(cfg, "plant.model", cfg["plant"]["model"]):
+        plant = load_model(cfg["plant"]["model"], **cfg["plant"]["overrides"])
     t0 = time.perf_counter()
-    design_model = resolve_design_model(cfg, plant)
-    controller = build_controller(cfg, design_model)
+    with _naming(cfg, "design.model", cfg["design"]["model"]):
+        design_model = resolve_design_model(cfg, plant)
+        controller = build_controller(cfg, design_model)
     t_design = time.perf_counter() - t0
+    out.mkdir(parents=True, exist_ok=True)
     b, s = cfg["bounds"], cfg["sensors"]
     pointing = cfg["kind"] in ("attitude_mpc", "attitude_nmpc")
     t1 = time.perf_counter()
