@@ -158,4 +158,6 @@ def load_model(name, **overrides):
     _, build = _KINDS[config["kind"]]
     plant = build(config, str(path))
     plant.model_file = str(path)
+    #: the dotted overrides it was loaded with (recorded by reduced models and exports)
+    plant.model_overrides = dict(overrides)
     return plant

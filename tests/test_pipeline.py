@@ -199,3 +199,17 @@ def test_frequency_error_is_the_phase_drift_of_a_long_nrmse():
         assert nrmse(y, ref) == pytest.approx(phi / (2 * np.sqrt(6)), rel=0.02)
     short = oscillation_mismatch(t[:80], y[:80], ref[:80], window=50.0)
     assert np.isnan(short["frequency_error"]) and np.isnan(short["period_ref"])
+
+
+def test_overrides_are_recorded_through_reduce_and_export(tmp_path):
+    """A model built with --set is not the file's model: the saved ROM and the export's
+    manifest name the overrides beside the file."""
+    rom_dir = tmp_path / "rom"
+    assert main(["reduce", "rods5", "--order", "2", "--set", "rods.mass=2.0", "--out",
+                 str(rom_dir), "--quiet"]) == 0
+    rom = sailctrl.load_rom(rom_dir)
+    assert rom.meta["model_overrides"] == {"rods.mass": 2.0}
+    assert main(["export", str(rom_dir), "--out", str(tmp_path / "c"), "--no-check"]) == 0
+    man = json.loads((tmp_path / "c" / "manifest.json").read_text())
+    assert man["model_file"].endswith("rods5.toml")
+    assert man["model_overrides"] == {"rods.mass": 2.0}

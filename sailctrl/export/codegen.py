@@ -205,7 +205,10 @@ def export_c(rom, out_dir, prefix="rom"):
             "x = x_eq + V z, z = W^T (x - x_eq) (V, W in rom_arrays.npz)"),
         "sha256_V": sha256_array(rom.V), "sha256_W": sha256_array(rom.W),
         "array_hash_convention": "sha256 of float64 little-endian C-order bytes",
-        "model_file": rom.model_file, "method": rom.method, "error_bound": rom.error_bound,
+        "model_file": rom.model_file,
+        "model_overrides": dict(getattr(rom, "model_overrides", None)
+                                or meta.get("model_overrides") or {}),
+        "method": rom.method, "error_bound": rom.error_bound,
         "hsv": None if rom.hsv is None else rom.hsv.tolist(),
         "casadi_version": ca.__version__,
         "compile": f"gcc -O2 -o {prefix}_test main.c {prefix}.c -lm",

@@ -180,6 +180,7 @@ class FloatingFrameModel(SymbolicSystem):
         self.method = method
         self.notes = []
         self.model_file = getattr(plant, "model_file", None)
+        self.model_overrides = dict(getattr(plant, "model_overrides", None) or {})
         self.full_state_labels = list(plant.state_labels)
         self.V = Phi
         self.W = (np.asarray(plant.structure.mass)[:, None] * Phi) @ np.linalg.inv(Mee)
@@ -248,6 +249,7 @@ class FloatingFrameModel(SymbolicSystem):
                 "output_labels": list(self.output_labels),
                 "full_state_labels": self.full_state_labels, "error_bound": None,
                 "dt_hint": self.dt_hint, "notes": list(self.notes), "model_file": self.model_file,
+                "model_overrides": getattr(self, "model_overrides", {}),
                 "meta": {"residual_eq": self.residual_eq, "k": self.k},
                 "h_body": self._p_om.serialize(), "kinetic": self._T.serialize(),
                 "mass": self._mass.serialize() if self._mass is not None else None}
@@ -298,6 +300,7 @@ class FloatingFrameModel(SymbolicSystem):
         obj.hsv, obj.error_bound = arrays.get("hsv"), None
         obj.method = info.get("method") or "hub_frame"
         obj.notes, obj.model_file = list(info.get("notes", [])), info.get("model_file")
+        obj.model_overrides = dict(info.get("model_overrides") or {})
         obj.full_state_labels = info.get("full_state_labels")
         obj.residual_eq = info.get("meta", {}).get("residual_eq", 0.0)
         obj.hyper = None

@@ -121,6 +121,8 @@ def petrov_galerkin_projection(sys, V, W, x_eq=None, u_eq=None, *, method="petro
     units = _units(sys)
     if units:
         info["units"] = units
+    if getattr(sys, "model_overrides", None):
+        info["model_overrides"] = dict(sys.model_overrides)
     info.update(meta or {})
     return ReducedModel(
         z, u, zdot, y, V=V, W=W, x_eq=x_eq, u_eq=u_eq, hsv=hsv, error_bound=error_bound,
