@@ -114,8 +114,7 @@ class SymbolicSystem(ct.NonlinearIOSystem):
         if np.size(x) != self._f.size1_in(0):
             raise ShapeError(f"x must have {self._f.size1_in(0)} entries (the state of "
                              f"{self.name!r}), got shape {np.shape(x)}")
-        if np.size(u) != self._f.size1_in(1) and not (np.size(u) == 0 and
-                                                      self._f.size1_in(1) == 0):
+        if np.size(u) != self._f.size1_in(1):
             raise ShapeError(f"u must have {self._f.size1_in(1)} entries (the inputs of "
                              f"{self.name!r}), got shape {np.shape(u)}")
 
