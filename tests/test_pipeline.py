@@ -213,3 +213,20 @@ def test_overrides_are_recorded_through_reduce_and_export(tmp_path):
     man = json.loads((tmp_path / "c" / "manifest.json").read_text())
     assert man["model_file"].endswith("rods5.toml")
     assert man["model_overrides"] == {"rods.mass": 2.0}
+
+
+def test_reduce_into_an_export_directory_removes_the_stale_export(tmp_path):
+    """A new model saved where a C export of another one lies: the old C, binaries and
+    manifest go (with a warning), so the directory holds one consistent model; re-exporting
+    the same model keeps its files."""
+    d = tmp_path / "x"
+    assert main(["reduce", "rods5", "--order", "2", "--out", str(d), "--quiet"]) == 0
+    assert main(["export", str(d), "--out", str(d)]) == 0
+    assert (d / "manifest.json").is_file() and (d / "rom_test").is_file()
+    with pytest.warns(UserWarning, match="held a C export of another model"):
+        assert main(["reduce", "rods5", "--order", "3", "--out", str(d), "--quiet"]) == 0
+    for name in ("manifest.json", "rom.c", "rom.h", "main.c", "rom_test", "librom.so"):
+        assert not (d / name).exists(), name
+    assert sailctrl.load_rom(d).nstates == 3
+    assert main(["export", str(d), "--out", str(d)]) == 0      # same model: nothing removed
+    assert json.loads((d / "manifest.json").read_text())["signature"]["inputs"]["x"] == 3

@@ -144,7 +144,32 @@ def save_rom(rom, path):
     files = {name: {"sha256": sha256_file(d / name), "bytes": (d / name).stat().st_size}
              for name in ROM_FILES}
     _atomic_write(d / MANIFEST, lambda tmp: Path(tmp).write_bytes(_manifest_bytes(files)))
+    _remove_stale_export(d, info["sha256_V"], info["sha256_W"])
     return d
+
+
+def _remove_stale_export(d, sha_v, sha_w):
+    """A C export of *another* model in ``d`` (its ``manifest.json`` names other bases) no
+    longer matches the model just saved there: remove the files that export wrote (those its
+    manifest lists, its binaries, the manifest), with a warning naming them."""
+    import warnings
+    mpath = d / "manifest.json"
+    try:
+        man = json.loads(mpath.read_text())
+    except (OSError, ValueError):
+        return
+    if not isinstance(man, dict) or man.get("format") != "sailctrl-c-export":
+        return
+    if man.get("sha256_V") == sha_v and man.get("sha256_W") == sha_w:
+        return
+    prefix = str(man.get("function", "rom"))
+    listed = [v for k, v in (man.get("files") or {}).items() if k != "rom" and isinstance(v, str)]
+    names = [n for n in [*listed, f"{prefix}_test", f"lib{prefix}.so", "manifest.json"]
+             if "/" not in n and (d / n).is_file()]
+    for n in names:
+        (d / n).unlink()
+    warnings.warn(f"{str(d)!r} held a C export of another model (its bases' hashes differ from "
+                  f"the model saved now); removed its files {names}", UserWarning, stacklevel=3)
 
 
 def _read_manifest(d):
@@ -270,7 +295,9 @@ def load_rom(path):
         try:
             return cls.from_saved(fun, info, arrays)
         except Exception as exc:  # noqa: BLE001
-            raise RomFileError(f"{str(d)!r}: inconsistent saved hub-frame model ({exc})") from None
+            raise RomFileError(f"{str(d)!r}: inconsistent saved hub-frame model: "
+                               f"{ARRAYS_FILE} / {META_FILE} / {FUNCTION_FILE} do not fit "
+                               f"together ({exc})") from None
     if arrays["V"].ndim != 2 or arrays["V"].shape[1] != fun.size1_in(0):
         raise RomFileError(f"{str(d / ARRAYS_FILE)!r}: V has shape {arrays['V'].shape}, "
                            f"the function has {fun.size1_in(0)} states")
@@ -278,5 +305,6 @@ def load_rom(path):
     try:
         _init_from_function(rom, fun, info, arrays)
     except Exception as exc:  # noqa: BLE001
-        raise RomFileError(f"{str(d)!r}: inconsistent saved model ({exc})") from None
+        raise RomFileError(f"{str(d)!r}: inconsistent saved model: {ARRAYS_FILE} / "
+                           f"{META_FILE} / {FUNCTION_FILE} do not fit together ({exc})") from None
     return rom
