@@ -9,11 +9,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 
-from .errors import SailctrlError
+from .errors import SailctrlError, finite_number
 
 __all__ = ["main"]
 
@@ -118,9 +117,8 @@ def _positive(args, *names):
     for name in names:
         v = getattr(args, name.replace("-", "_"))
         for x in (v if isinstance(v, list) else [v]):
-            if x is not None and not (math.isfinite(x) and x > 0):
-                raise SystemExit(f"sailctrl {args.command}: --{name} must be a positive "
-                                 f"finite number, got {x:g}")
+            if x is not None:
+                finite_number(f"--{name}", x, minimum=0, strict=True)
 
 
 def _cmd_reduce(args):
@@ -317,6 +315,17 @@ def build_parser():
     return p
 
 
+def _outermost_missing(out):
+    """The outermost directory of ``out`` that does not exist yet (None if ``out`` exists):
+    what the command would create."""
+    p = Path(out)
+    if p.exists():
+        return None
+    while not p.parent.exists():
+        p = p.parent
+    return p
+
+
 def _out_problem(out):
     """Why ``--out`` cannot be the output directory (None if it can): checked before any
     work, without creating anything."""
@@ -326,9 +335,7 @@ def _out_problem(out):
         if not p.is_dir():
             return "exists and is not a directory"
         return None if os.access(p, os.W_OK | os.X_OK) else "is not writable"
-    parent = p.parent
-    while not parent.exists():
-        parent = parent.parent
+    parent = _outermost_missing(p).parent
     if not parent.is_dir():
         return f"{str(parent)!r} is a file, not a directory"
     if not os.access(parent, os.W_OK | os.X_OK):
@@ -357,25 +364,15 @@ def main(argv=None):
     if problem:
         print(f"sailctrl {args.command}: error: --out {str(out)!r} {problem}", file=sys.stderr)
         return 2
-    # the outermost directory of --out that this command would create (removed again if a
-    # refusal leaves it empty)
-    created = None
-    if out and not Path(out).exists():
-        created = Path(out)
-        while not created.parent.exists():
-            created = created.parent
+    created = _outermost_missing(out) if out else None   # removed again if left empty
     try:
         args.func(args)
-    except SailctrlError as exc:
-        print(f"sailctrl {args.command}: error: {exc}", file=sys.stderr)
-        if created is not None:
-            _remove_if_empty(created)
-        return 2
-    except SystemExit as exc:
-        if not isinstance(exc.code, str):
+    except (SailctrlError, SystemExit) as exc:
+        if isinstance(exc, SystemExit) and not isinstance(exc.code, str):
             raise
-        msg = exc.code.split(": ", 1)[1] if exc.code.startswith("sailctrl") and ": " in \
-            exc.code else exc.code
+        msg = str(exc) if isinstance(exc, SailctrlError) else exc.code
+        if isinstance(exc, SystemExit) and msg.startswith("sailctrl") and ": " in msg:
+            msg = msg.split(": ", 1)[1]        # the command's own prefix, said once below
         print(f"sailctrl {args.command}: error: {msg}", file=sys.stderr)
         if created is not None:
             _remove_if_empty(created)

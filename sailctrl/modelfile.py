@@ -128,16 +128,15 @@ def _suggest(key, known):
 
 def _check_number(value, spec, where):
     items = value if isinstance(value, list) else [value]
+    ranged = spec.positive or spec.nonnegative or spec.minimum is not None
     for v in items:
         if isinstance(v, list):
             _check_number(v, spec, where)
             continue
         if not isinstance(v, (int, float)) or isinstance(v, bool):
-            ranged = spec.positive or spec.nonnegative or spec.minimum is not None
             if isinstance(value, list) and ranged:     # a list of numbers with a range
                 raise ModelFileError(f"{where}: expected numbers, got {v!r} in {value!r}")
             continue
-        ranged = spec.positive or spec.nonnegative or spec.minimum is not None
         if ranged and not math.isfinite(v):
             raise ModelFileError(f"{where}: must be a finite number, got {v!r}")
         if spec.positive and not v > 0:

@@ -276,8 +276,8 @@ def test_sailctrl_reduce_command_on_the_sail(tmp_path):
 def test_sailctrl_reduce_names_a_bad_truth_step(tmp_path):
     """--truth-dt: a step that is not positive, or a model that is not a spinning sail, is
     refused with the option named, before anything runs or is written."""
-    for model, dt, says in (("ikaros", "-0.25", "--truth-dt must be a positive finite number"),
-                            ("ikaros", "nan", "--truth-dt must be a positive finite number"),
+    for model, dt, says in (("ikaros", "-0.25", "--truth-dt must be a positive number"),
+                            ("ikaros", "nan", "--truth-dt must be a positive number"),
                             ("ikaros", "0.5", "must be finer than the plant's own step (0.5 s)"),
                             ("rods5", "0.1", "--truth-dt is for hub-frame models")):
         out = tmp_path / f"{model}{dt}"

@@ -64,7 +64,7 @@ def test_cli_reports_bad_input(tmp_path, capsys):
     (["reduce", "rods5", "--order", "2", "--out", "{f}"], "--out '{f}' exists and is not a directory"),
     (["reduce", "rods5", "--order", "2", "--out", "{f}/sub"], "is a file, not a directory"),
     (["simulate", "rods5", "--t-final", "1", "--out", "{f}"], "exists and is not a directory"),
-    (["reduce", "rods5", "--tol", "-1", "--out", "{d}"], "--tol must be a positive finite number, got -1"),
+    (["reduce", "rods5", "--tol", "-1", "--out", "{d}"], "--tol must be a positive number, got -1.0"),
     (["reduce", "rods5", "--order", "2", "--dt", "0", "--out", "{d}"], "--dt must be a positive"),
     (["reduce", "rods5", "--order", "2", "--method", "pod", "--out", "{d}"],
      "--method is for hub-frame models"),

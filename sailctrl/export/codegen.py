@@ -38,11 +38,11 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ParameterError, RomFileError, SailctrlError
-from .files import load_rom, save_rom, sha256_array, sha256_file
+from ..systems import operating_point
+from .files import EXPORT_FORMAT, EXPORT_MANIFEST, load_rom, save_rom, sha256_array, sha256_file
 
 __all__ = ["export_c", "check_c", "CompileError", "jacobian_function"]
 
-EXPORT_MANIFEST = "manifest.json"
 JAC_OUTPUTS = ("dxdot_dx", "dxdot_du", "dy_dx", "dy_du")
 
 
@@ -171,7 +171,7 @@ def export_c(rom, out_dir, prefix="rom"):
     cg.add(f)
     cg.add(jac)
     cg.generate(str(d) + "/")
-    z0, u_eq = _operating_point(rom)
+    z0, u_eq = operating_point(rom)
     main = (_MAIN_C.replace("@P@", prefix).replace("@K@", str(rom.nstates))
             .replace("@M@", str(rom.ninputs))
             .replace("@ZEQ@", ", ".join(repr(float(v)) for v in z0) or "0")
@@ -183,7 +183,7 @@ def export_c(rom, out_dir, prefix="rom"):
     frame = hasattr(rom, "rho_eq")          # hub- / film-frame models: x is not x_eq + V z
     x_full_eq = np.asarray(rom.reconstruct(z0), float).reshape(-1) if frame else rom.x_eq
     manifest = {
-        "format": "sailctrl-c-export", "version": 1,
+        "format": EXPORT_FORMAT, "version": 1,
         "function": prefix, "jacobian_function": prefix + "_jac",
         "signature": {"inputs": {"x": rom.nstates, "u": rom.ninputs},
                       "outputs": {"xdot": rom.nstates, "y": rom.noutputs},
@@ -194,7 +194,7 @@ def export_c(rom, out_dir, prefix="rom"):
                       "layout": "dense, matrices column-major"},
         "states": list(rom.state_labels), "inputs": list(rom.input_labels),
         "outputs": list(rom.output_labels), "full_states": list(rom.full_state_labels),
-        "units": meta.get("units") or _units(rom),
+        "units": meta.get("units") or _label_units(rom),
         "equilibrium": {"x_eq": _json_list(x_full_eq), "u_eq": u_eq.tolist(),
                         "z_eq": z0.tolist()},
         "reconstruction": (
@@ -223,14 +223,6 @@ def export_c(rom, out_dir, prefix="rom"):
     return manifest
 
 
-def _operating_point(rom):
-    """``(z_eq, u_eq)`` of a reduced model: zeros for a projection, the hub's equilibrium
-    attitude and spin for a frame model."""
-    from ..systems import operating_point
-    z, u = operating_point(rom)
-    return np.asarray(z, float).reshape(-1), np.asarray(u, float).reshape(-1)
-
-
 def _json_list(v):
     """A float vector for strict JSON: non-finite entries become null."""
     return [float(a) if np.isfinite(a) else None for a in np.asarray(v, float).reshape(-1)]
@@ -242,7 +234,7 @@ _SAIL_UNITS = {"tx": "N m", "ty": "N m", "tz": "N m", "q0": "1", "q1": "1", "q2"
                "strain_energy": "J"}
 
 
-def _units(rom):
+def _label_units(rom):
     """Units of the inputs and outputs the labels name (``tip*_w``: m; sail torques, rates,
     quaternion, nutation, strain energy as api.md), or None when none is known."""
     def unit(label):
@@ -345,7 +337,7 @@ def check_c(out_dir, rom=None, npoints=5, scale=0.1, seed=0, return_details=Fals
 
     f_ref, jac_ref = _functions(rom, prefix)
     rng = np.random.default_rng(seed)
-    z_eq, u_eq = _operating_point(rom)
+    z_eq, u_eq = operating_point(rom)
     points = [(z_eq, u_eq)]
     points += [(z_eq + scale * rng.standard_normal(rom.nstates),
                 u_eq + scale * rng.standard_normal(rom.ninputs)) for _ in range(npoints)]

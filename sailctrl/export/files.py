@@ -148,23 +148,28 @@ def save_rom(rom, path):
     return d
 
 
+#: the C export's manifest (:func:`sailctrl.export.codegen.export_c`) and its format name
+EXPORT_MANIFEST = "manifest.json"
+EXPORT_FORMAT = "sailctrl-c-export"
+
+
 def _remove_stale_export(d, sha_v, sha_w):
     """A C export of *another* model in ``d`` (its ``manifest.json`` names other bases) no
     longer matches the model just saved there: remove the files that export wrote (those its
     manifest lists, its binaries, the manifest), with a warning naming them."""
     import warnings
-    mpath = d / "manifest.json"
+    mpath = d / EXPORT_MANIFEST
     try:
         man = json.loads(mpath.read_text())
     except (OSError, ValueError):
         return
-    if not isinstance(man, dict) or man.get("format") != "sailctrl-c-export":
+    if not isinstance(man, dict) or man.get("format") != EXPORT_FORMAT:
         return
     if man.get("sha256_V") == sha_v and man.get("sha256_W") == sha_w:
         return
     prefix = str(man.get("function", "rom"))
     listed = [v for k, v in (man.get("files") or {}).items() if k != "rom" and isinstance(v, str)]
-    names = [n for n in [*listed, f"{prefix}_test", f"lib{prefix}.so", "manifest.json"]
+    names = [n for n in [*listed, f"{prefix}_test", f"lib{prefix}.so", EXPORT_MANIFEST]
              if "/" not in n and (d / n).is_file()]
     for n in names:
         (d / n).unlink()

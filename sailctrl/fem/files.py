@@ -364,12 +364,15 @@ def _rest_state(s, source):
     (:func:`~sailctrl.fem.statics.static_equilibrium`), or the reference with an
     :class:`~sailctrl.errors.EquilibriumWarning` when none is found."""
     import warnings
-    from .statics import equilibrium_residual, static_equilibrium
-    res, scale = equilibrium_residual(s, s.q_ref)
+    from .statics import force_scale, static_equilibrium
+    res = float(np.max(np.abs(s.internal_force(s.q_ref)), initial=0.0))
+    if res == 0.0:                            # no prestress (the tangent is not needed)
+        return None
+    scale = force_scale(s)
     if res <= 1e-10 * scale:
         return None
     try:
-        q = static_equilibrium(s)
+        q = static_equilibrium(s, scale=scale)
     except ConvergenceError as exc:
         warnings.warn(f"{source}: the reference configuration is not an equilibrium (max |f| = "
                       f"{res:.3g} N: prestressed elements) and none was found ({exc}); x_eq is "

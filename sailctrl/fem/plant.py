@@ -219,8 +219,9 @@ class FEPlant(SymbolicSystem):
         elif callable(u):
             # each sample's applied input (zero-order hold); the last sample, whose input no
             # step used, repeats the one before it - u is not called again
-            U = np.array(applied[:last] + applied[-1:] * (last - len(applied[:last])),
-                         dtype=float).reshape(last, -1)
+            U = np.array(applied[:last], dtype=float).reshape(-1, self.ninputs)
+            if len(U) < last:
+                U = np.vstack([U, U[-1:]])
         else:
             U = np.tile(uarg, (last, 1))
         Y = X @ C.T + y0 if len(s.outputs) else np.zeros((last, 0))

@@ -16,31 +16,28 @@ import scipy.sparse.linalg as spla
 
 from ..errors import ConvergenceError
 
-__all__ = ["static_equilibrium", "equilibrium_residual"]
+__all__ = ["static_equilibrium", "force_scale"]
 
 
-def equilibrium_residual(structure, q):
-    """``max |f_int(q)|`` (elastic + penalty forces at rest, N) and the force scale it is
-    judged against: the reference tangent's largest diagonal entry times the structure's size
-    (N)."""
-    f = structure.internal_force(q)
+def force_scale(structure):
+    """The force (N) an equilibrium residual is judged against: the reference tangent's
+    largest diagonal entry times the structure's size."""
     K = structure.tangent(structure.q_ref)
     L = max(float(np.max(np.ptp(structure.X, axis=0))), 1e-12)
-    scale = max(float(np.max(np.abs(K.diagonal()), initial=0.0)) * L, 1e-300)
-    return float(np.max(np.abs(f), initial=0.0)), scale
+    return max(float(np.max(np.abs(K.diagonal()), initial=0.0)) * L, 1e-300)
 
 
-def static_equilibrium(structure, q0=None, *, rtol=1e-10, max_iter=100):
+def static_equilibrium(structure, q0=None, *, rtol=1e-10, max_iter=100, scale=None):
     """Positions ``q`` (flat, ``ndof``) where ``f_int(q) = 0``, from ``q0`` (default the
     reference positions).
 
-    Converged when ``max |f_int| <= rtol * scale`` (:func:`equilibrium_residual`).  Raises
-    :class:`~sailctrl.errors.ConvergenceError` (saying how far it got) otherwise.
+    Converged when ``max |f_int| <= rtol * scale`` (``scale``: default
+    :func:`force_scale`).  Raises :class:`~sailctrl.errors.ConvergenceError` (saying how far
+    it got) otherwise.
     """
     s = structure
     q = np.array(s.q_ref if q0 is None else q0, dtype=float).reshape(-1)
-    res, scale = equilibrium_residual(s, q)
-    tol = rtol * scale
+    tol = rtol * (force_scale(s) if scale is None else scale)
     n = s.ndof
     energy = s.strain_energy(q)
     for it in range(max_iter):
@@ -49,7 +46,8 @@ def static_equilibrium(structure, q0=None, *, rtol=1e-10, max_iter=100):
         if res <= tol:
             return q
         K = s.tangent(q)
-        shift = 1e-10 * max(float(np.max(np.abs(K.diagonal()))), 1e-300)
+        kmax = max(float(np.max(np.abs(K.diagonal()))), 1e-300)
+        shift = 1e-10 * kmax
         for _ in range(8):                    # a larger shift where the matrix is singular
             try:
                 dq = -spla.spsolve((K + shift * sp.identity(n, format="csc")).tocsc(), f)
@@ -62,7 +60,7 @@ def static_equilibrium(structure, q0=None, *, rtol=1e-10, max_iter=100):
             break
         t, slope = 1.0, float(f @ dq)
         if slope >= 0:                        # not a descent direction: steepest descent
-            dq, slope = -f / max(float(np.max(np.abs(K.diagonal()))), 1e-300), -float(f @ f)
+            dq, slope = -f / kmax, -float(f @ f)
         while t > 1e-10:
             e1 = s.strain_energy(q + t * dq)
             if e1 <= energy + 1e-4 * t * slope:
