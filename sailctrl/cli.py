@@ -173,10 +173,11 @@ def _cmd_simulate(args):
         {"model": str(getattr(plant, "model_file", args.model)), "t_final": args.t_final,
          "status": res.status, "message": res.message, "info": res.info}, indent=2,
         default=_jsonable))
+    written = [out / "simulation.npz", out / "outputs.png", out / "summary.json"]
     if hasattr(plant, "write_report"):
-        plant.write_report(res, out)
+        written += list(plant.write_report(res, out).values())
     print(f"simulated {args.t_final:g} s: status {res.status} ({res.message})")
-    print(f"wrote {out / 'simulation.npz'}, {out / 'outputs.png'}, {out / 'summary.json'}")
+    print("wrote " + ", ".join(str(p) for p in written))
 
 
 def _cmd_export(args):

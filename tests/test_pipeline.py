@@ -230,3 +230,16 @@ def test_reduce_into_an_export_directory_removes_the_stale_export(tmp_path):
     assert sailctrl.load_rom(d).nstates == 3
     assert main(["export", str(d), "--out", str(d)]) == 0      # same model: nothing removed
     assert json.loads((d / "manifest.json").read_text())["signature"]["inputs"]["x"] == 3
+
+
+@pytest.mark.parametrize("model", ["rods5", "ikaros"])
+def test_simulate_command_lists_every_file_it_writes(tmp_path, capsys, model):
+    """`sailctrl simulate` names each file it wrote, the sail's report products included."""
+    out = tmp_path / "sim"
+    assert main(["simulate", model, "--t-final", "2", "--out", str(out), "--quiet"]) == 0
+    line = [s for s in capsys.readouterr().out.splitlines() if s.startswith("wrote ")]
+    assert len(line) == 1
+    listed = sorted(line[0][len("wrote "):].split(", "))
+    assert listed == sorted(str(p) for p in out.iterdir())
+    if model == "ikaros":
+        assert len(listed) == 8 and str(out / "sail_summary.json") in listed

@@ -133,5 +133,4 @@ def write_report(plant, res, out):
     p = out / "sail_summary.json"
     p.write_text(json.dumps(summ, indent=2))
     paths["summary"] = p
-    print("sail products: " + ", ".join(str(v) for v in paths.values()))
     return paths
