@@ -348,8 +348,21 @@ def test_controller_file_errors_name_the_key(tmp_path):
         load_controller(CONTROLLERS / "attitude_mpc_rigid_craft.toml", **{"design.model": "reduced:x"})
     with pytest.raises(ModelFileError, match="mpc.qp_solver.*'qpoases'"):
         load_controller(CONTROLLERS / "attitude_mpc_rigid_craft.toml", **{"mpc.qp_solver": "qpoases"})
+    with pytest.raises(ModelFileError, match=r"run\.dt: .* 5000.0 s is longer than the run "
+                       r"\(run\.t_final = 400.0 s\)"):
+        load_controller(CONTROLLERS / "nutation_rate.toml", **{"run.dt": 5000.0})
     for f in CONTROLLERS.glob("*.toml"):
         load_controller(f)
+
+
+def test_design_job_names_the_key_of_an_initial_state_it_cannot_make(tmp_path):
+    """An initial nutation the plant refuses (>= 90 deg) is reported with the file and key,
+    before any output is written."""
+    with pytest.raises(ParameterError, match=r"nutation_rate\.toml: plant\.nutation_deg = "
+                       r"120\.0: nutation_deg must be in \[0, 90\)"):
+        design_job(CONTROLLERS / "nutation_rate.toml", tmp_path / "d",
+                   overrides={"plant.nutation_deg": 120.0})
+    assert not (tmp_path / "d").exists()
 
 
 def test_cli_design_reports_the_angular_momentum_it_points(tmp_path, capsys):

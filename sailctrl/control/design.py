@@ -243,6 +243,9 @@ def load_controller(path, **overrides):
     if cfg["kind"] in ("attitude_mpc", "attitude_nmpc") and cfg["bounds"]["target_axis"] is None:
         raise ModelFileError(f"{path}: bounds.target_axis: missing required key for kind "
                              f"{cfg['kind']!r}")
+    if cfg["run"]["dt"] > cfg["run"]["t_final"]:
+        raise ModelFileError(f"{path}: run.dt: the controller sample time {cfg['run']['dt']!r} s "
+                             f"is longer than the run (run.t_final = {cfg['run']['t_final']!r} s)")
     for lab, v in cfg["mpc"]["output_max"].items():
         if not isinstance(v, (int, float)) or isinstance(v, bool) or not v > 0:
             raise ModelFileError(f"{path}: mpc.output_max.{lab}: must be a number > 0, got {v!r}")
@@ -379,7 +382,7 @@ def build_controller(cfg, design_model, qp_settings=None):
 def _initial_state(plant, nutation_deg):
     if not hasattr(plant, "initial_state"):
         if nutation_deg:
-            raise ParameterError("plant.nutation_deg: the plant has no initial_state(nutation_deg)")
+            raise ParameterError("the plant has no initial_state(nutation_deg)")
         return None
     try:
         return plant.initial_state(nutation_deg=nutation_deg)
@@ -439,13 +442,15 @@ def design_job(controller_file, out, *, overrides=None, progress=False):
         design_model = resolve_design_model(cfg, plant)
         controller = build_controller(cfg, design_model)
     t_design = time.perf_counter() - t0
+    with _naming(cfg, "plant.nutation_deg", cfg["plant"]["nutation_deg"]):
+        x0 = _initial_state(plant, cfg["plant"]["nutation_deg"])
     out.mkdir(parents=True, exist_ok=True)
     b, s = cfg["bounds"], cfg["sensors"]
     pointing = cfg["kind"] in ("attitude_mpc", "attitude_nmpc")
     t1 = time.perf_counter()
     res = run_closed_loop(
         plant, controller, cfg["run"]["t_final"],
-        x0=_initial_state(plant, cfg["plant"]["nutation_deg"]),
+        x0=x0,
         sensors=Sensors(rate_noise=s["rate_noise"], attitude_noise=s["attitude_noise"],
                         delay=s["delay"], seed=s["seed"]),
         actuators=Actuators(torque_max=b["torque_max"]),
