@@ -99,13 +99,15 @@ def _cmd_reduce_hub(args, plant):
                   f"{step_txt(summary['held_out']['plant_step']['dt_s'])} s step against its "
                   f"{truth} s truth: NRMSE hub rates {r['rates']} ({r['rates_axes']}; "
                   f"within 2 % for {r['within_2pct']}), nutation {r['nutation']}, tips "
-                  f"{r['tips']}, frequency {r['frequency']}{r['note']}")
+                  f"{r['tips']}, frequency {r['frequency']}, amplitude at the end "
+                  f"{r['amplitude']}{r['note']}")
         for label, e in sc.items():
             if isinstance(e, dict) and label != "reference":
                 r = held_out_text(e)
                 print(f"  {name}, {label}: NRMSE hub rates {r['rates']} ({r['rates_axes']}; "
                       f"within 2 % for {r['within_2pct']}), nutation {r['nutation']}, tips "
-                      f"{r['tips']}, frequency {r['frequency']}, "
+                      f"{r['tips']}, frequency {r['frequency']}, amplitude at the end "
+                      f"{r['amplitude']}, "
                       f"cost ratio {r['cost']}{r['note']}; its own hub rates move "
                       f"{r['self']}")
     print(f"wrote the reduced model in {out} (sailctrl.load_rom('{out}')), {out / 'hankel_values.png'}, "

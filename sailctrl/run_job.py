@@ -191,19 +191,23 @@ def run_job(out, *, mesh_n=2, order=12, t_held_out=200.0, check_c_code=False, pr
              f"Reduced model: {rom.nstates} states ({red['saved']['order']} flexible, "
              f"{red['saved']['method']}), built in {t_red:.0f} s.", "",
              "| held-out scenario | model | NRMSE hub rates | rates within 2 % for | nutation | "
-             "tips | nutation frequency vs plant | cost ratio | its own rates at more substeps |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "tips | nutation frequency vs plant | nutation amplitude at the end vs plant | "
+             "cost ratio | its own rates at more substeps |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for name, sc in red["held_out"]["scenarios"].items():
         for label, e in sc.items():
             if isinstance(e, dict):
                 r = held_out_text(e)
                 lines.append(f"| {name} | {label} | {r['rates']}{r['note']} | "
                              f"{r['within_2pct']} | {r['nutation']} | {r['tips']} | "
-                             f"{r['frequency']} | {r['cost']} | "
+                             f"{r['frequency']} | {r['amplitude']} | {r['cost']} | "
                              f"{r['self']} |")
     lines.append("")
     lines.append("(nutation frequency: the model's mean frequency of the transverse hub rate against "
-                 "the plant's; \"-\" where the run holds fewer than three periods after 30 s.)")
+                 "the plant's; \"-\" where the run holds fewer than three periods after 30 s. "
+                 "Amplitude at the end: the model's peak-to-peak over the plant's in the last four "
+                 "periods, and the plant's own over its first four after 30 s; \"-\" for runs "
+                 "shorter than eight periods.)")
     ctext = ("generated in c/, not compiled (sailctrl run --check-c, or sailctrl export)"
              if c_err is None else f"max |C - Python| = {c_err:.2g}, {us:.1f} us per "
                                    "right-hand side")

@@ -152,6 +152,26 @@ def test_frequency_metrics_pick_the_swinging_rate_and_recover_the_error():
     assert fr["period_ref_s"] == pytest.approx(47.0, rel=1e-5)
     assert "+0.100 % (wy, period 47.0 s)" == held_out_text(
         {"nrmse_rates": 0.0, "nrmse_nutation": 0.0, "nrmse_tips": 0.0, "frequency": fr})["frequency"]
+    # the same envelope: the amplitude ratio at the end and the truth's own are 1, to the 1 s
+    # sampling of the peaks (1 - cos(w / 2) = 2.2e-3)
+    assert fr["amplitude_ratio_end"] == pytest.approx(1.0, abs=5e-3)
+    assert fr["decay_ref"] == pytest.approx(1.0, abs=5e-3)
+    # a truth that loses two thirds of its swing at 1000 s, a model that keeps it: 3x at the
+    # end (the same sinusoid scaled, exact), the truth's end against its start 1/3 (to the
+    # 1 s sampling of the 47 s period's peaks)
+    damped = ref.copy()
+    damped[t >= 1000.0, :2] /= 3.0
+    fd = _frequency_metrics(t, ref, damped)
+    assert fd["output"] == "wy"
+    assert fd["amplitude_ratio_end"] == pytest.approx(3.0, rel=1e-12)
+    assert fd["decay_ref"] == pytest.approx(1 / 3, rel=5e-3)
+    assert held_out_text({"nrmse_rates": 0.0, "nrmse_nutation": 0.0, "nrmse_tips": 0.0,
+                          "frequency": fd})["amplitude"] == "3.00x (truth 0.33x its start)"
+    # a run of fewer than eight periods after 30 s has a frequency but no end amplitude
+    fs = _frequency_metrics(t[:400], y[:400], ref[:400])
+    assert fs["amplitude_ratio_end"] is None and held_out_text(
+        {"nrmse_rates": 0.0, "nrmse_nutation": 0.0, "nrmse_tips": 0.0,
+         "frequency": fs})["amplitude"] == "-"
     bad = y.copy()
     bad[500:, 1] = np.nan
     assert _frequency_metrics(t, bad, ref) is None

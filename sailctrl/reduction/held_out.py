@@ -44,7 +44,9 @@ def held_out_text(e):
     rates' worst axis and, ``rates_axes``, each axis), the cost ratio ("-" unless both runs
     were complete), a note when a run ended early, the hub rates' self-check (``self``: the
     run against itself at more substeps, "-" without) and the nutation's frequency error
-    (``frequency``; "-" where the run holds fewer than three periods after 30 s)."""
+    (``frequency``; "-" where the run holds fewer than three periods after 30 s) and its
+    amplitude at the end against the truth's (``amplitude``; "-" where the run is shorter
+    than eight periods after 30 s)."""
     pct = lambda v: "-" if v is None else f"{100 * v:.1f} %"  # noqa: E731
     cost = e.get("cost_ratio")
     note = "" if e.get("complete", True) else \
@@ -66,6 +68,10 @@ def held_out_text(e):
             "frequency": "-" if not fr else
             f"{100 * fr['frequency_error']:+.3f} % ({fr['output']}, period "
             f"{fr['period_ref_s']:.1f} s)",
+            # the envelope at the run's end against the truth's: a model that keeps an
+            # oscillation the plant damps (amplitude-dependent dissipation) shows here
+            "amplitude": "-" if not fr or fr.get("amplitude_ratio_end") is None else
+            f"{fr['amplitude_ratio_end']:.2f}x (truth {fr['decay_ref']:.2f}x its start)",
             "within_2pct": "-" if hz is None else (
                 "whole run" if hz >= e.get("compared_until_s", np.inf) else
                 f"{hz:.0f} s" if hz > 100.0 else "< 100 s"),
@@ -290,12 +296,17 @@ def _held_out_metrics(t, y, y_ref, dt, full_len):
             "frequency": _frequency_metrics(t[:n], y[:n], y_ref[:n]) if n >= 10 else None}
 
 
-def _frequency_metrics(t, y, y_ref, t_start=30.0):
-    """The nutation's mean frequency against the reference's, on the transverse hub rate
-    (wx or wy) with the larger reference range, from ``t_start`` on (after the held-out
-    pulses): ``{"output", "period_ref_s", "frequency_error"}``
-    (:func:`sailctrl.pipeline.oscillation_mismatch`); None when fewer than three
-    oscillations are seen or an output is not finite."""
+def _frequency_metrics(t, y, y_ref, t_start=30.0, periods=4):
+    """The nutation's mean frequency and amplitude against the reference's, on the transverse
+    hub rate (wx or wy) with the larger reference range, from ``t_start`` on (after the
+    held-out pulses): ``{"output", "period_ref_s", "frequency_error", "amplitude_ratio_end",
+    "decay_ref"}`` (:func:`sailctrl.pipeline.oscillation_mismatch`).  ``amplitude_ratio_end``
+    is the model's peak-to-peak over the reference's in the run's last ``periods`` reference
+    periods (1: the envelope kept; > 1: the model keeps more of its oscillation - a damping it
+    lacks), ``decay_ref`` the reference's own peak-to-peak there over that of its first
+    ``periods`` periods after ``t_start`` (both None when the run holds fewer than
+    ``2 periods`` periods after ``t_start``).  None when fewer than three oscillations are
+    seen or an output is not finite."""
     from ..pipeline import oscillation_mismatch
     late = t >= t_start
     if np.count_nonzero(late) < 10 or not (np.all(np.isfinite(y[late, :2]))
@@ -306,5 +317,17 @@ def _frequency_metrics(t, y, y_ref, t_start=30.0):
                              t_start=t_start)
     if not np.isfinite(o["frequency_error"]):
         return None
-    return {"output": COMPARED[j], "period_ref_s": o["period_ref"],
-            "frequency_error": o["frequency_error"]}
+    out = {"output": COMPARED[j], "period_ref_s": o["period_ref"],
+           "frequency_error": o["frequency_error"], "amplitude_ratio_end": None,
+           "decay_ref": None}
+    w = periods * o["period_ref"]
+    ts, te = t[late][0], t[-1]
+    if te - ts >= 2 * w:
+        first, last = late & (t <= ts + w), t >= te - w
+        p_ref, p, p_ref0 = (float(np.ptp(v[m])) for v, m in ((y_ref[:, j], last),
+                                                             (y[:, j], last),
+                                                             (y_ref[:, j], first)))
+        if p_ref > 0 and p_ref0 > 0:
+            out["amplitude_ratio_end"] = p / p_ref
+            out["decay_ref"] = p_ref / p_ref0
+    return out
