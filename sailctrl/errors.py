@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 __all__ = [
     "SailctrlError",
     "ShapeError",
@@ -23,8 +25,11 @@ __all__ = [
     "NotSymbolicError",
     "ClosureWarning",
     "EquilibriumWarning",
+    "ControlWarning",
     "positive_int",
     "finite_number",
+    "direction",
+    "positive_per_axis",
 ]
 
 
@@ -90,6 +95,11 @@ class ClosureWarning(UserWarning):
     built without it and says why."""
 
 
+class ControlWarning(UserWarning):
+    """A closed-loop run met something it handled without stopping (e.g. a controller
+    command that was not finite, applied as zero): the run's metrics count it."""
+
+
 class EquilibriumWarning(UserWarning):
     """A structure's reference configuration is not an equilibrium and no static
     equilibrium was found: its ``x_eq`` is the reference configuration."""
@@ -124,3 +134,30 @@ def finite_number(name, value, *, minimum=None, strict=False):
                 f"a finite number {'>' if strict else '>='} {minimum:g}")
         raise ParameterError(f"{name} must be {what}, got {value!r}")
     return v
+
+
+def direction(name, value, n=3):
+    """``value`` as a unit ``n``-vector (float array) when it is ``n`` finite real numbers,
+    not all zero, else :class:`ParameterError` naming ``name``."""
+    try:
+        ok = not isinstance(value, (str, bytes)) and len(value) == n and not any(
+            isinstance(v, (bool, str)) for v in value)
+        a = [float(v) for v in value] if ok else []
+        ok = ok and all(math.isfinite(v) for v in a) and any(v != 0.0 for v in a)
+    except (TypeError, ValueError, OverflowError):
+        ok = False
+    if not ok:
+        raise ParameterError(f"{name} must be a nonzero direction of {n} finite numbers, "
+                             f"got {value!r}")
+    norm = math.sqrt(sum(v * v for v in a))
+    return np.array(a) / norm
+
+
+def positive_per_axis(name, value, n=3):
+    """``value`` (one number or ``n``) as a float array of shape ``(n,)`` when every entry is
+    a finite number > 0, else :class:`ParameterError` naming ``name``."""
+    seq = value if isinstance(value, (list, tuple)) or (
+        hasattr(value, "shape") and getattr(value, "ndim", 0) > 0) else [value] * n
+    if len(seq) != n:
+        raise ParameterError(f"{name} must be one number or {n}, got {value!r}")
+    return np.array([finite_number(name, v, minimum=0, strict=True) for v in seq])

@@ -231,7 +231,7 @@ def test_linear_mpc_points_the_angular_momentum(plant):
     with pytest.raises(ParameterError, match="q_alignment needs point = 'momentum'"):
         LinearMPC.design(plant, 2.0, horizon=5, target_axis=TARGET, torque_max=0.5,
                          q_alignment=10.0)
-    with pytest.raises(ParameterError, match="q_alignment must be >= 0, got -1"):
+    with pytest.raises(ParameterError, match="q_alignment must be a finite number >= 0, got -1"):
         LinearMPC.design(plant, 2.0, horizon=5, target_axis=TARGET, torque_max=0.5,
                          point="momentum", q_alignment=-1.0)
 
@@ -554,3 +554,76 @@ def test_settling_time_needs_the_hold_window():
     assert settling_time(t, err, 0.5, min_hold=10.0) == 50.0
     err[-1] = np.nan                               # a failed run's last row is outside
     assert settling_time(t, err, 0.5) is None
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda p: Actuators(torque_max=-0.2), "torque_max must be a positive number, got -0.2"),
+    (lambda p: Actuators(torque_max=0.0), "torque_max must be a positive number, got 0.0"),
+    (lambda p: Actuators(torque_max=[0.5, 0.5]), "torque_max must be one number or 3"),
+    (lambda p: Actuators(bounds={"tx": (1.0, -1.0)}), "bounds['tx'] must be (low, high)"),
+    (lambda p: RateFeedback(1.0, float("inf")), "gain must be a positive number, got inf"),
+    (lambda p: RateFeedback(0.0, 20.0), "dt must be a positive number, got 0.0"),
+    (lambda p: RateFeedback(1.0, 20.0, spin_axis=[0, 0, 0]),
+     "spin_axis must be a nonzero direction of 3 finite numbers, got [0, 0, 0]"),
+    (lambda p: RateFeedback(1.0, 20.0, spin_axis=[0, 0, 1, 0]), "spin_axis must be a nonzero"),
+    (lambda p: Sensors(rate_noise=float("nan")), "rate_noise must be a finite number >= 0"),
+    (lambda p: Sensors(delay=float("nan")), "delay must be a whole number of samples"),
+    (lambda p: LQRNutation.design(p, 1.0, torque_max=-0.2), "torque_max must be a positive"),
+    (lambda p: LQRNutation.design(p, -1.0), "dt must be a positive number, got -1.0"),
+    (lambda p: LQRNutation.design(p, 1.0, r=0.0), "r must be a positive number, got 0.0"),
+    (lambda p: LQRNutation.design(p, 1.0, q_spin=-1.0), "q_spin must be a finite number >= 0"),
+    (lambda p: LinearMPC.design(p, 2.0, horizon=2.7, target_axis=TARGET, torque_max=0.5),
+     "horizon must be a positive integer, got 2.7"),
+    (lambda p: LinearMPC.design(p, 2.0, horizon=30, target_axis=[np.inf, 0, 1], torque_max=0.5),
+     "target_axis must be a nonzero direction"),
+    (lambda p: LinearMPC.design(p, 2.0, horizon=30, target_axis=TARGET, torque_max=0.5, r=-1.0),
+     "r must be a positive number, got -1.0"),
+    (lambda p: LinearMPC.design(p, 2.0, horizon=30, target_axis=TARGET, torque_max=0.5,
+                                slack_weight=-1.0), "slack_weight must be a finite number >= 0"),
+    (lambda p: LinearMPC.design(p, 0.0, horizon=30, target_axis=TARGET, torque_max=0.5),
+     "dt must be a positive number, got 0.0"),
+])
+def test_controllers_and_actuators_refuse_bad_arguments(plant, make, message):
+    """Each bad argument is refused where it is given, naming it (a negative torque limit used
+    to clip every command to a constant torque, a non-finite gain to run open loop)."""
+    with pytest.raises(ParameterError) as info:
+        make(plant)
+    assert message in str(info.value), str(info.value)
+
+
+def test_closed_loop_refuses_bad_options_and_counts_non_finite_commands(plant):
+    """Bounds on inputs the plant lacks, a zero target axis, a zero tolerance: refused.  A
+    controller whose command is NaN on its first 5 samples: warned once, those samples applied
+    as 0 (the run's inputs show it) and counted exactly in the metrics."""
+    from sailctrl.errors import ControlWarning
+    rf = RateFeedback(1.0, 20.0)
+    x0 = plant.initial_state(nutation_deg=5.0)
+    with pytest.raises(ParameterError, match=r"bounds name \['nope'\], which are not plant"):
+        run_closed_loop(plant, rf, 10.0, x0=x0, actuators=Actuators(bounds={"nope": (0, 1)}))
+    with pytest.raises(ParameterError, match="target_axis must be a nonzero direction"):
+        run_closed_loop(plant, rf, 10.0, x0=x0, target_axis=[0, 0, 0])
+    with pytest.raises(ParameterError, match="nutation_tol_deg must be a positive number"):
+        run_closed_loop(plant, rf, 10.0, x0=x0, nutation_tol_deg=0.0)
+
+    class LateStart(RateFeedback):
+        def step(self, t, y):
+            return np.full(3, np.nan) if t < 4.5 else super().step(t, y)
+
+    with pytest.warns(ControlWarning, match="non-finite command at t = 0 s") as rec:
+        res = run_closed_loop(plant, LateStart(1.0, 20.0), 20.0, x0=x0,
+                              actuators=Actuators(torque_max=0.2))
+    assert len([w for w in rec if issubclass(w.category, ControlWarning)]) == 1
+    assert res.metrics["nonfinite_commands"] == 5
+    assert np.all(res.u[:5] == 0.0) and np.any(res.u[5] != 0.0)
+    ok = run_closed_loop(plant, rf, 20.0, x0=x0, actuators=Actuators(torque_max=0.2))
+    assert ok.metrics["nonfinite_commands"] == 0
+
+
+def test_controller_file_run_length_is_whole_samples(tmp_path):
+    with pytest.raises(ModelFileError, match=r"run\.t_final: 400\.0 s must be a whole number of "
+                       r"controller samples \(run\.dt = 7\.0 s\)"):
+        load_controller(CONTROLLERS / "nutation_rate.toml", **{"run.dt": 7.0})
+    f = tmp_path / "file"
+    f.write_text("")
+    with pytest.raises(ParameterError, match="exists and is not a directory"):
+        design_job(CONTROLLERS / "nutation_rate.toml", f)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import sailctrl
-from sailctrl.errors import ModelFileError
+from sailctrl.errors import ModelFileError, ParameterError, ShapeError
 from sailctrl.sail import OUTPUTS, SailPlant
 
 COARSE = {"mesh.n": 3}
@@ -104,6 +104,14 @@ def test_spin_override_and_nutation_initial_state():
     ("reduction.compare_orders", [12, 0], "reduction.compare_orders: must be >= 1, got 0"),
     ("reduction.compare_orders", ["12"], "reduction.compare_orders: expected numbers, got '12'"),
     ("simulation.max_step", -0.25, "simulation.max_step: must be > 0, got -0.25"),
+    ("srp.sun_direction", [float("inf"), 0.0, 1.0],
+     "srp.sun_direction: must be a list of 3 finite numbers, got [inf, 0.0, 1.0]"),
+    ("srp.reflectivity", 1.5, "srp.reflectivity: must be in [0, 1] (a fraction of the light)"),
+    ("srp.emissivity_back", 3.0, "srp.emissivity_back: must be in [0, 1]"),
+    ("hub.inertia", [["66", 0, 0.5], [0, 69, 0], [0.5, 0, 91]],
+     "hub.inertia: must hold 9 finite numbers"),
+    ("hub.inertia", [[True, 0, 0.5], [0, 69, 0], [0.5, 0, 91]],
+     "hub.inertia: must hold 9 finite numbers"),
 ])
 def test_bad_model_files_name_the_key(key, value, message):
     with pytest.raises(ModelFileError) as info:
@@ -459,3 +467,21 @@ def test_failed_run_is_reported_with_its_time_and_keeps_its_samples():
     t_fail = float(re.search(r"failed at t = ([0-9.eE+-]+) s", res.message).group(1))
     assert res.t[-1] <= t_fail < res.t[-1] + 1.0 + 1e-9
     assert len(res.t) == int(round(res.t[-1])) + 1 and np.all(np.isfinite(res.x))
+
+
+def test_initial_state_refuses_what_it_cannot_honour():
+    """nutation_deg and transverse_rate together (one would be dropped), a non-finite rate,
+    a string angle: ParameterError naming the argument; one of them alone is honoured."""
+    plant = sailctrl.load_model("ikaros", **{"mesh.n": 2})
+    with pytest.raises(ParameterError, match="give nutation_deg or transverse_rate, not both"):
+        plant.initial_state(nutation_deg=5.0, transverse_rate=0.0)
+    with pytest.raises(ParameterError, match="transverse_rate must be a finite number, got nan"):
+        plant.initial_state(transverse_rate=float("nan"))
+    with pytest.raises(ParameterError, match="nutation_deg must be a finite number, got 'abc'"):
+        plant.initial_state(nutation_deg="abc")
+    x = plant.initial_state(transverse_rate=0.01)
+    assert not np.array_equal(x, plant.x_eq)
+    with pytest.raises(ShapeError, match=rf"u\(t, y\) must return {plant.ninputs} finite "
+                       r"values, got array\(\[nan"):
+        sailctrl.simulate(plant, 2.0, dt=1.0,
+                          u=lambda t, y: np.full(plant.ninputs, np.nan))

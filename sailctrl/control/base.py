@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import finite_number
+
 __all__ = ["Controller", "HUB_SENSORS", "HUB_TORQUES"]
 
 HUB_SENSORS = ("q0", "q1", "q2", "q3", "wx", "wy", "wz")
@@ -45,7 +47,7 @@ class Controller:
     input_labels = HUB_TORQUES
 
     def __init__(self, dt):
-        self.dt = float(dt)
+        self.dt = finite_number("dt", dt, minimum=0, strict=True)
 
     def reset(self, t0, y0):
         """Start (or restart) at time ``t0`` with the first sensor reading ``y0``."""

@@ -11,12 +11,14 @@ torque used) are computed from the plant's true outputs.
 
 from __future__ import annotations
 
+import warnings
 from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..errors import (ControlWarning, ParameterError, direction, finite_number,
+                      positive_per_axis)
 from ..simulation import simulate
 from ..systems import operating_point
 
@@ -161,8 +163,13 @@ class Sensors:
     seed: int | None = 0
 
     def __post_init__(self):
-        if self.rate_noise < 0 or self.attitude_noise < 0:
-            raise ParameterError("sensor noise levels must be >= 0")
+        self.rate_noise = finite_number("rate_noise", self.rate_noise, minimum=0)
+        self.attitude_noise = finite_number("attitude_noise", self.attitude_noise, minimum=0)
+        for lab, v in dict(self.other_noise).items():
+            finite_number(f"other_noise[{lab!r}]", v, minimum=0)
+        if isinstance(self.delay, (bool, str)) or not np.isfinite(float(self.delay)):
+            raise ParameterError(f"delay must be a whole number of samples >= 0, got "
+                                 f"{self.delay!r}")
         if int(self.delay) != self.delay or self.delay < 0:
             raise ParameterError(f"delay must be a whole number of samples >= 0, got {self.delay!r}")
         self.delay = int(self.delay)
@@ -214,8 +221,29 @@ class Actuators:
     torque_max: float | list | None = None
     bounds: dict = field(default_factory=dict)
 
+    def __post_init__(self):
+        if self.torque_max is not None:
+            self.torque_max = positive_per_axis("torque_max", self.torque_max)
+        if not isinstance(self.bounds, dict):
+            raise ParameterError(f"bounds must be a dict of input label -> (low, high), got "
+                                 f"{self.bounds!r}")
+        for lab, b in self.bounds.items():
+            try:
+                lo, hi = (float(v) for v in b)
+                ok = not any(isinstance(v, (bool, str)) for v in b) and lo <= hi
+            except (TypeError, ValueError):
+                ok = False
+            if not ok:
+                raise ParameterError(f"bounds[{lab!r}] must be (low, high) numbers with "
+                                     f"low <= high, got {b!r}")
+
     def limits(self, labels):
-        """``(low, high)`` arrays for the inputs ``labels``."""
+        """``(low, high)`` arrays for the inputs ``labels`` (ParameterError for a bound on a
+        label that is not among them)."""
+        unknown = [lab for lab in self.bounds if lab not in labels]
+        if unknown:
+            raise ParameterError(f"bounds name {unknown}, which are not plant inputs "
+                                 f"(inputs: {list(labels)})")
         lo = np.full(len(labels), -np.inf)
         hi = np.full(len(labels), np.inf)
         tm = None if self.torque_max is None else np.broadcast_to(
@@ -316,6 +344,14 @@ def run_closed_loop(plant, controller, t_final, *, x0=None, sensors=None, actuat
     """
     sensors = sensors or Sensors()
     actuators = actuators or Actuators()
+    if target_axis is not None:
+        target_axis = direction("target_axis", target_axis)
+    if spin_axis is not None:
+        spin_axis = direction("spin_axis", spin_axis)
+    nutation_tol_deg = finite_number("nutation_tol_deg", nutation_tol_deg, minimum=0,
+                                     strict=True)
+    pointing_tol_deg = finite_number("pointing_tol_deg", pointing_tol_deg, minimum=0,
+                                     strict=True)
     out_labels = list(plant.output_labels)
     in_labels = list(plant.input_labels)
     missing = [lab for lab in controller.input_labels if lab not in in_labels]
@@ -326,7 +362,7 @@ def run_closed_loop(plant, controller, t_final, *, x0=None, sensors=None, actuat
     cidx = [in_labels.index(lab) for lab in controller.input_labels]
     _, u_eq = operating_point(plant)
     lo, hi = actuators.limits(in_labels)
-    state = {"started": False}
+    state = {"started": False, "nonfinite": 0}
 
     def feedback(t, y):
         r = read(y)
@@ -338,7 +374,16 @@ def run_closed_loop(plant, controller, t_final, *, x0=None, sensors=None, actuat
             raise ParameterError(f"{type(controller).__name__}.step returned shape {c.shape}, "
                                  f"expected ({len(cidx)},)")
         u = u_eq.copy()
-        u[cidx] = np.where(np.isfinite(c), c, 0.0)
+        bad = ~np.isfinite(c)
+        if bad.any():
+            # a failed solve: hold zero command on those inputs, counted and warned once
+            if not state["nonfinite"]:
+                warnings.warn(f"{type(controller).__name__}.step returned a non-finite command "
+                              f"at t = {t:g} s ({c!r}); applied as 0 there (the run's metrics "
+                              f"count such samples: nonfinite_commands)", ControlWarning,
+                              stacklevel=3)
+            state["nonfinite"] += 1
+        u[cidx] = np.where(bad, 0.0, c)
         return np.clip(u, lo, hi)
 
     res = simulate(plant, t_final, dt=controller.dt, x0=x0, u=feedback, progress=progress)
@@ -364,6 +409,7 @@ def run_closed_loop(plant, controller, t_final, *, x0=None, sensors=None, actuat
         metrics["pointing_momentum_settling_time_s"] = settling_time(
             res.t, hp, pointing_tol_deg, hold)
     metrics["status"] = int(res.status)
+    metrics["nonfinite_commands"] = int(state["nonfinite"])
     if res.status != 0:
         # a run cut short has not settled, however its last samples look
         for key in ("nutation_decay_time_s", "pointing_settling_time_s",

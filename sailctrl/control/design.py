@@ -243,9 +243,13 @@ def load_controller(path, **overrides):
     if cfg["kind"] in ("attitude_mpc", "attitude_nmpc") and cfg["bounds"]["target_axis"] is None:
         raise ModelFileError(f"{path}: bounds.target_axis: missing required key for kind "
                              f"{cfg['kind']!r}")
-    if cfg["run"]["dt"] > cfg["run"]["t_final"]:
-        raise ModelFileError(f"{path}: run.dt: the controller sample time {cfg['run']['dt']!r} s "
-                             f"is longer than the run (run.t_final = {cfg['run']['t_final']!r} s)")
+    dt, tf = cfg["run"]["dt"], cfg["run"]["t_final"]
+    if dt > tf:
+        raise ModelFileError(f"{path}: run.dt: the controller sample time {dt!r} s "
+                             f"is longer than the run (run.t_final = {tf!r} s)")
+    if abs(round(tf / dt) * dt - tf) > 1e-9 * tf:
+        raise ModelFileError(f"{path}: run.t_final: {tf!r} s must be a whole number of "
+                             f"controller samples (run.dt = {dt!r} s)")
     for lab, v in cfg["mpc"]["output_max"].items():
         if not isinstance(v, (int, float)) or isinstance(v, bool) or not v > 0:
             raise ModelFileError(f"{path}: mpc.output_max.{lab}: must be a number > 0, got {v!r}")
@@ -435,6 +439,8 @@ def design_job(controller_file, out, *, overrides=None, progress=False):
     from ..models import load_model
     cfg = load_controller(controller_file, **(overrides or {}))
     out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ParameterError(f"out: {str(out)!r} exists and is not a directory")
     with _naming(cfg, "plant.model", cfg["plant"]["model"]):
         plant = load_model(cfg["plant"]["model"], **cfg["plant"]["overrides"])
     t0 = time.perf_counter()

@@ -33,7 +33,7 @@ import time
 import numpy as np
 import scipy.linalg as sla
 
-from ..errors import ParameterError
+from ..errors import ParameterError, direction, finite_number, positive_int, positive_per_axis
 from ..plants.rigid import quat_to_matrix
 from .base import HUB_SENSORS, HUB_TORQUES, Controller
 from .estimation import design_kalman
@@ -149,17 +149,17 @@ class LinearMPC(Controller):
                  rate_noise=1e-4, process_noise=1e-5, qp_solver="osqp", qp_settings=None,
                  momentum=None, q_alignment=0.0):
         super().__init__(dt)
-        N = int(horizon)
-        if N < 1:
-            raise ParameterError(f"horizon must be >= 1, got {horizon!r}")
-        a = np.asarray(target_axis, float).reshape(-1)
-        if a.shape != (3,) or not np.linalg.norm(a) > 0:
-            raise ParameterError(f"target_axis must be a non-zero 3-vector, got {target_axis!r}")
-        self.target_axis = a / np.linalg.norm(a)
-        tm = np.broadcast_to(np.asarray(torque_max, float), (3,)).copy()
-        if not np.all(tm > 0):
-            raise ParameterError(f"torque_max must be > 0, got {torque_max!r}")
-        self.torque_max = tm
+        N = positive_int("horizon", horizon)
+        self.target_axis = direction("target_axis", target_axis)
+        self.torque_max = positive_per_axis("torque_max", torque_max)
+        finite_number("r", r, minimum=0, strict=True)
+        for name, v in (("q_pointing", q_pointing), ("q_rate", q_rate), ("q_states", q_states),
+                        ("terminal_weight", terminal_weight), ("slack_weight", slack_weight),
+                        ("q_alignment", q_alignment), ("rate_noise", rate_noise),
+                        ("process_noise", process_noise)):
+            finite_number(name, v, minimum=0)
+        if tip_deflection_max is not None:
+            finite_number("tip_deflection_max", tip_deflection_max, minimum=0, strict=True)
         self.lin, self.horizon, self.soft = lin, N, bool(soft)
         self.notes = list(lin.notes)
         tcols = [lin.input_labels.index(lab) for lab in HUB_TORQUES]
@@ -188,8 +188,6 @@ class LinearMPC(Controller):
             G = np.hstack([Pt @ -skew(s), Pt @ C_H / hn])
             Gal = np.hstack([np.zeros((3, 3)), Pt @ C_H / hn])   # hub axis vs H direction
             self.pointing = "angular momentum"
-        if not (np.isfinite(q_alignment) and q_alignment >= 0):
-            raise ParameterError(f"q_alignment must be >= 0, got {q_alignment!r}")
         self._Pt = Pt
         Cw = np.hstack([np.zeros((3, 3)), lin.C_w])
         Qst = (q_pointing * G.T @ G + q_rate * Cw.T @ Cw + q_alignment * Gal.T @ Gal
@@ -218,7 +216,7 @@ class LinearMPC(Controller):
         wts = np.ones(N)
         wts[-1] = terminal_weight
         self._wts = wts
-        prob = MPCProblem(Ad, Bd, Qst, wts, float(r), Cy, -ymax - yeq, ymax - yeq, tm,
+        prob = MPCProblem(Ad, Bd, Qst, wts, float(r), Cy, -ymax - yeq, ymax - yeq, self.torque_max,
                           float(slack_weight), self.soft)
         self.qp = make_qp(prob, qp_solver, qp_settings)
         self._nx, self._m, self._N = nx, m, N

@@ -15,7 +15,7 @@ from __future__ import annotations
 import control as ct
 import numpy as np
 
-from ..errors import ParameterError
+from ..errors import ParameterError, direction, finite_number
 from .base import HUB_TORQUES, Controller
 from .estimation import design_kalman
 from .linear import body_momentum, body_momentum_rows, spin_linearization
@@ -47,11 +47,9 @@ class RateFeedback(Controller):
 
     def __init__(self, dt, gain, spin_axis=None):
         super().__init__(dt)
-        if not gain > 0:
-            raise ParameterError(f"gain must be > 0, got {gain!r}")
-        self.gain = float(gain)
-        s = np.array([0.0, 0.0, 1.0]) if spin_axis is None else np.asarray(spin_axis, float)
-        self.spin_axis = s / np.linalg.norm(s)
+        self.gain = finite_number("gain", gain, minimum=0, strict=True)
+        self.spin_axis = (np.array([0.0, 0.0, 1.0]) if spin_axis is None else
+                          direction("spin_axis", spin_axis))
 
     def step(self, t, y):
         w = self._vec(y)
@@ -153,10 +151,15 @@ class LQRNutation(Controller):
         """
         if estimator not in ("auto", "kalman", "none"):
             raise ParameterError(f"estimator must be 'auto', 'kalman' or 'none', got {estimator!r}")
-        if not (np.isfinite(q_nutation) and q_nutation >= 0):
-            raise ParameterError(f"q_nutation must be >= 0, got {q_nutation!r}")
-        if not (np.isfinite(decay_rate) and decay_rate >= 0):
-            raise ParameterError(f"decay_rate must be >= 0 (1/s), got {decay_rate!r}")
+        dt = finite_number("dt", dt, minimum=0, strict=True)
+        r = finite_number("r", r, minimum=0, strict=True)
+        for name, v in (("q_transverse", q_transverse), ("q_spin", q_spin),
+                        ("q_states", q_states), ("q_nutation", q_nutation),
+                        ("decay_rate", decay_rate), ("rate_noise", rate_noise),
+                        ("process_noise", process_noise)):
+            finite_number(name, v, minimum=0)
+        if torque_max is not None:
+            torque_max = finite_number("torque_max", torque_max, minimum=0, strict=True)
         if decay_rate * dt > 5.0:
             raise ParameterError(f"decay_rate * dt must be <= 5 (a pole radius of exp(-5) per "
                                  f"sample), got {decay_rate!r} * {dt!r}")

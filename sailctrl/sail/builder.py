@@ -87,6 +87,8 @@ def _inertia(v):
     if not (isinstance(v, list) and len(v) == 3 and all(isinstance(r, list) and len(r) == 3
                                                         for r in v)):
         return f"must be a 3 x 3 tensor (list of 3 rows), got {v!r}"
+    if not all(_real(c) for r in v for c in r):
+        return f"must hold 9 finite numbers, got {v!r}"
     J = np.asarray(v, dtype=float)
     if not np.allclose(J, J.T, rtol=0, atol=1e-12 * np.abs(J).max()):
         return f"must be symmetric, got {v!r}"
@@ -113,9 +115,18 @@ def pretensioned_length(length, EA, tension):
     return np.asarray(length, dtype=float) * x
 
 
+def _fraction(v):
+    return None if v <= 1.0 else f"must be in [0, 1] (a fraction of the light), got {v!r}"
+
+
+def _real(c):
+    """A finite int or float (not a bool)."""
+    return isinstance(c, (int, float)) and not isinstance(c, bool) and bool(np.isfinite(c))
+
+
 def _unit3(v):
-    if not (isinstance(v, list) and len(v) == 3 and all(isinstance(c, (int, float)) for c in v)):
-        return f"must be a list of 3 numbers, got {v!r}"
+    if not (isinstance(v, list) and len(v) == 3 and all(_real(c) for c in v)):
+        return f"must be a list of 3 finite numbers, got {v!r}"
     if not np.linalg.norm(v) > 0:
         return f"must be nonzero, got {v!r}"
     return None
@@ -211,17 +222,21 @@ SCHEMA = {
         "sun_direction": Field(list, default=[0.0, 0.0, 1.0], check=_unit3,
                                doc="direction of the sunlight (Sun -> sail), inertial"),
         "pressure": Field(float, default=4.56e-6, positive=True, doc="N/m2 (1 AU)"),
-        "reflectivity": Field(float, default=0.91, nonnegative=True, doc="r"),
-        "specular": Field(float, default=0.94, nonnegative=True, doc="specular fraction s"),
+        "reflectivity": Field(float, default=0.91, nonnegative=True, check=_fraction,
+                              doc="r"),
+        "specular": Field(float, default=0.94, nonnegative=True, check=_fraction,
+                          doc="specular fraction s"),
         "B_front": Field(float, default=0.79, nonnegative=True, doc="Lambertian coefficient"),
         "B_back": Field(float, default=0.67, nonnegative=True, doc="Lambertian coefficient"),
-        "emissivity_front": Field(float, default=0.025, nonnegative=True, doc="e_f"),
-        "emissivity_back": Field(float, default=0.27, nonnegative=True, doc="e_b"),
+        "emissivity_front": Field(float, default=0.025, nonnegative=True, check=_fraction,
+                                  doc="e_f"),
+        "emissivity_back": Field(float, default=0.27, nonnegative=True, check=_fraction,
+                                 doc="e_b"),
         "rcd_width": Field(float, default=0.0, nonnegative=True,
                            doc="width (m) of the reflectivity-control strip along each petal's "
                                "outer edge; > 0 adds inputs refl1..refl4 (one per petal, "
                                "0 = reflective, 1 = diffuse)"),
-        "reflectivity_off": Field(float, default=0.3, nonnegative=True,
+        "reflectivity_off": Field(float, default=0.3, nonnegative=True, check=_fraction,
                                   doc="reflectivity of a device switched to its diffuse state"),
     },
     "equilibrium": {

@@ -47,7 +47,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ..errors import ParameterError, ShapeError
+from ..errors import ParameterError, ShapeError, finite_number
 from ..fem.backend import CASADI
 from ..fem.membrane import membrane_energy, membrane_strain
 from ..fem.plant import FEPlant
@@ -338,9 +338,16 @@ class SailPlant(FEPlant):
         transverse_rate : float, optional
             Give ``w_t`` (rad/s) directly instead.
         """
-        nutation_deg = float(nutation_deg)
-        if not (np.isfinite(nutation_deg) and 0.0 <= nutation_deg < 60.0):
+        nd = finite_number("nutation_deg", nutation_deg)
+        if not 0.0 <= nd < 60.0:
             raise ParameterError(f"nutation_deg must be in [0, 60), got {nutation_deg!r}")
+        nutation_deg = nd
+        if transverse_rate is not None:
+            transverse_rate = finite_number("transverse_rate", transverse_rate)
+            if nutation_deg:
+                raise ParameterError(f"give nutation_deg or transverse_rate, not both (got "
+                                     f"nutation_deg={nutation_deg!r}, "
+                                     f"transverse_rate={transverse_rate!r})")
         x = self.x_eq.copy()
         if transverse_rate is None and nutation_deg == 0.0:
             return x
@@ -421,8 +428,9 @@ class SailPlant(FEPlant):
                 for k in range(nsteps):
                     y = self.outputs(x, uprev)
                     uk = np.asarray(u(k * dt, y), dtype=float).reshape(-1)
-                    if uk.shape != (m,):
-                        raise ShapeError(f"u(t, y) must return shape ({m},), got {uk.shape}")
+                    if uk.shape != (m,) or not np.all(np.isfinite(uk)):
+                        raise ShapeError(f"u(t, y) must return {m} finite values, got {uk!r} "
+                                         f"at t = {k * dt:g} s")
                     res = integ.integrate(x, dt, dt, u=uk, t0=k * dt, run=self.name)
                     x = res.x[-1]
                     X[k + 1], U[k] = x, uk
