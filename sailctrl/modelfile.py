@@ -13,6 +13,7 @@ from __future__ import annotations
 import copy
 import difflib
 import math
+import numbers
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -149,6 +150,8 @@ def _check_number(value, spec, where):
 
 def _check_type(value, spec, where):
     types = spec.type if isinstance(spec.type, tuple) else (spec.type,)
+    if isinstance(value, numbers.Integral) and not isinstance(value, (int, bool)):
+        value = int(value)                 # a NumPy integer given as an override
     if float in types and isinstance(value, int) and not isinstance(value, bool):
         return float(value)
     if isinstance(value, bool) and bool not in types:

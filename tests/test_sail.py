@@ -485,3 +485,12 @@ def test_initial_state_refuses_what_it_cannot_honour():
                        r"values, got array\(\[nan"):
         sailctrl.simulate(plant, 2.0, dt=1.0,
                           u=lambda t, y: np.full(plant.ninputs, np.nan))
+
+
+def test_numpy_integer_override_is_an_integer():
+    """An override computed with NumPy (np.int64) is the whole number it holds: the same
+    plant as the plain int, recorded as an int."""
+    a = sailctrl.load_model("ikaros", **{"mesh.n": np.int64(2)})
+    b = sailctrl.load_model("ikaros", **{"mesh.n": 2})
+    assert a.ndof == b.ndof and np.array_equal(a.x_eq, b.x_eq)
+    assert type(a.meta["config"]["mesh"]["n"]) is int
