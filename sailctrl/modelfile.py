@@ -76,6 +76,8 @@ def read_toml(path, what="model file"):
     """Read a TOML file; errors name the file (``what``: "model file", "controller file")
     and the TOML problem."""
     path = Path(path)
+    if path.is_dir():
+        raise ModelFileError(f"{what} {str(path)!r} is a directory, not a TOML file")
     if not path.is_file():
         raise ModelFileError(f"{what} {str(path)!r} does not exist")
     try:

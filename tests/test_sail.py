@@ -125,6 +125,8 @@ def test_bad_file_on_disk(tmp_path):
     p.write_text(text.replace("thickness = 7.5e-6      # m\n", "thickness = -7.5e-6\n", 1))
     with pytest.raises(ModelFileError, match=r"bad\.toml: membrane\.thickness: must be > 0"):
         sailctrl.load_model(p)
+    with pytest.raises(ModelFileError, match="is a directory, not a TOML file"):
+        sailctrl.load_model(tmp_path)
 
 
 def test_numeric_outputs_equal_the_symbolic_output(coarse_undamped):
