@@ -167,11 +167,14 @@ class Sensors:
         self.attitude_noise = finite_number("attitude_noise", self.attitude_noise, minimum=0)
         for lab, v in dict(self.other_noise).items():
             finite_number(f"other_noise[{lab!r}]", v, minimum=0)
-        if isinstance(self.delay, (bool, str)) or not np.isfinite(float(self.delay)):
+        try:
+            ok = (not isinstance(self.delay, (bool, str)) and self.delay >= 0
+                  and int(self.delay) == self.delay)
+        except (TypeError, ValueError, OverflowError):      # NaN, inf, a list
+            ok = False
+        if not ok:
             raise ParameterError(f"delay must be a whole number of samples >= 0, got "
                                  f"{self.delay!r}")
-        if int(self.delay) != self.delay or self.delay < 0:
-            raise ParameterError(f"delay must be a whole number of samples >= 0, got {self.delay!r}")
         self.delay = int(self.delay)
 
     def reader(self, plant_labels, labels):

@@ -216,8 +216,8 @@ class LinearMPC(Controller):
         wts = np.ones(N)
         wts[-1] = terminal_weight
         self._wts = wts
-        prob = MPCProblem(Ad, Bd, Qst, wts, float(r), Cy, -ymax - yeq, ymax - yeq, self.torque_max,
-                          float(slack_weight), self.soft)
+        prob = MPCProblem(Ad, Bd, Qst, wts, float(r), Cy, -ymax - yeq, ymax - yeq,
+                          self.torque_max, float(slack_weight), self.soft)
         self.qp = make_qp(prob, qp_solver, qp_settings)
         self._nx, self._m, self._N = nx, m, N
         # rotation of the target into the spinning reference frame, one per stage
