@@ -119,6 +119,8 @@ def load_config(name, **overrides):
     data, source = read_model_file(path)
     data = apply_overrides(data, overrides, source=source)
     kind = data.get("kind")
+    if kind is None:
+        raise ModelFileError(f"{source}: kind: missing required key (one of {sorted(_KINDS)})")
     if kind not in _KINDS:
         raise ModelFileError(f"{source}: kind: unknown model kind {kind!r}; known: "
                              f"{sorted(_KINDS)}")

@@ -627,3 +627,33 @@ def test_controller_file_run_length_is_whole_samples(tmp_path):
     f.write_text("")
     with pytest.raises(ParameterError, match="exists and is not a directory"):
         design_job(CONTROLLERS / "nutation_rate.toml", f)
+
+
+def test_linear_mpc_warns_of_a_target_past_90_deg(plant):
+    """The linear MPC steers the pointing error's sine: a target 120 deg from the spin axis is
+    warned of at the start; the 10 deg target of the other tests is not."""
+    from sailctrl.errors import ControlWarning
+    far = np.array([np.sin(np.radians(120.0)), 0.0, np.cos(np.radians(120.0))])
+    mpc = LinearMPC.design(plant, 2.0, horizon=5, target_axis=far, torque_max=0.5)
+    with pytest.warns(ControlWarning, match=r"the target is [\d.]+ deg from the spin axis") as rec:
+        run_closed_loop(plant, mpc, 4.0, x0=plant.initial_state(), target_axis=far)
+    # the angle stated is the target's from the hub's spin axis (within 0.5 deg of inertial z
+    # at the equilibrium: the hub's products of inertia tilt it)
+    said = float(str(rec[0].message).split("the target is ")[1].split(" deg")[0])
+    assert abs(said - 120.0) < 0.5
+    near = LinearMPC.design(plant, 2.0, horizon=5, target_axis=TARGET, torque_max=0.5)
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ControlWarning)
+        run_closed_loop(plant, near, 4.0, x0=plant.initial_state(), target_axis=TARGET)
+
+
+def test_model_file_without_kind_and_scalar_state(tmp_path):
+    from sailctrl.errors import ShapeError
+    p = tmp_path / "nokind.toml"
+    p.write_text('name = "x"\n')
+    with pytest.raises(ModelFileError, match=r"nokind\.toml: kind: missing required key"):
+        sailctrl.load_model(p)
+    fe = sailctrl.load_model("gossamer_case1")
+    with pytest.raises(ShapeError, match=f"x must have {fe.nstates} entries"):
+        fe.energy(1.0)

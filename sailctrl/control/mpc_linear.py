@@ -29,11 +29,13 @@ never stops the loop; a failed solve falls back on the previous plan, shifted.
 from __future__ import annotations
 
 import time
+import warnings
 
 import numpy as np
 import scipy.linalg as sla
 
-from ..errors import ParameterError, direction, finite_number, positive_int, positive_per_axis
+from ..errors import (ControlWarning, ParameterError, direction, finite_number, positive_int,
+                      positive_per_axis)
 from ..plants.rigid import quat_to_matrix
 from .base import HUB_SENSORS, HUB_TORQUES, Controller
 from .estimation import design_kalman
@@ -246,6 +248,16 @@ class LinearMPC(Controller):
         self.max_slack = 0.0
         if self.kalman is not None:
             self.kalman.reset()
+        if y0 is None:                      # __init__'s reset: no reading yet
+            return
+        q = self._vec(y0)[:4]
+        axis = quat_to_matrix_np(q / np.linalg.norm(q)) @ self.lin.spin_axis
+        off = float(np.degrees(np.arccos(np.clip(axis @ self.target_axis, -1.0, 1.0))))
+        if off > 90.0:
+            warnings.warn(f"the target is {off:.1f} deg from the spin axis at the start; this "
+                          f"MPC steers the error's sine (phi x s), which falls again past 90 deg "
+                          f"and vanishes at 180 deg: it may stall - re-point in steps under "
+                          f"90 deg, or use NonlinearMPC", ControlWarning, stacklevel=2)
 
     def _stage_targets(self, q):
         Rk = quat_to_matrix_np(q)

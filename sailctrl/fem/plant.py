@@ -102,7 +102,7 @@ class FEPlant(SymbolicSystem):
 
     def _x(self, x):
         x = np.asarray(x, dtype=float)
-        if x.shape[-1] != self.nstates:
+        if x.ndim == 0 or x.shape[-1] != self.nstates:
             raise ShapeError(f"x must have {self.nstates} entries (last axis), got shape {x.shape}")
         return x
 
