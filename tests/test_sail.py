@@ -483,6 +483,8 @@ def test_initial_state_refuses_what_it_cannot_honour():
         plant.initial_state(nutation_deg="abc")
     x = plant.initial_state(transverse_rate=0.01)
     assert not np.array_equal(x, plant.x_eq)
+    with pytest.raises(ShapeError, match="x0: its node positions have a singular inertia"):
+        sailctrl.simulate(plant, 2.0, dt=1.0, x0=np.zeros(plant.nstates))
     with pytest.raises(ShapeError, match=rf"u\(t, y\) must return {plant.ninputs} finite "
                        r"values, got array\(\[nan"):
         sailctrl.simulate(plant, 2.0, dt=1.0,

@@ -409,6 +409,13 @@ class SailPlant(FEPlant):
         from ..simulation import SimulationResult
         nsteps = int(round(t_final / dt))
         x0 = check_vector(x0, self.nstates, "x0")
+        ev = np.linalg.eigvalsh(self.inertia_tensor(x0))
+        if not ev[0] > 1e-9 * max(ev[-1], 0.0):
+            # the step's rigid-motion predictor solves with this tensor
+            raise ShapeError(f"x0: its node positions have a singular inertia tensor (principal "
+                             f"moments {ev.tolist()} kg m2: nodes collapsed onto a point or a "
+                             f"line) - not a state of this sail; start from plant.x_eq or "
+                             f"plant.initial_state()")
         m = self.ninputs
         X = np.full((nsteps + 1, self.nstates), np.nan)
         U = np.zeros((nsteps + 1, m))
