@@ -249,8 +249,7 @@ class Actuators:
                                  f"(inputs: {list(labels)})")
         lo = np.full(len(labels), -np.inf)
         hi = np.full(len(labels), np.inf)
-        tm = None if self.torque_max is None else np.broadcast_to(
-            np.asarray(self.torque_max, float), (3,))
+        tm = self.torque_max                  # None or (3,), from __post_init__
         for i, lab in enumerate(labels):
             if lab in _T and tm is not None:
                 lo[i], hi[i] = -tm[_T.index(lab)], tm[_T.index(lab)]
