@@ -539,3 +539,100 @@ def test_linearized_tethers_are_the_tangent_of_the_exact_ones():
     assert np.max(np.abs(cl - ce)) <= 1e-3 * np.max(np.abs(ce))
     with pytest.raises(ParameterError, match="linear_tethers"):
         FilmFrameModel(*args, linear_tethers="yes", **kw)
+
+
+def test_exact_membrane_damping_is_the_plants_on_the_shapes(sail_plant):
+    """``exact_damping``: the linearized membrane's Kelvin-Voigt damping on the exact Green
+    strain rate of ``r + Phi eta``.  Truth: the same model with the membrane nonlinear (every
+    triangle's own force on the reconstructed state, damping on its exact strain rate).  At
+    finite states (shapes up to 0.02, all rates) the damping parts agree to 1e-9 relative
+    (measured 4e-13: the damping matrix ``C0 + C1 eta + C2 eta eta`` is an exact polynomial),
+    where the damping about the equilibrium is off by 5e-5 - 5e-3, growing with the amplitude;
+    for rates of the six out-of-plane shapes only (which a flat film's damping about the
+    equilibrium would not see; this coarse film is not flat) it misses more than 5 % (measured
+    9.6 %).  The damping matrix
+    is symmetric positive semi-definite at any ``eta`` (the dissipation ``sum c E_dot^2``)."""
+    plant = sail_plant
+    args = (plant, _mixed_basis(plant), *_eq(plant))
+    kw = dict(equilibrium_correction=False)
+    lin = FilmFrameModel(*args, **kw)
+    ex = FilmFrameModel(*args, exact_damping=True, **kw)
+    nl = FilmFrameModel(*args, linear_groups=(), **kw)
+    assert ex.exact_damping and not lin.exact_damping
+    assert "C1" in ex.linear_terms and "C1" not in lin.linear_terms
+    k = ex.k
+    mg = next(g for g in plant.structure.groups if g.name == "membrane")
+
+    def damping_part(m, z):
+        zr = z.copy()
+        zr[13 + k:] = 0.0
+        return _generalized_force(m, z)[1] - _generalized_force(m, zr)[1]
+    errs = []
+    for scale in (0.01, 1.0):
+        z = _state(ex, scale)
+        q = nl.reconstruct(z)[:plant.structure.ndof]
+        assert not np.any(mg.regime(mg.strain(mg.gather(q))) == 2)       # none slack
+        dn, de, dl = (damping_part(m, z) for m in (nl, ex, lin))
+        assert np.max(np.abs(de - dn)) <= 1e-9 * np.max(np.abs(dn))
+        errs.append(np.max(np.abs(dl - dn)) / np.max(np.abs(dn)))
+    assert errs[1] >= 30 * errs[0] >= 30 * 1e-6                   # grows with the amplitude
+    z = _state(ex, 1.0)
+    z[13 + k:] = 0.0
+    z[13 + k:19 + k] = 0.02                                         # out-of-plane rates only
+    dn, de, dl = (damping_part(m, z) for m in (nl, ex, lin))
+    assert np.max(np.abs(de - dn)) <= 1e-9 * np.max(np.abs(dn))
+    assert np.max(np.abs(dl - dn)) >= 0.05 * np.max(np.abs(dn))
+    lt = ex.linear_terms
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        eta = 0.05 * rng.standard_normal(k)
+        C = lt["C"] + np.einsum("ijl,l->ij", lt["C1"], eta) \
+            + np.einsum("ijlm,l,m->ij", lt["C2"], eta, eta)
+        assert np.max(np.abs(C - C.T)) <= 1e-12 * np.max(np.abs(C))
+        assert np.linalg.eigvalsh(C).min() >= -1e-10 * np.max(np.abs(C))
+    with pytest.raises(ParameterError, match="exact_damping"):
+        FilmFrameModel(*args, exact_damping="yes", **kw)
+    with pytest.raises(ParameterError, match="exact_damping"):
+        FilmFrameModel(*args, exact_damping=True, linear_groups=(), **kw)
+
+
+def test_exact_membrane_damping_dissipates_what_the_energy_loses():
+    """A damped film (tethers undamped) with ``exact_damping``, 2 deg nutation and the shapes
+    deformed (0.3 each) and moving, 20 s at a 0.05 s implicit-midpoint step.  Truth, the
+    energy balance: the loss of ``T + V`` equals the integral of the dissipation
+    ``eta_dot C(eta) eta_dot`` (to 2 %, trapezoidal rule on the samples; measured 0.7 %), the
+    energy never rises (beyond the midpoint rule's 1e-6 of the kinetic
+    energy), and angular momentum is kept (2e-7 relative, as undamped)."""
+    from sailctrl.integrate_batch import ImplicitMidpoint
+    plant = sailctrl.load_model("ikaros", **{"mesh.n": 2, "tethers.center_damping": 0.0})
+    s = plant.structure
+    rom = FilmFrameModel(plant, _shapes(plant, 6), *_eq(plant), exact_damping=True)
+    k, lt = rom.k, rom.linear_terms
+    z0 = rom.reduce_state(plant.initial_state(nutation_deg=2.0))
+    z0[10:10 + k] += 0.3                                      # shapes deformed, moving
+    z0[10 + k + 3:] += 0.01
+    r = sailctrl.simulate(rom, 20.0, dt=0.05, x0=z0, integrator=ImplicitMidpoint(2))
+    assert r.status == 0
+
+    def energy(z):
+        q = rom.reconstruct(z)[:s.ndof]
+        mu = z[10:10 + k]
+        V = sum(g.strain_energy(q) for g in s.groups if g.name != "membrane")
+        return rom.kinetic_energy(z) + V + lt["f0"] @ mu + 0.5 * mu @ lt["K"] @ mu
+
+    def dissipation(z):
+        eta, etad = z[10:10 + k], z[13 + k:]
+        C = lt["C"] + np.einsum("ijl,l->ij", lt["C1"], eta) \
+            + np.einsum("ijlm,l,m->ij", lt["C2"], eta, eta)
+        return etad @ C @ etad
+    E = np.array([energy(z) for z in r.x])
+    D = np.array([dissipation(z) for z in r.x])
+    lost, integral = E[0] - E[-1], np.trapezoid(D, r.t)
+    assert lost > 0 and abs(lost - integral) <= 0.02 * integral, (lost, integral)
+    # the damping about the equilibrium alone explains a quarter of it (measured 1.12 J of
+    # 4.72 J): at these amplitudes the strain rate's second-order part dissipates the most
+    D0 = np.array([z[13 + k:] @ lt["C"] @ z[13 + k:] for z in r.x])
+    assert np.trapezoid(D0, r.t) <= 0.5 * lost
+    assert np.max(np.diff(E)) <= 1e-6 * rom.kinetic_energy(z0)
+    H = np.array([rom.angular_momentum(z) for z in r.x])
+    assert np.max(np.abs(H - H[0])) <= 2e-7 * np.linalg.norm(H[0])

@@ -71,7 +71,8 @@ from .film_geometry import (_cayley_vector, _checked_quadratic, _low_rank, cayle
                             film_rotation_fields)
 from .floating import FloatingFrameModel
 from .frame_terms import (_check_groups, _checked_frame_inputs, _generalized_force,
-                          _hub_outputs, _hub_torques, _linearized_forces, _moment_sum,
+                          _geometric_damping, _hub_outputs, _hub_torques, _linearized_forces,
+                          _moment_sum,
                           _selection, _srp_body_force, matrix_to_quat, quat_to_matrix)
 from .kinetic import (film_mass_matrix, lagrange_rhs, mass_moments, moment_terms, skew,
                       state_equations)
@@ -148,6 +149,16 @@ class FilmFrameModel(FloatingFrameModel):
         linearized groups keep their energy to second order in ``eta``
         (``f0 . (Phi eta + Psi2 q) + eta K eta / 2``).  The shapes' block of the mass matrix
         then depends on ``eta``.  Default None: a linear basis.
+    exact_damping : bool
+        The linearized groups' Kelvin-Voigt damping on the exact (Green) strain rate of
+        ``r + Phi eta`` instead of its value about the equilibrium (default False): a damping
+        matrix ``C0 + C1 . eta + C2 : eta eta`` (``linear_terms["C1"]``, ``["C2"]``; sizes
+        ``k^3``, ``k^4`` whatever the mesh), exactly the plant's damping of those elements
+        on the shapes as long as they keep the regime of the equilibrium (a slack triangle
+        does not damp).  An out-of-plane shape of a flat film strains it only at second
+        order, so its damping about the equilibrium is nil where the plant's grows with the
+        square of its amplitude.  A force on the shapes: angular momentum is kept, energy
+        never grows.
     potential : callable or None
         An extra conservative potential ``potential(eta)`` of the shape coordinates (a CasADi
         expression of the symbol ``eta``), its gradient subtracted from the shapes'
@@ -178,7 +189,8 @@ class FilmFrameModel(FloatingFrameModel):
 
     def __init__(self, plant, basis, rho_eq, omega_eq, *, hyper=None, node_outputs=(),
                  body=0, equilibrium_correction=True, linear_groups=None, name=None,
-                 potential=None, srp_hyper=None, linear_tethers=False, quadratic=None):
+                 potential=None, srp_hyper=None, linear_tethers=False, quadratic=None,
+                 exact_damping=False):
         s = plant.structure
         Phi, rho_eq, hub = _checked_frame_inputs(s, basis, rho_eq, body, "FilmFrameModel")
         nn = s.nnodes
@@ -268,6 +280,11 @@ class FilmFrameModel(FloatingFrameModel):
         self.tether_terms = None
         if not isinstance(linear_tethers, (bool, np.bool_)):
             raise ParameterError(f"linear_tethers must be True or False, got {linear_tethers!r}")
+        if not isinstance(exact_damping, (bool, np.bool_)):
+            raise ParameterError(f"exact_damping must be True or False, got {exact_damping!r}")
+        if exact_damping and not linear_groups:
+            raise ParameterError("exact_damping: the model has no linearized group (its "
+                                 "nonlinear elements already damp on the exact strain rate)")
         if linear_tethers and not mixed:
             raise ParameterError("linear_tethers: the structure has no elements between hub and "
                                  "film (center tethers) to linearize")
@@ -281,6 +298,14 @@ class FilmFrameModel(FloatingFrameModel):
             Kq[k:, :] = Kq[:, k:] = Cq[k:, :] = Cq[:, k:] = 0.0
             self.linear_terms = {"f0": f0, "K": Kq, "C": Cq}
             Q_eta = Q_eta - ca.DM(f0) - ca.mtimes(ca.DM(Kq), mu) - ca.mtimes(ca.DM(Cq), mud)
+            if exact_damping and k:
+                C1, C2 = _geometric_damping(s, Phi, r_flat, linear_groups)
+                self.linear_terms.update(C1=C1, C2=C2)
+                # C(eta) - C0 = C1 . eta + C2 : eta eta, rows i * k + j of the flattened tensors
+                dC = ca.mtimes(ca.DM(C1.reshape(k * k, k)), eta) \
+                    + ca.mtimes(ca.DM(C2.reshape(k * k, k * k)), ca.kron(eta, eta))
+                q_d = ca.mtimes(ca.reshape(dC, k, k).T, etad)
+                Q_eta = Q_eta - ca.vertcat(q_d, ca.DM.zeros(kk - k))
         if Dm is not None:
             Q_eta = ca.mtimes(Dm.T, Q_eta)
         self.potential = potential
@@ -405,6 +430,7 @@ class FilmFrameModel(FloatingFrameModel):
         self.c = c
         self.linear_groups = linear_groups
         self.linear_tethers = bool(linear_tethers)
+        self.exact_damping = bool(exact_damping and self.linear_terms is not None and k)
         self.quadratic = Psi2 if Psi2.shape[1] else None
         self._mu_map = Bq
 
@@ -481,6 +507,7 @@ class FilmFrameModel(FloatingFrameModel):
         info["meta"] = {"residual_eq": self.residual_eq, "k": self.k,
                         "linear_groups": list(self.linear_groups),
                         "linear_tethers": bool(self.linear_tethers),
+                        "exact_damping": bool(getattr(self, "exact_damping", False)),
                         "quadratic": getattr(self, "quadratic", None) is not None}
         pot = getattr(self, "potential", None)
         if pot is not None:
@@ -508,6 +535,7 @@ class FilmFrameModel(FloatingFrameModel):
         obj.film = np.asarray(arrays["film"]).astype(int)
         obj.linear_groups = tuple(info.get("meta", {}).get("linear_groups", ()))
         obj.linear_tethers = bool(info.get("meta", {}).get("linear_tethers", False))
+        obj.exact_damping = bool(info.get("meta", {}).get("exact_damping", False))
         q = arrays.get("quadratic")
         obj.quadratic = None if q is None else np.asarray(q, dtype=float)
         obj._mu_map = None if q is None else _low_rank(obj.quadratic,

@@ -130,6 +130,36 @@ def _linearized_forces(structure, Phi, rho_eq_flat, names):
     return f0, 0.5 * (Kq + Kq.T), Cq
 
 
+def _geometric_damping(structure, Phi, rho_eq_flat, names):
+    """The named groups' Kelvin-Voigt damping on the exact (Green) strain rate of
+    ``rho_eq + Phi eta``: ``(C1, C2)`` with the damping matrix
+    ``C(eta) = C0 + C1 . eta + C2 : eta eta`` (``C0`` that of :func:`_linearized_forces`).
+
+    The strain is quadratic in the positions, so its rate ``E_dot = (B0 + H eta) eta_dot``
+    (``B0 = B(rho_eq) Phi``, ``H_jl = Phi_j . d2E/dq2 . Phi_l``) and the dissipation
+    ``eta_dot C(eta) eta_dot = sum c E_dot^2 >= 0`` are exact polynomials: ``C1[i, j, l] =
+    sum c (B0_i H_jl + H_il B0_j)``, ``C2[i, j, l, m] = sum c H_il H_jm`` (sums over elements
+    and strain components), their size ``k^3`` and ``k^4`` whatever the mesh.  The element's
+    coefficients ``c`` stay those of its regime at the equilibrium (a slack one does not
+    damp).  A force on the shapes only: it keeps angular momentum."""
+    k = Phi.shape[1]
+    C1, C2 = np.zeros((k, k, k)), np.zeros((k, k, k, k))
+    for g in structure.groups:
+        if g.name not in names or g.nel == 0:
+            continue
+        Xe = g.gather(rho_eq_flat)
+        c = g.damping(g.strain(Xe))
+        if c is None:
+            continue
+        Phi_e = Phi[g.dofs]                                    # nel x ndofe x k
+        B0 = np.einsum("eki,eil->ekl", g.strain_grad(Xe), Phi_e)
+        H = np.einsum("eaj,ekab,ebl->ekjl", Phi_e, g.strain_hess(), Phi_e)
+        cB0 = c[:, :, None] * B0
+        C1 += np.einsum("eki,ekjl->ijl", cB0, H) + np.einsum("ekil,ekj->ijl", H, cB0)
+        C2 += np.einsum("ek,ekil,ekjm->ijlm", c, H, H)
+    return C1, C2
+
+
 def _rows(base, Phi, dofs, coeff):
     """``base[dofs] + Phi[dofs] coeff`` as an (ndofe x nsel) column-major SX block."""
     flat = dofs.reshape(-1)                                    # element-major
