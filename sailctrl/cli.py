@@ -82,9 +82,8 @@ def _cmd_reduce_hub(args, plant):
               f"{cl.get('reason')})")
     if sv.get("linear_tethers"):
         print("center tethers: linearized about the equilibrium (reduction.tethers)")
-    if sv.get("membrane_damping") == "exact":
-        print("membrane damping: on the exact strain rate of the shapes "
-              "(reduction.membrane_damping)")
+    if sv.get("damping") == "exact":
+        print("damping of the linearized elements: on the exact strain rate (reduction.damping)")
     man = sv.get("manifold") or {}
     if man.get("kind") == "quadratic":
         print(f"quadratic manifold (reduction.manifold): in-plane second-order shapes fitted to "

@@ -636,3 +636,46 @@ def test_exact_membrane_damping_dissipates_what_the_energy_loses():
     assert np.max(np.diff(E)) <= 1e-6 * rom.kinetic_energy(z0)
     H = np.array([rom.angular_momentum(z) for z in r.x])
     assert np.max(np.abs(H - H[0])) <= 2e-7 * np.linalg.norm(H[0])
+
+
+def test_linearized_tethers_damp_on_the_exact_strain_rate():
+    """``linear_tethers`` with ``exact_damping`` (pretensioned tethers, coarse mesh, membrane
+    nonlinear so that only the tethers differ): the elastic part stays the tangent's, the
+    damping part (generalized forces with the rates less without) is the exact kernel's at a
+    finite state (1e-9 relative; measured ~1e-15), where the tangent's damping is off by
+    more than 0.1 %; a pure twist rate of the film (about the spin axis), which stretches
+    the tethers only at second order, is damped by the exact strain rate and hardly by the
+    tangent (below 1e-4 of it; measured 1.2e-6: the equilibrium tethers are not quite
+    radial)."""
+    plant = sailctrl.load_model("ikaros", **{"mesh.n": 2}, **TAUT)
+    args = (plant, _mixed_basis(plant), *_eq(plant))
+    kw = dict(equilibrium_correction=False, linear_groups=())
+    ex = FilmFrameModel(*args, **kw)
+    lt = FilmFrameModel(*args, linear_tethers=True, **kw)
+    le = FilmFrameModel(*args, linear_tethers=True, exact_damping=True, **kw)
+    k = le.k
+    z = le.z_eq.copy()
+    z[7:] = _state(le, 1.0)[7:]
+    zr = z.copy()
+    zr[10 + k:] = 0.0
+
+    def parts(m, z, zr):
+        q, q0 = _generalized_force(m, z)[1], _generalized_force(m, zr)[1]
+        return q0, q - q0
+    el_lt, d_lt = parts(lt, z, zr)
+    el_le, d_le = parts(le, z, zr)
+    _, d_ex = parts(ex, z, zr)
+    np.testing.assert_allclose(el_le, el_lt, rtol=0, atol=1e-12 * np.max(np.abs(el_lt)))
+    assert np.max(np.abs(d_le - d_ex)) <= 1e-9 * np.max(np.abs(d_ex))
+    assert np.max(np.abs(d_lt - d_ex)) >= 1e-3 * np.max(np.abs(d_ex))
+    # a twist: the film turned 3 deg about z and turning, nothing else
+    zt = le.z_eq.copy()
+    zt[9] = np.tan(np.radians(3.0) / 2)
+    zt[12 + k] = 0.01
+    ztr = zt.copy()
+    ztr[12 + k] = 0.0
+    _, d_twist_le = parts(le, zt, ztr)
+    _, d_twist_lt = parts(lt, zt, ztr)
+    _, d_twist_ex = parts(ex, zt, ztr)
+    assert np.max(np.abs(d_twist_le - d_twist_ex)) <= 1e-9 * np.max(np.abs(d_twist_ex))
+    assert np.max(np.abs(d_twist_lt)) <= 1e-4 * np.max(np.abs(d_twist_ex))

@@ -32,11 +32,12 @@ REDUCTION = {
                      doc="film-frame reduced models of hub plants: the elements between hub "
                          "and film (center tethers) with their exact kernel, or linearized "
                          "about the equilibrium (for taut, pretensioned tethers)"),
-    "membrane_damping": Field(str, default="linear", choices=("linear", "exact"),
-                              doc="film-frame reduced models with a linearized membrane: its "
-                                  "Kelvin-Voigt damping about the equilibrium (linear), or on "
-                                  "the exact (Green) strain rate of the shapes (exact: a "
-                                  "damping matrix quadratic in them, as the plant's film)"),
+    "damping": Field(str, default="linear", choices=("linear", "exact"),
+                     doc="film-frame reduced models: the damping of the linearized elements "
+                         "(membrane; center tethers with tethers = \"linear\") about the "
+                         "equilibrium (linear), or on the exact strain rate of the model's "
+                         "nodes (exact: the plant's dissipation, which for a flat film's "
+                         "out-of-plane motion is of second order)"),
     "manifold": Field(str, default="linear", choices=("linear", "quadratic"),
                       doc="film-frame reduced models of hub plants: the shapes on a linear "
                           "basis, or on a quadratic manifold fitted to the training runs "

@@ -150,15 +150,19 @@ class FilmFrameModel(FloatingFrameModel):
         (``f0 . (Phi eta + Psi2 q) + eta K eta / 2``).  The shapes' block of the mass matrix
         then depends on ``eta``.  Default None: a linear basis.
     exact_damping : bool
-        The linearized groups' Kelvin-Voigt damping on the exact (Green) strain rate of
-        ``r + Phi eta`` instead of its value about the equilibrium (default False): a damping
+        The linearized elements' damping on the exact strain rate of the model's nodes
+        instead of its value about the equilibrium (default False): their elastic force stays
+        the tangent, their dissipation is the plant's.  For the linearized groups (the
+        membrane's Kelvin-Voigt damping, on the Green strain rate of ``r + Phi eta``) a damping
         matrix ``C0 + C1 . eta + C2 : eta eta`` (``linear_terms["C1"]``, ``["C2"]``; sizes
         ``k^3``, ``k^4`` whatever the mesh), exactly the plant's damping of those elements
         on the shapes as long as they keep the regime of the equilibrium (a slack triangle
         does not damp).  An out-of-plane shape of a flat film strains it only at second
         order, so its damping about the equilibrium is nil where the plant's grows with the
-        square of its amplitude.  A force on the shapes: angular momentum is kept, energy
-        never grows.
+        square of its amplitude.  With ``linear_tethers``, the center tethers' damping is
+        their exact kernel's on the exact hub-frame positions (taut only), less its value at
+        rest: a twist of the film stretches them only at second order.  Forces on the
+        flexible coordinates: angular momentum is kept, energy never grows.
     potential : callable or None
         An extra conservative potential ``potential(eta)`` of the shape coordinates (a CasADi
         expression of the symbol ``eta``), its gradient subtracted from the shapes'
@@ -169,7 +173,8 @@ class FilmFrameModel(FloatingFrameModel):
     linearized groups' projected force, stiffness and damping (their energy is
     ``f0 . mu + mu K mu / 2`` with ``mu`` = :meth:`manifold_coordinates`, ``eta`` or on a
     quadratic manifold ``(eta, B q(eta))``, where K and C are zero outside the ``eta``
-    block), or None; ``quadratic`` --
+    block; with ``exact_damping`` C is the whole damping matrix in ``mu`` and ``"C1"``,
+    ``"C2"`` its terms linear and quadratic in ``mu``), or None; ``quadratic`` --
     ``Psi2`` as used (or None); ``tether_terms`` -- with ``linear_tethers``,
     ``{"f0", "K", "C"}``: the hub-film elements' projected internal force at the equilibrium
     and their stiffness and damping in ``xi = (g, eta)`` (energy ``f0 . xi + xi K xi / 2``),
@@ -282,14 +287,16 @@ class FilmFrameModel(FloatingFrameModel):
             raise ParameterError(f"linear_tethers must be True or False, got {linear_tethers!r}")
         if not isinstance(exact_damping, (bool, np.bool_)):
             raise ParameterError(f"exact_damping must be True or False, got {exact_damping!r}")
-        if exact_damping and not linear_groups:
-            raise ParameterError("exact_damping: the model has no linearized group (its "
-                                 "nonlinear elements already damp on the exact strain rate)")
+        if exact_damping and not (linear_groups or linear_tethers):
+            raise ParameterError("exact_damping: the model linearizes no element (no "
+                                 "linear_groups, no linear_tethers; its nonlinear elements "
+                                 "already damp on the exact strain rate)")
         if linear_tethers and not mixed:
             raise ParameterError("linear_tethers: the structure has no elements between hub and "
                                  "film (center tethers) to linearize")
         if linear_groups:
             f0, Kq, Cq = _linearized_forces(s, Psi, r_flat, linear_groups)
+            C_mu = Cq.copy()
             # on a quadratic manifold the linearized groups keep their energy to second order
             # in eta, f0 . (Phi eta + Psi2 q) + eta K eta / 2: the terms of K and C in Psi2
             # (cubic, quartic) would need the elements' higher derivatives, which cancel them
@@ -297,15 +304,18 @@ class FilmFrameModel(FloatingFrameModel):
             # sail: 48 % instead of 3.8 % after a 0.01 N m pulse)
             Kq[k:, :] = Kq[:, k:] = Cq[k:, :] = Cq[:, k:] = 0.0
             self.linear_terms = {"f0": f0, "K": Kq, "C": Cq}
-            Q_eta = Q_eta - ca.DM(f0) - ca.mtimes(ca.DM(Kq), mu) - ca.mtimes(ca.DM(Cq), mud)
+            Q_eta = Q_eta - ca.DM(f0) - ca.mtimes(ca.DM(Kq), mu)
             if exact_damping and k:
-                C1, C2 = _geometric_damping(s, Phi, r_flat, linear_groups)
-                self.linear_terms.update(C1=C1, C2=C2)
-                # C(eta) - C0 = C1 . eta + C2 : eta eta, rows i * k + j of the flattened tensors
-                dC = ca.mtimes(ca.DM(C1.reshape(k * k, k)), eta) \
-                    + ca.mtimes(ca.DM(C2.reshape(k * k, k * k)), ca.kron(eta, eta))
-                q_d = ca.mtimes(ca.reshape(dC, k, k).T, etad)
-                Q_eta = Q_eta - ca.vertcat(q_d, ca.DM.zeros(kk - k))
+                # the strain is quadratic in mu (the positions are linear in it), so is the
+                # damping matrix: C(mu) = C0 + C1 . mu + C2 : mu mu, exact, on the manifold too
+                C1, C2 = _geometric_damping(s, Psi, r_flat, linear_groups)
+                self.linear_terms.update(C=C_mu, C1=C1, C2=C2)
+                # rows i * kk + j of the flattened tensors
+                dC = ca.mtimes(ca.DM(C1.reshape(kk * kk, kk)), mu) \
+                    + ca.mtimes(ca.DM(C2.reshape(kk * kk, kk * kk)), ca.kron(mu, mu))
+                Q_eta = Q_eta - ca.mtimes(ca.DM(C_mu) + ca.reshape(dC, kk, kk).T, mud)
+            else:
+                Q_eta = Q_eta - ca.mtimes(ca.DM(Cq), mud)
         if Dm is not None:
             Q_eta = ca.mtimes(Dm.T, Q_eta)
         self.potential = potential
@@ -366,7 +376,13 @@ class FilmFrameModel(FloatingFrameModel):
                 q0, jx, jv = ca.Function("tethers_tangent", [xi, xid],
                                          [Qm, ca.jacobian(Qm, xi), ca.jacobian(Qm, xid)])(
                     np.zeros(3 + k), np.zeros(3 + k))
-                Qm = q0 + ca.mtimes(jx, xi) + ca.mtimes(jv, xid)
+                if exact_damping:
+                    # their damping on the exact strain rate: the exact kernel's force less
+                    # its value at rest (rates zero), whose first order is jv xid
+                    Qd = Qm - ca.substitute(Qm, xid, ca.DM.zeros(3 + k))
+                    Qm = q0 + ca.mtimes(jx, xi) + Qd
+                else:
+                    Qm = q0 + ca.mtimes(jx, xi) + ca.mtimes(jv, xid)
                 self.tether_terms = {"f0": np.asarray(q0).ravel(), "K": np.asarray(jx),
                                      "C": np.asarray(jv)}
             Q = Q - Qm
@@ -430,7 +446,7 @@ class FilmFrameModel(FloatingFrameModel):
         self.c = c
         self.linear_groups = linear_groups
         self.linear_tethers = bool(linear_tethers)
-        self.exact_damping = bool(exact_damping and self.linear_terms is not None and k)
+        self.exact_damping = bool(exact_damping)
         self.quadratic = Psi2 if Psi2.shape[1] else None
         self._mu_map = Bq
 

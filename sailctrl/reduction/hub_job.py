@@ -172,7 +172,7 @@ def hub_reduce_job(plant, out, *, order=None, method="balanced", compare_orders=
         "saved": {"method": saved.method, "order": saved.order, "nstates": saved.rom.nstates,
                   "ecsw": saved.info.get("ecsw"), "closure": saved.info.get("closure"),
                   "linear_tethers": bool(saved.info.get("linear_tethers", False)),
-                  "membrane_damping": saved.info.get("membrane_damping", "linear"),
+                  "damping": saved.info.get("damping", "linear"),
                   "manifold": saved.info.get("manifold", {"kind": "linear"})},
         "hsv": None if red_b.hsv is None else red_b.hsv.tolist(),
         "hsv_normalized": None if red_b.hsv is None else (red_b.hsv / red_b.hsv.sum()).tolist(),

@@ -107,7 +107,7 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
                         executor=None, progress=True, run_budget_s=None, frame="film",
                         linear_groups=None, closure=None, closure_alpha=None,
                         hyper_srp=True, linear_tethers=None, manifold=None,
-                        manifold_ridge=None, manifold_rank=None, membrane_damping=None):
+                        manifold_ridge=None, manifold_rank=None, damping=None):
     """Reduce a spinning finite-element plant in its hub frame (see module docstring).
 
     Parameters
@@ -222,12 +222,12 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         The second-order shapes kept (default the model file's ``reduction.manifold_rank``,
         else :data:`~sailctrl.reduction.manifold.DEFAULT_RANK`).
 
-    membrane_damping : {"linear", "exact"}, optional
-        Film frame, linearized membrane: its Kelvin-Voigt damping about the equilibrium, or on
-        the exact (Green) strain rate of the shapes, a damping matrix quadratic in them
-        (``FilmFrameModel(exact_damping=True)``: the plant's film damping on the model's
-        shapes, exactly, with the triangles' regimes of the equilibrium); default the model
-        file's ``reduction.membrane_damping``, else "linear".
+    damping : {"linear", "exact"}, optional
+        Film frame: the damping of the linearized elements (the membrane; the center tethers
+        with ``linear_tethers``) about the equilibrium, or on the exact strain rate of the
+        model's nodes (``FilmFrameModel(exact_damping=True)``: their elastic forces stay the
+        tangent, their dissipation is the plant's on the model's motion); default the model
+        file's ``reduction.damping``, else "linear".
 
     Returns
     -------
@@ -250,12 +250,11 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     if frame == "hub" and manifold == "quadratic":
         raise ParameterError("manifold='quadratic': only the film frame (frame='film') has "
                              "a quadratic manifold")
-    if membrane_damping not in (None, "linear", "exact"):
-        raise ParameterError(f"membrane_damping must be 'linear' or 'exact', got "
-                             f"{membrane_damping!r}")
-    if frame == "hub" and membrane_damping == "exact":
-        raise ParameterError("membrane_damping='exact': only the film frame (frame='film') "
-                             "linearizes the membrane")
+    if damping not in (None, "linear", "exact"):
+        raise ParameterError(f"damping must be 'linear' or 'exact', got {damping!r}")
+    if frame == "hub" and damping == "exact":
+        raise ParameterError("damping='exact': only the film frame (frame='film') "
+                             "linearizes elements")
     if manifold_ridge is not None and not (isinstance(manifold_ridge, (int, float))
                                            and manifold_ridge >= 0):
         raise ParameterError(f"manifold_ridge must be a number >= 0, got {manifold_ridge!r}")
@@ -269,8 +268,8 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     magnitude = float((red.get("magnitudes") or [1.0])[0] if magnitude is None else magnitude)
     if linear_tethers is None:
         linear_tethers = frame == "film" and red.get("tethers") == "linear"
-    if membrane_damping is None:
-        membrane_damping = "exact" if frame == "film" and red.get("membrane_damping") == "exact" \
+    if damping is None:
+        damping = "exact" if frame == "film" and red.get("damping") == "exact" \
             else "linear"
     if manifold is None:
         manifold = "quadratic" if frame == "film" and red.get("manifold") == "quadratic" \
@@ -370,7 +369,7 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         args = (plant, basis, rho_eq, omega_eq)
         kw = dict(linear_groups=linear_groups, hyper=hy, srp_hyper=srp_hy,
                   linear_tethers=bool(linear_tethers),
-                  exact_damping=membrane_damping == "exact",
+                  exact_damping=damping == "exact",
                   node_outputs=_tip_outputs(plant, rho_eq, hub),
                   name=f"{plant.name}_film{method[:3]}{order}")
         rom = FilmFrameModel(*args, **kw)
@@ -407,7 +406,7 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         rom.method = f"film_frame_{method}"
         info["linear_groups"] = list(rom.linear_groups)
         info["linear_tethers"] = rom.linear_tethers
-        info["membrane_damping"] = "exact" if rom.exact_damping else "linear"
+        info["damping"] = "exact" if rom.exact_damping else "linear"
         info.setdefault("manifold", {"kind": "linear"})
     else:
         rom = FloatingFrameModel(plant, basis, rho_eq, omega_eq, hyper=hy,
@@ -421,7 +420,7 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
                      + (f", relaxed membrane (alpha {info['closure']['alpha']:.3g})"
                         if info.get("closure", {}).get("applied") else "")
                      + (", linearized tethers" if info.get("linear_tethers") else "")
-                     + (", exact membrane damping" if info.get("membrane_damping") == "exact"
+                     + (", damping on the exact strain rate" if info.get("damping") == "exact"
                         else "")
                      + (f", quadratic manifold (ridge {manifold_ridge:g}, rank "
                         f"{manifold_rank})"
