@@ -679,3 +679,42 @@ def test_linearized_tethers_damp_on_the_exact_strain_rate():
     _, d_twist_ex = parts(ex, zt, ztr)
     assert np.max(np.abs(d_twist_le - d_twist_ex)) <= 1e-9 * np.max(np.abs(d_twist_ex))
     assert np.max(np.abs(d_twist_lt)) <= 1e-4 * np.max(np.abs(d_twist_ex))
+
+
+def test_model_file_chooses_the_exact_damping_and_names_a_typo(tmp_path):
+    """``reduction.damping = "exact"`` makes the film-frame reduction damp its linearized
+    elements on the exact strain rate: the model is the one built with ``exact_damping=True``
+    (its damping tensors present; saved and reloaded with the flag, the same right-hand side
+    at a state with the shapes deformed and moving); "linear" given overrides the file; the
+    hub frame refuses it; a misspelt value fails on load naming the key."""
+    from sailctrl.errors import ModelFileError
+    plant = sailctrl.load_model("ikaros", **{"mesh.n": 2, "reduction.damping": "exact"})
+    kw = dict(method="pod", t_train=20.0, magnitude=0.05, executor="serial", progress=False)
+    red = hub_frame_reduction(plant, 4, **kw)
+    assert red.info["damping"] == "exact" and red.rom.exact_damping
+    assert red.rom.linear_terms["C2"].shape == (4, 4, 4, 4)
+    assert "exact strain rate" in red.rom.notes[-1]
+    red.rom.save(tmp_path / "rom")
+    back = sailctrl.load_rom(tmp_path / "rom")
+    assert back.exact_damping
+    z = red.rom.z_eq.copy()
+    z[10:14] = 0.05
+    z[17:21] = 0.01
+    np.testing.assert_allclose(np.asarray(back.f(z, np.zeros(3))).ravel(),
+                               np.asarray(red.rom.f(z, np.zeros(3))).ravel(), rtol=0, atol=1e-12)
+    off = hub_frame_reduction(plant, 4, damping="linear", **kw)
+    assert off.info["damping"] == "linear" and "C1" not in off.rom.linear_terms
+    # the two differ only in the damping: equal at rest, apart when the shapes move
+    zr = z.copy()
+    zr[17:21] = 0.0
+    np.testing.assert_allclose(np.asarray(off.rom.f(zr, np.zeros(3))).ravel(),
+                               np.asarray(red.rom.f(zr, np.zeros(3))).ravel(), rtol=0,
+                               atol=1e-12)
+    assert np.max(np.abs(np.asarray(off.rom.f(z, np.zeros(3)))
+                         - np.asarray(red.rom.f(z, np.zeros(3))))) > 0
+    with pytest.raises(ParameterError, match="damping"):
+        hub_frame_reduction(plant, 4, frame="hub", damping="exact", **kw)
+    with pytest.raises(ParameterError, match="damping"):
+        hub_frame_reduction(plant, 4, damping=True, **kw)
+    with pytest.raises(ModelFileError, match="reduction.damping"):
+        sailctrl.load_model("ikaros", **{"mesh.n": 2, "reduction.damping": "exakt"})
