@@ -82,8 +82,9 @@ def _cmd_reduce_hub(args, plant):
               f"{cl.get('reason')})")
     if sv.get("linear_tethers"):
         print("center tethers: linearized about the equilibrium (reduction.tethers)")
-    if sv.get("damping") == "exact":
-        print("damping of the linearized elements: on the exact strain rate (reduction.damping)")
+    if sv.get("damping", "linear") != "linear":
+        print(f"damping of the linearized elements: on the {sv['damping']} strain rate "
+              "(reduction.damping)")
     man = sv.get("manifold") or {}
     if man.get("kind") == "quadratic":
         print(f"quadratic manifold (reduction.manifold): in-plane second-order shapes fitted to "

@@ -542,7 +542,7 @@ def test_linearized_tethers_are_the_tangent_of_the_exact_ones():
 
 
 def test_exact_membrane_damping_is_the_plants_on_the_shapes(sail_plant):
-    """``exact_damping``: the linearized membrane's Kelvin-Voigt damping on the exact Green
+    """``damping="exact"``: the linearized membrane's Kelvin-Voigt damping on the exact Green
     strain rate of ``r + Phi eta``.  Truth: the same model with the membrane nonlinear (every
     triangle's own force on the reconstructed state, damping on its exact strain rate).  At
     finite states (shapes up to 0.02, all rates) the damping parts agree to 1e-9 relative
@@ -556,9 +556,9 @@ def test_exact_membrane_damping_is_the_plants_on_the_shapes(sail_plant):
     args = (plant, _mixed_basis(plant), *_eq(plant))
     kw = dict(equilibrium_correction=False)
     lin = FilmFrameModel(*args, **kw)
-    ex = FilmFrameModel(*args, exact_damping=True, **kw)
+    ex = FilmFrameModel(*args, damping="exact", **kw)
     nl = FilmFrameModel(*args, linear_groups=(), **kw)
-    assert ex.exact_damping and not lin.exact_damping
+    assert ex.damping == "exact" and lin.damping == "linear"
     assert "C1" in ex.linear_terms and "C1" not in lin.linear_terms
     k = ex.k
     mg = next(g for g in plant.structure.groups if g.name == "membrane")
@@ -590,14 +590,14 @@ def test_exact_membrane_damping_is_the_plants_on_the_shapes(sail_plant):
             + np.einsum("ijlm,l,m->ij", lt["C2"], eta, eta)
         assert np.max(np.abs(C - C.T)) <= 1e-12 * np.max(np.abs(C))
         assert np.linalg.eigvalsh(C).min() >= -1e-10 * np.max(np.abs(C))
-    with pytest.raises(ParameterError, match="exact_damping"):
-        FilmFrameModel(*args, exact_damping="yes", **kw)
-    with pytest.raises(ParameterError, match="exact_damping"):
-        FilmFrameModel(*args, exact_damping=True, linear_groups=(), **kw)
+    with pytest.raises(ParameterError, match="damping"):
+        FilmFrameModel(*args, damping="yes", **kw)
+    with pytest.raises(ParameterError, match="damping"):
+        FilmFrameModel(*args, damping="exact", linear_groups=(), **kw)
 
 
 def test_exact_membrane_damping_dissipates_what_the_energy_loses():
-    """A damped film (tethers undamped) with ``exact_damping``, 2 deg nutation and the shapes
+    """A damped film (tethers undamped) with ``damping="exact"``, 2 deg nutation and the shapes
     deformed (0.3 each) and moving, 20 s at a 0.05 s implicit-midpoint step.  Truth, the
     energy balance: the loss of ``T + V`` equals the integral of the dissipation
     ``eta_dot C(eta) eta_dot`` (to 2 %, trapezoidal rule on the samples; measured 0.7 %), the
@@ -606,7 +606,7 @@ def test_exact_membrane_damping_dissipates_what_the_energy_loses():
     from sailctrl.integrate_batch import ImplicitMidpoint
     plant = sailctrl.load_model("ikaros", **{"mesh.n": 2, "tethers.center_damping": 0.0})
     s = plant.structure
-    rom = FilmFrameModel(plant, _shapes(plant, 6), *_eq(plant), exact_damping=True)
+    rom = FilmFrameModel(plant, _shapes(plant, 6), *_eq(plant), damping="exact")
     k, lt = rom.k, rom.linear_terms
     z0 = rom.reduce_state(plant.initial_state(nutation_deg=2.0))
     z0[10:10 + k] += 0.3                                      # shapes deformed, moving
@@ -639,7 +639,7 @@ def test_exact_membrane_damping_dissipates_what_the_energy_loses():
 
 
 def test_linearized_tethers_damp_on_the_exact_strain_rate():
-    """``linear_tethers`` with ``exact_damping`` (pretensioned tethers, coarse mesh, membrane
+    """``linear_tethers`` with ``damping="exact"`` (pretensioned tethers, coarse mesh, membrane
     nonlinear so that only the tethers differ): the elastic part stays the tangent's, the
     damping part (generalized forces with the rates less without) is the exact kernel's at a
     finite state (1e-9 relative; measured ~1e-15), where the tangent's damping is off by
@@ -652,7 +652,7 @@ def test_linearized_tethers_damp_on_the_exact_strain_rate():
     kw = dict(equilibrium_correction=False, linear_groups=())
     ex = FilmFrameModel(*args, **kw)
     lt = FilmFrameModel(*args, linear_tethers=True, **kw)
-    le = FilmFrameModel(*args, linear_tethers=True, exact_damping=True, **kw)
+    le = FilmFrameModel(*args, linear_tethers=True, damping="exact", **kw)
     k = le.k
     z = le.z_eq.copy()
     z[7:] = _state(le, 1.0)[7:]
@@ -683,7 +683,7 @@ def test_linearized_tethers_damp_on_the_exact_strain_rate():
 
 def test_model_file_chooses_the_exact_damping_and_names_a_typo(tmp_path):
     """``reduction.damping = "exact"`` makes the film-frame reduction damp its linearized
-    elements on the exact strain rate: the model is the one built with ``exact_damping=True``
+    elements on the exact strain rate: the model is the one built with ``damping="exact"``
     (its damping tensors present; saved and reloaded with the flag, the same right-hand side
     at a state with the shapes deformed and moving); "linear" given overrides the file; the
     hub frame refuses it; a misspelt value fails on load naming the key."""
@@ -691,12 +691,12 @@ def test_model_file_chooses_the_exact_damping_and_names_a_typo(tmp_path):
     plant = sailctrl.load_model("ikaros", **{"mesh.n": 2, "reduction.damping": "exact"})
     kw = dict(method="pod", t_train=20.0, magnitude=0.05, executor="serial", progress=False)
     red = hub_frame_reduction(plant, 4, **kw)
-    assert red.info["damping"] == "exact" and red.rom.exact_damping
+    assert red.info["damping"] == "exact" and red.rom.damping == "exact"
     assert red.rom.linear_terms["C2"].shape == (4, 4, 4, 4)
     assert "exact strain rate" in red.rom.notes[-1]
     red.rom.save(tmp_path / "rom")
     back = sailctrl.load_rom(tmp_path / "rom")
-    assert back.exact_damping
+    assert back.damping == "exact"
     z = red.rom.z_eq.copy()
     z[10:14] = 0.05
     z[17:21] = 0.01
@@ -704,6 +704,10 @@ def test_model_file_chooses_the_exact_damping_and_names_a_typo(tmp_path):
                                np.asarray(red.rom.f(z, np.zeros(3))).ravel(), rtol=0, atol=1e-12)
     off = hub_frame_reduction(plant, 4, damping="linear", **kw)
     assert off.info["damping"] == "linear" and "C1" not in off.rom.linear_terms
+    rel = hub_frame_reduction(plant, 4, damping="relaxed", **kw)
+    assert rel.rom.damping == "relaxed" and "relaxed strain rate" in rel.rom.notes[-1]
+    # the relaxed second-order damping is the smaller (a c-orthogonal projection)
+    assert np.linalg.norm(rel.rom.linear_terms["C2"]) < np.linalg.norm(red.rom.linear_terms["C2"])
     # the two differ only in the damping: equal at rest, apart when the shapes move
     zr = z.copy()
     zr[17:21] = 0.0
@@ -718,3 +722,51 @@ def test_model_file_chooses_the_exact_damping_and_names_a_typo(tmp_path):
         hub_frame_reduction(plant, 4, damping=True, **kw)
     with pytest.raises(ModelFileError, match="reduction.damping"):
         sailctrl.load_model("ikaros", **{"mesh.n": 2, "reduction.damping": "exakt"})
+
+
+def test_relaxed_damping_removes_what_in_plane_motion_cancels(sail_plant):
+    """``damping="relaxed"``.  Hand solution: a flat film tilted about x, ``w = theta y``,
+    strains at second order by ``E_yy = theta^2 / 2``, which the in-plane shortening
+    ``v = -theta^2 y / 2`` cancels exactly (a rigid rotation does not strain): its exact
+    second-order damping ``C2`` is nonzero, the relaxed one vanishes (below 1e-6 of it).  For
+    general shapes the relaxed second-order rate is c-orthogonal to the strain rate of every
+    in-plane nodal velocity field (1e-8), so relaxing it again changes it by no more than the
+    regularization of the in-plane solve leaves (1e-4 of its size; measured 3e-5), and its
+    damping tensor is no larger than the exact one (a projection)."""
+    from sailctrl.reduction.frame_terms import _geometric_damping, _relaxed_rate
+    plant = sail_plant
+    s = plant.structure
+    X = np.asarray(s.X, dtype=float)                          # the flat reference film
+    mem = next(g for g in s.groups if g.name == "membrane")
+    nodes = np.unique(mem.conn)
+    tilt = np.zeros((s.ndof, 1))
+    tilt[nodes * 3 + 2, 0] = X.reshape(-1, 3)[nodes, 1]
+    _, C2e = _geometric_damping(s, tilt, X, ("membrane",))
+    _, C2r = _geometric_damping(s, tilt, X, ("membrane",), relax_normal=[0.0, 0.0, 1.0])
+    assert C2e[0, 0, 0, 0] > 0
+    assert abs(C2r[0, 0, 0, 0]) <= 1e-6 * C2e[0, 0, 0, 0]
+    Phi = _shapes(plant, 4)
+    Xe = mem.gather(X)
+    c = mem.damping(mem.strain(Xe))
+    Bm = mem.strain_grad(Xe)
+    Phi_e = Phi[mem.dofs]
+    H = np.einsum("eaj,ekab,ebl->ekjl", Phi_e, mem.strain_hess(), Phi_e)
+    Hr = _relaxed_rate(mem, Bm, c, H, [0.0, 0.0, 1.0], s.ndof)
+    rng = np.random.default_rng(0)
+    for _ in range(3):                                        # random in-plane fields
+        v = np.zeros(s.ndof)
+        v[nodes * 3] = rng.standard_normal(len(nodes))
+        v[nodes * 3 + 1] = rng.standard_normal(len(nodes))
+        Ev = np.einsum("eki,ei->ek", Bm, v[mem.dofs])          # its strain rate
+        inner = np.einsum("ek,ek,ekjl->jl", c, Ev, Hr)
+        scale = np.sqrt(np.einsum("ek,ek->", c, Ev ** 2)
+                        * np.einsum("ek,ekjl->", c, Hr ** 2))
+        assert np.max(np.abs(inner)) <= 1e-8 * scale
+    np.testing.assert_allclose(_relaxed_rate(mem, Bm, c, Hr, [0.0, 0.0, 1.0], s.ndof), Hr,
+                               rtol=0, atol=1e-4 * np.max(np.abs(Hr)))
+    _, C2e = _geometric_damping(s, Phi, X, ("membrane",))
+    _, C2r = _geometric_damping(s, Phi, X, ("membrane",), relax_normal=[0.0, 0.0, 1.0])
+    M = lambda C: C.transpose(0, 2, 1, 3).reshape(16, 16)       # noqa: E731  (i l), (j m)
+    assert np.linalg.eigvalsh(M(C2e) - M(C2r)).min() >= -1e-9 * np.abs(M(C2e)).max()
+    with pytest.raises(ParameterError, match="damping"):
+        FilmFrameModel(plant, Phi, *_eq(plant), damping="relaxd")

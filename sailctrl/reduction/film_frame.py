@@ -82,6 +82,10 @@ __all__ = ["FilmFrameModel", "cayley", "cayley_rate_matrix", "default_linear_gro
            "film_frame_basis", "film_frame_fit", "film_reference", "film_rotation_fields"]
 
 
+#: the damping of linearized elements a film-frame model can take (``FilmFrameModel(damping=)``)
+DAMPING = ("linear", "exact", "relaxed")
+
+
 def film_scheme(nonlinear_membrane=False):
     """Default time integration of film-frame models (``sailctrl.simulate``): classical RK4,
     compiled, substeps with ``h rho(A) <= 1.5`` at the equilibrium.  Unlike hub-frame models
@@ -149,20 +153,26 @@ class FilmFrameModel(FloatingFrameModel):
         linearized groups keep their energy to second order in ``eta``
         (``f0 . (Phi eta + Psi2 q) + eta K eta / 2``).  The shapes' block of the mass matrix
         then depends on ``eta``.  Default None: a linear basis.
-    exact_damping : bool
-        The linearized elements' damping on the exact strain rate of the model's nodes
-        instead of its value about the equilibrium (default False): their elastic force stays
-        the tangent, their dissipation is the plant's.  For the linearized groups (the
-        membrane's Kelvin-Voigt damping, on the Green strain rate of ``r + Phi eta``) a damping
-        matrix ``C0 + C1 . eta + C2 : eta eta`` (``linear_terms["C1"]``, ``["C2"]``; sizes
-        ``k^3``, ``k^4`` whatever the mesh), exactly the plant's damping of those elements
-        on the shapes as long as they keep the regime of the equilibrium (a slack triangle
-        does not damp).  An out-of-plane shape of a flat film strains it only at second
-        order, so its damping about the equilibrium is nil where the plant's grows with the
-        square of its amplitude.  With ``linear_tethers``, the center tethers' damping is
-        their exact kernel's on the exact hub-frame positions (taut only), less its value at
-        rest: a twist of the film stretches them only at second order.  Forces on the
-        flexible coordinates: angular momentum is kept, energy never grows.
+    damping : {"linear", "exact", "relaxed"}
+        The linearized elements' damping: about the equilibrium (default "linear"), or on
+        the exact strain rate of the model's nodes ("exact": their elastic force stays the
+        tangent, their dissipation is the plant's on the model's motion).  For the
+        linearized groups (the membrane's Kelvin-Voigt damping, on the Green strain rate of
+        ``r + Phi eta``) a damping matrix ``C0 + C1 . eta + C2 : eta eta``
+        (``linear_terms["C1"]``, ``["C2"]``; sizes ``k^3``, ``k^4`` whatever the mesh), exactly
+        the plant's damping of those elements on the shapes as long as they keep the regime
+        of the equilibrium (a slack triangle does not damp).  An out-of-plane shape of a flat
+        film strains it only at second order, so its damping about the equilibrium is nil
+        where the plant's grows with the square of its amplitude.  "relaxed": the same with
+        the second-order strain rate relaxed by the film's in-plane motion, which a linear
+        basis lacks: the part of it that an in-plane velocity field of the film's nodes (in
+        the plane normal to the spin axis) can cancel is removed, the one that dissipates
+        least (the in-plane motion of a wrinkled film, free of elastic stiffness in
+        compression) -- the least dissipation, where "exact" is the most.  With
+        ``linear_tethers`` (both), the center tethers' damping is their exact kernel's on the
+        exact hub-frame positions (taut only), less its value at rest: a twist of the film
+        stretches them only at second order.  Forces on the flexible coordinates: angular
+        momentum is kept, energy never grows.
     potential : callable or None
         An extra conservative potential ``potential(eta)`` of the shape coordinates (a CasADi
         expression of the symbol ``eta``), its gradient subtracted from the shapes'
@@ -173,7 +183,7 @@ class FilmFrameModel(FloatingFrameModel):
     linearized groups' projected force, stiffness and damping (their energy is
     ``f0 . mu + mu K mu / 2`` with ``mu`` = :meth:`manifold_coordinates`, ``eta`` or on a
     quadratic manifold ``(eta, B q(eta))``, where K and C are zero outside the ``eta``
-    block; with ``exact_damping`` C is the whole damping matrix in ``mu`` and ``"C1"``,
+    block; with ``damping`` "exact" or "relaxed" C is the whole damping matrix in ``mu`` and ``"C1"``,
     ``"C2"`` its terms linear and quadratic in ``mu``), or None; ``quadratic`` --
     ``Psi2`` as used (or None); ``tether_terms`` -- with ``linear_tethers``,
     ``{"f0", "K", "C"}``: the hub-film elements' projected internal force at the equilibrium
@@ -195,7 +205,7 @@ class FilmFrameModel(FloatingFrameModel):
     def __init__(self, plant, basis, rho_eq, omega_eq, *, hyper=None, node_outputs=(),
                  body=0, equilibrium_correction=True, linear_groups=None, name=None,
                  potential=None, srp_hyper=None, linear_tethers=False, quadratic=None,
-                 exact_damping=False):
+                 damping="linear"):
         s = plant.structure
         Phi, rho_eq, hub = _checked_frame_inputs(s, basis, rho_eq, body, "FilmFrameModel")
         nn = s.nnodes
@@ -285,10 +295,11 @@ class FilmFrameModel(FloatingFrameModel):
         self.tether_terms = None
         if not isinstance(linear_tethers, (bool, np.bool_)):
             raise ParameterError(f"linear_tethers must be True or False, got {linear_tethers!r}")
-        if not isinstance(exact_damping, (bool, np.bool_)):
-            raise ParameterError(f"exact_damping must be True or False, got {exact_damping!r}")
+        if not isinstance(damping, str) or damping not in DAMPING:
+            raise ParameterError(f"damping must be one of {DAMPING}, got {damping!r}")
+        exact_damping = damping != "linear"
         if exact_damping and not (linear_groups or linear_tethers):
-            raise ParameterError("exact_damping: the model linearizes no element (no "
+            raise ParameterError(f"damping={damping!r}: the model linearizes no element (no "
                                  "linear_groups, no linear_tethers; its nonlinear elements "
                                  "already damp on the exact strain rate)")
         if linear_tethers and not mixed:
@@ -308,7 +319,9 @@ class FilmFrameModel(FloatingFrameModel):
             if exact_damping and k:
                 # the strain is quadratic in mu (the positions are linear in it), so is the
                 # damping matrix: C(mu) = C0 + C1 . mu + C2 : mu mu, exact, on the manifold too
-                C1, C2 = _geometric_damping(s, Psi, r_flat, linear_groups)
+                C1, C2 = _geometric_damping(
+                    s, Psi, r_flat, linear_groups,
+                    relax_normal=omega_eq if damping == "relaxed" else None)
                 self.linear_terms.update(C=C_mu, C1=C1, C2=C2)
                 # rows i * kk + j of the flattened tensors
                 dC = ca.mtimes(ca.DM(C1.reshape(kk * kk, kk)), mu) \
@@ -446,7 +459,7 @@ class FilmFrameModel(FloatingFrameModel):
         self.c = c
         self.linear_groups = linear_groups
         self.linear_tethers = bool(linear_tethers)
-        self.exact_damping = bool(exact_damping)
+        self.damping = damping
         self.quadratic = Psi2 if Psi2.shape[1] else None
         self._mu_map = Bq
 
@@ -523,7 +536,7 @@ class FilmFrameModel(FloatingFrameModel):
         info["meta"] = {"residual_eq": self.residual_eq, "k": self.k,
                         "linear_groups": list(self.linear_groups),
                         "linear_tethers": bool(self.linear_tethers),
-                        "exact_damping": bool(getattr(self, "exact_damping", False)),
+                        "damping": getattr(self, "damping", "linear"),
                         "quadratic": getattr(self, "quadratic", None) is not None}
         pot = getattr(self, "potential", None)
         if pot is not None:
@@ -551,7 +564,7 @@ class FilmFrameModel(FloatingFrameModel):
         obj.film = np.asarray(arrays["film"]).astype(int)
         obj.linear_groups = tuple(info.get("meta", {}).get("linear_groups", ()))
         obj.linear_tethers = bool(info.get("meta", {}).get("linear_tethers", False))
-        obj.exact_damping = bool(info.get("meta", {}).get("exact_damping", False))
+        obj.damping = info.get("meta", {}).get("damping", "linear")
         q = arrays.get("quadratic")
         obj.quadratic = None if q is None else np.asarray(q, dtype=float)
         obj._mu_map = None if q is None else _low_rank(obj.quadratic,

@@ -130,7 +130,7 @@ def _linearized_forces(structure, Phi, rho_eq_flat, names):
     return f0, 0.5 * (Kq + Kq.T), Cq
 
 
-def _geometric_damping(structure, Phi, rho_eq_flat, names):
+def _geometric_damping(structure, Phi, rho_eq_flat, names, relax_normal=None):
     """The named groups' Kelvin-Voigt damping on the exact (Green) strain rate of
     ``rho_eq + Phi eta``: ``(C1, C2)`` with the damping matrix
     ``C(eta) = C0 + C1 . eta + C2 : eta eta`` (``C0`` that of :func:`_linearized_forces`).
@@ -141,7 +141,14 @@ def _geometric_damping(structure, Phi, rho_eq_flat, names):
     sum c (B0_i H_jl + H_il B0_j)``, ``C2[i, j, l, m] = sum c H_il H_jm`` (sums over elements
     and strain components), their size ``k^3`` and ``k^4`` whatever the mesh.  The element's
     coefficients ``c`` stay those of its regime at the equilibrium (a slack one does not
-    damp).  A force on the shapes only: it keeps angular momentum."""
+    damp).  A force on the shapes only: it keeps angular momentum.
+
+    ``relax_normal`` (a vector): the second-order rate ``H eta eta_dot`` relaxed by an
+    in-plane velocity field ``v`` of the group's nodes (the plane normal to it): ``H`` is
+    replaced by ``H - B_p A^-1 B_p^T c H``, ``B_p`` the strain rate of in-plane nodal
+    velocities at the equilibrium and ``A = B_p^T c B_p`` (regularized by 1e-9 of its mean
+    diagonal, for the in-plane rigid motions and undamped nodes), the field that dissipates
+    least (a c-orthogonal projection, so ``C(eta)`` stays ``G^T c G``)."""
     k = Phi.shape[1]
     C1, C2 = np.zeros((k, k, k)), np.zeros((k, k, k, k))
     for g in structure.groups:
@@ -152,12 +159,40 @@ def _geometric_damping(structure, Phi, rho_eq_flat, names):
         if c is None:
             continue
         Phi_e = Phi[g.dofs]                                    # nel x ndofe x k
-        B0 = np.einsum("eki,eil->ekl", g.strain_grad(Xe), Phi_e)
-        H = np.einsum("eaj,ekab,ebl->ekjl", Phi_e, g.strain_hess(), Phi_e)
+        Bm = g.strain_grad(Xe)
+        B0 = np.einsum("eki,eil->ekl", Bm, Phi_e)
+        H = np.einsum("eaj,ekab,ebl->ekjl", Phi_e, g.strain_hess(), Phi_e, optimize=True)
+        if relax_normal is not None:
+            H = _relaxed_rate(g, Bm, c, H, relax_normal, Phi.shape[0])
         cB0 = c[:, :, None] * B0
         C1 += np.einsum("eki,ekjl->ijl", cB0, H) + np.einsum("ekil,ekj->ijl", H, cB0)
-        C2 += np.einsum("ek,ekil,ekjm->ijlm", c, H, H)
+        C2 += np.einsum("ek,ekil,ekjm->ijlm", c, H, H, optimize=True)
     return C1, C2
+
+
+def _relaxed_rate(g, Bm, c, H, normal, ndof):
+    """``H`` (nel x ns x k x k) less the part an in-plane nodal velocity field can cancel,
+    the least-dissipating one (see :func:`_geometric_damping`)."""
+    import scipy.sparse.linalg as spl
+    nel, ns, nde = Bm.shape
+    k = H.shape[2]
+    n = np.asarray(normal, dtype=float)
+    n = n / np.linalg.norm(n)
+    e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    E = np.stack([e1, np.cross(n, e1)], axis=1)                # 3 x 2, the plane
+    rows = np.repeat(np.arange(nel * ns), nde)
+    cols = np.repeat(g.dofs[:, None, :], ns, axis=1).reshape(-1)
+    Bg = sp.csr_matrix((Bm.reshape(-1), (rows, cols)), shape=(nel * ns, ndof))
+    nodes = np.unique(g.conn)
+    Pm = sp.kron(sp.identity(len(nodes)), sp.csr_matrix(E))    # node dofs -> in-plane
+    Bp = (Bg[:, (nodes[:, None] * 3 + np.arange(3)).ravel()] @ Pm).tocsc()
+    cv = c.reshape(-1)
+    A = (Bp.T @ sp.diags(cv) @ Bp).tocsc()
+    A = A + 1e-9 * A.diagonal().mean() * sp.identity(A.shape[0], format="csc")
+    Hf = H.reshape(nel * ns, k * k)
+    X = spl.splu(A).solve(np.asarray(Bp.T @ (cv[:, None] * Hf)))
+    return (Hf - Bp @ X).reshape(nel, ns, k, k)
 
 
 def _rows(base, Phi, dofs, coeff):

@@ -48,6 +48,7 @@ from ..errors import ClosureWarning, OrderError, ParameterError
 from ..runcache import RunCache
 from .closure import MAX_SHAPES, given_alpha, relaxed_membrane
 from .floating import FloatingFrameModel, hub_nodes
+from .film_frame import DAMPING
 # the runs, the stages and the held-out checks live in their own modules; their public names
 # stay importable from here
 from .held_out import default_scenarios, held_out_comparison, held_out_text
@@ -222,12 +223,14 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         The second-order shapes kept (default the model file's ``reduction.manifold_rank``,
         else :data:`~sailctrl.reduction.manifold.DEFAULT_RANK`).
 
-    damping : {"linear", "exact"}, optional
+    damping : {"linear", "exact", "relaxed"}, optional
         Film frame: the damping of the linearized elements (the membrane; the center tethers
-        with ``linear_tethers``) about the equilibrium, or on the exact strain rate of the
-        model's nodes (``FilmFrameModel(exact_damping=True)``: their elastic forces stay the
-        tangent, their dissipation is the plant's on the model's motion); default the model
-        file's ``reduction.damping``, else "linear".
+        with ``linear_tethers``) about the equilibrium, on the exact strain rate of the
+        model's nodes (their elastic forces stay the tangent, their dissipation is the plant's
+        on the model's motion), or that with the membrane's second-order strain rate relaxed
+        by the least-dissipating in-plane motion of the film
+        (:class:`~sailctrl.reduction.film_frame.FilmFrameModel`'s ``damping``; README
+        "Session 24"); default the model file's ``reduction.damping``, else "linear".
 
     Returns
     -------
@@ -250,10 +253,10 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     if frame == "hub" and manifold == "quadratic":
         raise ParameterError("manifold='quadratic': only the film frame (frame='film') has "
                              "a quadratic manifold")
-    if damping not in (None, "linear", "exact"):
-        raise ParameterError(f"damping must be 'linear' or 'exact', got {damping!r}")
-    if frame == "hub" and damping == "exact":
-        raise ParameterError("damping='exact': only the film frame (frame='film') "
+    if damping is not None and not (isinstance(damping, str) and damping in DAMPING):
+        raise ParameterError(f"damping must be one of {DAMPING}, got {damping!r}")
+    if frame == "hub" and damping not in (None, "linear"):
+        raise ParameterError(f"damping={damping!r}: only the film frame (frame='film') "
                              "linearizes elements")
     if manifold_ridge is not None and not (isinstance(manifold_ridge, (int, float))
                                            and manifold_ridge >= 0):
@@ -269,8 +272,7 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     if linear_tethers is None:
         linear_tethers = frame == "film" and red.get("tethers") == "linear"
     if damping is None:
-        damping = "exact" if frame == "film" and red.get("damping") == "exact" \
-            else "linear"
+        damping = red.get("damping", "linear") if frame == "film" else "linear"
     if manifold is None:
         manifold = "quadratic" if frame == "film" and red.get("manifold") == "quadratic" \
             else "linear"
@@ -369,7 +371,7 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         args = (plant, basis, rho_eq, omega_eq)
         kw = dict(linear_groups=linear_groups, hyper=hy, srp_hyper=srp_hy,
                   linear_tethers=bool(linear_tethers),
-                  exact_damping=damping == "exact",
+                  damping=damping,
                   node_outputs=_tip_outputs(plant, rho_eq, hub),
                   name=f"{plant.name}_film{method[:3]}{order}")
         rom = FilmFrameModel(*args, **kw)
@@ -406,7 +408,7 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         rom.method = f"film_frame_{method}"
         info["linear_groups"] = list(rom.linear_groups)
         info["linear_tethers"] = rom.linear_tethers
-        info["damping"] = "exact" if rom.exact_damping else "linear"
+        info["damping"] = rom.damping
         info.setdefault("manifold", {"kind": "linear"})
     else:
         rom = FloatingFrameModel(plant, basis, rho_eq, omega_eq, hyper=hy,
@@ -420,8 +422,8 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
                      + (f", relaxed membrane (alpha {info['closure']['alpha']:.3g})"
                         if info.get("closure", {}).get("applied") else "")
                      + (", linearized tethers" if info.get("linear_tethers") else "")
-                     + (", damping on the exact strain rate" if info.get("damping") == "exact"
-                        else "")
+                     + (f", damping on the {info['damping']} strain rate"
+                        if info.get("damping", "linear") != "linear" else "")
                      + (f", quadratic manifold (ridge {manifold_ridge:g}, rank "
                         f"{manifold_rank})"
                         if manifold == "quadratic" else ""))
