@@ -223,7 +223,8 @@ def test_held_out_against_a_reference_plant(coarse):
     same = held_out_comparison(plant, {"bt": bt.rom}, sc, reference=plant, **kw)
     pv = same["scenarios"]["nut"]["reference"]["plant_vs_reference"]
     assert pv["nrmse_rates"] == 0.0 and pv["complete"] and pv["compared_until_s"] == 40.0
-    timing = {"wall_s", "wall_s_min", "prepare_s", "cost_ratio"}
+    timing = {"wall_s", "wall_s_min", "prepare_s", "first_run_s", "cost_ratio"}
+    assert plain["scenarios"]["nut"]["bt"]["first_run_s"] > 0      # the untimed first run
     assert ({k: v for k, v in same["scenarios"]["nut"]["bt"].items() if k not in timing}
             == {k: v for k, v in plain["scenarios"]["nut"]["bt"].items() if k not in timing})
     half = sailctrl.load_model("ikaros", **{"mesh.n": 2, "simulation.dt": 0.25})

@@ -96,7 +96,10 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
     repeats : int
         Reduced runs timed per scenario (default 1); ``wall_s`` is their median
         (``wall_s_min`` the fastest): a reduced run takes milliseconds, where one
-        measurement varies by tens of per cent.
+        measurement varies by tens of per cent.  They follow a first, untimed run
+        (``first_run_s``), which compiles the C step of any substep count the run is
+        refined to (a model that stiffens along the run, ``CasadiRK.refined``: once per
+        count, cached on disk) -- the cost of every later run, not of the compiler.
     reference : plant, optional
         The truth, when ``plant`` itself is not converged: the same structure with other
         integration settings (e.g. ``load_model(file, **{"simulation.dt": 0.25})``: the default
@@ -183,7 +186,10 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
         for label, rom in roms.items():
             ri = [rom.output_labels.index(c) for c in COMPARED]
             walls = []
-            for _ in range(repeats):
+            # a first, untimed run: a model whose states stiffen on the way is rerun by
+            # simulate at more substeps, and each new substep count compiles its C step once
+            # (cached on disk); the runs timed after it pay the reruns, not the compiler
+            for rep in range(repeats + 1):
                 t0 = time.perf_counter()
                 ufn = _input(rom, pulse, rom.ninputs)
                 # the pulse depends on time only: one input sequence, one batch run
@@ -191,6 +197,7 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
                                                           for i in range(full_len - 1)])
                 res = simulate(rom, t_final, dt=dt, x0=rom.reduce_state(x0), u=useq)
                 walls.append(time.perf_counter() - t0)
+            first, walls = walls[0], walls[1:]
             wall = float(np.median(walls))
             yr = res.y[:, ri]
             m = _held_out_metrics(t_f, yr, yf, dt, full_len)
@@ -199,7 +206,7 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
                             "wall_s_min": float(min(walls)), "repeats": int(repeats),
                             "compared_until_s": m["compared_until_s"],
                             "complete": m["complete"],
-                            "prepare_s": prepare[label],
+                            "prepare_s": prepare[label], "first_run_s": first,
                             "cost_ratio": (float(fr["wall_s"]) / wall
                                            if wall > 0 and len(yr) == full_len
                                            and len(yp) == full_len else None),
