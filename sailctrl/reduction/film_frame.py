@@ -183,8 +183,8 @@ class FilmFrameModel(FloatingFrameModel):
     linearized groups' projected force, stiffness and damping (their energy is
     ``f0 . mu + mu K mu / 2`` with ``mu`` = :meth:`manifold_coordinates`, ``eta`` or on a
     quadratic manifold ``(eta, B q(eta))``, where K and C are zero outside the ``eta``
-    block; with ``damping`` "exact" or "relaxed" C is the whole damping matrix in ``mu`` and ``"C1"``,
-    ``"C2"`` its terms linear and quadratic in ``mu``), or None; ``quadratic`` --
+    block; with ``damping`` "exact" or "relaxed" C is the whole damping matrix in ``mu``
+    and ``"C1"``, ``"C2"`` its terms linear and quadratic in ``mu``), or None; ``quadratic`` --
     ``Psi2`` as used (or None); ``tether_terms`` -- with ``linear_tethers``,
     ``{"f0", "K", "C"}``: the hub-film elements' projected internal force at the equilibrium
     and their stiffness and damping in ``xi = (g, eta)`` (energy ``f0 . xi + xi K xi / 2``),

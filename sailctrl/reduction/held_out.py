@@ -189,7 +189,7 @@ def held_out_comparison(plant, roms, scenarios=None, *, t_final=2000.0, dt=1.0, 
             # a first, untimed run: a model whose states stiffen on the way is rerun by
             # simulate at more substeps, and each new substep count compiles its C step once
             # (cached on disk); the runs timed after it pay the reruns, not the compiler
-            for rep in range(repeats + 1):
+            for _ in range(repeats + 1):
                 t0 = time.perf_counter()
                 ufn = _input(rom, pulse, rom.ninputs)
                 # the pulse depends on time only: one input sequence, one batch run
