@@ -307,7 +307,7 @@ class FilmFrameModel(FloatingFrameModel):
                                  "film (center tethers) to linearize")
         if linear_groups:
             f0, Kq, Cq = _linearized_forces(s, Psi, r_flat, linear_groups)
-            C_mu = Cq.copy()
+            C_mu = Cq.copy()                 # the whole damping matrix in mu (exact damping)
             # on a quadratic manifold the linearized groups keep their energy to second order
             # in eta, f0 . (Phi eta + Psi2 q) + eta K eta / 2: the terms of K and C in Psi2
             # (cubic, quartic) would need the elements' higher derivatives, which cancel them

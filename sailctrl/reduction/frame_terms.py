@@ -120,14 +120,23 @@ def _linearized_forces(structure, Phi, rho_eq_flat, names):
         Phi_e = Phi[g.dofs]                                    # nel x ndofe x k
         f0 += np.einsum("eik,ei->k", Phi_e, g.element_forces(rho_eq_flat))
         Kq += np.einsum("eik,eij,ejl->kl", Phi_e, g.element_tangents(rho_eq_flat), Phi_e)
-        Xe = g.gather(rho_eq_flat)
-        E = g.strain(Xe)
-        c = g.damping(E)
-        if c is not None:
-            Bm = g.strain_grad(Xe)
-            BP = np.einsum("eki,eil->ekl", Bm, Phi_e)          # nel x ns x k
+        damped = _damped_strain(g, Phi_e, rho_eq_flat)
+        if damped is not None:
+            c, _, BP = damped
             Cq += np.einsum("ekl,ek,ekm->lm", BP, c, BP)
     return f0, 0.5 * (Kq + Kq.T), Cq
+
+
+def _damped_strain(g, Phi_e, rho_eq_flat):
+    """``(c, B, B Phi)`` of group ``g`` at the equilibrium: its strain-rate damping
+    coefficients (nel x ns), strain gradient (nel x ns x ndofe) and that on the shapes
+    ``Phi_e`` (nel x ns x k); None when the group does not damp."""
+    Xe = g.gather(rho_eq_flat)
+    c = g.damping(g.strain(Xe))
+    if c is None:
+        return None
+    Bm = g.strain_grad(Xe)
+    return c, Bm, np.einsum("eki,eil->ekl", Bm, Phi_e)
 
 
 def _geometric_damping(structure, Phi, rho_eq_flat, names, relax_normal=None):
@@ -154,13 +163,11 @@ def _geometric_damping(structure, Phi, rho_eq_flat, names, relax_normal=None):
     for g in structure.groups:
         if g.name not in names or g.nel == 0:
             continue
-        Xe = g.gather(rho_eq_flat)
-        c = g.damping(g.strain(Xe))
-        if c is None:
-            continue
         Phi_e = Phi[g.dofs]                                    # nel x ndofe x k
-        Bm = g.strain_grad(Xe)
-        B0 = np.einsum("eki,eil->ekl", Bm, Phi_e)
+        damped = _damped_strain(g, Phi_e, rho_eq_flat)
+        if damped is None:
+            continue
+        c, Bm, B0 = damped
         H = np.einsum("eaj,ekab,ebl->ekjl", Phi_e, g.strain_hess(), Phi_e, optimize=True)
         if relax_normal is not None:
             H = _relaxed_rate(g, Bm, c, H, relax_normal, Phi.shape[0])
