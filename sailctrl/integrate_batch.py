@@ -53,12 +53,17 @@ def rk4_step(f, t, x, u, h, substeps=1):
 
 
 def auto_substeps(sys, x_eq, u_eq, dt, target=0.25):
-    """RK4 substeps so that ``h * rho(A) <= target`` at the operating point."""
-    try:
-        A = sys.linearize_matrices(x_eq, u_eq)[0]
-    except AttributeError:
+    """RK4 substeps so that ``h * rho(A) <= target`` at the operating point (at every row
+    of ``x_eq``, ``u_eq`` when they are 2-d: the most any of them needs)."""
+    X, U = np.atleast_2d(np.asarray(x_eq, float)), np.atleast_2d(np.asarray(u_eq, float))
+    if hasattr(sys, "state_jacobians"):
+        As = sys.state_jacobians(X, U)                     # one mapped call for all states
+    elif hasattr(sys, "linearize_matrices"):
+        As = [sys.linearize_matrices(x, u)[0] for x, u in zip(X, U)]
+    else:
         return 1
-    rho = float(np.max(np.abs(np.linalg.eigvals(A)))) if A.size else 0.0
+    rho = max((float(np.max(np.abs(np.linalg.eigvals(A)))) if A.size else 0.0 for A in As),
+              default=0.0)
     return max(1, math.ceil(dt * rho / target))
 
 
@@ -261,8 +266,9 @@ class CasadiRK:
             n_ok = max(n_ok - 2, 1)
         picks = np.unique(np.linspace(0, n_ok - 1, 20).astype(int))
         used = self.used_substeps
-        need = min(8 * used, max(auto_substeps(sys, states[k], inputs[min(k, len(inputs) - 1)],
-                                                dt, self.target) for k in picks))
+        need = min(8 * used, auto_substeps(sys, states[picks],
+                                           inputs[np.minimum(picks, len(inputs) - 1)], dt,
+                                           self.target))
         if need <= used:
             return None
         out = CasadiRK(self.method, need if finite else max(need, 2 * used), self.compile,

@@ -79,6 +79,27 @@ def test_compiled_trajectory_equals_the_mapaccum_bit_for_bit():
         run(x0, np.zeros((5, 2)))
 
 
+def test_compiled_trajectory_stops_at_the_first_state_that_is_not_finite():
+    """A diverging run (``x -> 10 x^2`` from 2: overflows at the 8th sample) is the mapaccum's
+    bit for bit up to and with its first non-finite state, NaN after it (not computed);
+    the output rows likewise."""
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
+    xn = ca.vertcat(10 * x[0] * x[0], x[1] + u[0])
+    step = ca.Function("step_y", [x, u], [xn, ca.vertcat(xn[0] + xn[1])])
+    so = compile_library([step], "test_traj_blowup", extra_source=TRAJECTORY_SOURCE)
+    run = CompiledTrajectory(step, so)
+    U = np.ones((20, 1))
+    X, Y = run(np.array([2.0, 0.0]), U)
+    Xr, Yr = (np.asarray(a).T for a in ca.external("step_y", so).mapaccum("acc", 20)(
+        np.array([2.0, 0.0]), U.T))
+    first = int(np.argmin(np.all(np.isfinite(Xr), axis=1)))
+    assert first == 7 and np.isinf(Xr[first, 0])
+    assert np.array_equal(X[:first + 1], Xr[:first + 1])
+    assert np.array_equal(Y[:first + 1], Yr[:first + 1])
+    assert np.all(np.isnan(X[first + 1:])) and np.all(np.isnan(Y[first + 1:]))
+    assert np.array_equal(X[:, 1][:first + 1], np.arange(1.0, first + 2))
+
+
 def test_compiled_calls_from_threads_do_not_share_work_arrays():
     """Compiled functions write their work arrays: four threads calling one trajectory and
     one mapped function at once give each call's serial result exactly (they shared one set

@@ -158,6 +158,33 @@ def test_an_explicit_run_that_blows_up_is_retried_with_more_substeps():
     assert 700.0 <= r.t[-1] <= 712.0                   # exp(t) overflows at t = 709.8 s
 
 
+def test_state_jacobians_are_the_analytic_ones_at_every_state():
+    """``SymbolicSystem.state_jacobians`` (one mapped call, what the automatic substeps use):
+    the hardening spring's ``A = [[0, 1], [-(1 + 30 x^2), 0]]`` at each of several states,
+    equal to :meth:`linearize_matrices`' at each; the substeps for all of them are those of
+    the stiffest; bad shapes are named."""
+    import casadi as ca
+
+    from sailctrl.errors import ShapeError
+    from sailctrl.integrate_batch import auto_substeps
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
+    sys_ = sailctrl.SymbolicSystem(x, u, ca.vertcat(x[1], -(1 + 10 * x[0] ** 2) * x[0] + u),
+                                   x, name="hardening")
+    X = np.array([[0.0, 0.0], [0.5, 1.0], [-1.0, 2.0], [2.0, -3.0]])
+    U = np.array([[0.0], [1.0], [-2.0], [0.5]])
+    A = sys_.state_jacobians(X, U)
+    assert A.shape == (4, 2, 2)
+    for Ak, xk, uk in zip(A, X, U):
+        np.testing.assert_allclose(Ak, [[0.0, 1.0], [-(1 + 30 * xk[0] ** 2), 0.0]],
+                                   rtol=1e-14, atol=0)
+        np.testing.assert_array_equal(Ak, sys_.linearize_matrices(xk, uk)[0])
+    # rho = sqrt(1 + 30 x^2): 11 rad/s at x = 2 needs ceil(11 / 0.5) = 22 substeps at dt = 1
+    assert auto_substeps(sys_, X, U, 1.0, 0.5) == math.ceil(math.sqrt(121.0) / 0.5) == 22
+    assert auto_substeps(sys_, X[0], U[0], 1.0, 0.5) == 2
+    with pytest.raises(ShapeError, match=r"X and U must have shapes \(N, 2\) and \(N, 1\)"):
+        sys_.state_jacobians(X, U[:2])
+
+
 def test_a_compiled_runner_unpickled_on_another_cpu_runs_its_serialized_step():
     """Runners carry the path of a library compiled for this CPU (-march=native): unpickled
     where the CPU differs (a dask worker elsewhere), one runs the serialized step in CasADi's
