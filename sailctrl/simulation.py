@@ -71,6 +71,14 @@ def _input_fn(u, m, u_eq):
     return None, check_vector(u, m, "u")
 
 
+MAX_SUBSTEP_RETRIES = 5
+"""Reruns of an explicit open-loop run at more substeps (``sailctrl.simulate``).  Five since
+session 25: the taut sail's 12-shape model with the condensed damping, whose damping matrix
+grows with the square of the amplitude, went non-finite at 5 deg after three (1 -> 5 -> 10 ->
+20 substeps: each rerun doubles at least, as the states just before a blow-up understate
+the stiffness); the fourth, at 40, runs the 2000 s."""
+
+
 def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrator=None,
              progress=False):
     """Integrate a system from ``x0`` over ``[0, t_final]``.
@@ -105,9 +113,9 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
         ``step_function`` methods.  An explicit scheme with automatic substeps
         whose open-loop run goes non-finite is rerun with the substeps the
         states it met call for (``h rho(A) <=`` its target, at least twice as
-        many), then with enough for the states the rerun met (three reruns at
-        most; ``result.info["substep_retries"]``); a run whose own dynamics
-        diverge is not rerun.
+        many), then with enough for the states the rerun met (five reruns at
+        most, :data:`MAX_SUBSTEP_RETRIES`; ``result.info["substep_retries"]``); a run
+        whose own dynamics diverge is not rerun.
     progress : bool
         Show a progress bar.
 
@@ -182,10 +190,11 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
                 # meet stiffer states along the run (a reduced sail's tethers going taut):
                 # when the run went non-finite, more substeps if the states it met call for
                 # them (CasadiRK.refined), and once finite again, enough for the states that
-                # run met (three reruns at most)
+                # run met (MAX_SUBSTEP_RETRIES reruns at most)
                 stayed_finite = bool(np.all(np.isfinite(X)))
                 refine = getattr(integ, "refined", None)
-                if refine is None or retries >= 3 or (stayed_finite and retries == 0):
+                if refine is None or retries >= MAX_SUBSTEP_RETRIES or (stayed_finite
+                                                                      and retries == 0):
                     break
                 nxt = refine(sys, X, Useq, dt, stayed_finite)
                 if nxt is None:
