@@ -685,8 +685,9 @@ def test_model_file_chooses_the_exact_damping_and_names_a_typo(tmp_path):
     """``reduction.damping = "exact"`` makes the film-frame reduction damp its linearized
     elements on the exact strain rate: the model is the one built with ``damping="exact"``
     (its damping tensors present; saved and reloaded with the flag, the same right-hand side
-    at a state with the shapes deformed and moving); "linear" given overrides the file; the
-    hub frame refuses it; a misspelt value fails on load naming the key."""
+    at a state with the shapes deformed and moving); "linear" given overrides the file, as
+    do "relaxed" and "condensed" (the latter saved and reloaded with its flag); the hub frame
+    refuses it; a misspelt value fails on load naming the key."""
     from sailctrl.errors import ModelFileError
     plant = sailctrl.load_model("ikaros", **{"mesh.n": 2, "reduction.damping": "exact"})
     kw = dict(method="pod", t_train=20.0, magnitude=0.05, executor="serial", progress=False)
@@ -708,6 +709,9 @@ def test_model_file_chooses_the_exact_damping_and_names_a_typo(tmp_path):
     assert rel.rom.damping == "relaxed" and "relaxed strain rate" in rel.rom.notes[-1]
     # the relaxed second-order damping is the smaller (a c-orthogonal projection)
     assert np.linalg.norm(rel.rom.linear_terms["C2"]) < np.linalg.norm(red.rom.linear_terms["C2"])
+    con = sailctrl.load_rom(_saved(hub_frame_reduction(plant, 4, damping="condensed", **kw).rom,
+                                   tmp_path / "condensed"))
+    assert con.damping == "condensed" and "condensed strain rate" in con.notes[-1]
     # the two differ only in the damping: equal at rest, apart when the shapes move
     zr = z.copy()
     zr[17:21] = 0.0
@@ -722,6 +726,11 @@ def test_model_file_chooses_the_exact_damping_and_names_a_typo(tmp_path):
         hub_frame_reduction(plant, 4, damping=True, **kw)
     with pytest.raises(ModelFileError, match="reduction.damping"):
         sailctrl.load_model("ikaros", **{"mesh.n": 2, "reduction.damping": "exakt"})
+
+
+def _saved(rom, path):
+    rom.save(path)
+    return path
 
 
 def test_relaxed_damping_removes_what_in_plane_motion_cancels(sail_plant):
@@ -770,3 +779,60 @@ def test_relaxed_damping_removes_what_in_plane_motion_cancels(sail_plant):
     assert np.linalg.eigvalsh(M(C2e) - M(C2r)).min() >= -1e-9 * np.abs(M(C2e)).max()
     with pytest.raises(ParameterError, match="damping"):
         FilmFrameModel(plant, Phi, *_eq(plant), damping="relaxd")
+
+
+def test_condensed_damping_keeps_the_film_in_elastic_equilibrium():
+    """``damping="condensed"``: the second-order strain rate relaxed by the in-plane field that
+    keeps the film in elastic equilibrium (tangent moduli ``D`` at the spinning equilibrium,
+    1e-6 of the damping coefficients within what ``D`` leaves free).  Hand solution: a rigid
+    tilt of the flat film keeps no second-order damping (its in-plane shortening strains
+    nothing, whatever the weight: below 1e-6 of the exact one).  At the equilibrium (taut,
+    wrinkled triangles of a pretensioned sail) the condensed rate is ``W``-orthogonal to the strain rate of
+    every in-plane nodal velocity field (``W = D + 1e-6 c``; 1e-7), and its dissipation is no
+    smaller than the relaxed one's (the least over in-plane fields) for every motion: the
+    difference of the ``C2`` tensors is positive semi-definite."""
+    from sailctrl.reduction.frame_terms import (_condensation_weight, _geometric_damping,
+                                                _relaxed_rate)
+    from sailctrl.fem.membrane import TAUT as TAUT_CODE, WRINKLED
+    plant = sailctrl.load_model("ikaros", **{"mesh.n": 2, **TAUT})   # 12 taut, 72 wrinkled
+    s = plant.structure
+    X = np.asarray(s.X, dtype=float)
+    mem = next(g for g in s.groups if g.name == "membrane")
+    nodes = np.unique(mem.conn)
+    tilt = np.zeros((s.ndof, 1))
+    tilt[nodes * 3 + 2, 0] = X.reshape(-1, 3)[nodes, 1]
+    _, C2e = _geometric_damping(s, tilt, X, ("membrane",))
+    _, C2c = _geometric_damping(s, tilt, X, ("membrane",), relax_normal=[0.0, 0.0, 1.0],
+                                relax_weight="elastic")
+    assert C2e[0, 0, 0, 0] > 0
+    assert abs(C2c[0, 0, 0, 0]) <= 1e-6 * C2e[0, 0, 0, 0]
+    rho_eq, omega_eq = _eq(plant)
+    r = np.asarray(rho_eq, dtype=float).reshape(-1)
+    Phi = _shapes(plant, 4)
+    Xe = mem.gather(r)
+    c = mem.damping(mem.strain(Xe))
+    codes = mem.regime(mem.strain(Xe))
+    assert np.any(codes == TAUT_CODE) and np.any(codes == WRINKLED)   # the regimes mix
+    W = _condensation_weight(mem, c, r)
+    np.testing.assert_allclose(W - 1e-6 * c[:, :, None] * np.eye(3),
+                               np.nan_to_num(mem.tangent(mem.strain(Xe))), rtol=0, atol=0)
+    Bm = mem.strain_grad(Xe)
+    Phi_e = Phi[mem.dofs]
+    H = np.einsum("eaj,ekab,ebl->ekjl", Phi_e, mem.strain_hess(), Phi_e)
+    Hc = _relaxed_rate(mem, Bm, W, H, omega_eq, s.ndof)
+    n = np.asarray(omega_eq, dtype=float) / np.linalg.norm(omega_eq)
+    rng = np.random.default_rng(1)
+    for _ in range(3):                                         # random in-plane fields
+        v = rng.standard_normal((s.nnodes, 3))
+        v = (v - np.outer(v @ n, n)).reshape(-1)
+        Ev = np.einsum("eki,ei->ek", Bm, v[mem.dofs])
+        inner = np.einsum("ek,ekm,emjl->jl", Ev, W, Hc)
+        scale = np.sqrt(np.einsum("ek,ekm,em->", Ev, W, Ev)
+                        * np.einsum("ekjl,ekm,emjl->", Hc, W, Hc))
+        assert np.max(np.abs(inner)) <= 1e-7 * scale
+    _, C2r = _geometric_damping(s, Phi, r, ("membrane",), relax_normal=omega_eq)
+    _, C2c = _geometric_damping(s, Phi, r, ("membrane",), relax_normal=omega_eq,
+                                relax_weight="elastic")
+    M = lambda C: C.transpose(0, 2, 1, 3).reshape(16, 16)       # noqa: E731  (i l), (j m)
+    assert np.linalg.eigvalsh(M(C2c) - M(C2r)).min() >= -1e-9 * np.abs(M(C2c)).max()
+    assert np.abs(M(C2c) - M(C2r)).max() > 1e-3 * np.abs(M(C2c)).max()   # not the same

@@ -32,14 +32,15 @@ REDUCTION = {
                      doc="film-frame reduced models of hub plants: the elements between hub "
                          "and film (center tethers) with their exact kernel, or linearized "
                          "about the equilibrium (for taut, pretensioned tethers)"),
-    "damping": Field(str, default="linear", choices=("linear", "exact", "relaxed"),
+    "damping": Field(str, default="linear", choices=("linear", "exact", "relaxed", "condensed"),
                      doc="film-frame reduced models: the damping of the linearized elements "
                          "(membrane; center tethers with tethers = \"linear\") about the "
                          "equilibrium (linear), on the exact strain rate of the model's "
                          "nodes (exact: the plant's dissipation, which for a flat film's "
                          "out-of-plane motion is of second order), or that with the "
                          "membrane's second-order rate relaxed by the least-dissipating "
-                         "in-plane motion of the film (relaxed)"),
+                         "in-plane motion of the film (relaxed) or by the in-plane motion "
+                         "that keeps it in elastic equilibrium (condensed)"),
     "manifold": Field(str, default="linear", choices=("linear", "quadratic"),
                       doc="film-frame reduced models of hub plants: the shapes on a linear "
                           "basis, or on a quadratic manifold fitted to the training runs "

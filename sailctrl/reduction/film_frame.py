@@ -83,7 +83,7 @@ __all__ = ["FilmFrameModel", "cayley", "cayley_rate_matrix", "default_linear_gro
 
 
 #: the damping of linearized elements a film-frame model can take (``FilmFrameModel(damping=)``)
-DAMPING = ("linear", "exact", "relaxed")
+DAMPING = ("linear", "exact", "relaxed", "condensed")
 
 
 def film_scheme(nonlinear_membrane=False):
@@ -153,7 +153,7 @@ class FilmFrameModel(FloatingFrameModel):
         linearized groups keep their energy to second order in ``eta``
         (``f0 . (Phi eta + Psi2 q) + eta K eta / 2``).  The shapes' block of the mass matrix
         then depends on ``eta``.  Default None: a linear basis.
-    damping : {"linear", "exact", "relaxed"}
+    damping : {"linear", "exact", "relaxed", "condensed"}
         The linearized elements' damping: about the equilibrium (default "linear"), or on
         the exact strain rate of the model's nodes ("exact": their elastic force stays the
         tangent, their dissipation is the plant's on the model's motion).  For the
@@ -168,7 +168,13 @@ class FilmFrameModel(FloatingFrameModel):
         basis lacks: the part of it that an in-plane velocity field of the film's nodes (in
         the plane normal to the spin axis) can cancel is removed, the one that dissipates
         least (the in-plane motion of a wrinkled film, free of elastic stiffness in
-        compression) -- the least dissipation, where "exact" is the most.  With
+        compression) -- the least dissipation.  "condensed": relaxed instead by the in-plane
+        motion that keeps the film in elastic equilibrium (the tangent moduli of each
+        triangle's regime at the equilibrium; within what they leave free -- a wrinkled
+        triangle's compression, a slack one -- the least-dissipating motion): the limit of the
+        quasi-static in-plane balance for a retardation time short against the motion's
+        period (0.01 s against 20-60 s), its dissipation no less than "relaxed"'s (README
+        "Session 25").  With
         ``linear_tethers`` (both), the center tethers' damping is their exact kernel's on the
         exact hub-frame positions (taut only), less its value at rest: a twist of the film
         stretches them only at second order.  Forces on the flexible coordinates: angular
@@ -183,7 +189,7 @@ class FilmFrameModel(FloatingFrameModel):
     linearized groups' projected force, stiffness and damping (their energy is
     ``f0 . mu + mu K mu / 2`` with ``mu`` = :meth:`manifold_coordinates`, ``eta`` or on a
     quadratic manifold ``(eta, B q(eta))``, where K and C are zero outside the ``eta``
-    block; with ``damping`` "exact" or "relaxed" C is the whole damping matrix in ``mu``
+    block; with ``damping`` other than "linear" C is the whole damping matrix in ``mu``
     and ``"C1"``, ``"C2"`` its terms linear and quadratic in ``mu``), or None; ``quadratic`` --
     ``Psi2`` as used (or None); ``tether_terms`` -- with ``linear_tethers``,
     ``{"f0", "K", "C"}``: the hub-film elements' projected internal force at the equilibrium
@@ -321,7 +327,8 @@ class FilmFrameModel(FloatingFrameModel):
                 # damping matrix: C(mu) = C0 + C1 . mu + C2 : mu mu, exact, on the manifold too
                 C1, C2 = _geometric_damping(
                     s, Psi, r_flat, linear_groups,
-                    relax_normal=omega_eq if damping == "relaxed" else None)
+                    relax_normal=omega_eq if damping in ("relaxed", "condensed") else None,
+                    relax_weight="elastic" if damping == "condensed" else "damping")
                 self.linear_terms.update(C=C_mu, C1=C1, C2=C2)
                 # rows i * kk + j of the flattened tensors
                 dC = ca.mtimes(ca.DM(C1.reshape(kk * kk, kk)), mu) \

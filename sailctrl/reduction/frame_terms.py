@@ -139,7 +139,8 @@ def _damped_strain(g, Phi_e, rho_eq_flat):
     return c, Bm, np.einsum("eki,eil->ekl", Bm, Phi_e)
 
 
-def _geometric_damping(structure, Phi, rho_eq_flat, names, relax_normal=None):
+def _geometric_damping(structure, Phi, rho_eq_flat, names, relax_normal=None,
+                       relax_weight="damping"):
     """The named groups' Kelvin-Voigt damping on the exact (Green) strain rate of
     ``rho_eq + Phi eta``: ``(C1, C2)`` with the damping matrix
     ``C(eta) = C0 + C1 . eta + C2 : eta eta`` (``C0`` that of :func:`_linearized_forces`).
@@ -157,7 +158,17 @@ def _geometric_damping(structure, Phi, rho_eq_flat, names, relax_normal=None):
     replaced by ``H - B_p A^-1 B_p^T c H``, ``B_p`` the strain rate of in-plane nodal
     velocities at the equilibrium and ``A = B_p^T c B_p`` (regularized by 1e-9 of its mean
     diagonal, for the in-plane rigid motions and undamped nodes), the field that dissipates
-    least (a c-orthogonal projection, so ``C(eta)`` stays ``G^T c G``)."""
+    least (a c-orthogonal projection, so ``C(eta)`` stays ``G^T c G``).
+
+    ``relax_weight="elastic"``: the in-plane field instead keeps the film in elastic
+    equilibrium (static condensation of the in-plane motion: ``c`` replaced by the
+    elements' tangent moduli ``D`` at the equilibrium in ``A`` and ``B_p^T c H``, plus 1e-6
+    of ``c`` so that, within the motions ``D`` does not resist -- a wrinkled triangle's
+    compression, a slack one -- the field is the least-dissipating one): the limit
+    ``beta omega -> 0`` of the quasi-static in-plane balance ``B_p^T (D E + c E_dot) = 0``
+    (``beta`` the retardation time, ``omega`` the motion's frequency).  ``C(eta)`` stays
+    ``G^T c G`` (positive semi-definite) and dissipates no less than the relaxation by ``c``
+    (the least over in-plane fields); it may dissipate more than the unrelaxed rate."""
     k = Phi.shape[1]
     C1, C2 = np.zeros((k, k, k)), np.zeros((k, k, k, k))
     for g in structure.groups:
@@ -170,16 +181,26 @@ def _geometric_damping(structure, Phi, rho_eq_flat, names, relax_normal=None):
         c, Bm, B0 = damped
         H = np.einsum("eaj,ekab,ebl->ekjl", Phi_e, g.strain_hess(), Phi_e, optimize=True)
         if relax_normal is not None:
-            H = _relaxed_rate(g, Bm, c, H, relax_normal, Phi.shape[0])
+            W = c if relax_weight == "damping" else _condensation_weight(g, c, rho_eq_flat)
+            H = _relaxed_rate(g, Bm, W, H, relax_normal, Phi.shape[0])
         cB0 = c[:, :, None] * B0
         C1 += np.einsum("eki,ekjl->ijl", cB0, H) + np.einsum("ekil,ekj->ijl", H, cB0)
         C2 += np.einsum("ek,ekil,ekjm->ijlm", c, H, H, optimize=True)
     return C1, C2
 
 
-def _relaxed_rate(g, Bm, c, H, normal, ndof):
-    """``H`` (nel x ns x k x k) less the part an in-plane nodal velocity field can cancel,
-    the least-dissipating one (see :func:`_geometric_damping`)."""
+def _condensation_weight(g, c, rho_eq_flat):
+    """``D + 1e-6 diag(c)`` (nel x ns x ns): the weight of the elastic in-plane relaxation,
+    the group's tangent moduli at the equilibrium (see :func:`_geometric_damping`)."""
+    D = g.tangent(g.strain(g.gather(rho_eq_flat)))
+    D = np.nan_to_num(np.broadcast_to(D, (g.nel,) + D.shape[1:]))
+    return D + 1e-6 * c[:, :, None] * np.eye(c.shape[1])
+
+
+def _relaxed_rate(g, Bm, W, H, normal, ndof):
+    """``H`` (nel x ns x k x k) less the part an in-plane nodal velocity field can cancel:
+    the field minimizing ``sum E_dot . W E_dot`` (``W`` nel x ns the diagonal damping
+    coefficients, or nel x ns x ns a full weight; see :func:`_geometric_damping`)."""
     import scipy.sparse.linalg as spl
     nel, ns, nde = Bm.shape
     k = H.shape[2]
@@ -194,11 +215,20 @@ def _relaxed_rate(g, Bm, c, H, normal, ndof):
     nodes = np.unique(g.conn)
     Pm = sp.kron(sp.identity(len(nodes)), sp.csr_matrix(E))    # node dofs -> in-plane
     Bp = (Bg[:, (nodes[:, None] * 3 + np.arange(3)).ravel()] @ Pm).tocsc()
-    cv = c.reshape(-1)
-    A = (Bp.T @ sp.diags(cv) @ Bp).tocsc()
-    A = A + 1e-9 * A.diagonal().mean() * sp.identity(A.shape[0], format="csc")
+    if W.ndim == 2:
+        Wm = sp.diags(W.reshape(-1))
+    else:                                                      # nel blocks ns x ns
+        r = np.arange(nel * ns).reshape(nel, ns)
+        Wm = sp.csr_matrix((W.reshape(-1), (np.repeat(r, ns, axis=1).reshape(-1),
+                                            np.tile(r, (1, ns)).reshape(-1))),
+                           shape=(nel * ns, nel * ns))
+    A = (Bp.T @ Wm @ Bp).tocsc()
+    # the in-plane rigid motions strain nothing (the right-hand side has no part along
+    # them); the regularization stays well below the 1e-6 c of an elastic weight
+    reg = 1e-9 if W.ndim == 2 else 1e-13
+    A = A + reg * A.diagonal().mean() * sp.identity(A.shape[0], format="csc")
     Hf = H.reshape(nel * ns, k * k)
-    X = spl.splu(A).solve(np.asarray(Bp.T @ (cv[:, None] * Hf)))
+    X = spl.splu(A).solve(np.asarray(Bp.T @ (Wm @ Hf)))
     return (Hf - Bp @ X).reshape(nel, ns, k, k)
 
 

@@ -223,14 +223,16 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         The second-order shapes kept (default the model file's ``reduction.manifold_rank``,
         else :data:`~sailctrl.reduction.manifold.DEFAULT_RANK`).
 
-    damping : {"linear", "exact", "relaxed"}, optional
+    damping : {"linear", "exact", "relaxed", "condensed"}, optional
         Film frame: the damping of the linearized elements (the membrane; the center tethers
         with ``linear_tethers``) about the equilibrium, on the exact strain rate of the
         model's nodes (their elastic forces stay the tangent, their dissipation is the plant's
         on the model's motion), or that with the membrane's second-order strain rate relaxed
-        by the least-dissipating in-plane motion of the film
+        by the least-dissipating in-plane motion of the film, or by the in-plane motion that
+        keeps it in elastic equilibrium
         (:class:`~sailctrl.reduction.film_frame.FilmFrameModel`'s ``damping``; README
-        "Session 24"); default the model file's ``reduction.damping``, else "linear".
+        "Session 24", "Session 25"); default the model file's ``reduction.damping``, else
+        "linear".
 
     Returns
     -------
