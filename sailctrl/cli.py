@@ -75,6 +75,12 @@ def _cmd_reduce_hub(args, plant):
     print(f"reduced {summary['model']}: {summary['full_states']} states ({summary['dof']} DOF) -> "
           f"{sv['nstates']} (hub attitude + rates exact, {sv['order']} flexible coordinates, "
           f"{sv['method']})")
+    ins = sv.get("input_shapes")
+    if ins:
+        print(f"input shapes (reduction.input_shapes): {ins['added']} of the shapes above, the "
+              "film's quasi-static deformation under each hub torque's inertial load (in the "
+              "balanced / POD shapes before: "
+              + ", ".join(f"{100 * h:.1f} %" for h in ins["in_basis_before"]) + ")")
     cl = sv.get("closure")
     if cl:
         print(f"membrane: linearized + relaxed closure, alpha {cl['alpha']:.3g}"

@@ -836,3 +836,63 @@ def test_condensed_damping_keeps_the_film_in_elastic_equilibrium():
     M = lambda C: C.transpose(0, 2, 1, 3).reshape(16, 16)       # noqa: E731  (i l), (j m)
     assert np.linalg.eigvalsh(M(C2c) - M(C2r)).min() >= -1e-9 * np.abs(M(C2c)).max()
     assert np.abs(M(C2c) - M(C2r)).max() > 1e-3 * np.abs(M(C2c)).max()   # not the same
+
+
+def test_input_shapes_give_the_plants_hub_film_twist():
+    """``input_shapes=True`` appends, per hub torque axis, the film's quasi-static deformation
+    under the inertial load of a unit angular acceleration (hub held).  Truth: the plant's
+    hub-film twist mode (``spinning_modes``, the mode with the largest hub rotation about
+    the spin axis) on the pretensioned coarse sail, 0.27118 rad/s: the 4 POD shapes alone hold
+    1 % of the z shape and put the model's twist 0.33 % too fast; with the input shapes it is
+    within 1e-4 (measured 6.6e-5).  The shapes are mass-orthonormal to the basis, free of the
+    film's rigid motion, zero on the hub; the model file's key, bad values and the hub frame
+    are named."""
+    from sailctrl.errors import ModelFileError
+    from sailctrl.reduction.floating import hub_nodes
+    from sailctrl.reduction.hub_pipeline import equilibrium_frame
+    from sailctrl.sail.modes import spinning_modes
+    plant = sailctrl.load_model("ikaros", **{"mesh.n": 2, **TAUT})
+    s = plant.structure
+    nn, hub = s.nnodes, hub_nodes(s)
+    rho, _, m, _ = equilibrium_frame(plant, hub)
+    modes = spinning_modes(plant, n_modes=40)
+    rh = rho[hub] - rho[hub].mean(0)
+
+    def hub_twist(j):
+        d = modes.shapes[:, j].reshape(nn, 3)
+        return np.abs(np.sum(rh[:, 0] * d[hub, 1] - rh[:, 1] * d[hub, 0])) \
+            / np.sqrt(np.sum(m[:, None] * np.abs(d) ** 2))
+    w_twist = modes.frequencies[max(range(len(modes.frequencies)), key=hub_twist)]
+    assert abs(w_twist - 0.27118) < 1e-4
+    kw = dict(method="pod", t_train=20.0, magnitude=0.05, executor="serial", progress=False)
+
+    def twist_error(red):
+        lam = np.linalg.eigvals(red.rom.linearize_matrices()[0])
+        w = lam[lam.imag > 1e-6].imag
+        return abs(w[np.argmin(np.abs(w - w_twist))] / w_twist - 1)
+    plain = hub_frame_reduction(plant, 4, **kw)
+    red = hub_frame_reduction(plant, 4, input_shapes=True, **kw)
+    ins = red.info["input_shapes"]
+    assert ins["added"] == 3 and red.order == 7 and red.rom.V.shape[1] == 7
+    assert ins["in_basis_before"][2] < 0.05 and min(ins["in_basis_before"][:2]) > 0.9
+    assert twist_error(plain) > 2e-3 and twist_error(red) < 1e-4
+    assert "+ 3 input shapes" in red.rom.notes[-1]
+    V = red.rom.V
+    mq = np.repeat(m, 3)
+    np.testing.assert_allclose(V.T @ (mq[:, None] * V), np.eye(7), atol=1e-10)
+    assert np.all(V.reshape(nn, 3, 7)[hub] == 0)
+    film = np.setdiff1d(np.arange(nn), hub)
+    rf = rho[film] - (m[film] @ rho[film]) / m[film].sum()
+    for k in range(3):                   # no rigid rotation of the film in the input shapes
+        rot = np.zeros((nn, 3))
+        rot[film] = np.cross(np.eye(3)[k], rf)
+        rot = rot.reshape(-1)
+        assert np.all(np.abs(rot @ (mq[:, None] * V[:, 4:])) <= 1e-8 * np.sqrt(rot @ (mq * rot)))
+    with pytest.raises(ParameterError, match="input_shapes must be True, False or None"):
+        hub_frame_reduction(plant, 4, input_shapes="yes", **kw)
+    with pytest.raises(ParameterError, match="input_shapes: only the film frame"):
+        hub_frame_reduction(plant, 4, input_shapes=True, frame="hub", **kw)
+    filed = sailctrl.load_model("ikaros", **{"mesh.n": 2, **TAUT, "reduction.input_shapes": True})
+    assert hub_frame_reduction(filed, 4, **kw).info["input_shapes"]["added"] == 3
+    with pytest.raises(ModelFileError, match="reduction.input_shapes"):
+        sailctrl.load_model("ikaros", **{"mesh.n": 2, "reduction.input_shapes": "ja"})

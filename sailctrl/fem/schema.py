@@ -41,6 +41,11 @@ REDUCTION = {
                          "membrane's second-order rate relaxed by the least-dissipating "
                          "in-plane motion of the film (relaxed) or by the in-plane motion "
                          "that keeps it in elastic equilibrium (condensed)"),
+    "input_shapes": Field(bool, default=False,
+                          doc="film-frame reduced models: append to the balanced / POD shapes, "
+                              "for each hub torque axis, the film's quasi-static deformation "
+                              "under the inertial load of a unit angular acceleration about "
+                              "it, hub held (its in-plane compliance under the torques)"),
     "manifold": Field(str, default="linear", choices=("linear", "quadratic"),
                       doc="film-frame reduced models of hub plants: the shapes on a linear "
                           "basis, or on a quadratic manifold fitted to the training runs "

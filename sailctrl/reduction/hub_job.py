@@ -173,6 +173,7 @@ def hub_reduce_job(plant, out, *, order=None, method="balanced", compare_orders=
                   "ecsw": saved.info.get("ecsw"), "closure": saved.info.get("closure"),
                   "linear_tethers": bool(saved.info.get("linear_tethers", False)),
                   "damping": saved.info.get("damping", "linear"),
+                  "input_shapes": saved.info.get("input_shapes"),
                   "manifold": saved.info.get("manifold", {"kind": "linear"})},
         "hsv": None if red_b.hsv is None else red_b.hsv.tolist(),
         "hsv_normalized": None if red_b.hsv is None else (red_b.hsv / red_b.hsv.sum()).tolist(),

@@ -54,8 +54,9 @@ from .film_frame import DAMPING
 from .held_out import default_scenarios, held_out_comparison, held_out_text
 from .hub_runs import (COMPARED, LATER_KEYS, body_frame_displacements, film_frame_displacements,
                        full_run, plant_digest, scenario_initial_state)
+from .frame_terms import _hub_torques
 from .hub_stages import (_tip_outputs, balanced_basis, equilibrium_frame, hyper_reduce,
-                         pod_basis, quadratic_shapes, training_snapshots)
+                         input_shape_basis, pod_basis, quadratic_shapes, training_snapshots)
 
 __all__ = ["HubFrameReduction", "hub_frame_reduction", "COMPARED", "LATER_KEYS", "full_run",
            "body_frame_displacements", "film_frame_displacements", "plant_digest",
@@ -108,7 +109,8 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
                         executor=None, progress=True, run_budget_s=None, frame="film",
                         linear_groups=None, closure=None, closure_alpha=None,
                         hyper_srp=True, linear_tethers=None, manifold=None,
-                        manifold_ridge=None, manifold_rank=None, damping=None):
+                        manifold_ridge=None, manifold_rank=None, damping=None,
+                        input_shapes=None):
     """Reduce a spinning finite-element plant in its hub frame (see module docstring).
 
     Parameters
@@ -233,6 +235,14 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         (:class:`~sailctrl.reduction.film_frame.FilmFrameModel`'s ``damping``; README
         "Session 24", "Session 25"); default the model file's ``reduction.damping``, else
         "linear".
+    input_shapes : bool, optional
+        Film frame: append to the ``order`` balanced / POD shapes, for each hub torque axis,
+        the film's quasi-static deformation under the inertial load of a unit angular
+        acceleration about it, hub held (a load-dependent Ritz vector,
+        :func:`~sailctrl.reduction.hub_stages.input_shape_basis`; ``info["input_shapes"]``):
+        the film's in-plane compliance under the hub's torques, which the training runs'
+        shapes rank low (README "Session 25").  The model then has up to ``order + 3``
+        shapes.  Default the model file's ``reduction.input_shapes``, else False.
 
     Returns
     -------
@@ -260,6 +270,10 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     if frame == "hub" and damping not in (None, "linear"):
         raise ParameterError(f"damping={damping!r}: only the film frame (frame='film') "
                              "linearizes elements")
+    if input_shapes is not None and not isinstance(input_shapes, (bool, np.bool_)):
+        raise ParameterError(f"input_shapes must be True, False or None, got {input_shapes!r}")
+    if frame == "hub" and input_shapes:
+        raise ParameterError("input_shapes: only the film frame (frame='film') takes them")
     if manifold_ridge is not None and not (isinstance(manifold_ridge, (int, float))
                                            and manifold_ridge >= 0):
         raise ParameterError(f"manifold_ridge must be a number >= 0, got {manifold_ridge!r}")
@@ -275,6 +289,9 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         linear_tethers = frame == "film" and red.get("tethers") == "linear"
     if damping is None:
         damping = red.get("damping", "linear") if frame == "film" else "linear"
+    if input_shapes is None:
+        input_shapes = frame == "film" and bool(red.get("input_shapes", False))
+    n_inputs = len(_hub_torques(s, 0, "film-frame")) if input_shapes else 0
     if manifold is None:
         manifold = "quadratic" if frame == "film" and red.get("manifold") == "quadratic" \
             else "linear"
@@ -284,7 +301,8 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     if manifold_rank is None:
         from .manifold import DEFAULT_RANK
         manifold_rank = red.get("manifold_rank", DEFAULT_RANK)
-    n_products = order * (order + 1) // 2
+    n_shapes = order + n_inputs              # at most (an input shape in the basis is not added)
+    n_products = n_shapes * (n_shapes + 1) // 2
     if manifold == "quadratic" and not (isinstance(manifold_rank, (int, np.integer))
                                         and 1 <= manifold_rank <= n_products):
         raise ParameterError(f"manifold_rank must be an integer in [1, {n_products}] for order "
@@ -305,9 +323,11 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         if closure != "relaxed":
             raise ParameterError(f"closure_alpha={closure_alpha!r} sets the relaxed closure's "
                                  f"alpha: give closure='relaxed' (got closure={closure!r})")
-    if closure and not closure_from_file and order > MAX_SHAPES:
+    if closure and not closure_from_file and n_shapes > MAX_SHAPES:
         raise ParameterError(f"closure='relaxed' is fitted for up to {MAX_SHAPES} shapes, got "
-                             f"order {order}; give closure='none' or a lower order")
+                             f"order {order}" + (f" + {n_inputs} input shapes" if n_inputs
+                                                  else "")
+                             + "; give closure='none' or a lower order")
     if closure and (frame != "film" or (linear_groups is not None and not linear_groups)):
         why = ("the model file's reduction.membrane = 'nonlinear'" if lg_from_file
                else "linear_groups=()")
@@ -356,6 +376,9 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
             run_budget_s=run_budget_s)
         info.update(obs_info)
     basis[(np.array(hub)[:, None] * 3 + np.arange(3)).ravel()] = 0.0
+    if input_shapes:
+        basis, info["input_shapes"] = input_shape_basis(s, basis, rho_eq, omega_eq, hub, m_node,
+                                                        _hub_torques(s, 0, "film-frame"))
 
     # 4. hyper-reduction --------------------------------------------------------------------
     t0 = time.perf_counter()
@@ -380,10 +403,10 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         skip = None          # the model file's choice that cannot apply: (warning, reason)
         if closure == "relaxed" and closure_from_file and not rom.linear_terms:
             skip = ("the model has no linearized group to correct", "no linearized group")
-        elif closure == "relaxed" and closure_from_file and order > MAX_SHAPES:
-            skip = (f"the closure is fitted for up to {MAX_SHAPES} shapes, got {order}; the "
-                    "model keeps the linearized membrane", f"more than {MAX_SHAPES} shapes "
-                    f"({order})")
+        elif closure == "relaxed" and closure_from_file and basis.shape[1] > MAX_SHAPES:
+            skip = (f"the closure is fitted for up to {MAX_SHAPES} shapes, got "
+                    f"{basis.shape[1]}; the model keeps the linearized membrane",
+                    f"more than {MAX_SHAPES} shapes ({basis.shape[1]})")
         if skip:
             warnings.warn(f"reduction.membrane = 'relaxed' not applied: {skip[0]}",
                           ClosureWarning, stacklevel=2)
@@ -418,7 +441,9 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
                                  name=f"{plant.name}_hub{method[:3]}{order}")
         rom.method = f"hub_frame_{method}"
     rom.hsv = hsv
-    rom.notes.append(f"{frame}-frame {method} reduction, {order} flexible shapes, "
+    n_in = info.get("input_shapes", {}).get("added", 0)
+    rom.notes.append(f"{frame}-frame {method} reduction, {order} flexible shapes"
+                     + (f" + {n_in} input shapes" if n_in else "") + ", "
                      f"{len(runs)} training runs of {t_train:g} s"
                      + (f", ECSW {hy.n_selected}/{hy.n_elements} elements" if hy else "")
                      + (f", relaxed membrane (alpha {info['closure']['alpha']:.3g})"

@@ -3,8 +3,9 @@
 :func:`training_snapshots` (the controllability runs, cached, and their hub- or film-frame
 displacements), :func:`pod_basis` (mass-weighted POD), :func:`balanced_basis` (empirical
 gramians in the POD subspace and their balancing), :func:`hyper_reduce` (ECSW of the elastic
-forces and of the solar pressure) and :func:`quadratic_shapes` (the second-order shapes of a
-quadratic manifold).  Each takes arrays and returns arrays and a small ``info`` dict; the
+forces and of the solar pressure), :func:`quadratic_shapes` (the second-order shapes of a
+quadratic manifold) and :func:`input_shape_basis` (the film's quasi-static response to each hub
+torque, appended to the basis).  Each takes arrays and returns arrays and a small ``info`` dict; the
 pipeline strings them together and builds the model.
 """
 
@@ -22,7 +23,7 @@ from .hub_runs import (COMPARED, _task, body_frame_displacements, film_frame_dis
                        full_run)
 
 __all__ = ["equilibrium_frame", "training_snapshots", "pod_basis", "balanced_basis",
-           "hyper_reduce", "quadratic_shapes"]
+           "hyper_reduce", "quadratic_shapes", "input_shape_basis"]
 
 
 def equilibrium_frame(plant, hub):
@@ -250,3 +251,66 @@ def quadratic_shapes(rom, structure, runs, D, omega_eq, ridge, rank):
         rotations=film_rotation_fields(r, film, structure.nnodes), ridge=ridge,
         normal=np.asarray(omega_eq, dtype=float), rank=rank)
     return psi2, {"kind": "quadratic", "ridge": ridge, **fit}
+
+
+def input_shape_basis(structure, basis, rho_eq, omega_eq, hub, m_node, axes):
+    """The basis with, for each hub torque axis, the film's quasi-static deformation under the
+    inertial load of a unit angular acceleration about it (a load-dependent Ritz vector).
+
+    With the hub held, the film's stiffness about the spinning equilibrium, ``K_T(rho_eq)``
+    less the centrifugal ``m (|omega|^2 I - omega omega^T)`` per node, is solved against the
+    d'Alembert load ``-m_i (a x r_i)`` (``r_i`` about the film's mass centre); the film's
+    rigid motion (mass-weighted least squares on its six rigid fields) is removed and the
+    rest made mass-orthonormal to the basis.  These carry the film's in-plane compliance
+    under the hub's torques, which position-balanced shapes of the training runs rank low
+    because it moves little: on the pretensioned sail the six balanced shapes hold 1 % of
+    the hub-film twist mode's deformation (the model's twist 0.36 % too fast), the shape of
+    ``a = z`` 97.6 % (README "Session 25").
+
+    Returns ``(basis, info)``: the augmented basis (``ndof x (k + added)``) and
+    ``{"axes": [...], "added": n, "in_basis_before": [...]}`` (the fraction of each shape's
+    mass-weighted norm the basis already held; a shape it held to 1 - 1e-8 is not added).
+    """
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spl
+    nn = structure.nnodes
+    r = np.asarray(rho_eq, dtype=float).reshape(nn, 3)
+    w = np.asarray(omega_eq, dtype=float)
+    K = structure.tangent(r.reshape(-1))
+    K = 0.5 * (K + K.T)
+    Kc = (K - sp.kron(sp.diags(m_node), sp.csr_matrix(w @ w * np.eye(3) - np.outer(w, w))))
+    film = np.setdiff1d(np.arange(nn), np.asarray(hub))
+    fd = (film[:, None] * 3 + np.arange(3)).ravel()
+    Kc = Kc.tocsr()
+    try:
+        lu = spl.splu(Kc[fd][:, fd].tocsc())
+    except RuntimeError as exc:
+        raise ParameterError(f"input_shapes: the film's stiffness with the hub held is singular "
+                             f"at the equilibrium ({exc}); give input_shapes=False") from None
+    mf = m_node[film]
+    rf = r[film] - (mf @ r[film]) / mf.sum()
+    rigid = np.zeros((len(fd), 6))
+    for k in range(3):
+        e = np.eye(3)[k]
+        rigid[k::3, k] = 1.0
+        rigid[:, 3 + k] = np.cross(e, rf).reshape(-1)
+    sw = np.sqrt(np.repeat(mf, 3))
+    mq = np.repeat(m_node, 3)
+    cols, held = [np.asarray(basis, dtype=float)], []
+    for a in axes:
+        a = np.asarray(a, dtype=float)
+        df = lu.solve(-(mf[:, None] * np.cross(a / np.linalg.norm(a), rf)).reshape(-1))
+        x = np.linalg.lstsq(rigid * sw[:, None], df * sw, rcond=None)[0]
+        d = np.zeros(structure.ndof)
+        d[fd] = df - rigid @ x
+        n0 = np.sqrt(d @ (mq * d))
+        B = np.hstack(cols)
+        for _ in range(2):                                   # mass-orthogonal to the basis
+            d = d - B @ (B.T @ (mq * d))
+        n1 = np.sqrt(d @ (mq * d))
+        held.append(float(1.0 - (n1 / n0) ** 2) if n0 > 0 else 1.0)
+        if n0 > 0 and n1 > 1e-4 * n0:
+            cols.append((d / n1)[:, None])
+    out = np.hstack(cols)
+    return out, {"axes": [np.asarray(a, float).tolist() for a in axes],
+                 "added": out.shape[1] - cols[0].shape[1], "in_basis_before": held}
