@@ -49,12 +49,12 @@ from ..runcache import RunCache
 from .closure import MAX_SHAPES, given_alpha, relaxed_membrane
 from .floating import FloatingFrameModel, hub_nodes
 from .film_frame import DAMPING
+from .frame_terms import _hub_torques
 # the runs, the stages and the held-out checks live in their own modules; their public names
 # stay importable from here
 from .held_out import default_scenarios, held_out_comparison, held_out_text
 from .hub_runs import (COMPARED, LATER_KEYS, body_frame_displacements, film_frame_displacements,
                        full_run, plant_digest, scenario_initial_state)
-from .frame_terms import _hub_torques
 from .hub_stages import (_tip_outputs, balanced_basis, equilibrium_frame, hyper_reduce,
                          input_shape_basis, pod_basis, quadratic_shapes, training_snapshots)
 
