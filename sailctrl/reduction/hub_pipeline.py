@@ -291,7 +291,8 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         damping = red.get("damping", "linear") if frame == "film" else "linear"
     if input_shapes is None:
         input_shapes = frame == "film" and bool(red.get("input_shapes", False))
-    n_inputs = len(_hub_torques(s, 0, "film-frame")) if input_shapes else 0
+    torque_axes = _hub_torques(s, 0, "film-frame") if input_shapes else []
+    n_inputs = len(torque_axes)
     if manifold is None:
         manifold = "quadratic" if frame == "film" and red.get("manifold") == "quadratic" \
             else "linear"
@@ -378,7 +379,7 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
     basis[(np.array(hub)[:, None] * 3 + np.arange(3)).ravel()] = 0.0
     if input_shapes:
         basis, info["input_shapes"] = input_shape_basis(s, basis, rho_eq, omega_eq, hub, m_node,
-                                                        _hub_torques(s, 0, "film-frame"))
+                                                        torque_axes)
 
     # 4. hyper-reduction --------------------------------------------------------------------
     t0 = time.perf_counter()

@@ -273,13 +273,16 @@ def input_shape_basis(structure, basis, rho_eq, omega_eq, hub, m_node, axes):
     """
     import scipy.sparse as sp
     import scipy.sparse.linalg as spl
+
+    from .film_geometry import film_reference, film_rotation_fields
+    from .manifold import mass_projected_out
     nn = structure.nnodes
-    r = np.asarray(rho_eq, dtype=float).reshape(nn, 3)
+    rho = np.asarray(rho_eq, dtype=float).reshape(nn, 3)
     w = np.asarray(omega_eq, dtype=float)
-    K = structure.tangent(r.reshape(-1))
+    K = structure.tangent(rho.reshape(-1))
     K = 0.5 * (K + K.T)
     Kc = (K - sp.kron(sp.diags(m_node), sp.csr_matrix(w @ w * np.eye(3) - np.outer(w, w))))
-    film = np.setdiff1d(np.arange(nn), np.asarray(hub))
+    film, _, r = film_reference(rho, hub, m_node)             # r about the film's mass centre
     fd = (film[:, None] * 3 + np.arange(3)).ravel()
     Kc = Kc.tocsr()
     try:
@@ -287,30 +290,24 @@ def input_shape_basis(structure, basis, rho_eq, omega_eq, hub, m_node, axes):
     except RuntimeError as exc:
         raise ParameterError(f"input_shapes: the film's stiffness with the hub held is singular "
                              f"at the equilibrium ({exc}); give input_shapes=False") from None
-    mf = m_node[film]
-    rf = r[film] - (mf @ r[film]) / mf.sum()
-    rigid = np.zeros((len(fd), 6))
-    for k in range(3):
-        e = np.eye(3)[k]
-        rigid[k::3, k] = 1.0
-        rigid[:, 3 + k] = np.cross(e, rf).reshape(-1)
-    sw = np.sqrt(np.repeat(mf, 3))
     mq = np.repeat(m_node, 3)
+    moves = np.zeros((nn, 3, 3))
+    moves[film] = np.eye(3)
+    rigid = np.hstack([moves.reshape(-1, 3),                   # the film's translations
+                       film_rotation_fields(r, film, nn)])     # and rotations
     cols, held = [np.asarray(basis, dtype=float)], []
     for a in axes:
         a = np.asarray(a, dtype=float)
-        df = lu.solve(-(mf[:, None] * np.cross(a / np.linalg.norm(a), rf)).reshape(-1))
-        x = np.linalg.lstsq(rigid * sw[:, None], df * sw, rcond=None)[0]
-        d = np.zeros(structure.ndof)
-        d[fd] = df - rigid @ x
-        n0 = np.sqrt(d @ (mq * d))
-        B = np.hstack(cols)
-        for _ in range(2):                                   # mass-orthogonal to the basis
-            d = d - B @ (B.T @ (mq * d))
-        n1 = np.sqrt(d @ (mq * d))
+        d = np.zeros((structure.ndof, 1))
+        d[fd, 0] = lu.solve(-(m_node[film][:, None] * np.cross(a / np.linalg.norm(a),
+                                                              r[film])).reshape(-1))
+        d = mass_projected_out(d, rigid, mq)                   # the film's deformation
+        n0 = float(np.sqrt(d[:, 0] @ (mq * d[:, 0])))
+        d = mass_projected_out(d, np.hstack(cols), mq)         # mass-orthogonal to the basis
+        n1 = float(np.sqrt(d[:, 0] @ (mq * d[:, 0])))
         held.append(float(1.0 - (n1 / n0) ** 2) if n0 > 0 else 1.0)
         if n0 > 0 and n1 > 1e-4 * n0:
-            cols.append((d / n1)[:, None])
+            cols.append(d / n1)
     out = np.hstack(cols)
     return out, {"axes": [np.asarray(a, float).tolist() for a in axes],
                  "added": out.shape[1] - cols[0].shape[1], "in_basis_before": held}
