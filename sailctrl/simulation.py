@@ -193,8 +193,8 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
                 # run met (MAX_SUBSTEP_RETRIES reruns at most)
                 stayed_finite = bool(np.all(np.isfinite(X)))
                 refine = getattr(integ, "refined", None)
-                if refine is None or retries >= MAX_SUBSTEP_RETRIES or (stayed_finite
-                                                                      and retries == 0):
+                if (refine is None or retries >= MAX_SUBSTEP_RETRIES
+                        or (stayed_finite and retries == 0)):
                     break
                 nxt = refine(sys, X, Useq, dt, stayed_finite)
                 if nxt is None:

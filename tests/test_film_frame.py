@@ -728,6 +728,23 @@ def test_model_file_chooses_the_exact_damping_and_names_a_typo(tmp_path):
         sailctrl.load_model("ikaros", **{"mesh.n": 2, "reduction.damping": "exakt"})
 
 
+def _flat_tilt(s):
+    """``(X, membrane group, its nodes, tilt)``: the flat reference film and its rigid tilt
+    about x, ``w = y`` (one column)."""
+    X = np.asarray(s.X, dtype=float)
+    mem = next(g for g in s.groups if g.name == "membrane")
+    nodes = np.unique(mem.conn)
+    tilt = np.zeros((s.ndof, 1))
+    tilt[nodes * 3 + 2, 0] = X.reshape(-1, 3)[nodes, 1]
+    return X, mem, nodes, tilt
+
+
+def _pairs(C):
+    """A k x k x k x k damping tensor as the matrix of its index pairs (i l), (j m)."""
+    k = C.shape[0]
+    return C.transpose(0, 2, 1, 3).reshape(k * k, k * k)
+
+
 def _saved(rom, path):
     rom.save(path)
     return path
@@ -745,11 +762,7 @@ def test_relaxed_damping_removes_what_in_plane_motion_cancels(sail_plant):
     from sailctrl.reduction.frame_terms import _geometric_damping, _relaxed_rate
     plant = sail_plant
     s = plant.structure
-    X = np.asarray(s.X, dtype=float)                          # the flat reference film
-    mem = next(g for g in s.groups if g.name == "membrane")
-    nodes = np.unique(mem.conn)
-    tilt = np.zeros((s.ndof, 1))
-    tilt[nodes * 3 + 2, 0] = X.reshape(-1, 3)[nodes, 1]
+    X, mem, nodes, tilt = _flat_tilt(s)
     _, C2e = _geometric_damping(s, tilt, X, ("membrane",))
     _, C2r = _geometric_damping(s, tilt, X, ("membrane",), relax_normal=[0.0, 0.0, 1.0])
     assert C2e[0, 0, 0, 0] > 0
@@ -775,8 +788,8 @@ def test_relaxed_damping_removes_what_in_plane_motion_cancels(sail_plant):
                                rtol=0, atol=1e-4 * np.max(np.abs(Hr)))
     _, C2e = _geometric_damping(s, Phi, X, ("membrane",))
     _, C2r = _geometric_damping(s, Phi, X, ("membrane",), relax_normal=[0.0, 0.0, 1.0])
-    M = lambda C: C.transpose(0, 2, 1, 3).reshape(16, 16)       # noqa: E731  (i l), (j m)
-    assert np.linalg.eigvalsh(M(C2e) - M(C2r)).min() >= -1e-9 * np.abs(M(C2e)).max()
+    P = _pairs(C2e) - _pairs(C2r)
+    assert np.linalg.eigvalsh(P).min() >= -1e-9 * np.abs(_pairs(C2e)).max()
     with pytest.raises(ParameterError, match="damping"):
         FilmFrameModel(plant, Phi, *_eq(plant), damping="relaxd")
 
@@ -786,9 +799,10 @@ def test_condensed_damping_keeps_the_film_in_elastic_equilibrium():
     keeps the film in elastic equilibrium (tangent moduli ``D`` at the spinning equilibrium,
     1e-6 of the damping coefficients within what ``D`` leaves free).  Hand solution: a rigid
     tilt of the flat film keeps no second-order damping (its in-plane shortening strains
-    nothing, whatever the weight: below 1e-6 of the exact one).  At the equilibrium (taut,
-    wrinkled triangles of a pretensioned sail) the condensed rate is ``W``-orthogonal to the strain rate of
-    every in-plane nodal velocity field (``W = D + 1e-6 c``; 1e-7), and its dissipation is no
+    nothing, whatever the weight: below 1e-6 of the exact one).  At the equilibrium (taut
+    and wrinkled triangles of a pretensioned sail) the condensed rate is ``W``-orthogonal to
+    the strain rate of every in-plane nodal velocity field (``W = D + 1e-6 c``; 1e-7), and
+    its dissipation is no
     smaller than the relaxed one's (the least over in-plane fields) for every motion: the
     difference of the ``C2`` tensors is positive semi-definite."""
     from sailctrl.reduction.frame_terms import (_condensation_weight, _geometric_damping,
@@ -796,11 +810,7 @@ def test_condensed_damping_keeps_the_film_in_elastic_equilibrium():
     from sailctrl.fem.membrane import TAUT as TAUT_CODE, WRINKLED
     plant = sailctrl.load_model("ikaros", **{"mesh.n": 2, **TAUT})   # 12 taut, 72 wrinkled
     s = plant.structure
-    X = np.asarray(s.X, dtype=float)
-    mem = next(g for g in s.groups if g.name == "membrane")
-    nodes = np.unique(mem.conn)
-    tilt = np.zeros((s.ndof, 1))
-    tilt[nodes * 3 + 2, 0] = X.reshape(-1, 3)[nodes, 1]
+    X, mem, nodes, tilt = _flat_tilt(s)
     _, C2e = _geometric_damping(s, tilt, X, ("membrane",))
     _, C2c = _geometric_damping(s, tilt, X, ("membrane",), relax_normal=[0.0, 0.0, 1.0],
                                 relax_weight="elastic")
@@ -833,9 +843,9 @@ def test_condensed_damping_keeps_the_film_in_elastic_equilibrium():
     _, C2r = _geometric_damping(s, Phi, r, ("membrane",), relax_normal=omega_eq)
     _, C2c = _geometric_damping(s, Phi, r, ("membrane",), relax_normal=omega_eq,
                                 relax_weight="elastic")
-    M = lambda C: C.transpose(0, 2, 1, 3).reshape(16, 16)       # noqa: E731  (i l), (j m)
-    assert np.linalg.eigvalsh(M(C2c) - M(C2r)).min() >= -1e-9 * np.abs(M(C2c)).max()
-    assert np.abs(M(C2c) - M(C2r)).max() > 1e-3 * np.abs(M(C2c)).max()   # not the same
+    P, scale = _pairs(C2c) - _pairs(C2r), np.abs(_pairs(C2c)).max()
+    assert np.linalg.eigvalsh(P).min() >= -1e-9 * scale
+    assert np.abs(P).max() > 1e-3 * scale                        # not the same
 
 
 def test_input_shapes_give_the_plants_hub_film_twist():
