@@ -23,7 +23,8 @@ Session 20: ``--manifold quadratic [--manifold-ridge R] [--manifold-rank N]`` sw
 reduced model on a quadratic manifold (``results/validity_quadratic.json``, README "A quadratic
 manifold").
 
-Run: ``OMP_NUM_THREADS=1 python benchmarks/validity.py [--model FILE] [--tethers] [--out FILE]``
+Run: ``OMP_NUM_THREADS=1 python benchmarks/validity.py [--model FILE] [--set KEY=VALUE ...]
+[--truth-step DT | 0] [--tethers] [--out FILE]``
 (~40 min on 2 cores with an empty cache; plant runs cached in ``$SAILCTRL_CACHE/runs``, the
 tether runs are not).  Result: ``benchmarks/results/validity.json``, figure
 ``docs/figures/validity.png``.
@@ -41,6 +42,7 @@ import numpy as np
 
 import sailctrl
 from _results import write_result
+from sailctrl.cli import _overrides
 from sailctrl.compile import cache_dir
 from sailctrl.reduction.hub_pipeline import (full_run, held_out_comparison, hub_frame_reduction,
                                              scenario_initial_state)
@@ -132,7 +134,10 @@ def main(argv=None):
                     default=[0.01, 0.02, 0.03, 0.05, 0.07, 0.1])
     ap.add_argument("--axes", nargs="+", default=["x", "y"], choices=["x", "y", "z"])
     ap.add_argument("--nutations", type=float, nargs="*", default=[0.25, 0.5, 1.0, 2.0, 5.0])
-    ap.add_argument("--truth-step", type=float, default=0.25)
+    ap.add_argument("--truth-step", type=float, default=0.25,
+                    help="the truth's step (s); 0: the plant itself (its own step and tol)")
+    ap.add_argument("--set", action="append", metavar="KEY=VALUE", default=[],
+                    help="model-file overrides, as `sailctrl reduce --set` (repeatable)")
     ap.add_argument("--t-final", type=float, default=2000.0)
     ap.add_argument("--tethers", action="store_true",
                     help="also run the plant with every state kept for the tether tensions")
@@ -146,9 +151,10 @@ def main(argv=None):
     ap.add_argument("--figure", default=str(ROOT / "docs" / "figures" / "validity.png"))
     args = ap.parse_args(argv)
     cache = str(cache_dir() / "runs")
-    plant = sailctrl.load_model(args.model)
-    truth = sailctrl.load_model(args.model, **{"simulation.dt": args.truth_step,
-                                               "simulation.tol": 1e-8})
+    sets = _overrides(args.set)
+    plant = sailctrl.load_model(args.model, **sets)
+    truth = plant if args.truth_step <= 0 else sailctrl.load_model(
+        args.model, **{**sets, "simulation.dt": args.truth_step, "simulation.tol": 1e-8})
     red = hub_frame_reduction(plant, cache=cache, progress=True, manifold=args.manifold,
                               manifold_ridge=args.manifold_ridge,
                               manifold_rank=args.manifold_rank)
@@ -202,7 +208,8 @@ def main(argv=None):
               + (f"  tension min {row['tension_min_N']:.4f} N, slack "
                  f"{100 * row['slack_fraction']:.2f} % ({row['tethers_ever_slack']} tethers)"
                  if "slack_fraction" in row else ""), flush=True)
-    write_result({"model": args.model, "reduced_model": label, "truth_step_s": args.truth_step,
+    write_result({"model": args.model, "overrides": sets, "reduced_model": label,
+                  "truth_step_s": args.truth_step,  # 0: the plant itself
                   "t_final_s": args.t_final, "closure": red.info.get("closure", {}).get("alpha"),
                   "manifold": red.info["manifold"],
                   "tension_eq_N": next(iter(tethers.values()))["tension_eq_N"] if tethers else
