@@ -185,6 +185,8 @@ def main(argv=None):
         m, p = e[label], e["reference"]["plant_vs_reference"]
         row = {"name": sc["name"], "group": sc["name"].rsplit("_", 1)[0] if sc["type"] == "pulse"
                else "nutation", "amplitude": amplitude(sc), "model": m["nrmse_rates"],
+               "model_axes": [m["nrmse"][k] for k in list(m["nrmse"])[:3]],
+               "model_nutation": m["nrmse_nutation"],
                "model_horizon_2pct_s": m["rates_horizon_s"]["2pct"],
                "self_check": (m.get("self_check") or {}).get("nrmse_rates"),
                "plant": p["nrmse_rates"], "plant_horizon_2pct_s": p["rates_horizon_s"]["2pct"],
@@ -200,7 +202,8 @@ def main(argv=None):
         rows.append(row)
         pct = (lambda v: "   -  " if v is None else f"{100 * v:6.2f}")  # noqa: E731
         fpct = (lambda v: "-" if v is None else f"{100 * v:+.3f}")  # noqa: E731
-        print(f"{sc['name']:22s} model {pct(row['model'])} % (2 % until "
+        print(f"{sc['name']:22s} model {pct(row['model'])} % (axes "
+              f"{' / '.join(pct(v).strip() for v in row['model_axes'])}; 2 % until "
               f"{row['model_horizon_2pct_s']:6.0f} s)  self {pct(row['self_check'])} %  plant "
               f"{pct(row['plant'])} % (until {row['plant_horizon_2pct_s']:6.0f} s)  frequency "
               f"model {fpct(row['frequency_error_model'])} % plant "
