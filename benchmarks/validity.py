@@ -82,7 +82,9 @@ def amplitude(sc):
     return sc["torque"] if sc["type"] == "pulse" else sc["deg"]
 
 
-def plot(rows, path):
+def plot(rows, path, plant_label="plant (0.5 s)", truth_is_plant=False):
+    """The sweep drawn: NRMSE, 2 % horizon and nutation period against amplitude; the plant
+    at its own step (``plant_label``) against the truth unless the truth is the plant."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -95,7 +97,7 @@ def plot(rows, path):
         ax = axs[0, j]
         for key, lab, st in (("model", "reduced model vs truth", "o-"),
                              ("self_check", "reduced model vs itself at 4x substeps", "s--"),
-                             ("plant", "plant (0.5 s) vs truth", "^:")):
+                             ("plant", f"{plant_label} vs truth", "^:"))[:3 - truth_is_plant]:
             ax.semilogy(a, [max(100 * (r[key] or np.nan), 1e-3) for r in rs], st, label=lab)
         ax.axhline(2.0, color="k", lw=0.8)
         for r in rs:
@@ -106,7 +108,8 @@ def plot(rows, path):
         ax.legend(fontsize=7)
         ax = axs[1, j]
         ax.plot(a, [r["model_horizon_2pct_s"] for r in rs], "o-", label="reduced model")
-        ax.plot(a, [r["plant_horizon_2pct_s"] for r in rs], "^:", label="plant (0.5 s)")
+        if not truth_is_plant:
+            ax.plot(a, [r["plant_horizon_2pct_s"] for r in rs], "^:", label=plant_label)
         ax.set_ylabel("within 2 % of the truth until, s")
         ax.legend(fontsize=7)
         # the backbone: the nutation's period against amplitude, the model's from its
@@ -117,7 +120,8 @@ def plot(rows, path):
                             else r["period_truth_s"] / (1.0 + r[k]))
         ax.plot(a, [r["period_truth_s"] or np.nan for r in rs], "k.-", label="truth")
         ax.plot(a, [per(r, "frequency_error_model") for r in rs], "o-", label="reduced model")
-        ax.plot(a, [per(r, "frequency_error_plant") for r in rs], "^:", label="plant (0.5 s)")
+        if not truth_is_plant:
+            ax.plot(a, [per(r, "frequency_error_plant") for r in rs], "^:", label=plant_label)
         ax.set_xlabel("pulse torque, N m (10 s)" if "pulse" in g else "initial nutation, deg")
         ax.set_ylabel("nutation period (transverse hub rate), s")
         ax.legend(fontsize=7)
@@ -219,7 +223,9 @@ def main(argv=None):
                   carried_eq,
                   "tethers_carried_over": bool(carried and not tethers),
                   "rows": rows}, args.out)
-    plot(rows, Path(args.figure))
+    step = plant.integrator_options["max_step"]
+    plot(rows, Path(args.figure), plant_label=f"plant ({step:g} s)",
+         truth_is_plant=truth is plant)
 
 
 if __name__ == "__main__":
