@@ -100,6 +100,12 @@ class ControlWarning(UserWarning):
     command that was not finite, applied as zero): the run's metrics count it."""
 
 
+class SampleStepWarning(UserWarning):
+    """A run's horizon is not a whole number of the asked sample steps: the samples are
+    spread evenly over it at the largest step not above the asked one (said in the
+    result's ``info["dt"]``)."""
+
+
 class EquilibriumWarning(UserWarning):
     """A structure's reference configuration is not an equilibrium and no static
     equilibrium was found: its ``x_eq`` is the reference configuration."""

@@ -10,12 +10,13 @@ over each sample (zero-order hold, as a sampled controller applies them).
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import control as ct
 import numpy as np
 
-from .errors import ParameterError, ShapeError
+from .errors import ParameterError, SampleStepWarning, ShapeError, finite_number
 from .integrate_batch import CasadiRK, rk4_step
 from .systems import as_symbolic, check_vector, is_symbolic, operating_point
 
@@ -87,9 +88,13 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
     ----------
     sys : control.NonlinearIOSystem or control.StateSpace
     t_final : float
-        Final time, s (a multiple of ``dt``).
+        Final time, s (>= 0; 0 gives the initial sample alone).
     dt : float, optional
-        Sample step (default: the system's ``dt_hint`` or 0.01 s).
+        Sample step (default: the system's ``dt_hint`` or 0.01 s).  When ``t_final`` is not
+        a whole number of steps (or is shorter than one), the samples are spread evenly
+        at ``t_final / ceil(t_final / dt)``, the largest step not above ``dt`` that ends
+        at ``t_final``, with a :class:`~sailctrl.errors.SampleStepWarning`
+        (``result.info["dt"]`` is the step used).
     x0 : array_like (n,), optional
         Initial state (default: the system's ``x_eq``, or ``initial_state()``
         for plants that have one, else zero).
@@ -130,19 +135,22 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
     >>> res.x.shape, res.status
     ((11, 10), 0)
     """
-    t_final = float(t_final)
-    if not (np.isfinite(t_final) and t_final > 0):
-        raise ParameterError(f"t_final must be positive, got {t_final!r}")
+    t_final = finite_number("t_final", t_final, minimum=0.0)
     if isinstance(sys, (ct.StateSpace, ct.NonlinearIOSystem)):
         sys = as_symbolic(sys)      # StateSpace and traceable numpy models get compiled code
     if not isinstance(sys, ct.NonlinearIOSystem):
         raise ParameterError(f"sys must be a python-control system, got {type(sys).__name__}")
-    dt = float(dt if dt is not None else (getattr(sys, "dt_hint", None) or 0.01))
-    if not (np.isfinite(dt) and 0 < dt <= t_final):
-        raise ParameterError(f"dt must be in (0, t_final], got {dt!r}")
-    nsteps = int(round(t_final / dt))
+    dt = finite_number("dt", dt if dt is not None else
+                       (getattr(sys, "dt_hint", None) or 0.01), minimum=0.0, strict=True)
+    if t_final == 0.0:
+        return _initial_sample(sys, x0, u, dt)
+    nsteps = max(1, int(round(t_final / dt)))
     if abs(nsteps * dt - t_final) > 1e-9 * t_final:
-        raise ParameterError(f"t_final ({t_final}) must be a multiple of dt ({dt})")
+        nsteps = int(np.ceil(t_final / dt - 1e-9))
+        warnings.warn(f"t_final ({t_final:g} s) is not a whole number of dt ({dt:g} s): "
+                      f"{nsteps} steps of {t_final / nsteps:g} s",
+                      SampleStepWarning, stacklevel=2)
+        dt = t_final / nsteps
     n, m = sys.nstates, sys.ninputs
     x_op, u_eq = operating_point(sys)
     if x0 is None:
@@ -230,11 +238,35 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
         # outputs here use each sample's own input, as the feedback path does -- the same
         # when the outputs do not depend on the input.  Evaluated here in CasADi's virtual
         # machine: 30 ms of a 2000-sample reduced sail run, a third of it)
-        Y = _outputs(sys, X, U)
+        Y = _outputs(sys, X, U, t)
     return SimulationResult(t, X, Y, U, list(sys.state_labels), list(sys.input_labels),
                             list(sys.output_labels), status, message,
                             {"method": method, "substeps": substeps, "dt": dt,
                              "substep_retries": retries})
+
+
+def _initial_sample(sys, x0, u, dt):
+    """The run of a zero horizon: the initial state and its output at the input held."""
+    x_op, u_eq = operating_point(sys)
+    if x0 is None:
+        x0 = sys.initial_state() if hasattr(sys, "initial_state") else x_op
+    x0 = check_vector(x0, sys.nstates, "x0")
+    m = sys.ninputs
+    if u is not None and not callable(u) and np.ndim(u) == 2:
+        if np.shape(u) not in ((0, m), (1, m)):
+            raise ShapeError(f"u: an input sequence over a zero horizon must have shape (0, "
+                             f"{m}) or (1, {m}), got {np.shape(u)}")
+        u = np.asarray(u, dtype=float)[0] if len(u) else None
+    ufun, uconst = _input_fn(u, m, u_eq)
+    u0 = uconst
+    if ufun is not None:
+        y_free = np.asarray(sys.output(0.0, x0, uconst), dtype=float).reshape(-1)
+        u0 = check_vector(ufun(0.0, y_free), m, "u(t, y)")
+    y0 = np.asarray(sys.output(0.0, x0, u0), dtype=float).reshape(1, -1)
+    return SimulationResult(np.zeros(1), x0[None, :].copy(), y0, np.asarray(u0)[None, :],
+                            list(sys.state_labels), list(sys.input_labels),
+                            list(sys.output_labels), 0, "ok",
+                            {"method": None, "substeps": 0, "dt": dt, "substep_retries": 0})
 
 
 def _feedthrough(sys):
@@ -242,11 +274,11 @@ def _feedthrough(sys):
     return sys.ninputs > 0 and sys.h.sparsity_jac(1, 0).nnz() > 0
 
 
-def _outputs(sys, X, U):
+def _outputs(sys, X, U, T):
     if is_symbolic(sys):
         hm = sys.h.map(X.shape[0])
         return np.asarray(hm(X.T, U.T)).T.reshape(X.shape[0], -1)
-    return np.array([np.asarray(sys.output(0.0, x, u)).reshape(-1) for x, u in zip(X, U)])
+    return np.array([np.asarray(sys.output(t, x, u)).reshape(-1) for t, x, u in zip(T, X, U)])
 
 
 def _loop(sys, x0, ufun, uconst, dt, nsteps, substeps, progress, step=None):

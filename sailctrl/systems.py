@@ -13,6 +13,8 @@ numerical algorithms through their ``dynamics``/``output`` methods.
 
 from __future__ import annotations
 
+import warnings
+
 import casadi as ca
 import control as ct
 import numpy as np
@@ -275,24 +277,28 @@ def _trace(sys, npoints=3, rtol=1e-10):
     n, m = sys.nstates, sys.ninputs
     x = ca.SX.sym("x", n)
     u = ca.SX.sym("u", m)
+    t = ca.SX.sym("t")                  # a time-varying system is not a SymbolicSystem
     params = getattr(sys, "params", {}) or {}
     mode = ca.GlobalOptions.getNumpyMode()
     xdot = y = None
     # CasADi's numpy-aware mode first; user code that builds np.array([...]) of
-    # symbols needs the legacy mode (CasADi then warns once that it used it)
+    # symbols needs the legacy mode (whose FutureWarning is about this tracing, not the
+    # user's code: not shown)
     for trial in (1, 0):
         try:
             ca.GlobalOptions.setNumpyMode(trial)
-            xdot = _as_sx(sys.updfcn(0.0, x, u, params), n)
-            # no output function: python-control's default output, the state itself
-            y = _as_sx(sys.outfcn(0.0, x, u, params), sys.noutputs) if sys.outfcn else \
-                (x if sys.noutputs == n else None)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", FutureWarning)
+                xdot = _as_sx(sys.updfcn(t, x, u, params), n)
+                # no output function: python-control's default output, the state itself
+                y = _as_sx(sys.outfcn(t, x, u, params), sys.noutputs) if sys.outfcn else \
+                    (x if sys.noutputs == n else None)
             break
         except Exception:  # noqa: BLE001 - any failure means "not traceable this way"
             xdot = y = None
         finally:
             ca.GlobalOptions.setNumpyMode(mode)
-    if xdot is None or y is None or ca.depends_on(xdot, ca.SX.sym("t")):
+    if xdot is None or y is None or ca.depends_on(xdot, t) or ca.depends_on(y, t):
         return None
     out = SymbolicSystem(x, u, xdot, y, states=list(sys.state_labels),
                          inputs=list(sys.input_labels), outputs=list(sys.output_labels),
@@ -300,9 +306,11 @@ def _trace(sys, npoints=3, rtol=1e-10):
                          u_eq=getattr(sys, "u_eq", None))
     rng = np.random.default_rng(0)
     for _ in range(npoints):
-        xs, us = rng.standard_normal(n), rng.standard_normal(m)
-        for a, b in ((out.dynamics(0.0, xs, us), sys.dynamics(0.0, xs, us)),
-                     (out.output(0.0, xs, us), sys.output(0.0, xs, us))):
+        # at random times as well: a function of t that did not trace as one (numpy
+        # values computed from t before the call, say) shows here
+        ts, xs, us = 10.0 * rng.standard_normal(), rng.standard_normal(n), rng.standard_normal(m)
+        for a, b in ((out.dynamics(ts, xs, us), sys.dynamics(ts, xs, us)),
+                     (out.output(ts, xs, us), sys.output(ts, xs, us))):
             b = np.asarray(b, dtype=float).reshape(-1)
             if not np.allclose(a, b, rtol=rtol, atol=rtol * (1 + np.max(np.abs(b), initial=0))):
                 return None

@@ -74,6 +74,29 @@ def test_untraceable_nlsys_gets_a_clear_error():
         sailctrl.balanced_truncation(sys_, order=1, gramians=g)
 
 
+def test_time_varying_nlsys_is_integrated_with_its_time():
+    """A system whose dynamics or output depend on ``t`` is not traced (a SymbolicSystem has
+    no time), and ``simulate`` integrates it with its time: ``x' = cos t`` gives ``sin t``,
+    ``x' = -x + t`` from 0 gives ``t - 1 + exp(-t)``, an output ``x + t`` is read at each
+    sample's time.  A time-invariant one is still traced."""
+    cos = ct.nlsys(lambda t, x, u, p: np.array([np.cos(t)]), lambda t, x, u, p: x, states=1,
+                   inputs=1, outputs=1, name="cos")
+    ramp = ct.nlsys(lambda t, x, u, p: -x + t, lambda t, x, u, p: x + t, states=1, inputs=1,
+                    outputs=1, name="ramp")
+    for sys_ in (cos, ramp):
+        assert sailctrl.as_symbolic(sys_) is sys_
+        with pytest.raises(NotSymbolicError, match=repr(sys_.name)):
+            sailctrl.as_symbolic(sys_, required=True)
+    r = sailctrl.simulate(cos, 3.0, dt=0.01)
+    np.testing.assert_allclose(r.x[:, 0], np.sin(r.t), atol=1e-8)
+    r = sailctrl.simulate(ramp, 3.0, dt=0.01)
+    np.testing.assert_allclose(r.x[:, 0], r.t - 1 + np.exp(-r.t), atol=1e-8)
+    np.testing.assert_allclose(r.y[:, 0], r.x[:, 0] + r.t, atol=1e-12)
+    lag = ct.nlsys(lambda t, x, u, p: -x + u, lambda t, x, u, p: x, states=1, inputs=1,
+                   outputs=1, name="lag")
+    assert sailctrl.is_symbolic(sailctrl.as_symbolic(lag))
+
+
 def _linear_system(D):
     import casadi as ca
     A = np.array([[0.0, 1.0], [-4.0, -0.1]])
@@ -223,3 +246,29 @@ def test_step_counts_must_be_positive_integers(bad):
         ImplicitMidpoint(max_iter=bad)
     assert positive_int("n", 3.0) == 3 and isinstance(positive_int("n", 3.0), int)
     assert positive_int("n", np.int64(7)) == 7
+
+
+def test_a_horizon_not_a_whole_number_of_steps_spreads_the_samples_evenly():
+    """``t_final`` not a multiple of ``dt``: the samples are spread at ``t_final / ceil(t_final
+    / dt)`` (said by a SampleStepWarning and ``info["dt"]``), the same run as asked at that
+    step; shorter than one step: one step to ``t_final``; zero: the initial sample alone.
+    Truth: ``x' = -x`` is ``exp(-t)``."""
+    from sailctrl.errors import SampleStepWarning
+    decay = ct.ss([[-1.0]], [[1.0]], [[2.0]], [[0.0]])
+    with pytest.warns(SampleStepWarning, match=r"not a whole number of dt \(0.3 s\).*4 steps of 0.25 s"):
+        r = sailctrl.simulate(decay, 1.0, dt=0.3, x0=[1.0])
+    np.testing.assert_allclose(r.t, [0.0, 0.25, 0.5, 0.75, 1.0])
+    assert r.info["dt"] == 0.25
+    np.testing.assert_allclose(r.x[:, 0], np.exp(-r.t), rtol=1e-9)
+    with pytest.warns(SampleStepWarning):
+        r = sailctrl.simulate(decay, 0.015, dt=0.05, x0=[1.0])
+    np.testing.assert_allclose(r.t, [0.0, 0.015])
+    np.testing.assert_allclose(r.x[-1, 0], np.exp(-0.015), rtol=1e-12)
+    r = sailctrl.simulate(decay, 0.0, dt=0.05, x0=[1.0])
+    assert r.status == 0 and r.x.shape == (1, 1) and r.y.shape == (1, 1)
+    np.testing.assert_allclose(r.y[0], [2.0])
+    for bad in (-1.0, float("nan"), "1"):
+        with pytest.raises(sailctrl.errors.ParameterError, match="t_final"):
+            sailctrl.simulate(decay, bad, dt=0.05)
+    with pytest.raises(sailctrl.errors.ParameterError, match="dt"):
+        sailctrl.simulate(decay, 1.0, dt=0.0)
