@@ -85,6 +85,14 @@ def test_state_maps_and_the_kinetic_energy_are_the_structures(setup):
     # the equilibrium maps to the equilibrium
     ze = rom.reduce_state(plant.x_eq)
     np.testing.assert_allclose(ze[4:], rom.z_eq[4:], atol=1e-8)
+    # rows of states map row by row (as a ReducedModel's maps do)
+    Z = np.stack([z, rom.z_eq])
+    X = rom.reconstruct(Z)
+    assert X.shape == (2, 2 * nd)
+    np.testing.assert_allclose(X[0], x, atol=1e-14)
+    np.testing.assert_allclose(rom.reduce_state(X), Z, atol=1e-8)
+    with pytest.raises(sailctrl.errors.ShapeError, match=r"z must have shape"):
+        rom.reconstruct(z[:-1])
 
 
 @pytest.mark.parametrize("linear, tethers, quadratic", [

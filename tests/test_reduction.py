@@ -91,6 +91,23 @@ def test_balancing_bases(n, m, p, seed):
     assert rom.error_bound == pytest.approx(2 * rom.hsv[k:].sum(), rel=1e-14)
 
 
+def test_a_reduced_model_is_reduced_again_about_its_own_equilibrium():
+    """A reduced model is a system like any other: reduced again, about its ``z_eq`` (its
+    ``x_eq`` is the full offset).  Truth: a balanced truncation of a balanced system is
+    balanced with the leading Hankel values (the truncated Lyapunov equations hold with
+    Sigma_1), and a Galerkin projection on the leading unit vectors keeps the leading block."""
+    sys = stable_system(8, 2, 2, 5)
+    rom = sailctrl.balanced_truncation(sys, order=4, gramians=exact(sys))
+    A, B, C, _ = rom.linearize_matrices()
+    wc, wo = lyap_gramians(A, B, C)
+    again = sailctrl.balanced_truncation(rom, order=2, gramians=(wc, wo))
+    np.testing.assert_allclose(again.hsv, rom.hsv[:4], rtol=1e-8)
+    assert again.x_eq.shape == (4,) and again.nstates == 2
+    np.testing.assert_allclose(again.reconstruct(np.zeros(2)), rom.z_eq, atol=1e-14)
+    sub = sailctrl.galerkin_projection(rom, np.eye(4)[:, :2])
+    np.testing.assert_allclose(sub.linearize_matrices()[0], A[:2, :2], atol=1e-12)
+
+
 @pytest.mark.parametrize("n,m,p,seed", SIZES)
 def test_error_bound_hinf_on_frequency_grid(n, m, p, seed):
     """sup_w ||G - Gr|| <= 2 sum(discarded hsv) and >= hsv[k] (grid, so a lower estimate)."""

@@ -26,7 +26,7 @@ import warnings
 import numpy as np
 
 from ..errors import OrderError, ParameterError, ShapeError
-from ..systems import as_symbolic, check_vector
+from ..systems import as_symbolic, check_vector, operating_point
 from .projection import petrov_galerkin_projection
 from .rom import _jsonable
 
@@ -182,10 +182,11 @@ class BalancedTruncationReductor:
         if self._x_eq is not None:
             return check_vector(self._x_eq, self.n, "x_eq")
         g = self.compute_gramians()
-        for cand in (getattr(g, "x_eq", None), getattr(self.full, "x_eq", None)):
-            if cand is not None:
-                return check_vector(cand, self.n, "gramians.x_eq")
-        return np.zeros(self.n)
+        if getattr(g, "x_eq", None) is not None:
+            return check_vector(g.x_eq, self.n, "gramians.x_eq")
+        # the system's own operating point (a reduced model's z_eq: its x_eq is the full
+        # offset of the model it came from)
+        return operating_point(self.full)[0]
 
     @property
     def u_eq(self):

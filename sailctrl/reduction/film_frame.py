@@ -477,7 +477,10 @@ class FilmFrameModel(FloatingFrameModel):
         return r
 
     def reduce_state(self, x):
-        """Film-frame reduced state of a full plant state (zero total linear momentum assumed)."""
+        """Film-frame reduced state of a full plant state (zero total linear momentum assumed;
+        rows of full states give rows of reduced ones)."""
+        if np.ndim(x) == 2:
+            return np.array([self.reduce_state(row) for row in np.asarray(x, dtype=float)])
         k = self.k
         R, om, rho, rhod = self._hub_frame_of(x)
         r = self._r()
@@ -498,8 +501,11 @@ class FilmFrameModel(FloatingFrameModel):
         return np.concatenate([matrix_to_quat(R), om, gv, eta, gd, sol[3:]])
 
     def reconstruct(self, z):
-        """Full plant state (mass centre at the origin, at rest) of a reduced state."""
+        """Full plant state (mass centre at the origin, at rest) of a reduced state (rows of
+        reduced states give rows of full ones)."""
         z = np.asarray(z, dtype=float)
+        if z.ndim == 2:
+            return np.array([self.reconstruct(row) for row in z])
         k = self.k
         if z.shape != (self.nstates,):
             raise ShapeError(f"z must have shape ({self.nstates},), got {z.shape}")

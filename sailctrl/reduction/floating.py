@@ -193,16 +193,24 @@ class FloatingFrameModel(SymbolicSystem):
 
     # -- state maps -----------------------------------------------------------------------------
     def reduce_state(self, x):
-        """Hub-frame reduced state of a full plant state (zero total linear momentum assumed)."""
+        """Hub-frame reduced state of a full plant state (zero total linear momentum assumed;
+        rows of full states give rows of reduced ones)."""
+        if np.ndim(x) == 2:
+            return np.array([self.reduce_state(row) for row in np.asarray(x, dtype=float)])
         R, om, rho, rhod = self._hub_frame_of(x)
         eta = self.W.T @ (rho - self.rho_eq).reshape(-1)
         etad = self.W.T @ rhod.reshape(-1)
         return np.concatenate([matrix_to_quat(R), om, eta, etad])
 
     def reconstruct(self, z):
-        """Full plant state (mass centre at the origin, at rest) of a reduced state."""
+        """Full plant state (mass centre at the origin, at rest) of a reduced state (rows of
+        reduced states give rows of full ones)."""
         z = np.asarray(z, dtype=float)
+        if z.ndim == 2:
+            return np.array([self.reconstruct(row) for row in z])
         k = self.k
+        if z.shape != (self.nstates,):
+            raise ShapeError(f"z must have shape ({self.nstates},), got {z.shape}")
         q = z[:4] / np.linalg.norm(z[:4])
         om, eta, etad = z[4:7], z[7:7 + k], z[7 + k:]
         rho = self.rho_eq + (self.V @ eta).reshape(-1, 3)

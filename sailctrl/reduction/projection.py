@@ -16,7 +16,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ParameterError, ShapeError
-from ..systems import as_symbolic, check_vector
+from ..systems import as_symbolic, check_vector, operating_point
 from .rom import ReducedModel, casadi_name
 
 __all__ = ["petrov_galerkin_projection", "galerkin_projection"]
@@ -100,8 +100,8 @@ def petrov_galerkin_projection(sys, V, W, x_eq=None, u_eq=None, *, method="petro
         raise ParameterError(f"W.T @ V must be the identity; max|W^T V - I| = {err:.3g} > "
                              f"biorthogonality_tol={biorthogonality_tol}")
     if x_eq is None:
-        x_eq = getattr(full, "x_eq", None)
-    x_eq = np.zeros(n) if x_eq is None else check_vector(x_eq, n, "x_eq")
+        x_eq = operating_point(full)[0]        # a reduced model's z_eq (its x_eq is the full offset)
+    x_eq = check_vector(x_eq, n, "x_eq")
     if u_eq is None:
         u_eq = getattr(full, "u_eq", None)
     u_eq = np.zeros(m) if u_eq is None else check_vector(u_eq, m, "u_eq")
