@@ -20,6 +20,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+import numpy as np
+
 from .errors import ModelFileError
 
 __all__ = ["Field", "TableList", "read_toml", "apply_overrides", "validate"]
@@ -120,8 +122,23 @@ def apply_overrides(data, overrides, source="<overrides>"):
             if not isinstance(nxt, dict):
                 raise ModelFileError(f"{source}: override {key!r}: {part!r} is not a table")
             node = nxt
-        node[parts[-1]] = value
+        node[parts[-1]] = _plain(value)
     return out
+
+
+def _plain(value):
+    """``value`` with NumPy scalars and arrays (also inside lists and tables) as the Python
+    values TOML gives: ``np.float32(2.0)`` -> ``2.0``, ``np.bool_(True)`` -> ``True``,
+    ``np.array([0.4])`` -> ``[0.4]``; anything else is returned unchanged."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, list):
+        return [_plain(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    return value
 
 
 def _suggest(key, known):
@@ -152,8 +169,9 @@ def _check_number(value, spec, where):
 
 def _check_type(value, spec, where):
     types = spec.type if isinstance(spec.type, tuple) else (spec.type,)
+    value = _plain(value)                  # NumPy values given from Python (overrides)
     if isinstance(value, numbers.Integral) and not isinstance(value, (int, bool)):
-        value = int(value)                 # a NumPy integer given as an override
+        value = int(value)                 # another integer type
     if float in types and isinstance(value, int) and not isinstance(value, bool):
         return float(value)
     if isinstance(value, bool) and bool not in types:

@@ -53,6 +53,8 @@ Point masses are nodes with a mass (``nodes.mass``).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..errors import ConvergenceError, EquilibriumWarning, ModelFileError, ParameterError
@@ -81,6 +83,31 @@ def _vector(value, dim, key, source):
     if not np.all(np.isfinite(v)):
         raise _err(source, key, f"must be finite, got {value!r}")
     return v
+
+
+def _is_number(v):
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _inertia(value, dim, key, source):
+    """Check a rigid body's inertia (kg m2): 2-D one number > 0 (polar moment); 3-D 3
+    principal moments or a 3 x 3 tensor (rows of 3 numbers), all finite.  Symmetry and
+    physical consistency are checked by :func:`~sailctrl.fem.rigid.rigid_cluster`."""
+    if dim == 2:
+        if not _is_number(value) or not (math.isfinite(value) and value > 0):
+            raise _err(source, key, f"must be a finite number > 0 in 2-D (polar moment), "
+                       f"got {value!r}")
+        return value
+    rows = value if isinstance(value, list) and len(value) == 3 else None
+    flat = rows is not None and all(_is_number(v) for v in rows)
+    tensor = rows is not None and all(isinstance(row, list) and len(row) == 3 and all(
+        _is_number(v) for v in row) for row in rows)
+    if not (flat or tensor):
+        raise _err(source, key, f"must be 3 principal moments or a 3 x 3 tensor (3 rows of 3 "
+                   f"numbers) in 3-D, got {value!r}")
+    if not np.all(np.isfinite(np.asarray(value, dtype=float))):
+        raise _err(source, key, f"must be finite, got {value!r}")
+    return value
 
 
 def _index_list(value, width, nnodes, key, source):
@@ -173,14 +200,7 @@ def check_spec(cfg, source="<structure>"):
     for k, r in enumerate(cfg["rigid"]):
         key = f"rigid[{k}]"
         c = _vector(r["centre"], dim, f"{key}.centre", source)
-        inertia = r["inertia"]
-        if dim == 2 and (isinstance(inertia, list) or not inertia > 0):
-            raise _err(source, f"{key}.inertia", f"must be a number > 0 in 2-D (polar moment), "
-                       f"got {inertia!r}")
-        if dim == 3 and not (isinstance(inertia, list) and (len(inertia) == 3 or (
-                len(inertia) == 3 and all(isinstance(row, list) for row in inertia)))):
-            raise _err(source, f"{key}.inertia", f"must be 3 principal moments or a 3 x 3 tensor in "
-                       f"3-D, got {inertia!r}")
+        inertia = _inertia(r["inertia"], dim, f"{key}.inertia", source)
         att = _index_list(r["nodes"], None, N, f"{key}.nodes", source) if r["nodes"] else \
             np.zeros(0, dtype=int)
         try:

@@ -41,6 +41,8 @@ class FEPlant(SymbolicSystem):
     ----------
     structure : Structure
     x_eq, u_eq : ndarray
+        Copies: editing a returned array leaves the plant unchanged (assign
+        ``plant.x_eq = ...`` to change it).
 
     Examples
     --------
@@ -83,6 +85,24 @@ class FEPlant(SymbolicSystem):
     def ndof(self):
         return self.structure.ndof
 
+    @property
+    def x_eq(self):
+        """The equilibrium state, a copy (``nstates``)."""
+        return self._x_eq.copy()
+
+    @x_eq.setter
+    def x_eq(self, value):
+        self._x_eq = np.array(check_vector(value, self.nstates, "x_eq"))
+
+    @property
+    def u_eq(self):
+        """The equilibrium input, a copy (``ninputs``)."""
+        return self._u_eq.copy()
+
+    @u_eq.setter
+    def u_eq(self, value):
+        self._u_eq = np.array(check_vector(value, self.ninputs, "u_eq"))
+
     def state_from(self, positions, velocities=None):
         """State vector from nodal positions (and velocities), arrays ``nnodes x dim``."""
         s = self.structure
@@ -107,14 +127,20 @@ class FEPlant(SymbolicSystem):
         return x
 
     def positions(self, x):
-        """Nodal positions ``(nnodes, dim)`` of state ``x`` (``(..., nnodes, dim)`` for rows)."""
-        x = self._x(x)
-        return x[..., :self.ndof].reshape(x.shape[:-1] + (self.structure.nnodes, self.structure.dim))
+        """Nodal positions ``(nnodes, dim)`` of state ``x`` (``(..., nnodes, dim)`` for rows).
+
+        A new array: editing it leaves ``x`` unchanged.
+        """
+        return self._nodal(x, slice(None, self.ndof))
 
     def velocities(self, x):
-        """Nodal velocities ``(nnodes, dim)`` of state ``x``."""
+        """Nodal velocities ``(nnodes, dim)`` of state ``x`` (a new array, as :meth:`positions`)."""
+        return self._nodal(x, slice(self.ndof, None))
+
+    def _nodal(self, x, part):
         x = self._x(x)
-        return x[..., self.ndof:].reshape(x.shape[:-1] + (self.structure.nnodes, self.structure.dim))
+        s = self.structure
+        return x[..., part].reshape(x.shape[:-1] + (s.nnodes, s.dim)).copy()
 
     def _rows(self, x, fun):
         x = self._x(x)
