@@ -19,7 +19,8 @@ A controller file (TOML, validated on load; errors name the dotted key)::
     [run]
     t_final = 400.0                # s
     dt = 1.0                       # controller sample time, s
-    [bounds]
+    [bounds]                       # the bound keys may also stand at the top level or in
+                                   # any other table; a key given twice needs one value
     torque_max = 0.2               # N m per axis
     target_axis = [0.17, 0.0, 0.98]   # desired spin axis, inertial (pointing manoeuvres)
     tip_deflection_max = 0.5       # m (MPC; ignored with a note when the model has no tips)
@@ -216,6 +217,127 @@ CONTROLLER_SCHEMA = {
 }
 
 
+BOUND_KEYS = tuple(CONTROLLER_SCHEMA["bounds"])
+_TABLES = ("bounds",) + tuple(k for k, spec in CONTROLLER_SCHEMA.items()
+                              if isinstance(spec, dict) and k != "bounds")
+
+
+def _checked_bound(value, where, source):
+    """A bound's value validated where it was found (the ``[bounds]`` field's checks).
+
+    Parameters
+    ----------
+    value : object
+        The value as given.
+    where : str
+        Its dotted place: ``"torque_max"`` (top level) or ``"<table>.torque_max"``.
+    source : str
+        The file, for messages.
+
+    Returns
+    -------
+    object
+        The value after the field's type conversion (``float`` for an int).
+
+    Raises
+    ------
+    ModelFileError
+        Naming ``where``, as :func:`~sailctrl.modelfile.validate` does.
+    """
+    key = where.rsplit(".", 1)[-1]
+    prefix = where[:-len(key)]
+    return validate({key: value}, {key: CONTROLLER_SCHEMA["bounds"][key]}, source, prefix)[key]
+
+
+def _one_value(key, seen, source, what):
+    """The single value of bound ``key`` given at the places ``seen`` (``[(where, value)]``).
+
+    Raises
+    ------
+    ModelFileError
+        When two places give different values; the message names the key, each place
+        (``what`` after it: ``""`` or ``" (override)"``) and its value.
+    """
+    if any(value != seen[0][1] for _, value in seen[1:]):
+        places = ", ".join(f"{where}{what} = {value!r}" for where, value in seen)
+        raise ModelFileError(f"{source}: {key}: given in more than one place with different "
+                             f"values: {places}")
+    return seen[0][1]
+
+
+def _merged_bounds(found, source, what=""):
+    """One value per bound key from ``found`` (``[(where, key, value)]``, first kept)."""
+    seen = {}
+    for where, key, value in found:
+        seen.setdefault(key, []).append((where, _checked_bound(value, where, source)))
+    return {key: _one_value(key, places, source, what) for key, places in seen.items()}
+
+
+def _gather_bounds(data, source):
+    """The parsed controller file with its bound keys collected into ``[bounds]``.
+
+    ``torque_max``, ``target_axis`` and ``tip_deflection_max`` may stand at the top level or
+    in any table of :data:`CONTROLLER_SCHEMA` (``[bounds]`` is their documented home); the
+    free-form values (``plant.overrides``, ``mpc.output_max``, ...) are not searched.
+
+    Parameters
+    ----------
+    data : dict
+        The parsed file (not modified).
+    source : str
+        The file, for messages.
+
+    Returns
+    -------
+    dict
+        A new dict: ``data`` with each bound key once, in ``bounds``.  A file whose
+        ``bounds`` is not a table is returned as it is (:func:`validate` reports it).
+
+    Raises
+    ------
+    ModelFileError
+        A bound given in two places with different values, or a bad bound value (named
+        where it was found).
+    """
+    if not isinstance(data.get("bounds", {}), dict):
+        return data
+    places = [(f"{table}.", data.get(table)) for table in _TABLES]
+    places.insert(1, ("", data))                    # [bounds] first, then the top level
+    found = [(prefix + key, key, node[key]) for prefix, node in places
+             if isinstance(node, dict) for key in BOUND_KEYS if key in node]
+    if not found:
+        return data
+    merged = _merged_bounds(found, source)
+    out = {k: v for k, v in data.items() if k not in BOUND_KEYS}
+    for table in _TABLES:
+        if isinstance(out.get(table), dict):
+            out[table] = {k: v for k, v in out[table].items() if k not in BOUND_KEYS}
+    out["bounds"] = {**out.get("bounds", {}), **merged}
+    return out
+
+
+def _bound_overrides(overrides, source):
+    """Dotted overrides with each bound key (``torque_max``, ``rate.torque_max``, ...)
+    renamed ``bounds.<key>``, so that it replaces the bound wherever the file gives it.
+
+    Raises
+    ------
+    ModelFileError
+        Two overrides of the same bound with different values.
+    """
+    out, found = {}, []
+    for dotted, value in (overrides or {}).items():
+        parts = dotted.split(".")
+        if parts[-1] in BOUND_KEYS and (len(parts) == 1 or (len(parts) == 2
+                                                            and parts[0] in _TABLES)):
+            found.append((dotted, parts[-1], value))
+        else:
+            out[dotted] = value
+    merged = _merged_bounds(found, source, " (override)")
+    out.update({f"bounds.{key}": value for key, value in merged.items()})
+    return out
+
+
 @contextlib.contextmanager
 def _naming(cfg, key, value):
     """Re-raise a library error met while acting on a controller file's ``key`` with the file
@@ -232,13 +354,19 @@ def _naming(cfg, key, value):
 
 
 def load_controller(path, **overrides):
-    """Read, override (dotted keys) and validate a controller file; return the config dict."""
+    """Read, override (dotted keys) and validate a controller file; return the config dict.
+
+    The bound keys (:data:`BOUND_KEYS`) are collected into ``cfg["bounds"]`` from wherever
+    the file gives them (:func:`_gather_bounds`); an override of one (``torque_max``,
+    ``bounds.torque_max``, ...) replaces it wherever it stands.
+    """
     path = Path(path)
     if not path.exists() and not path.suffix:
         from ..models import _data_dir
         cand = _data_dir("controllers") / f"{path}.toml"
         path = cand if cand.is_file() else path
-    data = apply_overrides(read_toml(path, what="controller file"), overrides, source=str(path))
+    data = _gather_bounds(read_toml(path, what="controller file"), str(path))
+    data = apply_overrides(data, _bound_overrides(overrides, str(path)), source=str(path))
     cfg = validate(data, CONTROLLER_SCHEMA, source=str(path))
     if cfg["kind"] in ("attitude_mpc", "attitude_nmpc") and cfg["bounds"]["target_axis"] is None:
         raise ModelFileError(f"{path}: bounds.target_axis: missing required key for kind "
