@@ -54,8 +54,6 @@ def _executor(args):
 def _cmd_reduce_hub(args, plant):
     from .reduction.hub_job import _step_of, hub_reduce_job
     from .reduction.held_out import held_out_text
-    if args.tol is not None:
-        raise SystemExit("sailctrl reduce: --tol is not supported for hub-frame models; give --order")
     reference = None
     if args.truth_dt is not None:
         from .models import load_model
@@ -68,10 +66,14 @@ def _cmd_reduce_hub(args, plant):
     summary = hub_reduce_job(plant, args.out, order=args.order, method=args.method,
                              t_train=args.t_final, magnitude=(args.magnitudes or [None])[0],
                              t_held_out=args.held_out_t_final, executor=_executor(args),
-                             hyper=args.ecsw, reference=reference,
+                             hyper=args.ecsw, reference=reference, tol=args.tol, dt=args.dt,
                              progress=not args.quiet, model_file=args.model)
     out = Path(args.out)
     sv = summary["saved"]
+    if summary.get("order_for_tol"):
+        bt = summary["order_for_tol"]
+        print(f"--tol {bt['tol']:g}: order {bt['order']} (Hankel tail sum(hsv[k:]) / sum(hsv) = "
+              f"{bt['tail']:.3g})")
     print(f"reduced {summary['model']}: {summary['full_states']} states ({summary['dof']} DOF) -> "
           f"{sv['nstates']} (hub attitude + rates exact, {sv['order']} flexible coordinates, "
           f"{sv['method']})")

@@ -411,3 +411,19 @@ def test_run_budget_stops_a_run_reports_it_and_caches_nothing(tmp_path):
                               hyper=False, cache=tmp_path, executor="serial", progress=False,
                               run_budget_s=600.0)
     assert red.cache["misses"] == 6 and len(list(tmp_path.glob("*.npz"))) == 6
+
+
+def test_order_for_tol_is_the_smallest_order_with_a_small_enough_hankel_tail():
+    """``sailctrl reduce --tol`` on a hub-frame model: the smallest ``k`` with ``sum(hsv[k:])
+    / sum(hsv) <= tol`` (hand values: hsv 4, 2, 1, 1 sum to 8; tails 4/8, 2/8, 1/8, 0)."""
+    from sailctrl.reduction.hub_job import order_for_tol
+    hsv = [4.0, 2.0, 1.0, 1.0]
+    for tol, k, tail in ((0.6, 1, 0.5), (0.5, 1, 0.5), (0.3, 2, 0.25), (0.2, 3, 0.125),
+                         (0.1, 4, 0.0), (1e-12, 4, 0.0)):
+        got = order_for_tol(hsv, tol)
+        assert (got["order"], got["tail"], got["tol"]) == (k, pytest.approx(tail), tol)
+    for bad in (0.0, -1.0, float("nan"), "0.1"):
+        with pytest.raises(ValueError, match="tol"):
+            order_for_tol(hsv, bad)
+    with pytest.raises(ValueError, match="no Hankel values.*give an order"):
+        order_for_tol(None, 0.1)

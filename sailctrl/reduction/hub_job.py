@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..errors import ParameterError, finite_number
 from .held_out import default_scenarios, held_out_comparison
 from .hub_pipeline import COMPARED, hub_frame_reduction
 
@@ -97,10 +97,24 @@ def _step_of(plant):
     return {"dt_s": opts.get("max_step"), "tol": opts.get("tol")}
 
 
+def order_for_tol(hsv, tol):
+    """``{"tol", "order", "tail"}``: the smallest order ``k >= 1`` whose Hankel tail
+    ``sum(hsv[k:]) / sum(hsv)`` is at most ``tol`` (hub-frame Hankel values: only their
+    ratios mean something), at most ``len(hsv)``."""
+    tol = finite_number("tol", tol, minimum=0.0, strict=True)
+    h = np.asarray(hsv if hsv is not None else [], dtype=float)
+    if not h.size or not h.sum() > 0:
+        raise ParameterError("tol: the reduction has no Hankel values to choose the order from "
+                             "(give an order)")
+    tail = np.concatenate([np.cumsum(h[::-1])[::-1], [0.0]]) / h.sum()
+    k = int(next(i for i in range(1, len(h) + 1) if tail[i] <= tol))
+    return {"tol": tol, "order": k, "tail": float(tail[k])}
+
+
 def hub_reduce_job(plant, out, *, order=None, method="balanced", compare_orders=None,
                    t_train=None, magnitude=None, t_held_out=None, scenarios=None,
                    hyper=False, cache=None, executor=None, progress=True, model_file=None,
-                   reference=None):
+                   reference=None, tol=None, dt=None):
     """Hub-frame reduction of ``plant`` with products under ``out`` (see module docstring).
 
     Parameters
@@ -115,6 +129,14 @@ def hub_reduce_job(plant, out, *, order=None, method="balanced", compare_orders=
         Further orders compared on the held-out scenarios (balanced).
     t_train, magnitude : float, optional
         Training horizon (s) and torque impulse (N m s).
+    dt : float, optional
+        Sample step of the training runs (default the model file's ``reduction.dt``).
+    tol : float, optional
+        Instead of ``order``: the smallest order whose Hankel tail ``sum(hsv[k:]) /
+        sum(hsv)`` is at most ``tol`` (``sailctrl reduce --tol``), among the Hankel values
+        of a balancing at the model file's order (2x that order of them; the hub-frame
+        Hankel values are of outputs normalized by their training RMS, so only their
+        ratios mean something).  Said in ``summary["order_for_tol"]``.
     t_held_out : float, optional
         Horizon of the held-out scenarios (default the model file's
         ``simulation.t_final``).
@@ -152,8 +174,14 @@ def hub_reduce_job(plant, out, *, order=None, method="balanced", compare_orders=
                        if t_held_out is None else t_held_out)
     t0 = time.perf_counter()
     kw = dict(t_train=t_train, magnitude=magnitude, cache=cache, executor=executor,
-              progress=progress, hyper=hyper)
+              progress=progress, hyper=hyper, dt=dt)
     red_b = hub_frame_reduction(plant, order, method="balanced", **kw)
+    by_tol = None
+    if tol is not None:
+        by_tol = order_for_tol(red_b.hsv, tol)
+        if by_tol["order"] != order:
+            order = by_tol["order"]
+            red_b = hub_frame_reduction(plant, order, method="balanced", **kw)
     t_build = time.perf_counter() - t0
     red_p = hub_frame_reduction(plant, order, method="pod", **kw)
     roms = {f"balanced {order}": red_b.rom, f"POD {order}": red_p.rom}
@@ -175,6 +203,7 @@ def hub_reduce_job(plant, out, *, order=None, method="balanced", compare_orders=
                   "damping": saved.info.get("damping", "linear"),
                   "input_shapes": saved.info.get("input_shapes"),
                   "manifold": saved.info.get("manifold", {"kind": "linear"})},
+        "order_for_tol": by_tol,
         "hsv": None if red_b.hsv is None else red_b.hsv.tolist(),
         "hsv_normalized": None if red_b.hsv is None else (red_b.hsv / red_b.hsv.sum()).tolist(),
         "pod_energy_not_captured": (1 - np.cumsum(red_b.pod_sv ** 2)

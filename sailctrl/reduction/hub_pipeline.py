@@ -372,7 +372,9 @@ def hub_frame_reduction(plant, order=None, *, method="balanced", t_train=None, d
         basis, hsv, obs_info, timings["observability_runs_s"] = balanced_basis(
             plant, digest, runs, D, Phi_all, order, mq, R_eq,
             n_obs=int(min(2 * order, rank) if n_obs is None else n_obs),
-            t_obs=float(t_train / 2 if t_obs is None else t_obs), dt=dt, magnitude=magnitude,
+            # (half the training horizon, on the sample grid)
+            t_obs=float(dt * max(1, round(t_train / 2 / dt)) if t_obs is None else t_obs),
+            dt=dt, magnitude=magnitude,
             obs_scale=obs_scale, cache=cache, executor=executor, progress=progress,
             run_budget_s=run_budget_s)
         info.update(obs_info)
