@@ -26,15 +26,29 @@ class SerialExecutor(cf.Executor):
         return fut
 
 
-def resolve_executor(executor, ntasks):
-    """Return ``(executor, owned)``: ``None`` -> a local process pool (owned), ``"serial"`` -> in process."""
+def resolve_executor(executor, ntasks, payload=None):
+    """Return ``(executor, owned)``: ``None`` -> a local process pool (owned), ``"serial"`` -> in
+    process.  With ``payload`` (what every task sends: the system, its runner), the default
+    runs in process when the payload cannot be pickled for other processes (a user's system
+    written with lambdas or local functions): the same results, on one core."""
     if executor == "serial":
         return SerialExecutor(), True
     if executor is None:
+        if payload is not None and not _picklable(payload):
+            return SerialExecutor(), True
         return cf.ProcessPoolExecutor(max_workers=min(os.cpu_count() or 1, max(1, ntasks))), True
     if not isinstance(executor, cf.Executor):
         raise ParameterError(f"executor must be a concurrent.futures.Executor or 'serial', got {executor!r}")
     return executor, False
+
+
+def _picklable(obj):
+    import pickle
+    try:
+        pickle.dumps(obj)
+    except Exception:  # noqa: BLE001 - PicklingError, AttributeError, TypeError: all "no"
+        return False
+    return True
 
 
 def collect(futures, sizes, progress, desc="runs"):

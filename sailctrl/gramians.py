@@ -330,7 +330,7 @@ def empirical_gramians(sys, t_final=400.0, dt=0.05, magnitudes=(0.4,), rotations
                 [r[2] if r[2] is not None else np.tile(u_eq, (nsteps, 1)) for r in chunk])
             batches.append((kind, b, chunk, X0, U))
 
-    executor, own_pool = resolve_executor(executor, len(batches))
+    executor, own_pool = resolve_executor(executor, len(batches), payload=(runner, output))
     try:
         futures = [executor.submit(_run_batch, runner, X0, U, x_eq, bound,
                                    [r[0] for r in chunk], output, centering, w, kind)

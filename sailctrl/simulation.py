@@ -157,9 +157,9 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
         x0 = sys.initial_state() if hasattr(sys, "initial_state") else x_op
     x0 = check_vector(x0, n, "x0")
     useq = None
-    if u is not None and not callable(u) and np.ndim(u) == 2 and np.shape(u) == (1, m) \
-            and nsteps != 1:
-        u = np.asarray(u, dtype=float).reshape(-1)        # a constant input as a row
+    if u is not None and not callable(u) and np.ndim(u) == 2 and (
+            (np.shape(u) == (1, m) and nsteps != 1) or (np.shape(u) == (m, 1) and m > 1)):
+        u = np.asarray(u, dtype=float).reshape(-1)        # a constant input as a row or column
     if u is not None and not callable(u) and np.ndim(u) == 2:
         useq = np.asarray(u, dtype=float)
         if useq.shape != (nsteps, m):

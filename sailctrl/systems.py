@@ -41,8 +41,9 @@ def operating_point(sys):
 
 
 def check_vector(value, n, name):
-    """Return ``value`` as a float vector of length ``n`` or raise ShapeError."""
-    arr = np.asarray(value, dtype=float)
+    """Return ``value`` as a float vector of length ``n`` (a new array: what the caller holds
+    is not shared) or raise ShapeError."""
+    arr = np.array(value, dtype=float)
     if arr.ndim == 0 and n == 1:
         arr = arr.reshape(1)
     arr = arr.reshape(-1) if arr.ndim == 2 and 1 in arr.shape else arr

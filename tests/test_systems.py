@@ -97,6 +97,18 @@ def test_time_varying_nlsys_is_integrated_with_its_time():
     assert sailctrl.is_symbolic(sailctrl.as_symbolic(lag))
 
 
+def test_a_system_of_lambdas_runs_its_gramians_in_process_by_default():
+    """The default executor is a process pool; a system written with lambdas cannot be
+    pickled to it, so its runs go in process - the same gramians as ``executor="serial"``
+    (it raised PicklingError)."""
+    sys_ = pendulum(lambda t, x, u, p: [x[1], -math.sin(x[0]) - 0.3 * x[1] + u[0]])
+    g = sailctrl.empirical_gramians(sys_, t_final=2.0, dt=0.01, progress=False)
+    ref = sailctrl.empirical_gramians(sys_, t_final=2.0, dt=0.01, progress=False,
+                                      executor="serial")
+    np.testing.assert_array_equal(g.wc, ref.wc)
+    np.testing.assert_array_equal(g.wo, ref.wo)
+
+
 def _linear_system(D):
     import casadi as ca
     A = np.array([[0.0, 1.0], [-4.0, -0.1]])
@@ -272,3 +284,20 @@ def test_a_horizon_not_a_whole_number_of_steps_spreads_the_samples_evenly():
             sailctrl.simulate(decay, bad, dt=0.05)
     with pytest.raises(sailctrl.errors.ParameterError, match="dt"):
         sailctrl.simulate(decay, 1.0, dt=0.0)
+
+
+def test_a_constant_input_may_be_a_row_or_a_column_and_arrays_are_not_shared():
+    """``u`` of shape (1, m) or (m, 1) (m > 1) is a constant input, the same run as (m,);
+    a system keeps its own copy of the ``x_eq`` it was given."""
+    import casadi as ca
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 2)
+    x_eq = np.array([0.5, -0.5])
+    sys_ = sailctrl.SymbolicSystem(x, u, -x + u, x, name="two", x_eq=x_eq)
+    x_eq[0] = 9.0
+    np.testing.assert_array_equal(sys_.x_eq, [0.5, -0.5])
+    ref = sailctrl.simulate(sys_, 1.0, dt=0.1, u=[1.0, 2.0])
+    for shape in ((1, 2), (2, 1)):
+        r = sailctrl.simulate(sys_, 1.0, dt=0.1, u=np.reshape([1.0, 2.0], shape))
+        np.testing.assert_allclose(r.x, ref.x, atol=1e-14)
+    np.testing.assert_allclose(ref.x[-1], [1.0, 2.0] + (np.array([0.5, -0.5]) - [1.0, 2.0])
+                               * np.exp(-1.0), rtol=1e-9)
