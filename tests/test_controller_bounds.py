@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from sailctrl.control.design import BOUND_KEYS, _gather_bounds, load_controller
+from sailctrl.control.controller_file import BOUND_KEYS, _gather_bounds, load_controller
 from sailctrl.errors import ModelFileError
 
 CONTROLLERS = Path(__file__).resolve().parent.parent / "controllers"

@@ -3,7 +3,8 @@
 Pipeline position: plant or reduced model -> linearization about the spinning
 relative equilibrium (:mod:`.linear`) -> controllers (:mod:`.nutation`,
 :mod:`.mpc_linear`, :mod:`.nmpc`, :mod:`.nmpc_rti`) with an estimator (:mod:`.estimation`) ->
-closed loop against the full plant (:mod:`.closed_loop`) -> design job
+closed loop against the full plant (:mod:`.closed_loop`) -> controller files
+(:mod:`.controller_file`) -> design job
 (:mod:`.design`, ``sailctrl design CONTROLLER_FILE --out DIR``).
 
 Every controller reads the hub sensors (``q0..q3``, ``wx, wy, wz``) and drives
