@@ -95,6 +95,24 @@ def test_state_maps_and_the_kinetic_energy_are_the_structures(setup):
         rom.reconstruct(z[:-1])
 
 
+def test_the_model_starts_and_reads_its_attitude_as_the_plant(setup):
+    """``z_eq`` holds the plant's hub attitude at ``x_eq`` (the default run starts where the
+    plant's does), and the quaternion output is the plant's own on the reconstructed states
+    (``q0 >= 0``): over a turn (2 rpm, 30 s) the state's q passes through ``q0 < 0`` and the
+    output stays the plant's."""
+    plant, film, _, _ = setup
+    rom = film.rom
+    np.testing.assert_allclose(rom.z_eq[:4], rom.reduce_state(plant.x_eq)[:4], atol=1e-10)
+    res = sailctrl.simulate(rom, 30.0, dt=1.0)
+    assert res.x[:, 0].min() < -0.5                         # the state's sign turns over
+    qi = [rom.output_labels.index(f"q{i}") for i in range(4)]
+    pq = [plant.output_labels.index(f"q{i}") for i in range(4)]
+    for z, y in zip(res.x[::5], res.y[::5]):
+        yp = np.asarray(plant.output(0.0, rom.reconstruct(z), plant.u_eq)).ravel()
+        np.testing.assert_allclose(y[qi], yp[pq], atol=1e-8)
+        assert y[qi[0]] >= 0
+
+
 @pytest.mark.parametrize("linear, tethers, quadratic", [
     ((), False, False), (("membrane",), False, False), (("membrane",), True, False),
     (("membrane",), False, True)])

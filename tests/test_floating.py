@@ -100,7 +100,10 @@ def test_save_load_and_c_export(setup, tmp_path):
     # the manifest's equilibrium is the hub's (unit quaternion, equilibrium spin), the test
     # point its finite values there, x_eq the full equilibrium state
     np.testing.assert_array_equal(man["equilibrium"]["z_eq"], small.z_eq)
-    assert man["equilibrium"]["z_eq"][:4] == [1.0, 0.0, 0.0, 0.0]
+    # (the plant's hub attitude at its equilibrium, q0 >= 0: the two start alike)
+    np.testing.assert_allclose(man["equilibrium"]["z_eq"][:4], small.reduce_state(plant.x_eq)[:4],
+                               atol=1e-12)
+    assert man["equilibrium"]["z_eq"][0] > 0
     assert len(man["equilibrium"]["x_eq"]) == plant.nstates
     np.testing.assert_allclose(man["equilibrium"]["x_eq"], small.reconstruct(small.z_eq))
     assert all(v is not None for v in man["test_point"]["y"])

@@ -69,7 +69,7 @@ from ..errors import ParameterError, ShapeError
 from .film_geometry import (_cayley_vector, _checked_quadratic, _low_rank, cayley,
                             cayley_rate_matrix, film_frame_basis, film_frame_fit, film_reference,
                             film_rotation_fields)
-from .floating import FloatingFrameModel
+from .floating import FloatingFrameModel, equilibrium_attitude
 from .frame_terms import (_check_groups, _checked_frame_inputs, _generalized_force,
                           _geometric_damping, _hub_outputs, _hub_torques, _linearized_forces,
                           _moment_sum,
@@ -453,7 +453,8 @@ class FilmFrameModel(FloatingFrameModel):
         states = ["q0", "q1", "q2", "q3", "wx", "wy", "wz"] + gl + el + \
             [f"{lab}_dot" for lab in gl + el]
         inputs = [i.name for i in s.inputs] + list(plant.input_labels[nt:nt + n_rcd])
-        z_eq = np.concatenate([[1.0, 0, 0, 0], np.asarray(omega_eq, float), np.zeros(2 * (3 + k))])
+        z_eq = np.concatenate([equilibrium_attitude(plant, rho_eq, hub, m_node),
+                               np.asarray(omega_eq, float), np.zeros(2 * (3 + k))])
         from ..systems import SymbolicSystem
         zdot, y = ca.cse(zdot), ca.cse(y)
         SymbolicSystem.__init__(self, z, u, zdot, y, states=states, inputs=inputs,

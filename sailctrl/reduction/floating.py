@@ -50,6 +50,23 @@ __all__ = ["FloatingFrameModel", "hub_nodes", "hub_frame", "quat_to_matrix",
            "matrix_to_quat", "relative_equilibrium"]
 
 
+def equilibrium_attitude(plant, rho_eq, hub, m_node):
+    """The hub's unit quaternion (scalar first, ``q0 >= 0``) at ``plant.x_eq``: the attitude
+    part of a reduced sail model's ``z_eq``, so that its default run starts where the plant's
+    does (with solar pressure the Sun's angle depends on it).  Identity for a plant without
+    ``x_eq``."""
+    x = getattr(plant, "x_eq", None)
+    if x is None:
+        return np.array([1.0, 0.0, 0.0, 0.0])
+    x = np.asarray(x, dtype=float)
+    nd = x.size // 2
+    P, V = x[:nd].reshape(-1, 3), x[nd:].reshape(-1, 3)
+    hub = np.asarray(hub)
+    R = hub_frame(P[hub], V[hub], np.asarray(rho_eq, dtype=float).reshape(-1, 3)[hub],
+                  np.asarray(m_node, dtype=float)[hub])[0]
+    return matrix_to_quat(R)
+
+
 def _stiff_scheme():
     """Default time integration of hub-frame models (``sailctrl.simulate``): they keep film
     and tether modes of ~100 rad/s next to the 0.1 rad/s nutation, so an A-stable implicit
@@ -158,7 +175,8 @@ class FloatingFrameModel(SymbolicSystem):
         states = ["q0", "q1", "q2", "q3", "wx", "wy", "wz"] + [f"eta{i + 1}" for i in range(k)] + \
                  [f"eta{i + 1}_dot" for i in range(k)]
         inputs = [i.name for i in s.inputs] + list(plant.input_labels[nt:nt + n_rcd])
-        z_eq = np.concatenate([[1.0, 0, 0, 0], np.asarray(omega_eq, float), np.zeros(2 * k)])
+        z_eq = np.concatenate([equilibrium_attitude(plant, rho_eq, hub, m_node),
+                               np.asarray(omega_eq, float), np.zeros(2 * k)])
         super().__init__(z, u, zdot, y, states=states, inputs=inputs, outputs=labels,
                          name=name or f"{plant.name}_hubframe", x_eq=z_eq,
                          u_eq=np.zeros(nt + n_rcd), dt_hint=plant.dt_hint)

@@ -284,7 +284,10 @@ def _hub_outputs(qa, om, p_om, omega_eq):
     w_eq = np.asarray(omega_eq, dtype=float)
     e_s = ca.DM(w_eq / np.linalg.norm(w_eq))
     nut = ca.atan2(ca.norm_2(ca.cross(e_s, p_om)), ca.dot(e_s, p_om))
-    return ([qa / ca.norm_2(qa), om, nut],
+    # the unit quaternion with q0 >= 0, as the plant's output (kinematics.quaternion_expr):
+    # q and -q are one attitude, and the two models' q0..q3 are then one signal
+    qn = qa / ca.norm_2(qa)
+    return ([ca.if_else(qn[0] < 0, -qn, qn), om, nut],
             ["q0", "q1", "q2", "q3", "wx", "wy", "wz", "nutation"])
 
 
