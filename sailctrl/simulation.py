@@ -101,7 +101,9 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
     u : None, array_like (m,) or (N, m), or callable ``u(t, y) -> (m,)``
         ``None`` holds ``u_eq``; an ``(m,)`` array is a constant input, an
         ``(N, m)`` array (``N = t_final / dt``) the input held over each sample
-        interval (open loop: symbolic systems then run in one compiled batch);
+        interval (open loop: symbolic systems then run in one compiled batch), or
+        ``(N + 1, m)``, a row per sample of the result (``result.u``; the last row
+        is the input at ``t_final``, which only the last output sample sees);
         a callable is evaluated at every sample from the current output
         (feedback) and held until the next.
     substeps : int, optional
@@ -160,16 +162,20 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
     if u is not None and not callable(u) and np.ndim(u) == 2 and (
             (np.shape(u) == (1, m) and nsteps != 1) or (np.shape(u) == (m, 1) and m > 1)):
         u = np.asarray(u, dtype=float).reshape(-1)        # a constant input as a row or column
+    u_last = None
     if u is not None and not callable(u) and np.ndim(u) == 2:
         useq = np.asarray(u, dtype=float)
-        if useq.shape != (nsteps, m):
+        if useq.shape not in ((nsteps, m), (nsteps + 1, m)):
             raise ShapeError(f"u: an input sequence must have shape ({nsteps}, {m}) (t_final / dt "
-                             f"samples x inputs), got {useq.shape}")
+                             f"samples x inputs) or ({nsteps + 1}, {m}) (one row per sample of "
+                             f"the result), got {useq.shape}")
         if not np.all(np.isfinite(useq)):
             raise ParameterError("u: the input sequence has non-finite entries")
+        if len(useq) == nsteps + 1:            # the last row: the input at t_final (outputs)
+            useq, u_last = useq[:-1], useq[-1]
         if not (is_symbolic(sys) and not hasattr(sys, "_simulate")):
-            seq = useq
-            u = lambda t, y: seq[min(int(round(t / dt)), nsteps - 1)]  # noqa: E731
+            seq = useq if u_last is None else np.vstack([useq, u_last])
+            u = lambda t, y: seq[min(int(round(t / dt)), len(seq) - 1)]  # noqa: E731
             useq = None
     ufun, uconst = _input_fn(u if useq is None else None, m, u_eq)
     if hasattr(sys, "_simulate"):
@@ -209,7 +215,7 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
                     diverges = not stayed_finite and getattr(integ, "automatic_substeps", False)
                     break
                 integ, retries = nxt, retries + 1
-            U = np.vstack([Useq, Useq[-1:]])
+            U = np.vstack([Useq, Useq[-1:] if u_last is None else u_last[None, :]])
         else:
             step = integ.step_function(sys, dt, x0, u_eq)
             X, U = _loop(sys, x0, ufun, uconst, dt, nsteps, 1, progress, step)

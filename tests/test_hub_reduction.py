@@ -427,3 +427,20 @@ def test_order_for_tol_is_the_smallest_order_with_a_small_enough_hankel_tail():
             order_for_tol(hsv, bad)
     with pytest.raises(ValueError, match="no Hankel values.*give an order"):
         order_for_tol(None, 0.1)
+
+
+def test_a_held_out_run_of_100_s_or_less_has_no_horizon():
+    """The 2 % / 5 % horizons are judged from 100 s on: a 50 s comparison has none (it said
+    'within 2 % for whole run' beside a 26 % NRMSE), a 300 s one that never leaves 2 % has
+    the whole run."""
+    from sailctrl.reduction.held_out import _held_out_metrics, held_out_text
+    from sailctrl.reduction.hub_runs import COMPARED
+    for t_end, off, hz, text in ((50.0, 0.3, None, "- (judged from 100 s on)"),
+                                 (300.0, 0.0, 300.0, "whole run")):
+        t = np.arange(0.0, t_end + 0.5, 1.0)
+        ref = np.column_stack([np.sin(0.1 * t + k) for k in range(len(COMPARED))])
+        y = ref.copy()
+        y[:, :3] = np.sin(0.1 * t[:, None] + off + np.arange(3))
+        m = _held_out_metrics(t, y, ref, 1.0, len(t))
+        assert m["rates_horizon_s"]["2pct"] == hz and m["rates_horizon_s"]["5pct"] == hz
+        assert held_out_text(m)["within_2pct"] == text

@@ -208,7 +208,7 @@ def test_overrides_are_recorded_through_reduce_and_export(tmp_path):
     assert main(["reduce", "rods5", "--order", "2", "--set", "rods.mass=2.0", "--out",
                  str(rom_dir), "--quiet"]) == 0
     rom = sailctrl.load_rom(rom_dir)
-    assert rom.meta["model_overrides"] == {"rods.mass": 2.0}
+    assert rom.meta["model_overrides"] == rom.model_overrides == {"rods.mass": 2.0}
     assert main(["export", str(rom_dir), "--out", str(tmp_path / "c"), "--no-check"]) == 0
     man = json.loads((tmp_path / "c" / "manifest.json").read_text())
     assert man["model_file"].endswith("rods5.toml")

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import sailctrl
-from sailctrl import NotSymbolicError
+from sailctrl import NotSymbolicError, ShapeError
 
 
 def pendulum(upd):
@@ -301,3 +301,21 @@ def test_a_constant_input_may_be_a_row_or_a_column_and_arrays_are_not_shared():
         np.testing.assert_allclose(r.x, ref.x, atol=1e-14)
     np.testing.assert_allclose(ref.x[-1], [1.0, 2.0] + (np.array([0.5, -0.5]) - [1.0, 2.0])
                                * np.exp(-1.0), rtol=1e-9)
+
+
+def test_an_input_sequence_may_have_a_row_per_sample_of_the_result():
+    """``u`` of ``len(t)`` rows (``result.u``, python-control's convention) replays the run:
+    the first ``N`` rows are held over the intervals, the last is the input at ``t_final``
+    (seen by the last output sample only, through the feedthrough)."""
+    import casadi as ca
+    x, u = ca.SX.sym("x", 1), ca.SX.sym("u", 1)
+    sys_ = sailctrl.SymbolicSystem(x, u, -x + u, x + 2 * u, name="ft")
+    U = np.sin(np.arange(11))[:, None]
+    a = sailctrl.simulate(sys_, 1.0, dt=0.1, u=U[:-1])
+    b = sailctrl.simulate(sys_, 1.0, dt=0.1, u=U)
+    np.testing.assert_array_equal(b.x, a.x)
+    np.testing.assert_allclose(b.y[:-1], a.y[:-1], atol=1e-15)
+    np.testing.assert_allclose(b.y[-1], b.x[-1] + 2 * U[-1], atol=1e-14)
+    np.testing.assert_array_equal(b.u, U)
+    with pytest.raises(ShapeError, match=r"\(10, 1\).*or \(11, 1\)"):
+        sailctrl.simulate(sys_, 1.0, dt=0.1, u=np.zeros((12, 1)))

@@ -24,6 +24,11 @@ from .hub_runs import COMPARED, _input, _task, full_run, plant_digest
 __all__ = ["default_scenarios", "held_out_comparison", "held_out_text"]
 
 
+HORIZON_FROM_S = 100.0
+"""The held-out runs' 2 % / 5 % horizons are judged from this time on (a run's first samples
+have no range to normalize by); a run this long or shorter has none (``None``)."""
+
+
 def default_scenarios(plant, t_final=2000.0):
     """Held-out scenarios of issue 5: a torque pulse about each hub axis, a 5 deg nutation,
     and (when the plant has reflectivity inputs) petal 1's devices switched diffuse."""
@@ -72,7 +77,9 @@ def held_out_text(e):
             # oscillation the plant damps (amplitude-dependent dissipation) shows here
             "amplitude": "-" if not fr or fr.get("amplitude_ratio_end") is None else
             f"{fr['amplitude_ratio_end']:.2f}x (truth {fr['decay_ref']:.2f}x its start)",
-            "within_2pct": "-" if hz is None else (
+            "within_2pct": (f"- (judged from {HORIZON_FROM_S:g} s on)"
+                            if e.get("compared_until_s", np.inf) <= HORIZON_FROM_S else "-")
+            if hz is None else (
                 "whole run" if hz >= e.get("compared_until_s", np.inf) else
                 f"{hz:.0f} s" if hz > 100.0 else "< 100 s"),
             "note": note}
@@ -291,9 +298,11 @@ def _held_out_metrics(t, y, y_ref, dt, full_len):
     e = nrmse(y[:n], y_ref[:n]) if n >= 10 else np.full(len(COMPARED), np.nan)
     # how long the hub rates stay within 2 % / 5 % (judged from 100 s on; the whole
     # comparison when they never leave it)
+    # (a run of 100 s or less is not judged: None)
+    judged = n >= 10 and (n - 1) * dt > HORIZON_FROM_S
     hz = {f"{int(100 * tol)}pct": (min(nrmse_horizon(t[:n], y[:n, :3], y_ref[:n, :3],
-                                                     tol=tol, t_min=100.0),
-                                       (n - 1) * dt) if n >= 10 else None)
+                                                     tol=tol, t_min=HORIZON_FROM_S),
+                                       (n - 1) * dt) if judged else None)
           for tol in (0.02, 0.05)}
     return {"nrmse_rates": val(np.max(e[:3])), "nrmse_nutation": val(e[3]),
             "nrmse_tips": val(np.max(e[4:])), "rates_horizon_s": hz,

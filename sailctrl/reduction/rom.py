@@ -147,6 +147,13 @@ class ReducedModel(SymbolicSystem):
         return self.V.shape[0]
 
     @property
+    def model_overrides(self):
+        """The dotted model-file overrides of the plant it was reduced from (``{}`` without;
+        kept in ``meta``, so also after :func:`~sailctrl.load_rom`), as the sail's models'
+        ``model_overrides``."""
+        return dict((self.meta or {}).get("model_overrides") or {})
+
+    @property
     def projector(self):
         """The oblique projector ``P = V W^T`` (n x n) onto ``range(V)`` along ``ker(W^T)``."""
         return self.V @ self.W.T

@@ -65,7 +65,7 @@ def write_report(plant, res, out):
     ax[0].set_ylabel("spin rate (hub $\\omega_z$) [rpm]")
     ax[0].grid(alpha=0.3)
     ax[1].plot(t, nut, color="tab:red")
-    ax[1].set_ylabel("nutation (hub z vs $H$) [deg]")
+    ax[1].set_ylabel("nutation (hub spin axis vs $H$) [deg]")
     ax[1].set_xlabel("time [s]")
     ax[1].grid(alpha=0.3)
     ax[0].set_title(f"{plant.name}: spin rate and nutation ({plant.ndof} DOF)")
