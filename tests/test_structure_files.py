@@ -339,3 +339,94 @@ def test_dynamics_names_a_wrong_size(tmp_path):
         plant.dynamics(0, np.zeros(4), [1.0, 2.0])
     with pytest.raises(sailctrl.errors.ShapeError, match=r"x must have 4 entries"):
         plant.output(0, np.zeros(3), [1.0])
+
+
+SRP_PLATE = """
+kind = "structure"
+dim = 3
+[nodes]
+position = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]]
+mass = [0.1, 0.1, 0.1, 0.1]
+[[element]]
+type = "membrane"
+nodes = [[0, 1, 2], [0, 2, 3]]
+E = 3.5e9
+nu = 0.3
+thickness = 7.5e-6
+wrinkling = false
+[srp]
+enabled = true
+sun_direction = [SUN]
+"""
+
+
+@pytest.mark.parametrize("theta_deg", [0.0, 30.0])
+def test_solar_pressure_on_a_structure_files_flat_plate(tmp_path, theta_deg):
+    """``[srp]`` in a structure file: a free flat 1 m2 plate (api.md: 'solar pressure ... in the
+    same spirit').  Truth: the flat-plate model (physics.md section 8) summed over the plate,
+    ``F_n = P A [(1 + r s) c^2 + B_f (1 - s) r c + (1 - r)(e_f B_f - e_b B_b)/(e_f + e_b) c]``
+    along the normal and ``F_t = P A (1 - r s) c (sun - c n)``; the mass centre moves by
+    ``F t^2 / (2 M)`` (linear momentum gains exactly the impulse), in the symbolic dynamics
+    and in the energy-momentum run alike; without ``[srp]`` it does not move."""
+    th = np.radians(theta_deg)
+    sun = np.array([np.sin(th), 0.0, np.cos(th)])
+    plant = sailctrl.load_model(write(tmp_path, SRP_PLATE.replace("SUN", ", ".join(map(str, sun)))))
+    P, r, s, Bf, Bb, ef, eb = 4.56e-6, 0.91, 0.94, 0.79, 0.67, 0.025, 0.27
+    c, n = np.cos(th), np.array([0.0, 0.0, 1.0])
+    Fn = P * ((1 + r * s) * c * c + Bf * (1 - s) * r * c + (1 - r) * (ef * Bf - eb * Bb) / (ef + eb) * c)
+    F = Fn * n + P * (1 - r * s) * c * (sun - c * n)
+    M = 0.4
+    xdot = plant.dynamics(0.0, plant.x_eq, [])
+    acc = (plant.structure.mass * xdot[plant.ndof:]).reshape(-1, 3).sum(axis=0)
+    np.testing.assert_allclose(acc, F, rtol=1e-12, atol=1e-20)
+    T = 2.0
+    res = sailctrl.simulate(plant, T, dt=1.0)
+    assert res.status == 0
+    cm = lambda x: (plant.positions(x) * 0.1).sum(axis=0) / M  # noqa: E731
+    # (to 1e-4: the lumped load, a third of each triangle per node, is not uniform, so the
+    # plate deforms and its normal turns a little: 6e-6 of the force over 20 s)
+    d = F * T ** 2 / (2 * M)
+    np.testing.assert_allclose(cm(res.x[-1]) - cm(res.x[0]), d, rtol=1e-4,
+                               atol=1e-6 * np.linalg.norm(d))
+    np.testing.assert_allclose(plant.linear_momentum(res.x[-1]), F * T, rtol=1e-4,
+                               atol=1e-6 * np.linalg.norm(F * T))
+    off = sailctrl.load_model(write(tmp_path, SRP_PLATE.replace("enabled = true", "enabled = false")
+                                    .replace("SUN", "0.0, 0.0, 1.0"), "off.toml"))
+    # (at rest to its equilibrium's tolerance: 2e-11 m/s2, a millionth of the pressure's)
+    np.testing.assert_allclose(off.dynamics(0.0, off.x_eq, [])[off.ndof:], 0.0, atol=1e-9)
+
+
+def test_solar_pressure_needs_membranes_in_3d(tmp_path):
+    """``[srp] enabled`` without a membrane, in 2-D, or with a zero or misspelled key: named."""
+    two_d = """
+    kind = "structure"
+    dim = 2
+    [nodes]
+    position = [[0.0, 0.0], [1.0, 0.0]]
+    mass = [0.1, 0.1]
+    [[element]]
+    type = "truss"
+    nodes = [[0, 1]]
+    EA = 1.0e3
+    [srp]
+    enabled = true
+    """
+    with pytest.raises(ModelFileError, match=r"srp.enabled: solar pressure acts on membrane "
+                                             r"triangles in 3-D, got dim = 2"):
+        sailctrl.load_model(write(tmp_path, two_d))
+    no_mem = API_EXAMPLE.replace('''[[element]]
+type = "membrane"
+nodes = [[0, 1, 2]]
+E = 3.5e9
+nu = 0.3
+thickness = 5.0e-6
+wrinkling = true
+''', "") + "[srp]\nenabled = true\n"
+    with pytest.raises(ModelFileError, match="srp.enabled: .*has none"):
+        sailctrl.load_model(write(tmp_path, no_mem, "nomem.toml"))
+    for sun, bad, says in (("0.0, 0.0, 0.0", "", "srp.sun_direction: must be nonzero"),
+                           ("0.0, 0.0, 1.0", "reflectivty = 0.5", "unknown key 'srp.reflectivty' .did you mean 'reflectivity'"),
+                           ("0.0, 0.0, 1.0", "pressure = -1.0", "srp.pressure")):
+        text = SRP_PLATE.replace("SUN", sun) + bad + "\n"
+        with pytest.raises(ModelFileError, match=says):
+            sailctrl.load_model(write(tmp_path, text, "bad.toml"))

@@ -41,6 +41,12 @@ Keys beyond api.md's minimum (all optional)::
     axis = [0.0, 0.0, 1.0]                # ... about this body axis (3-D; 2-D: about z)
     [[output]]
     quantity = "displacement"             # direction . (x - X) (also "position", "velocity")
+    [srp]                                 # solar radiation pressure on every membrane triangle
+    enabled = true                        # (3-D; a follower load: the flat-plate model of
+    sun_direction = [0.0, 0.0, 1.0]       # physics.md section 8, the sail's kernel) - Sun ->
+    pressure = 4.56e-6                    # structure, inertial; N/m2; optical coefficients
+    reflectivity = 0.91                   # r, specular, B_front, B_back, emissivity_front,
+    specular = 0.94                       # emissivity_back as the sail's [srp]
     [simulation]
     dt = 1.0e-3                           # s, default and largest energy-momentum step
     t_final = 0.5                         # s
@@ -362,10 +368,27 @@ def structure_from_spec(cfg, source="<structure>"):
                                     direction=tuple(float(c) for c in inp["direction"])))
     outputs = [OutputSpec(o["name"], o["node"], o["quantity"], tuple(float(c) for c in o["direction"]))
                for o in cfg["output"]]
+    srp = _srp_load(cfg.get("srp") or {}, dim, mem, len(Xall), source)
     try:
-        return Structure(Xall, mall, groups, springs, bodies, inputs, outputs, labels)
+        return Structure(Xall, mall, groups, springs, bodies, inputs, outputs, labels, srp=srp)
     except ValueError as exc:
         raise ModelFileError(f"{source}: {exc}") from None
+
+
+def _srp_load(cfg, dim, mem, nnodes, source):
+    """The ``[srp]`` table's load on every membrane triangle (None when not enabled)."""
+    if not cfg.get("enabled"):
+        return None
+    if dim != 3:
+        raise _err(source, "srp.enabled", f"solar pressure acts on membrane triangles in 3-D, "
+                   f"got dim = {dim}")
+    if not mem:
+        raise _err(source, "srp.enabled", "solar pressure acts on membrane triangles and the "
+                   "structure has none (add a [[element]] of type \"membrane\")")
+    from ..sail.srp import SRPLoad
+    s = np.asarray(cfg["sun_direction"], dtype=float)
+    return SRPLoad(np.vstack([c for c, _, _ in mem]), nnodes,
+                   dict(cfg, sun_direction=(s / np.linalg.norm(s)).tolist()))
 
 
 def build(config, source=""):

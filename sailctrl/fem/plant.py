@@ -63,7 +63,7 @@ class FEPlant(SymbolicSystem):
         u = ca.MX.sym("u", m)
         q, v = x[:s.ndof], x[s.ndof:]
         f = s.casadi_internal_force(q, v)
-        fext = s.casadi_external_force(q, u) if m else 0
+        fext = s.casadi_external_force(q, u) if m or s.has_external_load else 0
         acc = ca.DM(1.0 / s.mass) * (fext - f)
         xdot = ca.vertcat(v, acc)
         C, y0 = s.output_matrix()

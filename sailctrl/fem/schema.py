@@ -8,11 +8,45 @@ from __future__ import annotations
 from ..modelfile import Field, TableList
 
 __all__ = ["SCHEMA", "ELEMENT", "CONSTRAINT", "RIGID", "INPUT", "OUTPUT", "REDUCTION", "IMPULSE",
-           "SIMULATION", "TYPE_KEYS"]
+           "SIMULATION", "SRP", "TYPE_KEYS"]
 
 
 def _nu(v):
     return None if -1.0 < v < 0.5 else f"must be in (-1, 0.5), got {v!r}"
+
+
+def _fraction(v):
+    return None if v <= 1.0 else f"must be in [0, 1] (a fraction of the light), got {v!r}"
+
+
+def _unit3(v):
+    real = (lambda c: isinstance(c, (int, float)) and not isinstance(c, bool)  # noqa: E731
+            and c == c and abs(c) != float("inf"))
+    if not (isinstance(v, list) and len(v) == 3 and all(real(c) for c in v)):
+        return f"must be a list of 3 finite numbers, got {v!r}"
+    if not sum(c * c for c in v) > 0:
+        return f"must be nonzero, got {v!r}"
+    return None
+
+
+SRP = {
+    "enabled": Field(bool, default=False, doc="solar radiation pressure on the membrane"),
+    "sun_direction": Field(list, default=[0.0, 0.0, 1.0], check=_unit3,
+                           doc="direction of the sunlight (Sun -> sail), inertial"),
+    "pressure": Field(float, default=4.56e-6, positive=True, doc="N/m2 (1 AU)"),
+    "reflectivity": Field(float, default=0.91, nonnegative=True, check=_fraction, doc="r"),
+    "specular": Field(float, default=0.94, nonnegative=True, check=_fraction,
+                      doc="specular fraction s"),
+    "B_front": Field(float, default=0.79, nonnegative=True, doc="Lambertian coefficient"),
+    "B_back": Field(float, default=0.67, nonnegative=True, doc="Lambertian coefficient"),
+    "emissivity_front": Field(float, default=0.025, nonnegative=True, check=_fraction,
+                              doc="e_f"),
+    "emissivity_back": Field(float, default=0.27, nonnegative=True, check=_fraction,
+                             doc="e_b"),
+}
+"""Solar radiation pressure on a structure's membrane triangles (physics.md section 8, the
+sail's kernel :func:`sailctrl.sail.srp.srp_triangle_force`; the sail adds its
+reflectivity-control devices)."""
 
 
 REDUCTION = {
@@ -156,6 +190,7 @@ SCHEMA = {
     "rigid": TableList(RIGID),
     "input": TableList(INPUT),
     "output": TableList(OUTPUT),
+    "srp": SRP,
     "simulation": SIMULATION,
     "reduction": REDUCTION,
     "impulse": IMPULSE,

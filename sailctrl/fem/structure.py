@@ -63,10 +63,13 @@ class Structure:
     rigid_bodies : list of RigidBody, optional
     inputs, outputs : list of InputSpec / OutputSpec
     node_labels : list of str, optional
+    srp : sailctrl.sail.srp.SRPLoad, optional
+        Solar radiation pressure on membrane triangles (3-D): a follower load, part of
+        ``f_ext`` with or without inputs (structure files' ``[srp]``).
     """
 
     def __init__(self, X, node_mass, groups=(), springs=None, rigid_bodies=(), inputs=(),
-                 outputs=(), node_labels=None):
+                 outputs=(), node_labels=None, srp=None):
         X = np.asarray(X, dtype=float)
         if X.ndim != 2 or X.shape[1] not in (2, 3):
             raise ShapeError(f"X must have shape (nnodes, 2 or 3), got {X.shape}")
@@ -77,6 +80,10 @@ class Structure:
         self.rigid_bodies = list(rigid_bodies)
         self.inputs = list(inputs)
         self.outputs = list(outputs)
+        if srp is not None and self.dim != 3:
+            raise ShapeError("srp: solar pressure acts on membrane triangles in 3-D, got dim = "
+                             f"{self.dim}")
+        self.srp = srp
         self.node_labels = list(node_labels) if node_labels is not None else [
             f"n{i}" for i in range(self.nnodes)]
         m = np.asarray(node_mass, dtype=float).reshape(-1).copy()
@@ -155,9 +162,14 @@ class Structure:
         return sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                              shape=(n, n))
 
+    @property
+    def has_external_load(self):
+        """True when ``f_ext`` is not zero at zero input (solar pressure)."""
+        return self.srp is not None
+
     def external_force(self, q, u):
-        """Input forces ``f_ext(q, u)`` (N)."""
-        if self.ninputs == 0:
+        """External forces ``f_ext(q, u)`` (N): the inputs' and the solar pressure's."""
+        if self.ninputs == 0 and self.srp is None:
             return np.zeros(self.ndof)
         return np.asarray(self._fext(q, u)).reshape(-1)
 
@@ -169,7 +181,7 @@ class Structure:
 
     def external_jacobian_values(self, q, u):
         """Nonzeros of ``d f_ext / d q`` in the order of :attr:`fext_q_pattern` (or None)."""
-        if self.ninputs == 0 or not self.has_follower_loads:
+        if (self.ninputs == 0 and self.srp is None) or not self.has_follower_loads:
             return None
         return np.asarray(self._fext_q(q, u).nonzeros(), dtype=float)
 
@@ -233,6 +245,8 @@ class Structure:
         """``f_ext(q, u)`` as a CasADi expression."""
         Q = ca.reshape(q, self.dim, self.nnodes)
         f = ca.MX.zeros(self.ndof) if isinstance(q, ca.MX) else ca.SX.zeros(self.ndof)
+        if self.srp is not None:
+            f = f + self.srp.casadi_force(q)
         for j, inp in enumerate(self.inputs):
             if inp.kind == "force":
                 d = np.zeros(self.ndof)
@@ -247,9 +261,10 @@ class Structure:
         return f
 
     def _build_casadi(self):
-        self.has_follower_loads = any(i.kind == "torque" for i in self.inputs)
+        self.has_follower_loads = (any(i.kind == "torque" for i in self.inputs)
+                                   or self.srp is not None)
         self.fext_q_pattern = None
-        if self.ninputs == 0:
+        if self.ninputs == 0 and self.srp is None:
             return
         q = ca.MX.sym("q", self.ndof)
         u = ca.MX.sym("u", self.ninputs)

@@ -201,7 +201,9 @@ class EnergyMomentumIntegrator:
             parts.append(Ke)
             info.append(gi)
         parts.append(self._Kpen_half)
-        active = s.ninputs and np.any(u)     # f_ext is linear in u: nothing when u = 0
+        # f_ext is linear in u (nothing when u = 0) unless a load acts without input (solar
+        # pressure on a structure file's membrane)
+        active = (s.ninputs and np.any(u)) or getattr(s, "has_external_load", False)
         if active:
             R -= s.external_force(qm, u)
         if s.fext_q_pattern is not None:

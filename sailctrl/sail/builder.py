@@ -66,6 +66,7 @@ import numpy as np
 
 from ..errors import ModelFileError
 from ..fem.files import IMPULSE, REDUCTION, structure_from_spec
+from ..fem.schema import SRP, _fraction
 from ..fem.files import SCHEMA as STRUCTURE_SCHEMA
 from ..modelfile import Field, validate
 from .equilibrium import _rotate
@@ -115,21 +116,9 @@ def pretensioned_length(length, EA, tension):
     return np.asarray(length, dtype=float) * x
 
 
-def _fraction(v):
-    return None if v <= 1.0 else f"must be in [0, 1] (a fraction of the light), got {v!r}"
-
-
 def _real(c):
     """A finite int or float (not a bool)."""
     return isinstance(c, (int, float)) and not isinstance(c, bool) and bool(np.isfinite(c))
-
-
-def _unit3(v):
-    if not (isinstance(v, list) and len(v) == 3 and all(_real(c) for c in v)):
-        return f"must be a list of 3 finite numbers, got {v!r}"
-    if not np.linalg.norm(v) > 0:
-        return f"must be nonzero, got {v!r}"
-    return None
 
 
 SIMULATION = {
@@ -218,20 +207,7 @@ SCHEMA = {
                           doc="spin rate of the relative equilibrium, rpm"),
     },
     "srp": {
-        "enabled": Field(bool, default=False, doc="solar radiation pressure on the membrane"),
-        "sun_direction": Field(list, default=[0.0, 0.0, 1.0], check=_unit3,
-                               doc="direction of the sunlight (Sun -> sail), inertial"),
-        "pressure": Field(float, default=4.56e-6, positive=True, doc="N/m2 (1 AU)"),
-        "reflectivity": Field(float, default=0.91, nonnegative=True, check=_fraction,
-                              doc="r"),
-        "specular": Field(float, default=0.94, nonnegative=True, check=_fraction,
-                          doc="specular fraction s"),
-        "B_front": Field(float, default=0.79, nonnegative=True, doc="Lambertian coefficient"),
-        "B_back": Field(float, default=0.67, nonnegative=True, doc="Lambertian coefficient"),
-        "emissivity_front": Field(float, default=0.025, nonnegative=True, check=_fraction,
-                                  doc="e_f"),
-        "emissivity_back": Field(float, default=0.27, nonnegative=True, check=_fraction,
-                                 doc="e_b"),
+        **SRP,
         "rcd_width": Field(float, default=0.0, nonnegative=True,
                            doc="width (m) of the reflectivity-control strip along each petal's "
                                "outer edge; > 0 adds inputs refl1..refl4 (one per petal, "
