@@ -95,7 +95,8 @@ class Structure:
         if bad.size:
             raise ShapeError(f"node {int(bad[0])} ({self.node_labels[bad[0]]}) has total mass "
                              f"{float(m[bad[0]])!r}; every node needs a positive mass (give it "
-                             f"in nodes.mass or through an element density)")
+                             f"in nodes.mass or through an element density; a node bound to a "
+                             f"[[rigid]] body is held to it by penalties and needs its own too)")
         self.node_mass = m
         self.mass = np.repeat(m, self.dim)           # diagonal of M, per dof
         self.q_ref = X.reshape(-1).copy()
