@@ -26,6 +26,7 @@ __all__ = [
     "ClosureWarning",
     "EquilibriumWarning",
     "ControlWarning",
+    "SampleStepWarning",
     "positive_int",
     "finite_number",
     "direction",

@@ -265,7 +265,7 @@ def test_a_horizon_not_a_whole_number_of_steps_spreads_the_samples_evenly():
     / dt)`` (said by a SampleStepWarning and ``info["dt"]``), the same run as asked at that
     step; shorter than one step: one step to ``t_final``; zero: the initial sample alone.
     Truth: ``x' = -x`` is ``exp(-t)``."""
-    from sailctrl.errors import SampleStepWarning
+    SampleStepWarning = sailctrl.SampleStepWarning
     decay = ct.ss([[-1.0]], [[1.0]], [[2.0]], [[0.0]])
     with pytest.warns(SampleStepWarning, match=r"not a whole number of dt \(0.3 s\).*4 steps of 0.25 s"):
         r = sailctrl.simulate(decay, 1.0, dt=0.3, x0=[1.0])
