@@ -266,7 +266,8 @@ def _initial_sample(sys, x0, u, dt):
     ufun, uconst = _input_fn(u, m, u_eq)
     u0 = uconst
     if ufun is not None:
-        y_free = np.asarray(sys.output(0.0, x0, uconst), dtype=float).reshape(-1)
+        y_free = np.asarray(sys.output(0.0, x0, np.asarray(u_eq, dtype=float)),
+                            dtype=float).reshape(-1)
         u0 = check_vector(ufun(0.0, y_free), m, "u(t, y)")
     y0 = np.asarray(sys.output(0.0, x0, u0), dtype=float).reshape(1, -1)
     return SimulationResult(np.zeros(1), x0[None, :].copy(), y0, np.asarray(u0)[None, :],

@@ -279,6 +279,8 @@ def test_a_horizon_not_a_whole_number_of_steps_spreads_the_samples_evenly():
     r = sailctrl.simulate(decay, 0.0, dt=0.05, x0=[1.0])
     assert r.status == 0 and r.x.shape == (1, 1) and r.y.shape == (1, 1)
     np.testing.assert_allclose(r.y[0], [2.0])
+    r = sailctrl.simulate(decay, 0.0, dt=0.05, x0=[1.0], u=lambda t, y: -0.5 * y)
+    np.testing.assert_allclose(r.u[0], [-1.0])
     for bad in (-1.0, float("nan"), "1"):
         with pytest.raises(sailctrl.errors.ParameterError, match="t_final"):
             sailctrl.simulate(decay, bad, dt=0.05)
