@@ -153,11 +153,8 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
                       f"{nsteps} steps of {t_final / nsteps:g} s",
                       SampleStepWarning, stacklevel=2)
         dt = t_final / nsteps
-    n, m = sys.nstates, sys.ninputs
-    x_op, u_eq = operating_point(sys)
-    if x0 is None:
-        x0 = sys.initial_state() if hasattr(sys, "initial_state") else x_op
-    x0 = check_vector(x0, n, "x0")
+    m = sys.ninputs
+    x0, u_eq = _start(sys, x0)
     useq = None
     if u is not None and not callable(u) and np.ndim(u) == 2 and (
             (np.shape(u) == (1, m) and nsteps != 1) or (np.shape(u) == (m, 1) and m > 1)):
@@ -251,12 +248,18 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
                              "substep_retries": retries})
 
 
-def _initial_sample(sys, x0, u, dt):
-    """The run of a zero horizon: the initial state and its output at the input held."""
+def _start(sys, x0):
+    """``(x0, u_eq)``: the run's initial state (default the system's ``initial_state()``, else
+    its operating point) checked, and the input held when none is given."""
     x_op, u_eq = operating_point(sys)
     if x0 is None:
         x0 = sys.initial_state() if hasattr(sys, "initial_state") else x_op
-    x0 = check_vector(x0, sys.nstates, "x0")
+    return check_vector(x0, sys.nstates, "x0"), u_eq
+
+
+def _initial_sample(sys, x0, u, dt):
+    """The run of a zero horizon: the initial state and its output at the input held."""
+    x0, u_eq = _start(sys, x0)
     m = sys.ninputs
     if u is not None and not callable(u) and np.ndim(u) == 2:
         if np.shape(u) not in ((0, m), (1, m)):

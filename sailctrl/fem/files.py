@@ -385,10 +385,8 @@ def _srp_load(cfg, dim, mem, nnodes, source):
     if not mem:
         raise _err(source, "srp.enabled", "solar pressure acts on membrane triangles and the "
                    "structure has none (add a [[element]] of type \"membrane\")")
-    from ..sail.srp import SRPLoad
-    s = np.asarray(cfg["sun_direction"], dtype=float)
-    return SRPLoad(np.vstack([c for c, _, _ in mem]), nnodes,
-                   dict(cfg, sun_direction=(s / np.linalg.norm(s)).tolist()))
+    from ..sail.srp import SRPLoad                  # (it normalizes the sunlight)
+    return SRPLoad(np.vstack([c for c, _, _ in mem]), nnodes, cfg)
 
 
 def build(config, source=""):

@@ -92,7 +92,7 @@ class FEPlant(SymbolicSystem):
 
     @x_eq.setter
     def x_eq(self, value):
-        self._x_eq = np.array(check_vector(value, self.nstates, "x_eq"))
+        self._x_eq = check_vector(value, self.nstates, "x_eq")      # a new array
 
     @property
     def u_eq(self):
@@ -101,7 +101,7 @@ class FEPlant(SymbolicSystem):
 
     @u_eq.setter
     def u_eq(self, value):
-        self._u_eq = np.array(check_vector(value, self.ninputs, "u_eq"))
+        self._u_eq = check_vector(value, self.ninputs, "u_eq")
 
     def state_from(self, positions, velocities=None):
         """State vector from nodal positions (and velocities), arrays ``nnodes x dim``."""

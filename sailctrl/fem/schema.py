@@ -5,6 +5,8 @@ See :mod:`sailctrl.fem.files` for the format and the cross-checks.
 
 from __future__ import annotations
 
+import math
+
 from ..modelfile import Field, TableList
 
 __all__ = ["SCHEMA", "ELEMENT", "CONSTRAINT", "RIGID", "INPUT", "OUTPUT", "REDUCTION", "IMPULSE",
@@ -19,10 +21,13 @@ def _fraction(v):
     return None if v <= 1.0 else f"must be in [0, 1] (a fraction of the light), got {v!r}"
 
 
+def _real(c):
+    """A finite int or float (not a bool)."""
+    return isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c)
+
+
 def _unit3(v):
-    real = (lambda c: isinstance(c, (int, float)) and not isinstance(c, bool)  # noqa: E731
-            and c == c and abs(c) != float("inf"))
-    if not (isinstance(v, list) and len(v) == 3 and all(real(c) for c in v)):
+    if not (isinstance(v, list) and len(v) == 3 and all(_real(c) for c in v)):
         return f"must be a list of 3 finite numbers, got {v!r}"
     if not sum(c * c for c in v) > 0:
         return f"must be nonzero, got {v!r}"

@@ -195,10 +195,9 @@ class BalancedTruncationReductor:
         if self._u_eq is not None:
             return check_vector(self._u_eq, m, "u_eq")
         g = self.compute_gramians()
-        for cand in (getattr(g, "u_eq", None), getattr(self.full, "u_eq", None)):
-            if cand is not None:
-                return check_vector(cand, m, "gramians.u_eq")
-        return np.zeros(m)
+        if getattr(g, "u_eq", None) is not None:
+            return check_vector(g.u_eq, m, "gramians.u_eq")
+        return check_vector(operating_point(self.full)[1], m, "u_eq")
 
     def factors(self):
         """``(Lc, Lo)`` with ``Wc ~= Lc Lc^T``, ``Wo ~= Lo Lo^T`` (see :func:`psd_factor`)."""

@@ -81,7 +81,7 @@ def held_out_text(e):
                             if e.get("compared_until_s", np.inf) <= HORIZON_FROM_S else "-")
             if hz is None else (
                 "whole run" if hz >= e.get("compared_until_s", np.inf) else
-                f"{hz:.0f} s" if hz > 100.0 else "< 100 s"),
+                f"{hz:.0f} s" if hz > HORIZON_FROM_S else f"< {HORIZON_FROM_S:g} s"),
             "note": note}
 
 
@@ -296,9 +296,8 @@ def _held_out_metrics(t, y, y_ref, dt, full_len):
     # compared over the samples both runs reached; a run that ended early is said so
     # (and a comparison over fewer than 10 samples is no comparison)
     e = nrmse(y[:n], y_ref[:n]) if n >= 10 else np.full(len(COMPARED), np.nan)
-    # how long the hub rates stay within 2 % / 5 % (judged from 100 s on; the whole
-    # comparison when they never leave it)
-    # (a run of 100 s or less is not judged: None)
+    # how long the hub rates stay within 2 % / 5 % (judged from HORIZON_FROM_S on; the whole
+    # comparison when they never leave it; None for a run no longer than that)
     judged = n >= 10 and (n - 1) * dt > HORIZON_FROM_S
     hz = {f"{int(100 * tol)}pct": (min(nrmse_horizon(t[:n], y[:n, :3], y_ref[:n, :3],
                                                      tol=tol, t_min=HORIZON_FROM_S),

@@ -99,12 +99,11 @@ def petrov_galerkin_projection(sys, V, W, x_eq=None, u_eq=None, *, method="petro
     if not err <= biorthogonality_tol:
         raise ParameterError(f"W.T @ V must be the identity; max|W^T V - I| = {err:.3g} > "
                              f"biorthogonality_tol={biorthogonality_tol}")
-    if x_eq is None:
-        x_eq = operating_point(full)[0]        # a reduced model's z_eq (its x_eq is the full offset)
-    x_eq = check_vector(x_eq, n, "x_eq")
-    if u_eq is None:
-        u_eq = getattr(full, "u_eq", None)
-    u_eq = np.zeros(m) if u_eq is None else check_vector(u_eq, m, "u_eq")
+    # default: the system's operating point (a reduced model's z_eq: its x_eq is the full
+    # offset of the model it came from)
+    x_op, u_op = operating_point(full)
+    x_eq = check_vector(x_op if x_eq is None else x_eq, n, "x_eq")
+    u_eq = check_vector(u_op if u_eq is None else u_eq, m, "u_eq")
 
     x_sym, u_sym, _, _ = full.symbols()
     sym = ca.MX.sym if isinstance(x_sym, ca.MX) else ca.SX.sym

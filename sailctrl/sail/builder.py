@@ -66,7 +66,7 @@ import numpy as np
 
 from ..errors import ModelFileError
 from ..fem.files import IMPULSE, REDUCTION, structure_from_spec
-from ..fem.schema import SRP, _fraction
+from ..fem.schema import SRP, _fraction, _real
 from ..fem.files import SCHEMA as STRUCTURE_SCHEMA
 from ..modelfile import Field, validate
 from .equilibrium import _rotate
@@ -114,11 +114,6 @@ def pretensioned_length(length, EA, tension):
         if abs(step) < 1e-16:
             break
     return np.asarray(length, dtype=float) * x
-
-
-def _real(c):
-    """A finite int or float (not a bool)."""
-    return isinstance(c, (int, float)) and not isinstance(c, bool) and bool(np.isfinite(c))
 
 
 SIMULATION = {
