@@ -259,7 +259,12 @@ def build_parser():
     r.add_argument("model", help="model name (e.g. rods5) or path to a model .toml")
     g = r.add_mutually_exclusive_group()
     g.add_argument("--order", type=int, help="reduced order (default: the model file's)")
-    g.add_argument("--tol", type=float, help="Hankel-tail tolerance instead of an order")
+    g.add_argument("--tol", type=float,
+                   help="Hankel-tail tolerance instead of an order: the smallest order k "
+                        "with the linear error bound 2 sum(hsv[k:]) <= TOL (rods5, structure "
+                        "files: absolute, in the outputs' units), or for the sail's "
+                        "hub-frame models (outputs normalized by their training RMS) the "
+                        "relative tail sum(hsv[k:]) / sum(hsv) <= TOL")
     r.add_argument("--magnitudes", type=float, nargs="+", help="perturbation magnitudes")
     r.add_argument("--t-final", type=float, help="gramian horizon, s")
     r.add_argument("--dt", type=float, help="gramian step, s")
@@ -381,10 +386,12 @@ def main(argv=None):
     created = _outermost_missing(out) if out else None   # removed again if left empty
     try:
         args.func(args)
-    except (SailctrlError, SystemExit) as exc:
+    except (SailctrlError, SystemExit, MemoryError) as exc:
         if isinstance(exc, SystemExit) and not isinstance(exc.code, str):
             raise
-        msg = str(exc) if isinstance(exc, SailctrlError) else exc.code
+        msg = (str(exc) if isinstance(exc, SailctrlError) else
+               f"out of memory ({exc or 'MemoryError'}): use a larger --dt or a shorter "
+               f"horizon" if isinstance(exc, MemoryError) else exc.code)
         if isinstance(exc, SystemExit) and msg.startswith("sailctrl") and ": " in msg:
             msg = msg.split(": ", 1)[1]        # the command's own prefix, said once below
         print(f"sailctrl {args.command}: error: {msg}", file=sys.stderr)

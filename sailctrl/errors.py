@@ -27,6 +27,8 @@ __all__ = [
     "EquilibriumWarning",
     "ControlWarning",
     "SampleStepWarning",
+    "GramianQuadratureWarning",
+    "UnstableSystemWarning",
     "positive_int",
     "finite_number",
     "direction",
@@ -105,6 +107,18 @@ class SampleStepWarning(UserWarning):
     """A run's horizon is not a whole number of the asked sample steps: the samples are
     spread evenly over it at the largest step not above the asked one (said in the
     result's ``info["dt"]``)."""
+
+
+class GramianQuadratureWarning(UserWarning):
+    """The empirical gramians' sample step is coarse for the system's fastest rate and the
+    finer quadrature grid it calls for would not fit in memory: modes faster than the
+    message says are overstated."""
+
+
+class UnstableSystemWarning(UserWarning):
+    """A reduction's system is unstable at its operating point: the stable-system error
+    bound of balanced truncation does not hold (the reduced model's ``error_bound`` is
+    None)."""
 
 
 class EquilibriumWarning(UserWarning):

@@ -36,9 +36,10 @@ from dataclasses import dataclass, field
 import control as ct
 import numpy as np
 
-from .errors import ParameterError, ShapeError, TrajectoryDivergedError
+from .errors import (GramianQuadratureWarning, ParameterError, ShapeError,
+                     TrajectoryDivergedError, finite_number)
 from .executors import SerialExecutor, collect, resolve_executor
-from .integrate_batch import CasadiRK, NumpyRK4, PlantIntegrator, _CasadiRunner
+from .integrate_batch import CasadiRK, NumpyRK4, PlantIntegrator, _CasadiRunner, spectral_radius
 from .perturbations import _impulse_state, impulse_state, rotation_set, split_rotations
 from .systems import as_symbolic, check_vector, is_symbolic, operating_point
 
@@ -80,7 +81,10 @@ class Gramians:
 
 
 def _positive_list(values, name):
-    arr = np.atleast_1d(np.asarray(values, dtype=float)).reshape(-1)
+    try:
+        arr = np.atleast_1d(np.asarray(values, dtype=float)).reshape(-1)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name} must be positive numbers, got {values!r}") from None
     if arr.size == 0:
         raise ParameterError(f"{name} must not be empty")
     bad = arr[~(arr > 0) | ~np.isfinite(arr)]
@@ -147,6 +151,40 @@ class _Output:
                                    for i in range(nt)]) for j in range(k)])
 
 
+QUADRATURE_COARSE = 0.2
+"""``dt rho(A)`` above which the gramians' quadrature leaves the sample grid (explicit
+schemes): the trapezoid rule on ``exp(-2 lam t)`` sampled at ``dt`` overstates it by
+``lam dt coth(lam dt)`` (2x at ``lam dt = 2``)."""
+QUADRATURE_TARGET = 0.1
+"""``dt_q rho(A)`` of the refined quadrature grid (0.3 % on the fastest real decay)."""
+QUADRATURE_MAX_VALUES = 4_000_000
+"""Numbers one refined run may hold (``(nsteps_q + 1) * max(n, p)``)."""
+
+
+def _quadrature_refinement(sys, integ, x_eq, u_eq, dt, nsteps):
+    """Samples per ``dt`` for the gramians' quadrature: 1, or for an explicit scheme on a
+    system whose fastest rate at the operating point makes ``dt`` coarse (``dt rho(A) >``
+    :data:`QUADRATURE_COARSE`) enough for ``dt_q rho(A) <=`` :data:`QUADRATURE_TARGET`,
+    capped by :data:`QUADRATURE_MAX_VALUES` (with a :class:`GramianQuadratureWarning`).
+    Session 27: on the sample grid alone, ``x' = -40 x + u`` at ``dt = 0.05`` gave twice
+    its Lyapunov gramian."""
+    if not isinstance(integ, (CasadiRK, NumpyRK4)):
+        return 1                       # plants' own integrator, implicit (stiff) schemes
+    rho = spectral_radius(sys, x_eq, u_eq)
+    if rho is None or dt * rho <= QUADRATURE_COARSE:
+        return 1
+    want = math.ceil(dt * rho / QUADRATURE_TARGET)
+    cap = max(1, QUADRATURE_MAX_VALUES // ((nsteps + 1) * max(sys.nstates, sys.noutputs, 1)))
+    if want > cap:
+        warnings.warn(f"dt = {dt:g} s is coarse for the system's fastest rate at x_eq "
+                      f"(rho(A) = {rho:.3g} 1/s, dt rho = {dt * rho:.3g}): the gramians' "
+                      f"quadrature is sampled at dt / {cap} (dt / {want} wanted, memory); "
+                      f"modes faster than {QUADRATURE_TARGET * cap / dt:.3g} 1/s are "
+                      f"overstated; pass a smaller dt or a shorter t_final",
+                      GramianQuadratureWarning, stacklevel=3)
+    return min(want, cap)
+
+
 def _choose_integrator(sys, sym, integrator):
     if integrator is not None:
         return integrator
@@ -170,7 +208,10 @@ def empirical_gramians(sys, t_final=400.0, dt=0.05, magnitudes=(0.4,), rotations
         Continuous-time system (sailctrl plants, reduced models, or yours).
     t_final, dt : float
         Horizon and sample step (s); ``t_final`` must be a multiple of ``dt``.
-        The horizon should cover the slowest decay (the tail is lost).
+        The horizon should cover the slowest decay (the tail is lost).  The gramians are
+        the trapezoid rule over the samples; where ``dt`` is coarse for the system's
+        fastest rate at ``x_eq`` (``dt rho(A) > 1``, explicit schemes) the runs are
+        sampled finer, ``dt_q rho(A) <= 0.1`` (``options["quadrature_dt"]``).
     magnitudes : sequence of float
         Perturbation magnitudes ``c_m`` (> 0).
     rotations : {"pm", "p"}, list of orthogonal matrices, or pair
@@ -228,11 +269,9 @@ def empirical_gramians(sys, t_final=400.0, dt=0.05, magnitudes=(0.4,), rotations
     >>> abs(g.wc[0, 0] - 0.5) < 1e-3
     True
     """
-    t_final = float(t_final)
-    dt = float(dt)
-    if not (np.isfinite(t_final) and t_final > 0):
-        raise ParameterError(f"t_final must be positive, got {t_final!r}")
-    if not (np.isfinite(dt) and 0 < dt <= t_final):
+    t_final = finite_number("t_final", t_final, minimum=0.0, strict=True)
+    dt = finite_number("dt", dt, minimum=0.0, strict=True)
+    if dt > t_final:
         raise ParameterError(f"dt must be in (0, t_final], got {dt!r}")
     nsteps = int(round(t_final / dt))
     if abs(nsteps * dt - t_final) > 1e-9 * t_final:
@@ -243,11 +282,11 @@ def empirical_gramians(sys, t_final=400.0, dt=0.05, magnitudes=(0.4,), rotations
         raise ParameterError(f"which must be 'both', 'wc' or 'wo', got {which!r}")
     mags = _positive_list(magnitudes, "magnitudes")
     if isinstance(sys, (ct.StateSpace, ct.NonlinearIOSystem)):
+        if not ct.isctime(sys, strict=False):
+            raise ParameterError(f"sys must be continuous-time, got dt={sys.dt}")
         sys = as_symbolic(sys)      # StateSpace and traceable numpy models get compiled code
     if not isinstance(sys, ct.NonlinearIOSystem):
         raise ParameterError(f"sys must be a python-control system, got {type(sys).__name__}")
-    if not ct.isctime(sys, strict=False):
-        raise ParameterError(f"sys must be continuous-time, got dt={sys.dt}")
     sym = sys if is_symbolic(sys) else None
     n, m = sys.nstates, sys.ninputs
     if m == 0 and which != "wo":
@@ -288,8 +327,12 @@ def empirical_gramians(sys, t_final=400.0, dt=0.05, magnitudes=(0.4,), rotations
     bound = divergence_bound or 1e6 * max(1.0, float(np.max(np.abs(x_eq))), float(mags.max()))
 
     integ = _choose_integrator(sys, sym, integrator)
-    runner = integ.prepare(sys, dt, nsteps, x_eq, u_eq)
-    w = _trapezoid_weights(nsteps + 1, dt)
+    # the quadrature's grid: the sample grid, finer when that is coarse for an explicit
+    # scheme's system (dt rho(A) > QUADRATURE_COARSE); the runs keep nsteps_q + 1 samples
+    sub = _quadrature_refinement(sys, integ, x_eq, u_eq, dt, nsteps)
+    dt_q, nsteps_q = dt / sub, nsteps * sub
+    runner = integ.prepare(sys, dt_q, nsteps_q, x_eq, u_eq)
+    w = _trapezoid_weights(nsteps_q + 1, dt_q)
 
     # ---- run lists ---------------------------------------------------------------
     wc_runs, wo_runs = [], []   # (label, x0, U or None, weight)
@@ -306,8 +349,8 @@ def empirical_gramians(sys, t_final=400.0, dt=0.05, magnitudes=(0.4,), rotations
                             raise ParameterError("sys is not input-affine; its impulse needs a "
                                                  "pulse input, which PlantIntegrator cannot apply")
                         x0 = x_eq.copy()
-                        U = np.tile(u_eq, (nsteps, 1))
-                        U[0] += du / dt
+                        U = np.tile(u_eq, (nsteps_q, 1))
+                        U[0] += du / dt_q
                     wc_runs.append((label, x0, U, 1.0 / (r_u * s * c * c)))
     if which in ("both", "wo"):
         basis = np.eye(n) if Phi is None else Phi
@@ -327,7 +370,7 @@ def empirical_gramians(sys, t_final=400.0, dt=0.05, magnitudes=(0.4,), rotations
             chunk = runs[b:b + size]
             X0 = np.array([r[1] for r in chunk])
             U = None if all(r[2] is None for r in chunk) else np.array(
-                [r[2] if r[2] is not None else np.tile(u_eq, (nsteps, 1)) for r in chunk])
+                [r[2] if r[2] is not None else np.tile(u_eq, (nsteps_q, 1)) for r in chunk])
             batches.append((kind, b, chunk, X0, U))
 
     executor, own_pool = resolve_executor(executor, len(batches), payload=(runner, output))
@@ -346,9 +389,9 @@ def empirical_gramians(sys, t_final=400.0, dt=0.05, magnitudes=(0.4,), rotations
         if fail is not None:
             label, i = fail
             raise TrajectoryDivergedError(
-                f"trajectory diverged: {label} left |x - x_eq| <= {bound:.3g} at t = {i * dt:g} s "
+                f"trajectory diverged: {label} left |x - x_eq| <= {bound:.3g} at t = {i * dt_q:g} s "
                 f"(of t_final = {t_final:g} s); shorten the horizon, lower the magnitudes or "
-                f"check the system's stability", run=label, time=i * dt)
+                f"check the system's stability", run=label, time=i * dt_q)
         if kind == "wc":
             for part, run in zip(parts, chunk):
                 wc += run[3] * part
@@ -370,11 +413,12 @@ def empirical_gramians(sys, t_final=400.0, dt=0.05, magnitudes=(0.4,), rotations
         wc = 0.5 * (wc + wc.T)
     snapshots = None
     if snapshot_stride:
-        snapshots = _snapshots(runner, wc_runs, x_eq, int(snapshot_stride))
+        snapshots = _snapshots(runner, wc_runs, x_eq, int(snapshot_stride) * sub)
     options = dict(t_final=t_final, dt=dt, magnitudes=mags.tolist(), rotations=(
         rotations if isinstance(rotations, str) else "custom"), centering=centering,
         subspace_dim=k, runs=len(wc_runs) + len(wo_runs),
-        integrator=type(integ).__name__, substeps=getattr(integ, "used_substeps", None))
+        integrator=type(integ).__name__, substeps=getattr(integ, "used_substeps", None),
+        quadrature_dt=dt_q)
     return Gramians(wc=wc, wo=wo, x_eq=x_eq, u_eq=u_eq, subspace=Phi, options=options,
                     snapshots=snapshots)
 

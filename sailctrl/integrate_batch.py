@@ -37,7 +37,7 @@ from .errors import ParameterError, positive_int
 from .integrate_implicit import ImplicitMidpoint
 
 __all__ = ["CasadiRK", "CasadiRK4", "ImplicitMidpoint", "NumpyRK4", "PlantIntegrator",
-           "auto_substeps", "rk4_step"]
+           "auto_substeps", "rk4_step", "spectral_radius"]
 
 
 def rk4_step(f, t, x, u, h, substeps=1):
@@ -52,18 +52,52 @@ def rk4_step(f, t, x, u, h, substeps=1):
     return x
 
 
-def auto_substeps(sys, x_eq, u_eq, dt, target=0.25):
-    """RK4 substeps so that ``h * rho(A) <= target`` at the operating point (at every row
-    of ``x_eq``, ``u_eq`` when they are 2-d: the most any of them needs)."""
+FD_JACOBIAN_MAX_STATES = 400
+"""Largest numeric (untraceable) system whose Jacobian :func:`spectral_radius` forms by
+finite differences (``n + 1`` calls of ``sys.dynamics`` per state); larger ones report
+``None`` and keep one substep per sample."""
+
+
+def _fd_jacobian(sys, x, u):
+    """``df/dx`` of ``sys.dynamics`` at ``(x, u)`` by one-sided differences."""
+    x = np.asarray(x, dtype=float)
+    f0 = np.asarray(sys.dynamics(0.0, x, u), dtype=float).reshape(-1)
+    A = np.empty((f0.size, x.size))
+    for j in range(x.size):
+        h = 1e-7 * max(1.0, abs(x[j]))
+        xp = x.copy()
+        xp[j] += h
+        A[:, j] = (np.asarray(sys.dynamics(0.0, xp, u), dtype=float).reshape(-1) - f0) / h
+    return A
+
+
+def spectral_radius(sys, x_eq, u_eq):
+    """``max |eig(df/dx)|`` over the rows of ``x_eq``, ``u_eq`` (1/s): from the system's
+    ``state_jacobians`` or ``linearize_matrices`` when it has them, else by finite
+    differences of ``sys.dynamics`` (up to :data:`FD_JACOBIAN_MAX_STATES` states; a
+    non-finite difference or a larger system gives ``None``)."""
     X, U = np.atleast_2d(np.asarray(x_eq, float)), np.atleast_2d(np.asarray(u_eq, float))
     if hasattr(sys, "state_jacobians"):
         As = sys.state_jacobians(X, U)                     # one mapped call for all states
     elif hasattr(sys, "linearize_matrices"):
         As = [sys.linearize_matrices(x, u)[0] for x, u in zip(X, U)]
+    elif X.shape[1] <= FD_JACOBIAN_MAX_STATES and hasattr(sys, "dynamics"):
+        As = [_fd_jacobian(sys, x, u) for x, u in zip(X, U)]
+        if not all(np.all(np.isfinite(A)) for A in As):
+            return None
     else:
+        return None
+    return max((float(np.max(np.abs(np.linalg.eigvals(A)))) if A.size else 0.0 for A in As),
+               default=0.0)
+
+
+def auto_substeps(sys, x_eq, u_eq, dt, target=0.25):
+    """RK4 substeps so that ``h * rho(A) <= target`` at the operating point (at every row
+    of ``x_eq``, ``u_eq`` when they are 2-d: the most any of them needs); 1 when the
+    spectral radius is not known (:func:`spectral_radius`)."""
+    rho = spectral_radius(sys, x_eq, u_eq)
+    if rho is None:
         return 1
-    rho = max((float(np.max(np.abs(np.linalg.eigvals(A)))) if A.size else 0.0 for A in As),
-              default=0.0)
     return max(1, math.ceil(dt * rho / target))
 
 
@@ -344,15 +378,21 @@ class _NumpyRunner:
 
 
 class NumpyRK4:
-    """RK4 calling ``sys.dynamics`` in Python (any python-control system)."""
+    """RK4 calling ``sys.dynamics`` in Python (any python-control system).
 
-    def __init__(self, substeps=1):
-        substeps = positive_int("substeps", substeps)
+    ``substeps`` per sample; by default (``None``) enough for ``h rho(A) <= target`` at the
+    operating point, the Jacobian by finite differences (:func:`spectral_radius`; before
+    session 27 one substep, whatever the system's rates)."""
+
+    def __init__(self, substeps=None, target=0.25):
+        if substeps is not None:
+            substeps = positive_int("substeps", substeps)
         self.substeps = substeps
+        self.target = target
 
     def prepare(self, sys, dt, nsteps, x_eq, u_eq):
-        self.used_substeps = self.substeps
-        return _NumpyRunner(sys, dt, nsteps, self.substeps, u_eq)
+        self.used_substeps = self.substeps or auto_substeps(sys, x_eq, u_eq, dt, self.target)
+        return _NumpyRunner(sys, dt, nsteps, self.used_substeps, u_eq)
 
 
 class _PlantRunner:

@@ -10,6 +10,7 @@ over each sample (zero-order hold, as a sampled controller applies them).
 
 from __future__ import annotations
 
+import os
 import warnings
 from dataclasses import dataclass, field
 
@@ -17,7 +18,7 @@ import control as ct
 import numpy as np
 
 from .errors import ParameterError, SampleStepWarning, ShapeError, finite_number
-from .integrate_batch import CasadiRK, rk4_step
+from .integrate_batch import CasadiRK, auto_substeps, rk4_step
 from .systems import as_symbolic, check_vector, is_symbolic, operating_point
 
 __all__ = ["SimulationResult", "simulate"]
@@ -109,7 +110,8 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
     substeps : int, optional
         Steps per sample of the system's own scheme (its ``integrator_hint``, e.g. a
         film-frame model's RK4; DOP853 for a system without one); default from the
-        spectral radius at ``x0``.  (Before session 17 a given ``substeps`` switched every
+        spectral radius at ``x0`` (a numeric system's Jacobian by finite differences, since
+        session 27).  (Before session 17 a given ``substeps`` switched every
         symbolic system to DOP853.)
     integrator : strategy, optional
         Time integration of symbolic systems:
@@ -138,15 +140,22 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
     ((11, 10), 0)
     """
     t_final = finite_number("t_final", t_final, minimum=0.0)
-    if isinstance(sys, (ct.StateSpace, ct.NonlinearIOSystem)):
+    discrete = isinstance(sys, (ct.StateSpace, ct.NonlinearIOSystem)) and ct.isdtime(
+        sys, strict=True)
+    if discrete:
+        dt = _discrete_step(sys, dt)
+    elif isinstance(sys, (ct.StateSpace, ct.NonlinearIOSystem)):
         sys = as_symbolic(sys)      # StateSpace and traceable numpy models get compiled code
-    if not isinstance(sys, ct.NonlinearIOSystem):
+    if not isinstance(sys, (ct.StateSpace, ct.NonlinearIOSystem)):
         raise ParameterError(f"sys must be a python-control system, got {type(sys).__name__}")
     dt = finite_number("dt", dt if dt is not None else
                        (getattr(sys, "dt_hint", None) or 0.01), minimum=0.0, strict=True)
     if t_final == 0.0:
         return _initial_sample(sys, x0, u, dt)
     nsteps = max(1, int(round(t_final / dt)))
+    if discrete and abs(nsteps * dt - t_final) > 1e-9 * t_final:
+        raise ParameterError(f"t_final ({t_final:g} s) must be a whole number of the "
+                             f"discrete-time system's steps (dt = {dt:g} s)")
     if abs(nsteps * dt - t_final) > 1e-9 * t_final:
         nsteps = int(np.ceil(t_final / dt - 1e-9))
         warnings.warn(f"t_final ({t_final:g} s) is not a whole number of dt ({dt:g} s): "
@@ -154,6 +163,7 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
                       SampleStepWarning, stacklevel=2)
         dt = t_final / nsteps
     m = sys.ninputs
+    _check_result_size(sys, nsteps, dt)
     x0, u_eq = _start(sys, x0)
     useq = None
     if u is not None and not callable(u) and np.ndim(u) == 2 and (
@@ -181,7 +191,12 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
     Y = None
     method = "dop853 (fixed step)" if is_symbolic(sys) else "rk4"
     retries, diverges = 0, False
-    if is_symbolic(sys):
+    if discrete:
+        # x[k+1] = f(t_k, x[k], u[k]): python-control's update function is the next state
+        method, substeps = "discrete", 1
+        X, U = _loop(sys, x0, ufun, uconst, dt, nsteps, 1, progress,
+                     timed_step=lambda t, x, ui: sys.dynamics(t, x, ui))
+    elif is_symbolic(sys):
         # a system may name its own scheme (stiff reduced models: implicit midpoint)
         integ = integrator
         hint = getattr(sys, "integrator_hint", None)
@@ -218,7 +233,9 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
             X, U = _loop(sys, x0, ufun, uconst, dt, nsteps, 1, progress, step)
         substeps = integ.used_substeps
     else:
-        substeps = substeps or 1
+        # RK4 at enough substeps for the rates at x0 (finite-difference Jacobian; one
+        # substep per sample before session 27)
+        substeps = substeps or auto_substeps(sys, x0, u_eq if uconst is None else uconst, dt)
         X, U = _loop(sys, x0, ufun, uconst, dt, nsteps, substeps, progress)
     status, message = 0, "ok"
     finite = np.all(np.isfinite(X), axis=1)
@@ -291,7 +308,37 @@ def _outputs(sys, X, U, T):
     return np.array([np.asarray(sys.output(t, x, u)).reshape(-1) for t, x, u in zip(T, X, U)])
 
 
-def _loop(sys, x0, ufun, uconst, dt, nsteps, substeps, progress, step=None):
+def _check_result_size(sys, nsteps, dt):
+    """Refuse a run whose result arrays would not fit in the machine's memory (they are
+    allocated whole: states, inputs and outputs at every sample)."""
+    need = (nsteps + 1) * (sys.nstates + sys.ninputs + sys.noutputs) * 8.0
+    try:
+        avail = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):      # not on this platform
+        return
+    if need > 0.8 * avail:
+        raise ParameterError(f"t_final / dt = {nsteps} samples of {sys.nstates} states, "
+                             f"{sys.ninputs} inputs and {sys.noutputs} outputs need "
+                             f"{need / 2**30:.3g} GiB for the result, more than this "
+                             f"machine's memory ({avail / 2**30:.3g} GiB): use a larger dt "
+                             f"(now {dt:g} s) or a shorter t_final")
+
+
+def _discrete_step(sys, dt):
+    """The sample step of a discrete-time system's run: its own ``dt`` (``dt`` when the
+    system's is unspecified, ``True``; default 1), and no other."""
+    if sys.dt is True:
+        return 1.0 if dt is None else dt
+    if dt is not None:
+        dt = finite_number("dt", dt, minimum=0.0, strict=True)
+        if abs(dt - float(sys.dt)) > 1e-12 * float(sys.dt):
+            raise ParameterError(f"dt: a discrete-time system steps at its own dt = "
+                                 f"{sys.dt:g} s; got dt = {dt:g} (pass dt=None or "
+                                 f"{sys.dt:g})")
+    return float(sys.dt)
+
+
+def _loop(sys, x0, ufun, uconst, dt, nsteps, substeps, progress, step=None, timed_step=None):
     from tqdm.auto import tqdm
     n, m = sys.nstates, sys.ninputs
     f = (lambda t, x, u: np.asarray(sys.f(x, u)).reshape(-1)) if is_symbolic(sys) else sys.dynamics
@@ -306,12 +353,15 @@ def _loop(sys, x0, ufun, uconst, dt, nsteps, substeps, progress, step=None):
         if ufun is not None:
             y = np.asarray(sys.output(t, x, U[i - 1] if i else u_hold0)).reshape(-1)
             ui = np.asarray(ufun(t, y), dtype=float).reshape(-1)
-            if ui.shape != (m,):
-                raise ShapeError(f"u(t, y) must return shape ({m},), got {ui.shape} at t = {t:g}")
+            if ui.shape != (m,) or not np.all(np.isfinite(ui)):
+                raise ShapeError(f"u(t, y) must return {m} finite values (shape ({m},)), got "
+                                 f"{ui!r} at t = {t:g}")
         else:
             ui = uconst
         U[i] = ui
-        if step is not None:
+        if timed_step is not None:
+            x = np.asarray(timed_step(t, x, ui), dtype=float).reshape(-1)
+        elif step is not None:
             x = np.asarray(step(x, ui)).reshape(-1)
         else:
             x = rk4_step(f, t, x, ui, h, substeps)

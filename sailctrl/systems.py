@@ -19,7 +19,7 @@ import casadi as ca
 import control as ct
 import numpy as np
 
-from .errors import NotSymbolicError, ShapeError
+from .errors import NotSymbolicError, ParameterError, ShapeError
 
 __all__ = ["SymbolicSystem", "as_symbolic", "is_symbolic", "check_vector", "operating_point"]
 
@@ -42,8 +42,12 @@ def operating_point(sys):
 
 def check_vector(value, n, name):
     """Return ``value`` as a float vector of length ``n`` (a new array: what the caller holds
-    is not shared) or raise ShapeError."""
-    arr = np.array(value, dtype=float)
+    is not shared) or raise ShapeError (ParameterError when it is not numbers)."""
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"{name} must be an array of numbers, got {value!r} ({exc})") \
+            from None
     if arr.ndim == 0 and n == 1:
         arr = arr.reshape(1)
     arr = arr.reshape(-1) if arr.ndim == 2 and 1 in arr.shape else arr
@@ -234,7 +238,7 @@ def as_symbolic(sys, *, required=False):
         return sys
     if isinstance(sys, ct.StateSpace):
         if not ct.isctime(sys, strict=False):
-            raise NotSymbolicError(f"sys must be a continuous-time system, got dt={sys.dt}")
+            raise ParameterError(f"sys must be a continuous-time system, got dt={sys.dt}")
         A, B, C, D = (np.asarray(M, dtype=float) for M in (sys.A, sys.B, sys.C, sys.D))
         x = ca.SX.sym("x", A.shape[0])
         u = ca.SX.sym("u", B.shape[1])

@@ -252,8 +252,9 @@ def test_step_counts_must_be_positive_integers(bad):
     with pytest.raises(ParameterError, match="substeps must be a positive integer"):
         # CasADi RK takes substeps=None as "automatic"; the implicit midpoint has no such mode
         CasadiRK("rk4", substeps=bad) if bad is not None else ImplicitMidpoint(substeps=bad)
-    with pytest.raises(ParameterError, match="substeps must be a positive integer"):
-        NumpyRK4(substeps=bad)
+    if bad is not None:           # None: automatic (from the rates at x_eq), as CasADi RK
+        with pytest.raises(ParameterError, match="substeps must be a positive integer"):
+            NumpyRK4(substeps=bad)
     with pytest.raises(ParameterError, match="max_iter must be a positive integer"):
         ImplicitMidpoint(max_iter=bad)
     assert positive_int("n", 3.0) == 3 and isinstance(positive_int("n", 3.0), int)

@@ -25,7 +25,7 @@ import warnings
 
 import numpy as np
 
-from ..errors import OrderError, ParameterError, ShapeError
+from ..errors import OrderError, ParameterError, ShapeError, UnstableSystemWarning
 from ..systems import as_symbolic, check_vector, operating_point
 from .projection import petrov_galerkin_projection
 from .rom import _jsonable
@@ -80,6 +80,10 @@ def psd_factor(M, clip_rtol=None, name="M"):
     keep = lam > rtol * lmax
     L = Q[:, keep][:, ::-1] * np.sqrt(lam[keep][::-1])
     return L, float(lam[0] / lmax)
+
+
+BIORTHOGONALITY_TOL = 1e-6
+"""``max |W^T V - I|`` a balancing basis may have (the projection refuses more)."""
 
 
 def _check_order(order, n):
@@ -143,6 +147,7 @@ class BalancedTruncationReductor:
             self._gramians = self._accept(gramians)
         self._factors = None
         self._svd = None
+        self._rank = None
         self.notes = []
 
     # -- hooks ------------------------------------------------------------------------
@@ -230,9 +235,21 @@ class BalancedTruncationReductor:
         return hsv
 
     def rank(self):
-        """Number of Hankel values above ``n * eps * max``: the largest usable order."""
-        _, s, _ = self._decomposition()
-        return int(np.sum(s > max(self.n, 10) * np.finfo(float).eps * s[0]))
+        """The largest usable order: Hankel values above ``max(n, 10) eps max`` whose
+        balancing bases are biorthogonal to :data:`BIORTHOGONALITY_TOL` (the projection's
+        check; the smallest Hankel values of noisy gramians lose that first - session 27,
+        a non-minimal system's noise-level third value passed the first test and failed
+        the projection)."""
+        if self._rank is None:
+            _, s, _ = self._decomposition()
+            r = int(np.sum(s > max(self.n, 10) * np.finfo(float).eps * s[0]))
+            if r:
+                V, W = self._balancing(r)
+                E = np.abs(W.T @ V - np.eye(r))
+                while r > 1 and E[:r, :r].max() > BIORTHOGONALITY_TOL:
+                    r -= 1
+            self._rank = r
+        return self._rank
 
     def error_bound(self, order):
         """``2 * sum(hsv[order:])``: the linear-theory bound on ``||y - y_r||_2 / ||u||_2``."""
@@ -260,13 +277,27 @@ class BalancedTruncationReductor:
         r = self.rank()
         if order > r:
             raise OrderError(f"order={order} exceeds the numerical rank {r} of the gramians "
-                             f"(Hankel values beyond it are zero); choose order <= {r}")
+                             f"(Hankel values beyond it are zero or below the gramians' accuracy); choose order <= {r}")
+        return self._balancing(order)
+
+    def _balancing(self, order):
         U, s, Y = self._decomposition()
         Lc, Lo = self.factors()
         scale = 1.0 / np.sqrt(s[:order])
-        V = (Lc @ Y[:, :order]) * scale
-        W = (Lo @ U[:, :order]) * scale
-        return V, W
+        return (Lc @ Y[:, :order]) * scale, (Lo @ U[:, :order]) * scale
+
+    def _unstable_rate(self):
+        """``max Re eig(A)`` of the linearization at ``x_eq`` when it is positive (beyond
+        ``1e-9 rho(A)``: rigid-body and gyroscopic modes sit on the axis), else None; not
+        formed for systems of more than 500 states."""
+        if self.n > 500:
+            return None
+        A = np.asarray(self.full.linearize_matrices(self.x_eq, self.u_eq)[0], dtype=float)
+        ev = np.linalg.eigvals(A) if A.size else np.zeros(0)
+        if not ev.size:
+            return None
+        a = float(np.max(ev.real))
+        return a if a > 1e-9 * max(float(np.max(np.abs(ev))), 1e-300) else None
 
     def _pair_check(self, order):
         hsv = self.hankel_values()
@@ -300,10 +331,20 @@ class BalancedTruncationReductor:
         g = self.compute_gramians()
         meta = {"selection": selection, "gramian_options": _jsonable(getattr(g, "options", {})),
                 "gramian_subspace": getattr(g, "subspace", None) is not None}
+        bound = self.error_bound(order)
+        growth = self._unstable_rate()
+        if growth is not None:
+            # the bound is the theory of stable linear systems: an unstable one's error grows
+            msg = (f"the linearization at x_eq is unstable (max Re eig(A) = {growth:.3g} "
+                   f"1/s): the Hankel values are of the gramians' finite horizon and "
+                   f"2 sum(hsv[order:]) bounds nothing; error_bound is None")
+            warnings.warn(msg, UnstableSystemWarning, stacklevel=3)
+            self.notes.append(msg)
+            bound = None
         return petrov_galerkin_projection(
             self.sys, V, W, self.x_eq, self.u_eq, method="balanced_truncation",
-            hsv=self.hankel_values(), error_bound=self.error_bound(order),
-            notes=list(self.notes), meta=meta, biorthogonality_tol=1e-6)
+            hsv=self.hankel_values(), error_bound=bound,
+            notes=list(self.notes), meta=meta, biorthogonality_tol=BIORTHOGONALITY_TOL)
 
 
 class _Pair:

@@ -1,0 +1,158 @@
+"""Cases an outside audit of api.md's names met (session 27), each against a truth:
+discrete-time systems, untraceable stiff systems, coarse gramian steps, noisy ranks,
+unstable systems, bad argument types."""
+import math
+import warnings
+
+import control as ct
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+import sailctrl
+from sailctrl.errors import (GramianQuadratureWarning, OrderError, ParameterError, ShapeError,
+                             UnstableSystemWarning)
+
+
+def _fast_decay_numeric(lam=-40.0):
+    # float(): CasADi cannot trace it, so sailctrl calls it from numpy (and its impulse is
+    # a pulse of one quadrature step)
+    return ct.nlsys(lambda t, x, u, p: [lam * float(x[0]) + float(u[0])],
+                    lambda t, x, u, p: [float(x[0])], states=1, inputs=1, outputs=1)
+
+
+# -- discrete-time systems: x[k+1] = f(x[k], u[k]) ---------------------------------------
+def test_simulate_steps_a_discrete_time_system():
+    ss = ct.ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], dt=0.1)
+    res = sailctrl.simulate(ss, 0.3, x0=[1.0])
+    assert np.allclose(res.t, [0, 0.1, 0.2, 0.3]) and np.allclose(res.x[:, 0], 0.5 ** np.arange(4))
+    assert res.info["method"] == "discrete"
+    nl = ct.nlsys(lambda t, x, u, p: 0.5 * x + u, lambda t, x, u, p: x, states=1, inputs=1,
+                  outputs=1, dt=0.1)
+    # feedback u = -0.25 y: x[k+1] = 0.25 x[k]
+    res = sailctrl.simulate(nl, 0.4, x0=[1.0], u=lambda t, y: -0.25 * y)
+    assert np.allclose(res.x[:, 0], 0.25 ** np.arange(5), rtol=0, atol=1e-15)
+    assert np.allclose(res.u[:4, 0], -0.25 * res.x[:4, 0])
+    # an unspecified step (dt=True) takes the one asked for
+    free = ct.ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], dt=True)
+    assert np.allclose(sailctrl.simulate(free, 3.0, dt=1.0, x0=[2.0]).x[:, 0], [2, 1, 0.5, 0.25])
+    with pytest.raises(ParameterError, match="dt: a discrete-time system steps at its own dt"):
+        sailctrl.simulate(ss, 1.0, dt=0.05, x0=[1.0])
+    with pytest.raises(ParameterError, match="whole number of the discrete-time"):
+        sailctrl.simulate(ss, 0.25, x0=[1.0])
+
+
+def test_continuous_time_operations_refuse_discrete_systems_alike():
+    ss = ct.ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], dt=0.1)
+    for call in (lambda: sailctrl.empirical_gramians(ss, t_final=1.0, dt=0.1, progress=False),
+                 lambda: sailctrl.balanced_truncation(ss, order=1, t_final=1.0, dt=0.1)):
+        with pytest.raises(ParameterError, match="continuous-time"):
+            call()
+
+
+# -- numeric systems: substeps from their rates -------------------------------------------
+def test_simulate_numeric_stiff_system_chooses_substeps():
+    # x' = -40 x at dt = 0.05 (dt |lam| = 2): one RK4 step per sample gave 0.333 for e^-2
+    res = sailctrl.simulate(_fast_decay_numeric(), 0.5, dt=0.05, x0=[1.0])
+    assert res.info["substeps"] > 1 and res.status == 0
+    assert np.allclose(res.x[:, 0], np.exp(-40.0 * res.t), rtol=0, atol=2e-5)
+
+
+def test_feedback_that_returns_nan_is_named():
+    sys_ = ct.ss([[0.0, 1.0], [-1.0, 0.0]], [[0.0], [1.0]], [[1.0, 0.0]], [[0.0]])
+    with pytest.raises(ShapeError, match=r"u\(t, y\) must return 1 finite values"):
+        sailctrl.simulate(sys_, 1.0, dt=0.1, x0=[1.0, 0.0], u=lambda t, y: [np.nan])
+
+
+def test_simulate_refuses_a_result_larger_than_memory():
+    sys_ = ct.ss([[-1.0]], [[1.0]], [[1.0]], [[0.0]])
+    with pytest.raises(ParameterError, match="GiB for the result"):
+        sailctrl.simulate(sys_, 1e9, dt=1e-9)
+
+
+# -- gramians: the quadrature follows the system's rates ----------------------------------
+@pytest.mark.parametrize("numeric", [False, True])
+def test_gramians_of_a_fast_decay_at_a_coarse_step_are_lyapunovs(numeric):
+    # x' = -40 x + u, y = x: Wc = Wo = 1 / 80.  On the 0.05 s sample grid alone the
+    # trapezoid rule gave 0.0259 (twice); the quadrature grid is refined to dt rho <= 0.1
+    sys_ = _fast_decay_numeric() if numeric else ct.ss([[-40.0]], [[1.0]], [[1.0]], [[0.0]])
+    g = sailctrl.empirical_gramians(sys_, t_final=2.0, dt=0.05,
+                                    executor="serial", progress=False)
+    assert g.options["quadrature_dt"] <= 0.1 / 40.0 + 1e-15
+    assert g.wc[0, 0] == pytest.approx(1 / 80, rel=5e-3)
+    assert g.wo[0, 0] == pytest.approx(1 / 80, rel=5e-3)
+
+
+def test_gramians_warn_when_the_refined_quadrature_would_not_fit(monkeypatch):
+    import sailctrl.gramians as G
+    monkeypatch.setattr(G, "QUADRATURE_MAX_VALUES", 400)
+    sys_ = ct.ss([[-40.0]], [[1.0]], [[1.0]], [[0.0]])
+    with pytest.warns(GramianQuadratureWarning, match="coarse for the system's fastest rate"):
+        g = sailctrl.empirical_gramians(sys_, t_final=2.0, dt=0.05, executor="serial",
+                                        progress=False)
+    assert g.options["quadrature_dt"] == pytest.approx(0.05 / 9)
+
+
+def test_gramians_keep_the_sample_grid_for_slow_systems():
+    sys_ = ct.ss([[-1.0]], [[1.0]], [[1.0]], [[0.0]])          # dt rho = 0.05
+    g = sailctrl.empirical_gramians(sys_, t_final=20.0, dt=0.05, executor="serial",
+                                    progress=False)
+    assert g.options["quadrature_dt"] == 0.05
+    # the trapezoid rule on exp(-2t) sampled at dt: (dt / 2) coth(dt) exactly
+    assert g.wc[0, 0] == pytest.approx(0.025 / math.tanh(0.05), rel=1e-6)
+
+
+@pytest.mark.parametrize("kw, name", [({"t_final": "a"}, "t_final"), ({"dt": None}, "dt"),
+                                      ({"magnitudes": "a"}, "magnitudes"),
+                                      ({"x_eq": "a"}, "x_eq")])
+def test_gramian_arguments_of_the_wrong_type_are_named(kw, name):
+    sys_ = ct.ss([[-1.0]], [[1.0]], [[1.0]], [[0.0]])
+    args = dict(t_final=1.0, dt=0.1, executor="serial", progress=False)
+    args.update(kw)
+    with pytest.raises(ParameterError, match=f"^{name} must"):
+        sailctrl.empirical_gramians(sys_, **args)
+    if name == "x_eq":
+        with pytest.raises(ParameterError, match="^x0 must be an array of numbers"):
+            sailctrl.simulate(sys_, 1.0, x0="a")
+
+
+# -- balanced truncation: usable rank, unstable systems -----------------------------------
+def test_rank_of_noisy_gramians_is_an_order_that_projects():
+    # a non-minimal system: one state uncontrollable, one unobservable; its empirical
+    # gramians' third Hankel value is noise (truth 1.9e-8) - the rank stops where the
+    # balancing bases stop being biorthogonal, and every order up to it reduces
+    rng = np.random.default_rng(9)
+    A = np.diag([-1.0, -2.0, -0.7, -3.0])
+    A[0, 1] = 0.5
+    B = np.array([[1.0], [1.0], [0.0], [0.5]])
+    C = np.array([[1.0, 0.3, 1.0, 0.0]])
+    T = np.linalg.qr(rng.standard_normal((4, 4)))[0]
+    sys_ = ct.ss(T @ A @ T.T, T @ B, C @ T.T, [[0.7]])
+    g = sailctrl.empirical_gramians(sys_, t_final=40.0, dt=0.01, executor="serial",
+                                    progress=False)
+    red = sailctrl.reduction.BalancedTruncationReductor(sys_, gramians=g)
+    r = red.rank()
+    Wc = sla.solve_continuous_lyapunov(sys_.A, -sys_.B @ sys_.B.T)
+    Wo = sla.solve_continuous_lyapunov(sys_.A.T, -sys_.C.T @ sys_.C)
+    truth = np.sort(np.sqrt(np.abs(np.linalg.eigvals(Wc @ Wo))))[::-1]
+    assert r >= 2
+    for k in range(1, r + 1):
+        rom = red.reduce(order=k)
+        assert rom.nstates == k
+    assert rom.hsv[:2] == pytest.approx(truth[:2], rel=1e-3)
+    with pytest.raises(OrderError, match=f"choose order <= {r}"):
+        red.reduce(order=r + 1)
+
+
+def test_unstable_linear_system_has_no_error_bound():
+    un = ct.ss([[0.5, 0.0], [0.0, -1.0]], [[1.0], [1.0]], [[1.0, 1.0]], [[0.0]])
+    with pytest.warns(UnstableSystemWarning, match=r"max Re eig\(A\) = 0.5"):
+        rom = sailctrl.balanced_truncation(un, order=1, t_final=20.0, dt=0.1,
+                                           executor="serial", progress=False)
+    assert rom.error_bound is None and any("unstable" in n for n in rom.notes)
+    stable = ct.ss([[-0.5, 0.0], [0.0, -1.0]], [[1.0], [1.0]], [[1.0, 1.0]], [[0.0]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UnstableSystemWarning)
+        rom = sailctrl.balanced_truncation(stable, order=1, t_final=40.0, dt=0.05,
+                                           executor="serial", progress=False)
+    assert rom.error_bound == pytest.approx(2 * rom.hsv[1])
