@@ -33,12 +33,14 @@ from sailctrl.gramians import impulse_state
 T_FINAL, DT, MAG = 400.0, 0.05, 0.4
 
 
-def baseline(plant):
-    """Gramians from solve_ivp trajectories, written out plainly."""
+def baseline(plant, dt_q=DT):
+    """Gramians from solve_ivp trajectories, written out plainly (the trapezoid rule on the
+    quadrature grid ``dt_q`` sailctrl used: since session 27 it samples rods5 at DT / 6,
+    its ``DT rho(A) = 0.53``)."""
     n = plant.nstates
-    t_eval = np.arange(int(round(T_FINAL / DT)) + 1) * DT
-    w = np.full(t_eval.size, DT)
-    w[0] = w[-1] = DT / 2
+    t_eval = np.arange(int(round(T_FINAL / dt_q)) + 1) * dt_q
+    w = np.full(t_eval.size, dt_q)
+    w[0] = w[-1] = dt_q / 2
     f = lambda t, x: plant.dynamics(t, x, [0.0])  # noqa: E731
     wc = np.zeros((n, n))
     for sign in (1, -1):
@@ -94,14 +96,14 @@ def main():
     assert np.array_equal(g1.wc, g2.wc) and np.array_equal(g1.wo, g2.wo)
 
     t0 = time.perf_counter()
-    wc_b, wo_b = baseline(plant)
+    wc_b, wo_b = baseline(plant, g1.options["quadrature_dt"])
     t_base = time.perf_counter() - t0
     shutil.rmtree(cache, ignore_errors=True)
 
     runs = g1.options["runs"]
     res = {
         "trajectories": runs, "t_final": T_FINAL, "dt": DT,
-        "substeps": g1.options["substeps"],
+        "substeps": g1.options["substeps"], "quadrature_dt": g1.options["quadrature_dt"],
         "baseline_solve_ivp_s": t_base, "baseline_per_trajectory_s": t_base / runs,
         "sailctrl_first_call_incl_compile_s": t_first,
         "sailctrl_serial_s": t_serial, "sailctrl_per_trajectory_ms": 1e3 * t_serial / runs,
@@ -112,7 +114,8 @@ def main():
         "error_wc_baseline": rel(wc_b, g_ref.wc), "error_wo_baseline": rel(wo_b, g_ref.wo),
         "reference_s": t_ref,
     }
-    print(f"rods5 empirical gramians: {runs} trajectories of {T_FINAL:g} s at dt = {DT}")
+    print(f"rods5 empirical gramians: {runs} trajectories of {T_FINAL:g} s at dt = {DT} "
+          f"(quadrature at {g1.options['quadrature_dt']:.4g} s)")
     print(f"  baseline solve_ivp DOP853 (rtol 1e-8), one after another: {t_base:8.2f} s "
           f"({t_base / runs:.3f} s per trajectory)")
     print(f"  sailctrl, 1 process (compiled 8th-order RK, {res['substeps']} substeps):  {t_serial:8.3f} s "
