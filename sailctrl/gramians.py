@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 import control as ct
 import numpy as np
 
-from .errors import (GramianQuadratureWarning, ParameterError, ShapeError,
+from .errors import (GramianQuadratureWarning, ParameterError, SampleStepWarning, ShapeError,
                      TrajectoryDivergedError, finite_number)
 from .executors import SerialExecutor, collect, resolve_executor
 from .integrate_batch import CasadiRK, NumpyRK4, PlantIntegrator, _CasadiRunner, spectral_radius
@@ -207,7 +207,10 @@ def empirical_gramians(sys, t_final=400.0, dt=0.05, magnitudes=(0.4,), rotations
     sys : control.NonlinearIOSystem or control.StateSpace
         Continuous-time system (sailctrl plants, reduced models, or yours).
     t_final, dt : float
-        Horizon and sample step (s); ``t_final`` must be a multiple of ``dt``.
+        Horizon and sample step (s), ``dt <= t_final``; when ``t_final`` is not a whole
+        number of ``dt``, the samples are spread at ``t_final / ceil(t_final / dt)`` with
+        a :class:`~sailctrl.errors.SampleStepWarning` (``options["dt"]``), as in
+        :func:`sailctrl.simulate`.
         The horizon should cover the slowest decay (the tail is lost).  The gramians are
         the trapezoid rule over the samples; where ``dt`` is coarse for the system's
         fastest rate at ``x_eq`` (``dt rho(A) > 1``, explicit schemes) the runs are
@@ -275,7 +278,13 @@ def empirical_gramians(sys, t_final=400.0, dt=0.05, magnitudes=(0.4,), rotations
         raise ParameterError(f"dt must be in (0, t_final], got {dt!r}")
     nsteps = int(round(t_final / dt))
     if abs(nsteps * dt - t_final) > 1e-9 * t_final:
-        raise ParameterError(f"t_final ({t_final}) must be a multiple of dt ({dt})")
+        # as simulate: the samples spread evenly at the largest step not above dt (an
+        # error before session 27)
+        nsteps = int(np.ceil(t_final / dt - 1e-9))
+        warnings.warn(f"t_final ({t_final:g} s) is not a whole number of dt ({dt:g} s): "
+                      f"{nsteps} steps of {t_final / nsteps:g} s", SampleStepWarning,
+                      stacklevel=2)
+        dt = t_final / nsteps
     if centering not in ("steady", "mean"):
         raise ParameterError(f"centering must be 'steady' or 'mean', got {centering!r}")
     if which not in ("both", "wc", "wo"):

@@ -140,8 +140,8 @@ def test_bad_arguments_are_named():
         empirical_gramians(sys, magnitudes=[0.4, -1.0], **kw)
     with pytest.raises(ParameterError, match="magnitudes"):
         empirical_gramians(sys, magnitudes=[0.0], **kw)
-    with pytest.raises(ParameterError, match="multiple of dt"):
-        empirical_gramians(sys, t_final=1.0, dt=0.3, executor="serial", progress=False)
+    with pytest.raises(ParameterError, match=r"dt must be in \(0, t_final\]"):
+        empirical_gramians(sys, t_final=1.0, dt=1.5, executor="serial", progress=False)
     with pytest.raises(ShapeError, match="subspace"):
         empirical_gramians(sys, subspace=np.ones((3, 2)), **kw)
     with pytest.raises(ShapeError, match="x_eq"):
@@ -172,3 +172,18 @@ def test_rods5_hankel_values_match_the_seed(rods5):
     assert abs(hs[1] - seed[1]) < 0.06
     np.testing.assert_allclose(hs[2:4], seed[2:4], atol=0.005)
     assert hs[:2].sum() > 0.9 and hs[4:].sum() < 0.01
+
+
+def test_a_horizon_not_a_whole_number_of_steps_spreads_the_samples():
+    # x' = -x + u over 20.1 s at dt 0.0101 (1990.1 steps): the samples spread at
+    # 20.1 / 1991 s as simulate does (an error before session 27)
+    import control as ct
+    from sailctrl.errors import SampleStepWarning
+    sys = ct.ss([[-1.0]], [[1.0]], [[1.0]], [[0.0]])
+    with pytest.warns(SampleStepWarning, match="1991 steps"):
+        g = empirical_gramians(sys, t_final=20.1, dt=0.0101, executor="serial",
+                               progress=False)
+    h = 20.1 / 1991
+    assert g.options["dt"] == pytest.approx(h, rel=1e-12)
+    # the trapezoid rule on exp(-2t) at h: (h / 2) coth(h), less the tail beyond 20.1 s
+    assert g.wc[0, 0] == pytest.approx(0.5 * h / np.tanh(h), rel=1e-6)
