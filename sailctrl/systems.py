@@ -174,7 +174,45 @@ class SymbolicSystem(ct.NonlinearIOSystem):
                               [ca.jacobian(xdot, x), ca.jacobian(xdot, u),
                                ca.jacobian(y, x), ca.jacobian(y, u)])
             self.__dict__["_linearization"] = jac
-        return tuple(np.asarray(M, dtype=float) for M in jac(x0, u0))
+        n, m, p = self.nstates, self.ninputs, self.noutputs
+        # (reshaped: CasADi hands an empty 1 x 0 block to numpy as 0 x 0)
+        return tuple(np.asarray(M, dtype=float).reshape(shape) for M, shape in
+                     zip(jac(x0, u0), ((n, n), (n, m), (p, n), (p, m))))
+
+    def linearize(self, x0=None, u0=None, t=0, params=None, eps=None, copy_names=False,
+                  **kwargs):
+        """python-control's ``linearize`` (also what ``control.linearize(sys, ...)`` calls)
+        with the exact CasADi Jacobians of :meth:`linearize_matrices` instead of forward
+        differences (``eps`` is not used): the differences, at python-control's ``eps =
+        1e-6``, spoil a finite-element plant's stiff penalty links (the lowest flexible
+        frequency of ``gossamer_case2`` came out 3 % low; session 27).
+
+        ``x0`` defaults to the system's ``x_eq`` (and ``u0`` then to its ``u_eq``); a given
+        ``x0`` with no ``u0`` takes ``u0 = 0`` as python-control does; scalars broadcast.
+        ``copy_names`` and ``**kwargs`` (``name``, ``states``, ...) as python-control."""
+        if params:
+            raise ParameterError(f"params: {type(self).__name__} has no parameters, got "
+                                 f"{params!r}")
+        if isinstance(x0, ct.OperatingPoint):
+            u0 = x0.inputs if u0 is None else u0
+            x0 = x0.states
+        if x0 is None:
+            x0, u0 = self.x_eq, self.u_eq if u0 is None else u0
+        elif u0 is None:
+            u0 = 0.0
+        x0 = np.full(self.nstates, float(x0)) if np.ndim(x0) == 0 else x0
+        u0 = np.full(self.ninputs, float(u0)) if np.ndim(u0) == 0 else u0
+        A, B, C, D = self.linearize_matrices(x0, u0)
+        if self.ninputs == 0 and self.noutputs:
+            raise ParameterError(f"{type(self).__name__} {self.name!r} has no inputs: "
+                                 f"python-control {ct.__version__} cannot hold a StateSpace "
+                                 f"with outputs and no inputs (its D would be "
+                                 f"{self.noutputs} x 0); use sys.linearize_matrices() for "
+                                 f"(A, B, C, D)")
+        linsys = ct.StateSpace(A, B, C, D, self.dt, remove_useless_states=False)
+        if copy_names:
+            linsys._copy_names(self, prefix_suffix_name="linearized")
+        return ct.StateSpace(linsys, **kwargs)
 
     def state_jacobians(self, X, U):
         """``A = d xdot / dx`` at each row of ``X`` (N x n) with the inputs ``U`` (N x m):

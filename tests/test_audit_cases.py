@@ -156,3 +156,54 @@ def test_unstable_linear_system_has_no_error_bound():
         rom = sailctrl.balanced_truncation(stable, order=1, t_final=40.0, dt=0.05,
                                            executor="serial", progress=False)
     assert rom.error_bound == pytest.approx(2 * rom.hsv[1])
+
+
+# -- python-control's tools on sailctrl's systems: linearize with exact Jacobians --------
+def test_control_linearize_uses_the_exact_jacobian(tmp_path):
+    # a 1 kg mass on a 100 N / 1 m truss from a fixed node (penalty constraint): its axial
+    # frequency sqrt(EA / (L m)) = 10 rad/s, less the penalty's series compliance.  python-control's forward differences
+    # (eps = 1e-6) met the penalty stiffness and were 3 % low on gossamer_case2's lowest
+    # flexible mode
+    f = tmp_path / "spring.toml"
+    f.write_text("""kind = "structure"
+dim = 2
+[nodes]
+position = [[0.0, 0.0], [1.0, 0.0]]
+mass = [1.0, 1.0]
+[[element]]
+type = "truss"
+nodes = [[0, 1]]
+EA = 100.0
+[[constraint]]
+type = "fixed"
+nodes = [0]
+stiffness = 1.0e7
+[[output]]
+name = "x1"
+node = 1
+quantity = "position"
+direction = [1.0, 0.0]
+""")
+    with pytest.raises(ParameterError, match="has no inputs"):
+        ct.linearize(sailctrl.load_model(str(f)), None)
+    f.write_text(f.read_text() + """[[input]]
+name = "fx1"
+node = 1
+direction = [1.0, 0.0]
+""")
+    plant = sailctrl.load_model(str(f))
+    lin = ct.linearize(plant, plant.x_eq, 0.0)
+    assert isinstance(lin, ct.StateSpace) and lin.nstates == plant.nstates
+    w = np.abs(np.linalg.eigvals(lin.A).imag)
+    slow = w[(w > 1.0) & (w < 100.0)]
+    # the two masses along x: the truss (100 N/m) in series with the penalty (1e7 N/m)
+    k, kp = 100.0, 1.0e7
+    truth = np.sqrt(np.linalg.eigvalsh(np.array([[k + kp, -k], [-k, k]])))[0]
+    assert abs(truth - 10.0) < 1e-3
+    assert slow.size == 2 and np.allclose(slow, truth, rtol=1e-9)
+    A, B, C, D = plant.linearize_matrices()
+    assert np.array_equal(lin.A, A) and np.array_equal(lin.B, B) and np.array_equal(lin.C, C)
+    gc = sailctrl.load_model("gossamer_case2", **{"lattice.rod_damping": 0.0})
+    assert np.array_equal(ct.linearize(gc, gc.x_eq, [0.0]).A, gc.linearize_matrices()[0])
+    named = plant.linearize(copy_names=True, name="lin")
+    assert named.name == "lin" and named.output_labels == plant.output_labels
