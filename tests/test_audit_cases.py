@@ -207,3 +207,17 @@ direction = [1.0, 0.0]
     assert np.array_equal(ct.linearize(gc, gc.x_eq, [0.0]).A, gc.linearize_matrices()[0])
     named = plant.linearize(copy_names=True, name="lin")
     assert named.name == "lin" and named.output_labels == plant.output_labels
+
+
+def test_a_controller_files_plant_override_typo_names_plant_overrides(tmp_path):
+    from sailctrl.control.design import design_job
+    from sailctrl.errors import ModelFileError
+    from pathlib import Path
+    src = Path(__file__).resolve().parents[1] / "controllers" / "nutation_rate.toml"
+    text = src.read_text().replace(
+        'nutation_deg = 5.0', 'nutation_deg = 5.0\noverrides = {"spin.rate_rmp" = 1.5}')
+    f = tmp_path / "typo.toml"
+    f.write_text(text)
+    with pytest.raises(ModelFileError, match=r"plant\.overrides = .*rate_rmp.*did you mean"):
+        design_job(str(f), str(tmp_path / "out"))
+    assert not (tmp_path / "out").exists()

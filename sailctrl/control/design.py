@@ -207,8 +207,11 @@ def design_job(controller_file, out, *, overrides=None, progress=False):
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ParameterError(f"out: {str(out)!r} exists and is not a directory")
-    with _naming(cfg, "plant.model", cfg["plant"]["model"]):
-        plant = load_model(cfg["plant"]["model"], **cfg["plant"]["overrides"])
+    ov = cfg["plant"]["overrides"]
+    # (an override's typo names plant.overrides, where it stands)
+    with _naming(cfg, "plant.overrides" if ov else "plant.model",
+                 ov if ov else cfg["plant"]["model"]):
+        plant = load_model(cfg["plant"]["model"], **ov)
     t0 = time.perf_counter()
     with _naming(cfg, "design.model", cfg["design"]["model"]):
         design_model = resolve_design_model(cfg, plant)
