@@ -166,6 +166,38 @@ def _cmd_reduce(args):
           f"{out / 'impulse_response.png'}, {out / 'summary.json'}")
 
 
+def _simulate_start(plant, args):
+    """``(x0, u)`` of ``sailctrl simulate`` from ``--nutation-deg``, ``--excited`` and
+    ``--u`` (None: the model's own initial state / held input)."""
+    import numpy as np
+    if args.nutation_deg is not None and args.excited:
+        raise SystemExit("sailctrl simulate: give --nutation-deg or --excited, not both")
+    x0 = None
+    if args.nutation_deg is not None:
+        finite_number("--nutation-deg", args.nutation_deg, minimum=0.0)
+        if not hasattr(plant, "initial_state"):
+            raise SystemExit(f"sailctrl simulate: --nutation-deg: {args.model!r} has no "
+                             f"initial_state()")
+        x0 = plant.initial_state(nutation_deg=args.nutation_deg)
+    if args.excited:
+        x0 = getattr(plant, "meta", {}).get("x0_excited")
+        if x0 is None:
+            raise SystemExit(f"sailctrl simulate: --excited: {args.model!r} has no excited "
+                             f"state (membrane10 has: its [excitation] table)")
+    u = None
+    if args.u is not None:
+        try:
+            u = np.array([float(v) for v in args.u.split(",")])
+        except ValueError:
+            raise SystemExit(f"sailctrl simulate: --u must be numbers separated by commas, "
+                             f"got {args.u!r}") from None
+        if u.shape != (plant.ninputs,) or not np.all(np.isfinite(u)):
+            raise SystemExit(f"sailctrl simulate: --u must give {plant.ninputs} finite "
+                             f"values ({', '.join(plant.input_labels) or 'no inputs'}), got "
+                             f"{args.u!r}")
+    return x0, u
+
+
 def _cmd_simulate(args):
     import numpy as np
 
@@ -173,9 +205,10 @@ def _cmd_simulate(args):
     from .models import load_model
     from .simulation import simulate
     plant = load_model(args.model, **_overrides(args.set))
+    x0, u = _simulate_start(plant, args)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)            # --out was checked before the run
-    res = simulate(plant, args.t_final, dt=args.dt, progress=not args.quiet)
+    res = simulate(plant, args.t_final, dt=args.dt, x0=x0, u=u, progress=not args.quiet)
     np.savez(out / "simulation.npz", t=res.t, x=res.x, y=res.y, u=res.u,
              state_labels=res.state_labels, output_labels=res.output_labels,
              input_labels=res.input_labels)
@@ -184,6 +217,8 @@ def _cmd_simulate(args):
                       title=f"{Path(str(getattr(plant, 'model_file', args.model))).stem}: outputs")
     (out / "summary.json").write_text(json.dumps(
         {"model": str(getattr(plant, "model_file", args.model)), "t_final": args.t_final,
+         "start": {"nutation_deg": args.nutation_deg, "excited": bool(args.excited),
+                   "u": None if u is None else u.tolist()},
          "status": res.status, "message": res.message, "info": res.info}, indent=2,
         default=_jsonable))
     written = [out / "simulation.npz", out / "outputs.png", out / "summary.json"]
@@ -293,6 +328,13 @@ def build_parser():
     s.add_argument("--t-final", type=float, required=True, help="final time, s")
     s.add_argument("--dt", type=float, help="output step, s")
     s.add_argument("--set", action="append", metavar="KEY=VALUE")
+    s.add_argument("--nutation-deg", type=float, metavar="DEG",
+                   help="start with this nutation (spinning models: the sail, rigid_sail)")
+    s.add_argument("--excited", action="store_true",
+                   help="start from the model's excited state (membrane10: the seed's "
+                        "displaced node, at rest)")
+    s.add_argument("--u", metavar="U1,U2,...",
+                   help="constant inputs, one per input in the model's order (N m, N)")
     s.add_argument("--out", required=True)
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=_cmd_simulate)

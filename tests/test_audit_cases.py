@@ -221,3 +221,41 @@ def test_a_controller_files_plant_override_typo_names_plant_overrides(tmp_path):
     with pytest.raises(ModelFileError, match=r"plant\.overrides = .*rate_rmp.*did you mean"):
         design_job(str(f), str(tmp_path / "out"))
     assert not (tmp_path / "out").exists()
+
+
+# -- sailctrl simulate: where a run starts ------------------------------------------------
+def test_simulate_command_starts_where_asked(tmp_path, capsys):
+    import json
+    from sailctrl.cli import main
+    # membrane10 from the seed's excited state (from x_eq every output is exactly 0)
+    assert main(["simulate", "membrane10", "--t-final", "0.2", "--excited", "--quiet",
+                 "--out", str(tmp_path / "m")]) == 0
+    z = np.load(tmp_path / "m" / "simulation.npz")
+    plant = sailctrl.load_model("membrane10")
+    x0 = plant.meta["x0_excited"]
+    assert np.allclose(z["x"][0], x0) and np.abs(z["y"]).max() > 0.1
+    # energy without damping: the excited membrane's, kept
+    E = [plant.energy(x) for x in z["x"]]
+    assert np.ptp(E) <= 1e-6 * abs(E[0])
+    # the rigid craft with a 5 deg nutation: its first output says so
+    assert main(["simulate", "rigid_sail", "--t-final", "2", "--nutation-deg", "5", "--quiet",
+                 "--out", str(tmp_path / "r")]) == 0
+    z = np.load(tmp_path / "r" / "simulation.npz")
+    nut = z["y"][0, list(z["output_labels"]).index("nutation")]
+    assert np.degrees(nut) == pytest.approx(5.0, abs=1e-9)
+    s = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert s["start"]["nutation_deg"] == 5.0
+    # a constant torque on rods5, recorded in the summary and held in the run
+    assert main(["simulate", "rods5", "--t-final", "1", "--u", "0.5", "--quiet",
+                 "--out", str(tmp_path / "u")]) == 0
+    assert json.loads((tmp_path / "u" / "summary.json").read_text())["start"]["u"] == [0.5]
+    assert np.all(np.load(tmp_path / "u" / "simulation.npz")["u"] == 0.5)
+    capsys.readouterr()
+    for argv, msg in ((["--u", "1,2"], "--u must give 1 finite values"),
+                      (["--u", "a"], "--u must be numbers"),
+                      (["--excited"], "has no excited state"),
+                      (["--nutation-deg", "-1"], "--nutation-deg must be")):
+        assert main(["simulate", "rods5", "--t-final", "1", "--out",
+                     str(tmp_path / "bad")] + argv) == 2
+        assert msg in capsys.readouterr().err
+        assert not (tmp_path / "bad").exists()
