@@ -334,7 +334,8 @@ def build_parser():
                    help="start from the model's excited state (membrane10: the seed's "
                         "displaced node, at rest)")
     s.add_argument("--u", metavar="U1,U2,...",
-                   help="constant inputs, one per input in the model's order (N m, N)")
+                   help="constant inputs, one per input in the model's order (N m, N); "
+                        "a negative first value as --u=-0.1,0.2")
     s.add_argument("--out", required=True)
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=_cmd_simulate)

@@ -36,11 +36,12 @@ from dataclasses import dataclass, field
 import control as ct
 import numpy as np
 
-from .errors import (GramianQuadratureWarning, ParameterError, SampleStepWarning, ShapeError,
+from .errors import (GramianQuadratureWarning, ParameterError, ShapeError,
                      TrajectoryDivergedError, finite_number)
 from .executors import SerialExecutor, collect, resolve_executor
 from .integrate_batch import CasadiRK, NumpyRK4, PlantIntegrator, _CasadiRunner, spectral_radius
 from .perturbations import _impulse_state, impulse_state, rotation_set, split_rotations
+from .simulation import sample_grid
 from .systems import as_symbolic, check_vector, is_symbolic, operating_point
 
 __all__ = ["Gramians", "empirical_gramians", "rotation_set", "SerialExecutor", "impulse_state"]  # re-exported
@@ -158,23 +159,25 @@ schemes): the trapezoid rule on ``exp(-2 lam t)`` sampled at ``dt`` overstates i
 QUADRATURE_TARGET = 0.1
 """``dt_q rho(A)`` of the refined quadrature grid (0.3 % on the fastest real decay)."""
 QUADRATURE_MAX_VALUES = 4_000_000
-"""Numbers one refined run may hold (``(nsteps_q + 1) * max(n, p)``)."""
+"""Numbers one batch of refined runs may hold (``(nsteps_q + 1) * max(n, p)`` per run)."""
 
 
-def _quadrature_refinement(sys, integ, x_eq, u_eq, dt, nsteps):
+def _quadrature_refinement(sys, integ, x_eq, u_eq, dt, nsteps, batch=1):
     """Samples per ``dt`` for the gramians' quadrature: 1, or for an explicit scheme on a
     system whose fastest rate at the operating point makes ``dt`` coarse (``dt rho(A) >``
     :data:`QUADRATURE_COARSE`) enough for ``dt_q rho(A) <=`` :data:`QUADRATURE_TARGET`,
-    capped by :data:`QUADRATURE_MAX_VALUES` (with a :class:`GramianQuadratureWarning`).
+    capped by :data:`QUADRATURE_MAX_VALUES` over a ``batch`` of runs (with a
+    :class:`GramianQuadratureWarning`); 1 when the user fixed the scheme's substeps.
     Session 27: on the sample grid alone, ``x' = -40 x + u`` at ``dt = 0.05`` gave twice
     its Lyapunov gramian."""
-    if not isinstance(integ, (CasadiRK, NumpyRK4)):
-        return 1                       # plants' own integrator, implicit (stiff) schemes
+    if not isinstance(integ, (CasadiRK, NumpyRK4)) or integ.substeps is not None:
+        return 1       # plants' own integrator, implicit (stiff) schemes, the user's substeps
     rho = spectral_radius(sys, x_eq, u_eq)
     if rho is None or dt * rho <= QUADRATURE_COARSE:
         return 1
     want = math.ceil(dt * rho / QUADRATURE_TARGET)
-    cap = max(1, QUADRATURE_MAX_VALUES // ((nsteps + 1) * max(sys.nstates, sys.noutputs, 1)))
+    cap = max(1, QUADRATURE_MAX_VALUES // ((nsteps + 1) * max(sys.nstates, sys.noutputs, 1)
+                                           * batch))
     if want > cap:
         warnings.warn(f"dt = {dt:g} s is coarse for the system's fastest rate at x_eq "
                       f"(rho(A) = {rho:.3g} 1/s, dt rho = {dt * rho:.3g}): the gramians' "
@@ -213,7 +216,8 @@ def empirical_gramians(sys, t_final=400.0, dt=0.05, magnitudes=(0.4,), rotations
         :func:`sailctrl.simulate`.
         The horizon should cover the slowest decay (the tail is lost).  The gramians are
         the trapezoid rule over the samples; where ``dt`` is coarse for the system's
-        fastest rate at ``x_eq`` (``dt rho(A) > 1``, explicit schemes) the runs are
+        fastest rate at ``x_eq`` (``dt rho(A) > 0.2``, explicit schemes at automatic
+        substeps) the runs are
         sampled finer, ``dt_q rho(A) <= 0.1`` (``options["quadrature_dt"]``).
     magnitudes : sequence of float
         Perturbation magnitudes ``c_m`` (> 0).
@@ -276,24 +280,17 @@ def empirical_gramians(sys, t_final=400.0, dt=0.05, magnitudes=(0.4,), rotations
     dt = finite_number("dt", dt, minimum=0.0, strict=True)
     if dt > t_final:
         raise ParameterError(f"dt must be in (0, t_final], got {dt!r}")
-    nsteps = int(round(t_final / dt))
-    if abs(nsteps * dt - t_final) > 1e-9 * t_final:
-        # as simulate: the samples spread evenly at the largest step not above dt (an
-        # error before session 27)
-        nsteps = int(np.ceil(t_final / dt - 1e-9))
-        warnings.warn(f"t_final ({t_final:g} s) is not a whole number of dt ({dt:g} s): "
-                      f"{nsteps} steps of {t_final / nsteps:g} s", SampleStepWarning,
-                      stacklevel=2)
-        dt = t_final / nsteps
+    # as simulate: the samples spread evenly at the largest step not above dt (an error
+    # before session 27)
+    nsteps, dt = sample_grid(t_final, dt, stacklevel=3)
     if centering not in ("steady", "mean"):
         raise ParameterError(f"centering must be 'steady' or 'mean', got {centering!r}")
     if which not in ("both", "wc", "wo"):
         raise ParameterError(f"which must be 'both', 'wc' or 'wo', got {which!r}")
     mags = _positive_list(magnitudes, "magnitudes")
     if isinstance(sys, (ct.StateSpace, ct.NonlinearIOSystem)):
-        if not ct.isctime(sys, strict=False):
-            raise ParameterError(f"sys must be continuous-time, got dt={sys.dt}")
-        sys = as_symbolic(sys)      # StateSpace and traceable numpy models get compiled code
+        sys = as_symbolic(sys)      # (refuses discrete time) StateSpace and traceable numpy
+                                    # models get compiled code
     if not isinstance(sys, ct.NonlinearIOSystem):
         raise ParameterError(f"sys must be a python-control system, got {type(sys).__name__}")
     sym = sys if is_symbolic(sys) else None
@@ -338,7 +335,10 @@ def empirical_gramians(sys, t_final=400.0, dt=0.05, magnitudes=(0.4,), rotations
     integ = _choose_integrator(sys, sym, integrator)
     # the quadrature's grid: the sample grid, finer when that is coarse for an explicit
     # scheme's system (dt rho(A) > QUADRATURE_COARSE); the runs keep nsteps_q + 1 samples
-    sub = _quadrature_refinement(sys, integ, x_eq, u_eq, dt, nsteps)
+    n_runs = (len(rot_u) * m if which != "wo" else 0) + (len(rot_x) * k if which != "wc"
+                                                          else 0)
+    sub = _quadrature_refinement(sys, integ, x_eq, u_eq, dt, nsteps,
+                                 batch=max(1, math.ceil(n_runs * len(mags) / 16)))
     dt_q, nsteps_q = dt / sub, nsteps * sub
     runner = integ.prepare(sys, dt_q, nsteps_q, x_eq, u_eq)
     w = _trapezoid_weights(nsteps_q + 1, dt_q)

@@ -26,6 +26,7 @@ inputs held over each sample interval.  Runners return states
 from __future__ import annotations
 
 import math
+import warnings
 from pathlib import Path
 
 import casadi as ca
@@ -37,7 +38,7 @@ from .errors import ParameterError, positive_int
 from .integrate_implicit import ImplicitMidpoint
 
 __all__ = ["CasadiRK", "CasadiRK4", "ImplicitMidpoint", "NumpyRK4", "PlantIntegrator",
-           "auto_substeps", "rk4_step", "spectral_radius"]
+           "auto_substeps", "numeric_substeps", "rk4_step", "spectral_radius"]
 
 
 def rk4_step(f, t, x, u, h, substeps=1):
@@ -58,13 +59,13 @@ finite differences (``n + 1`` calls of ``sys.dynamics`` per state); larger ones 
 ``None`` and keep one substep per sample."""
 
 
-def _fd_jacobian(sys, x, u):
+def _fd_jacobian(sys, x, u, step=1e-7):
     """``df/dx`` of ``sys.dynamics`` at ``(x, u)`` by one-sided differences."""
     x = np.asarray(x, dtype=float)
     f0 = np.asarray(sys.dynamics(0.0, x, u), dtype=float).reshape(-1)
     A = np.empty((f0.size, x.size))
     for j in range(x.size):
-        h = 1e-7 * max(1.0, abs(x[j]))
+        h = step * max(1.0, abs(x[j]))
         xp = x.copy()
         xp[j] += h
         A[:, j] = (np.asarray(sys.dynamics(0.0, xp, u), dtype=float).reshape(-1) - f0) / h
@@ -75,20 +76,51 @@ def spectral_radius(sys, x_eq, u_eq):
     """``max |eig(df/dx)|`` over the rows of ``x_eq``, ``u_eq`` (1/s): from the system's
     ``state_jacobians`` or ``linearize_matrices`` when it has them, else by finite
     differences of ``sys.dynamics`` (up to :data:`FD_JACOBIAN_MAX_STATES` states; a
-    non-finite difference or a larger system gives ``None``)."""
+    non-finite difference, two difference steps 100x apart that disagree by more than 10 %
+    - a kink at the point - or a larger system give ``None``)."""
     X, U = np.atleast_2d(np.asarray(x_eq, float)), np.atleast_2d(np.asarray(u_eq, float))
     if hasattr(sys, "state_jacobians"):
         As = sys.state_jacobians(X, U)                     # one mapped call for all states
     elif hasattr(sys, "linearize_matrices"):
         As = [sys.linearize_matrices(x, u)[0] for x, u in zip(X, U)]
     elif X.shape[1] <= FD_JACOBIAN_MAX_STATES and hasattr(sys, "dynamics"):
-        As = [_fd_jacobian(sys, x, u) for x, u in zip(X, U)]
-        if not all(np.all(np.isfinite(A)) for A in As):
+        # two difference steps, 100x apart: a kink at the point (Coulomb friction at rest,
+        # a dead zone, a table) makes them disagree, and its rate is then not known
+        rhos = []
+        for h in (1e-7, 1e-5):
+            As = [_fd_jacobian(sys, x, u, h) for x, u in zip(X, U)]
+            if not all(np.all(np.isfinite(A)) for A in As):
+                return None
+            rhos.append(_max_modulus(As))
+        if abs(rhos[0] - rhos[1]) > 0.1 * max(rhos[1], 1e-300):
             return None
+        return rhos[0]
     else:
         return None
+    return _max_modulus(As)
+
+
+def _max_modulus(As):
     return max((float(np.max(np.abs(np.linalg.eigvals(A)))) if A.size else 0.0 for A in As),
                default=0.0)
+
+
+NUMERIC_MAX_SUBSTEPS = 1000
+"""Most automatic RK4 substeps per sample for a numeric (untraceable) system; more than that
+warns and runs at this many (pass ``substeps=`` to choose)."""
+
+
+def numeric_substeps(sys, x_eq, u_eq, dt, target=0.25):
+    """Automatic RK4 substeps of a numeric system (:func:`auto_substeps` on its
+    finite-difference rates), at most :data:`NUMERIC_MAX_SUBSTEPS` (with a warning)."""
+    want = auto_substeps(sys, x_eq, u_eq, dt, target)
+    if want > NUMERIC_MAX_SUBSTEPS:
+        warnings.warn(f"the system's rates at its operating point call for {want} RK4 "
+                      f"substeps per sample of {dt:g} s; running {NUMERIC_MAX_SUBSTEPS} "
+                      f"(pass substeps=N to choose, or a smaller dt)", RuntimeWarning,
+                      stacklevel=3)
+        return NUMERIC_MAX_SUBSTEPS
+    return want
 
 
 def auto_substeps(sys, x_eq, u_eq, dt, target=0.25):
@@ -391,7 +423,8 @@ class NumpyRK4:
         self.target = target
 
     def prepare(self, sys, dt, nsteps, x_eq, u_eq):
-        self.used_substeps = self.substeps or auto_substeps(sys, x_eq, u_eq, dt, self.target)
+        self.used_substeps = self.substeps or numeric_substeps(sys, x_eq, u_eq, dt,
+                                                               self.target)
         return _NumpyRunner(sys, dt, nsteps, self.used_substeps, u_eq)
 
 

@@ -4,8 +4,9 @@ Finite-element plants (objects with a ``_simulate`` hook) use their
 energy-momentum integrator.  CasADi-symbolic systems (reduced models,
 rods5, ``control.StateSpace``) are integrated by a fixed-step 8th-order
 Runge-Kutta scheme (the DOP853 tableau) compiled with CasADi; any other
-``control.NonlinearIOSystem`` by classical RK4 in Python.  Inputs are held
-over each sample (zero-order hold, as a sampled controller applies them).
+``control.NonlinearIOSystem`` by classical RK4 in Python (substeps from its
+finite-difference rates); a discrete-time system by its own map.  Inputs are
+held over each sample (zero-order hold, as a sampled controller applies them).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import control as ct
 import numpy as np
 
 from .errors import ParameterError, SampleStepWarning, ShapeError, finite_number
-from .integrate_batch import CasadiRK, auto_substeps, rk4_step
+from .integrate_batch import CasadiRK, numeric_substeps, rk4_step
 from .systems import as_symbolic, check_vector, is_symbolic, operating_point
 
 __all__ = ["SimulationResult", "simulate"]
@@ -88,8 +89,13 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
     Parameters
     ----------
     sys : control.NonlinearIOSystem or control.StateSpace
+        Continuous time, or discrete time (``dt`` given or ``True``): a discrete-time
+        system is stepped by its map, ``x[k+1] = f(t_k, x[k], u[k])``, at its own ``dt``
+        (``dt`` here must be None or the same; with the system's ``dt=True``, ``dt`` here,
+        default 1), and takes neither ``substeps`` nor ``integrator``.
     t_final : float
-        Final time, s (>= 0; 0 gives the initial sample alone).
+        Final time, s (>= 0; 0 gives the initial sample alone; a whole number of a
+        discrete-time system's steps).
     dt : float, optional
         Sample step (default: the system's ``dt_hint`` or 0.01 s).  When ``t_final`` is not
         a whole number of steps (or is shorter than one), the samples are spread evenly
@@ -144,6 +150,9 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
         sys, strict=True)
     if discrete:
         dt = _discrete_step(sys, dt)
+        if substeps is not None or integrator is not None:
+            raise ParameterError("substeps, integrator: a discrete-time system is stepped by "
+                                 "its own map; give neither")
     elif isinstance(sys, (ct.StateSpace, ct.NonlinearIOSystem)):
         sys = as_symbolic(sys)      # StateSpace and traceable numpy models get compiled code
     if not isinstance(sys, (ct.StateSpace, ct.NonlinearIOSystem)):
@@ -156,12 +165,7 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
     if discrete and abs(nsteps * dt - t_final) > 1e-9 * t_final:
         raise ParameterError(f"t_final ({t_final:g} s) must be a whole number of the "
                              f"discrete-time system's steps (dt = {dt:g} s)")
-    if abs(nsteps * dt - t_final) > 1e-9 * t_final:
-        nsteps = int(np.ceil(t_final / dt - 1e-9))
-        warnings.warn(f"t_final ({t_final:g} s) is not a whole number of dt ({dt:g} s): "
-                      f"{nsteps} steps of {t_final / nsteps:g} s",
-                      SampleStepWarning, stacklevel=2)
-        dt = t_final / nsteps
+    nsteps, dt = sample_grid(t_final, dt, stacklevel=3)
     m = sys.ninputs
     _check_result_size(sys, nsteps, dt)
     x0, u_eq = _start(sys, x0)
@@ -235,7 +239,8 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
     else:
         # RK4 at enough substeps for the rates at x0 (finite-difference Jacobian; one
         # substep per sample before session 27)
-        substeps = substeps or auto_substeps(sys, x0, u_eq if uconst is None else uconst, dt)
+        substeps = substeps or numeric_substeps(sys, x0, u_eq if uconst is None else uconst,
+                                                dt)
         X, U = _loop(sys, x0, ufun, uconst, dt, nsteps, substeps, progress)
     status, message = 0, "ok"
     finite = np.all(np.isfinite(X), axis=1)
@@ -249,6 +254,8 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
         elif is_symbolic(sys) and (method == "rk4" or str(method).startswith("dop853")):
             message += (f" (an explicit step at {substeps} substeps per sample may be unstable "
                         "on this run: pass integrator=CasadiRK(..., substeps=N) with a larger N)")
+        elif discrete:
+            message += " (the discrete-time map's own iteration)"
         elif not is_symbolic(sys):
             message += (f" (RK4 at {substeps} substeps per sample may be unstable on this run: "
                         "pass substeps=N with a larger N)")
@@ -306,6 +313,21 @@ def _outputs(sys, X, U, T):
         hm = sys.h.map(X.shape[0])
         return np.asarray(hm(X.T, U.T)).T.reshape(X.shape[0], -1)
     return np.array([np.asarray(sys.output(t, x, u)).reshape(-1) for t, x, u in zip(T, X, U)])
+
+
+def sample_grid(t_final, dt, *, stacklevel=2):
+    """``(nsteps, dt)`` of a horizon ``t_final > 0`` sampled at about ``dt``: ``dt`` when
+    ``t_final`` is a whole number of it, else the samples spread evenly at the largest step
+    not above it, ``t_final / ceil(t_final / dt)``, with a :class:`SampleStepWarning`
+    (``simulate`` and ``empirical_gramians`` alike)."""
+    nsteps = max(1, int(round(t_final / dt)))
+    if abs(nsteps * dt - t_final) > 1e-9 * t_final:
+        nsteps = int(np.ceil(t_final / dt - 1e-9))
+        warnings.warn(f"t_final ({t_final:g} s) is not a whole number of dt ({dt:g} s): "
+                      f"{nsteps} steps of {t_final / nsteps:g} s",
+                      SampleStepWarning, stacklevel=stacklevel)
+        dt = t_final / nsteps
+    return nsteps, dt
 
 
 def _check_result_size(sys, nsteps, dt):

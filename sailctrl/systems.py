@@ -40,6 +40,23 @@ def operating_point(sys):
     return x, u
 
 
+def _vector_argument(value, n, name):
+    """python-control's operating-point arguments: a scalar broadcast to ``n``, a list of
+    scalars and arrays joined, then :func:`check_vector`."""
+    if isinstance(value, (list, tuple)) and any(np.ndim(v) > 0 for v in value):
+        try:
+            value = np.concatenate([np.atleast_1d(np.asarray(v, dtype=float)).reshape(-1)
+                                    for v in value])
+        except (TypeError, ValueError) as exc:
+            raise ParameterError(f"{name} must be numbers, got {value!r} ({exc})") from None
+    elif np.ndim(value) == 0 and not isinstance(value, str):
+        try:
+            value = np.full(n, float(value))
+        except (TypeError, ValueError):
+            raise ParameterError(f"{name} must be numbers, got {value!r}") from None
+    return check_vector(value, n, name)
+
+
 def check_vector(value, n, name):
     """Return ``value`` as a float vector of length ``n`` (a new array: what the caller holds
     is not shared) or raise ShapeError (ParameterError when it is not numbers)."""
@@ -187,9 +204,12 @@ class SymbolicSystem(ct.NonlinearIOSystem):
         1e-6``, spoil a finite-element plant's stiff penalty links (the lowest flexible
         frequency of ``gossamer_case2`` came out 3 % low; session 27).
 
-        ``x0`` defaults to the system's ``x_eq`` (and ``u0`` then to its ``u_eq``); a given
-        ``x0`` with no ``u0`` takes ``u0 = 0`` as python-control does; scalars broadcast.
-        ``copy_names`` and ``**kwargs`` (``name``, ``states``, ...) as python-control."""
+        ``x0`` defaults to the system's operating point (a plant's ``x_eq``, a reduced
+        model's ``z_eq``; ``u0`` then its ``u_eq``); a given ``x0`` with no ``u0`` takes
+        ``u0 = 0`` as python-control does; scalars broadcast and lists of arrays are joined
+        (python-control's conventions; a short vector is an error here, not padded).  ``t``
+        is not used: these systems are time-invariant.  ``copy_names`` and ``**kwargs``
+        (``name``, ``states``, ...) as python-control."""
         if params:
             raise ParameterError(f"params: {type(self).__name__} has no parameters, got "
                                  f"{params!r}")
@@ -197,11 +217,11 @@ class SymbolicSystem(ct.NonlinearIOSystem):
             u0 = x0.inputs if u0 is None else u0
             x0 = x0.states
         if x0 is None:
-            x0, u0 = self.x_eq, self.u_eq if u0 is None else u0
+            x_op, u_op = operating_point(self)     # a reduced model's own z_eq, not x_eq
+            x0, u0 = x_op, u_op if u0 is None else u0
         elif u0 is None:
             u0 = 0.0
-        x0 = np.full(self.nstates, float(x0)) if np.ndim(x0) == 0 else x0
-        u0 = np.full(self.ninputs, float(u0)) if np.ndim(u0) == 0 else u0
+        x0, u0 = _vector_argument(x0, self.nstates, "x0"), _vector_argument(u0, self.ninputs, "u0")
         A, B, C, D = self.linearize_matrices(x0, u0)
         if self.ninputs == 0 and self.noutputs:
             raise ParameterError(f"{type(self).__name__} {self.name!r} has no inputs: "
@@ -274,9 +294,10 @@ def as_symbolic(sys, *, required=False):
     """
     if isinstance(sys, SymbolicSystem):
         return sys
+    if isinstance(sys, (ct.StateSpace, ct.NonlinearIOSystem)) and not ct.isctime(
+            sys, strict=False):
+        raise ParameterError(f"sys must be a continuous-time system, got dt={sys.dt}")
     if isinstance(sys, ct.StateSpace):
-        if not ct.isctime(sys, strict=False):
-            raise ParameterError(f"sys must be a continuous-time system, got dt={sys.dt}")
         A, B, C, D = (np.asarray(M, dtype=float) for M in (sys.A, sys.B, sys.C, sys.D))
         x = ca.SX.sym("x", A.shape[0])
         u = ca.SX.sym("u", B.shape[1])
@@ -284,7 +305,7 @@ def as_symbolic(sys, *, required=False):
                               ca.mtimes(ca.DM(C), x) + ca.mtimes(ca.DM(D), u),
                               states=list(sys.state_labels), inputs=list(sys.input_labels),
                               outputs=list(sys.output_labels), name=sys.name)
-    if isinstance(sys, ct.NonlinearIOSystem) and ct.isctime(sys, strict=False):
+    if isinstance(sys, ct.NonlinearIOSystem):
         traced = _trace(sys)
         if traced is not None:
             return traced

@@ -259,3 +259,82 @@ def test_simulate_command_starts_where_asked(tmp_path, capsys):
                      str(tmp_path / "bad")] + argv) == 2
         assert msg in capsys.readouterr().err
         assert not (tmp_path / "bad").exists()
+
+
+# -- from the review of the above (session 27) --------------------------------------------
+def test_reduced_model_linearizes_about_its_own_equilibrium():
+    # x1' = -x1^3 + u about x = (1, 0), u = 1: A = -3 there (a full-order Galerkin model
+    # took z = x_eq, the full offset, and gave -12)
+    full = ct.nlsys(lambda t, x, u, p: np.array([-x[0] ** 3 + u[0], -x[1]]),
+                    lambda t, x, u, p: x, states=2, inputs=1, outputs=2)
+    rom = sailctrl.galerkin_projection(full, np.eye(2), x_eq=[1.0, 0.0], u_eq=[1.0])
+    assert rom.linearize().A[0, 0] == pytest.approx(-3.0, rel=1e-12)
+    small = sailctrl.galerkin_projection(full, np.eye(2)[:, :1], x_eq=[1.0, 0.0], u_eq=[1.0])
+    assert small.linearize().A.shape == (1, 1)
+    assert small.linearize().A[0, 0] == pytest.approx(-3.0, rel=1e-12)
+    # python-control's argument forms: a list of an array and a scalar, joined (z = 0 is
+    # x = x_eq; z = (1, 0) is x = (2, 0), where A = -12)
+    assert ct.linearize(rom, [np.array([0.0]), 0.0], 1.0).A[0, 0] == pytest.approx(-3.0)
+    assert ct.linearize(rom, [np.array([1.0]), 0.0], 1.0).A[0, 0] == pytest.approx(-12.0)
+
+
+def test_numeric_system_with_a_kink_or_huge_rates_keeps_a_sane_substep_count():
+    from sailctrl.integrate_batch import NUMERIC_MAX_SUBSTEPS, spectral_radius
+
+    def friction(t, x, u, p):          # Coulomb friction at rest: a kink at v = 0
+        q, v = x
+        fr = 0.5 * (1.0 if v > 0 else (-1.0 if v < 0 else 0.0))
+        return [v, -q - fr + u[0]]
+    kink = ct.nlsys(friction, lambda t, x, u, p: x[:1], states=2, inputs=1, outputs=1)
+    assert spectral_radius(kink, [1.0, 0.0], [0.0]) is None      # not 1e7 from the kink
+    assert sailctrl.simulate(kink, 0.05, dt=0.01, x0=[1.0, 0.0]).info["substeps"] == 1
+    stiff = ct.nlsys(lambda t, x, u, p: [-1e7 * float(x[0]) + float(u[0])],
+                     lambda t, x, u, p: [float(x[0])], states=1, inputs=1, outputs=1)
+    with pytest.warns(RuntimeWarning, match="substeps per sample"):
+        res = sailctrl.simulate(stiff, 0.01, dt=0.01, x0=[1.0])
+    assert res.info["substeps"] == NUMERIC_MAX_SUBSTEPS
+
+
+def test_a_free_structures_rigid_modes_are_not_unstable():
+    # a free-free spring-mass chain: a double eigenvalue at 0 computed ~1e-8 rho off the axis
+    k, c, N = 1e4, 1.0, 4
+    K = np.zeros((N, N))
+    for i in range(N - 1):
+        K[i:i + 2, i:i + 2] += k * np.array([[1, -1], [-1, 1]])
+    A = np.block([[np.zeros((N, N)), np.eye(N)], [-K, -c / k * K]])
+    B = np.zeros((2 * N, 1))
+    B[N] = 1.0
+    C = np.zeros((1, 2 * N))
+    C[0, 0] = 1.0
+    sys_ = ct.ss(A, B, C, 0)
+    assert np.max(np.linalg.eigvals(A).real) > 1e-9 * np.max(np.abs(np.linalg.eigvals(A)))
+    M = np.random.default_rng(0).standard_normal((2 * N, 2 * N))
+    red = sailctrl.reduction.BalancedTruncationReductor(sys_, gramians=(M @ M.T, M.T @ M))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UnstableSystemWarning)
+        rom = red.reduce(order=2)
+    assert rom.error_bound is not None
+
+
+def test_discrete_systems_take_no_integrator_and_are_refused_alike():
+    ss = ct.ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], dt=0.1)
+    with pytest.raises(ParameterError, match="stepped by its own map"):
+        sailctrl.simulate(ss, 0.3, x0=[1.0], substeps=4)
+    nl = ct.nlsys(lambda t, x, u, p: 0.5 * x + u, lambda t, x, u, p: x, states=1, inputs=1,
+                  outputs=1, dt=0.1)
+    for sys_ in (ss, nl):
+        with pytest.raises(ParameterError, match="continuous-time"):
+            sailctrl.reduction.BalancedTruncationReductor(sys_, t_final=1.0, dt=0.1)
+
+
+def test_a_controller_files_plant_model_typo_names_plant_model(tmp_path):
+    from pathlib import Path
+    from sailctrl.control.design import design_job
+    from sailctrl.errors import ModelFileError
+    src = Path(__file__).resolve().parents[1] / "controllers" / "nutation_rate.toml"
+    text = src.read_text().replace('model = "rigid_sail"', 'model = "rigid_sial"').replace(
+        'nutation_deg = 5.0', 'nutation_deg = 5.0\noverrides = {"spin.rate_rpm" = 1.5}')
+    f = tmp_path / "typo.toml"
+    f.write_text(text)
+    with pytest.raises(ModelFileError, match=r"plant\.model = 'rigid_sial': model 'rigid_sial'"):
+        design_job(str(f), str(tmp_path / "out"))

@@ -202,13 +202,17 @@ def design_job(controller_file, out, *, overrides=None, progress=False):
     True
     """
     from .. import plots
-    from ..models import load_model
+    from ..models import load_model, model_path
     cfg = load_controller(controller_file, **(overrides or {}))
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ParameterError(f"out: {str(out)!r} exists and is not a directory")
     ov = cfg["plant"]["overrides"]
-    # (an override's typo names plant.overrides, where it stands)
+    # the model named under plant.model, then an override's typo under plant.overrides
+    with _naming(cfg, "plant.model", cfg["plant"]["model"]):
+        source = model_path(cfg["plant"]["model"])
+        if not source.is_file():
+            raise ModelFileError(f"no model file {str(source)!r}")
     with _naming(cfg, "plant.overrides" if ov else "plant.model",
                  ov if ov else cfg["plant"]["model"]):
         plant = load_model(cfg["plant"]["model"], **ov)

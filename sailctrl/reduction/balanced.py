@@ -246,7 +246,7 @@ class BalancedTruncationReductor:
             if r:
                 V, W = self._balancing(r)
                 E = np.abs(W.T @ V - np.eye(r))
-                while r > 1 and E[:r, :r].max() > BIORTHOGONALITY_TOL:
+                while r > 0 and E[:r, :r].max() > BIORTHOGONALITY_TOL:
                     r -= 1
             self._rank = r
         return self._rank
@@ -263,7 +263,7 @@ class BalancedTruncationReductor:
             raise ParameterError(f"tol must be a positive finite number, got {tol!r}")
         hsv = self.hankel_values()
         tails = 2.0 * np.concatenate([np.cumsum(hsv[::-1])[::-1], [0.0]])  # tails[k]
-        r = self.rank()
+        r = max(self.rank(), 1)      # (rank 0: bases() says why)
         for k in range(1, r + 1):
             if tails[k] <= tol:
                 return k
@@ -275,6 +275,10 @@ class BalancedTruncationReductor:
         """Balancing bases ``(V, W)`` of order ``order`` (n x order, ``W^T V = I``)."""
         order = _check_order(order, self.n)
         r = self.rank()
+        if r == 0:
+            raise OrderError("the gramians give no usable balancing (not even the first "
+                             "Hankel value's bases are biorthogonal to "
+                             f"{BIORTHOGONALITY_TOL:g}): check the gramians")
         if order > r:
             raise OrderError(f"order={order} exceeds the numerical rank {r} of the gramians "
                              f"(Hankel values beyond it are zero or below the gramians' accuracy); choose order <= {r}")
@@ -287,9 +291,12 @@ class BalancedTruncationReductor:
         return (Lc @ Y[:, :order]) * scale, (Lo @ U[:, :order]) * scale
 
     def _unstable_rate(self):
-        """``max Re eig(A)`` of the linearization at ``x_eq`` when it is positive (beyond
-        ``1e-9 rho(A)``: rigid-body and gyroscopic modes sit on the axis), else None; not
-        formed for systems of more than 500 states."""
+        """``max Re eig(A)`` of the linearization at ``x_eq`` when it is positive beyond
+        round-off and beyond what the gramians' horizon sees, else None: rigid-body and
+        gyroscopic modes sit on the axis, computed at ``~sqrt(eps) rho(A)`` off it (a free
+        structure's rigid rotation: 8e-5 1/s at rho 2.5e4), so the rate must pass
+        ``1e-6 rho(A)`` and ``0.1 / t_final`` (growth of 10 % over the horizon).  Not formed
+        for systems of more than 500 states."""
         if self.n > 500:
             return None
         A = np.asarray(self.full.linearize_matrices(self.x_eq, self.u_eq)[0], dtype=float)
@@ -297,7 +304,9 @@ class BalancedTruncationReductor:
         if not ev.size:
             return None
         a = float(np.max(ev.real))
-        return a if a > 1e-9 * max(float(np.max(np.abs(ev))), 1e-300) else None
+        horizon = getattr(self.compute_gramians(), "options", {}).get("t_final")
+        floor = max(1e-6 * float(np.max(np.abs(ev))), 0.1 / horizon if horizon else 0.0)
+        return a if a > floor else None
 
     def _pair_check(self, order):
         hsv = self.hankel_values()
@@ -339,7 +348,8 @@ class BalancedTruncationReductor:
                    f"1/s): the Hankel values are of the gramians' finite horizon and "
                    f"2 sum(hsv[order:]) bounds nothing; error_bound is None")
             warnings.warn(msg, UnstableSystemWarning, stacklevel=3)
-            self.notes.append(msg)
+            if msg not in self.notes:
+                self.notes.append(msg)
             bound = None
         return petrov_galerkin_projection(
             self.sys, V, W, self.x_eq, self.u_eq, method="balanced_truncation",
