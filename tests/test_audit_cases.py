@@ -290,9 +290,11 @@ def test_numeric_system_with_a_kink_or_huge_rates_keeps_a_sane_substep_count():
     assert sailctrl.simulate(kink, 0.05, dt=0.01, x0=[1.0, 0.0]).info["substeps"] == 1
     stiff = ct.nlsys(lambda t, x, u, p: [-1e7 * float(x[0]) + float(u[0])],
                      lambda t, x, u, p: [float(x[0])], states=1, inputs=1, outputs=1)
-    with pytest.warns(RuntimeWarning, match="substeps per sample"):
+    # 4e5 wanted; at the cap (h rho = 100) RK4 diverges, and the run says so
+    with pytest.warns(RuntimeWarning, match="substeps per sample"), np.errstate(all="ignore"):
         res = sailctrl.simulate(stiff, 0.01, dt=0.01, x0=[1.0])
     assert res.info["substeps"] == NUMERIC_MAX_SUBSTEPS
+    assert res.status == -1 and "pass substeps=N" in res.message
 
 
 def test_a_free_structures_rigid_modes_are_not_unstable():
