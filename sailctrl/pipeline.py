@@ -251,7 +251,7 @@ def reduce_job(model, out, *, order=None, tol=None, overrides=None, progress=Tru
         "hsv": hsv.tolist(), "hsv_normalized": norm.tolist(),
         "reference_hankel": ref.get("hankel") or None,
         "error_bound_linear": float(2 * hsv[rom.nstates:].sum()),
-        "impulse_nrmse": errors,
+        "impulse_nrmse": errors, "output_labels": list(plant.output_labels),
         "files": {"rom": ".", "hankel_plot": "hankel_values.png",
                   "impulse_plot": "impulse_response.png", "impulse_data": "impulse_response.npz"},
     }

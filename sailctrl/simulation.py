@@ -194,7 +194,7 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
     t = np.arange(nsteps + 1) * dt
     Y = None
     method = "dop853 (fixed step)" if is_symbolic(sys) else "rk4"
-    retries, diverges = 0, False
+    retries, diverges, feedback_need = 0, False, None
     if discrete:
         # x[k+1] = f(t_k, x[k], u[k]): python-control's update function is the next state
         method, substeps = "discrete", 1
@@ -235,6 +235,14 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
         else:
             step = integ.step_function(sys, dt, x0, u_eq)
             X, U = _loop(sys, x0, ufun, uconst, dt, nsteps, 1, progress, step)
+            refine = getattr(integ, "refined", None)
+            if refine is not None and not np.all(np.isfinite(X)) and getattr(
+                    integ, "automatic_substeps", False):
+                # (not rerun: a feedback run is the caller's loop) the message says whether
+                # the states it met call for more substeps or the dynamics diverge by itself
+                nxt = refine(sys, X, U[:-1], dt, False)
+                diverges = nxt is None
+                feedback_need = None if nxt is None else nxt.substeps
         substeps = integ.used_substeps
     else:
         # RK4 at enough substeps for the rates at x0 (finite-difference Jacobian; one
@@ -251,6 +259,11 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
             message += (f" (the states the run met call for no more than its {substeps} "
                         "substeps per sample, h rho(A) within the scheme's target: the "
                         "system's own dynamics may diverge)")
+        elif feedback_need is not None:
+            message += (f" (an explicit step at {substeps} substeps per sample; the states the "
+                        f"run met call for {feedback_need}: a feedback run is not rerun, so "
+                        f"pass integrator=CasadiRK(substeps={feedback_need}); if that diverges "
+                        f"too, the system's own dynamics may)")
         elif is_symbolic(sys) and (method == "rk4" or str(method).startswith("dop853")):
             message += (f" (an explicit step at {substeps} substeps per sample may be unstable "
                         "on this run: pass integrator=CasadiRK(..., substeps=N) with a larger N)")

@@ -340,3 +340,89 @@ def test_a_controller_files_plant_model_typo_names_plant_model(tmp_path):
     f.write_text(text)
     with pytest.raises(ModelFileError, match=r"plant\.model = 'rigid_sial': model 'rigid_sial'"):
         design_job(str(f), str(tmp_path / "out"))
+
+
+# -- a prestressed structure's x_eq is an equilibrium to round-off -------------------------
+LATTICE = """kind = "structure"
+dim = 2
+name = "lattice"
+[nodes]
+position = [[0.0, 0.0], [0.5, 0.0], [1.0, 0.0], [1.5, 0.0], [2.0, 0.0], [0.0, 0.3], [0.5, 0.3], [1.0, 0.3], [1.5, 0.3], [2.0, 0.3]]
+mass = 0.05
+[[element]]
+type = "truss"
+name = "bars"
+nodes = [[0, 1], [5, 6], [0, 6], [1, 2], [6, 7], [1, 7], [2, 3], [7, 8], [2, 8], [3, 4], [8, 9], [3, 9], [1, 6], [2, 7], [3, 8], [4, 9]]
+EA = 2000.0
+damping = 0.8
+[[element]]
+type = "cable"
+name = "diag"
+nodes = [[1, 5], [2, 6], [3, 7], [4, 8]]
+EA = 500.0
+damping = 0.3
+rest_length = 0.5772642375896847
+[[constraint]]
+type = "fixed"
+nodes = [0, 5]
+[[input]]
+name = "fy_tip"
+node = 9
+direction = [0.0, 1.0]
+[[input]]
+name = "fx_mid"
+node = 2
+direction = [1.0, 0.0]
+[[output]]
+name = "dy_tip"
+node = 4
+quantity = "displacement"
+direction = [0.0, 1.0]
+[[output]]
+name = "vx_mid"
+node = 7
+quantity = "velocity"
+direction = [1.0, 0.0]
+"""
+
+
+def test_prestressed_lattice_rests_at_its_x_eq(tmp_path):
+    # cables 1 % short of their diagonals (about 5 N of tension): the static equilibrium's
+    # tolerance, scaled by the penalty springs (1e3 x the stiffest element) times the size,
+    # let Newton stop at 6.7e-4 N, and the structure drifted from its x_eq without input
+    f = tmp_path / "lattice.toml"
+    f.write_text(LATTICE)
+    plant = sailctrl.load_model(str(f))
+    s = plant.structure
+    q = plant.x_eq[:s.ndof]
+    cable = [g for g in s.groups if getattr(g, "name", "") == "cable"][0]
+    tension = np.abs(cable.axial_force(q))
+    assert tension.min() > 1.0                          # prestressed
+    assert np.abs(s.internal_force(q)).max() < 1e-9 * tension.max()
+    assert np.abs(plant.dynamics(0.0, plant.x_eq, [0.0, 0.0])).max() < 1e-8
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                  # "x_eq, u_eq is not an equilibrium"
+        sailctrl.empirical_gramians(plant, t_final=0.01, dt=1e-3, magnitudes=[1e-3],
+                                    which="wc", executor="serial", progress=False)
+
+
+def test_reduce_command_prints_every_outputs_impulse_error(tmp_path, capsys):
+    import json
+    from sailctrl.cli import main
+    f = tmp_path / "lattice.toml"
+    f.write_text(LATTICE + """[reduction]
+t_final = 0.05
+dt = 1.0e-3
+magnitudes = [1.0e-3]
+order = 5
+[impulse]
+magnitude = 1.0e-3
+t_end = 0.05
+""")
+    assert main(["reduce", str(f), "--out", str(tmp_path / "r"), "--quiet"]) == 0
+    out = capsys.readouterr().out
+    s = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert s["output_labels"] == ["dy_tip", "vx_mid"]
+    (label, errs), = s["impulse_nrmse"].items()
+    assert f"dy_tip {100 * errs[0]:.2f} %, vx_mid {100 * errs[1]:.2f} %" in out
+    assert "impulse_response.npz" in out

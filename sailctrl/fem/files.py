@@ -49,7 +49,7 @@ Keys beyond api.md's minimum (all optional)::
     specular = 0.94                       # emissivity_back as the sail's [srp]
     [simulation]
     dt = 1.0e-3                           # s, default and largest energy-momentum step
-    t_final = 0.5                         # s
+    t_final = 0.5                         # s (a record: simulate takes --t-final)
     tol = 1.0e-13                         # Newton tolerance (displacement / structure size)
     [reduction]                           # defaults of `sailctrl reduce`, as for rods5
     [impulse]                             # impulse plot settings, as for rods5
@@ -410,8 +410,6 @@ def _rest_state(s, source):
     if res == 0.0:                            # no prestress (the tangent is not needed)
         return None
     scale = force_scale(s)
-    if res <= 1e-10 * scale:
-        return None
     try:
         q = static_equilibrium(s, scale=scale)
     except ConvergenceError as exc:

@@ -105,7 +105,9 @@ SIMULATION = {
     "dt": Field(float, default=1e-3, positive=True, doc="default sample step and (unless "
                 "max_step) largest energy-momentum step, s; longer sample intervals are "
                 "sub-stepped"),
-    "t_final": Field(float, default=0.5, positive=True, doc="default horizon, s"),
+    "t_final": Field(float, default=0.5, positive=True,
+                     doc="the file's horizon, s (a record: `sailctrl simulate` takes "
+                         "--t-final, the gramians [reduction] t_final)"),
     "tol": Field(float, default=1e-13, positive=True, doc="Newton tolerance (relative displacement)"),
     "max_step": Field(float, default=None, positive=True,
                       doc="largest energy-momentum step, s, when finer than dt (default dt)"),
