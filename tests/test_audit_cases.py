@@ -426,3 +426,50 @@ t_end = 0.05
     (label, errs), = s["impulse_nrmse"].items()
     assert f"dy_tip {100 * errs[0]:.2f} %, vx_mid {100 * errs[1]:.2f} %" in out
     assert "impulse_response.npz" in out
+
+
+def test_a_node_at_a_rigid_bodys_centre_is_bound_to_it(tmp_path):
+    # a node where the body's generated centre node stands is pinned to it (a zero-length
+    # link has no direction; before, "use a pin", and a pin cannot name the generated node)
+    f = tmp_path / "hub_arm.toml"
+    f.write_text("""kind = "structure"
+dim = 3
+[nodes]
+position = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]
+mass = [0.5, 0.2]
+[[element]]
+type = "truss"
+nodes = [[0, 1]]
+EA = 1.0e3
+[[rigid]]
+name = "hub"
+centre = [0.0, 0.0, 0.0]
+mass = 10.0
+inertia = [[3.0, 0.0, 0.0], [0.0, 3.0, 0.0], [0.0, 0.0, 4.0]]
+nodes = [0]
+[[input]]
+name = "tz"
+rigid = "hub"
+axis = [0.0, 0.0, 1.0]
+[[output]]
+name = "x1"
+node = 1
+quantity = "position"
+direction = [1.0, 0.0, 0.0]
+""")
+    plant = sailctrl.load_model(str(f))
+    tau, T = 0.2, 2.0
+    res = sailctrl.simulate(plant, T, dt=0.01, u=[tau])
+    assert res.status == 0
+    # free structure under a pure torque: H_z = tau t, the centre stays put
+    Hz = np.array([plant.angular_momentum(x)[2] for x in res.x])
+    assert np.allclose(Hz, tau * res.t, rtol=0, atol=1e-9)
+    P = plant.positions(res.x[-1])
+    assert np.abs(P[0]).max() < 1e-6
+    # the hub turns by tau t^2 / (2 J_z) (J_z = 4 kg m2; node 0's 0.5 kg sits on the axis);
+    # the bar is pin-jointed at the centre (a truss has no bending), so the arm stays
+    P0 = plant.positions(res.x[0])
+    r0, r1 = P0[3] - P0[2], P[3] - P[2]          # a generated cluster node about the centre
+    turn = np.arctan2(r0[0] * r1[1] - r0[1] * r1[0], r0[:2] @ r1[:2])
+    assert turn == pytest.approx(tau * T ** 2 / (2 * 4.0), rel=1e-3)
+    assert np.allclose(P[1], [1.0, 0.0, 0.0], atol=1e-9)

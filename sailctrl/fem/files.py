@@ -297,8 +297,11 @@ def structure_from_spec(cfg, source="<structure>"):
             for j in range(i + 1, len(idx)):
                 links.append((idx[i], idx[j], k))
         for a in att:
-            for j in idx:
-                links.append((int(a), j, k))
+            for jl, j in enumerate(idx):
+                # a node where a cluster node stands (the body's centre) is pinned to it:
+                # a link of zero length has no direction (session 27: such a node could not
+                # be bound, and a pin could not name the generated node)
+                (pins if np.array_equal(X[int(a)], Xc[jl]) else links).append((int(a), j, k))
         bodies.append(RigidBody(r["name"], idx[0], idx[1:], [int(a) for a in att], r["mass"],
                                 np.asarray(r["inertia"], dtype=float), axes, rad))
         if r["fixed"]:
