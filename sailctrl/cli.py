@@ -160,10 +160,9 @@ def _cmd_reduce(args):
     norm = summary["hsv_normalized"]
     print("normalized Hankel values: " + ", ".join(f"{v:.4f}" for v in norm[:6])
           + (" ..." if len(norm) > 6 else ""))
-    names = summary.get("output_labels") or []
     for label, e in summary["impulse_nrmse"].items():
         per = ", ".join(f"{name} {100 * v:.2f} %" for name, v in
-                        zip(names or [f"output {i}" for i in range(len(e))], e))
+                        zip(summary["output_labels"], e))
         print(f"  impulse-response NRMSE, {label}: {per}")
     print(f"wrote the reduced model in {out} (sailctrl.load_rom('{out}')), {out / 'hankel_values.png'}, "
           f"{out / 'impulse_response.png'}, {out / 'impulse_response.npz'}, {out / 'summary.json'}")

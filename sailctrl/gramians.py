@@ -335,10 +335,9 @@ def empirical_gramians(sys, t_final=400.0, dt=0.05, magnitudes=(0.4,), rotations
     integ = _choose_integrator(sys, sym, integrator)
     # the quadrature's grid: the sample grid, finer when that is coarse for an explicit
     # scheme's system (dt rho(A) > QUADRATURE_COARSE); the runs keep nsteps_q + 1 samples
-    n_runs = (len(rot_u) * m if which != "wo" else 0) + (len(rot_x) * k if which != "wc"
-                                                          else 0)
+    n_runs = s * ((r_u * m if which != "wo" else 0) + (r_x * k if which != "wc" else 0))
     sub = _quadrature_refinement(sys, integ, x_eq, u_eq, dt, nsteps,
-                                 batch=max(1, math.ceil(n_runs * len(mags) / 16)))
+                                 batch=max(1, math.ceil(n_runs / 16)))
     dt_q, nsteps_q = dt / sub, nsteps * sub
     runner = integ.prepare(sys, dt_q, nsteps_q, x_eq, u_eq)
     w = _trapezoid_weights(nsteps_q + 1, dt_q)

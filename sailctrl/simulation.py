@@ -161,8 +161,7 @@ def simulate(sys, t_final, dt=None, x0=None, u=None, *, substeps=None, integrato
                        (getattr(sys, "dt_hint", None) or 0.01), minimum=0.0, strict=True)
     if t_final == 0.0:
         return _initial_sample(sys, x0, u, dt)
-    nsteps = max(1, int(round(t_final / dt)))
-    if discrete and abs(nsteps * dt - t_final) > 1e-9 * t_final:
+    if discrete and not _whole_steps(t_final, dt):
         raise ParameterError(f"t_final ({t_final:g} s) must be a whole number of the "
                              f"discrete-time system's steps (dt = {dt:g} s)")
     nsteps, dt = sample_grid(t_final, dt, stacklevel=3)
@@ -328,13 +327,19 @@ def _outputs(sys, X, U, T):
     return np.array([np.asarray(sys.output(t, x, u)).reshape(-1) for t, x, u in zip(T, X, U)])
 
 
+def _whole_steps(t_final, dt):
+    """The number of steps ``dt`` in ``t_final`` when it is a whole number (to 1e-9), else 0."""
+    nsteps = max(1, int(round(t_final / dt)))
+    return nsteps if abs(nsteps * dt - t_final) <= 1e-9 * t_final else 0
+
+
 def sample_grid(t_final, dt, *, stacklevel=2):
     """``(nsteps, dt)`` of a horizon ``t_final > 0`` sampled at about ``dt``: ``dt`` when
     ``t_final`` is a whole number of it, else the samples spread evenly at the largest step
     not above it, ``t_final / ceil(t_final / dt)``, with a :class:`SampleStepWarning`
     (``simulate`` and ``empirical_gramians`` alike)."""
-    nsteps = max(1, int(round(t_final / dt)))
-    if abs(nsteps * dt - t_final) > 1e-9 * t_final:
+    nsteps = _whole_steps(t_final, dt)
+    if not nsteps:
         nsteps = int(np.ceil(t_final / dt - 1e-9))
         warnings.warn(f"t_final ({t_final:g} s) is not a whole number of dt ({dt:g} s): "
                       f"{nsteps} steps of {t_final / nsteps:g} s",

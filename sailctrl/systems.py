@@ -222,13 +222,13 @@ class SymbolicSystem(ct.NonlinearIOSystem):
         elif u0 is None:
             u0 = 0.0
         x0, u0 = _vector_argument(x0, self.nstates, "x0"), _vector_argument(u0, self.ninputs, "u0")
-        A, B, C, D = self.linearize_matrices(x0, u0)
         if self.ninputs == 0 and self.noutputs:
             raise ParameterError(f"{type(self).__name__} {self.name!r} has no inputs: "
                                  f"python-control {ct.__version__} cannot hold a StateSpace "
                                  f"with outputs and no inputs (its D would be "
                                  f"{self.noutputs} x 0); use sys.linearize_matrices() for "
                                  f"(A, B, C, D)")
+        A, B, C, D = self.linearize_matrices(x0, u0)
         linsys = ct.StateSpace(A, B, C, D, self.dt, remove_useless_states=False)
         if copy_names:
             linsys._copy_names(self, prefix_suffix_name="linearized")
